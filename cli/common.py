@@ -1,0 +1,61 @@
+"""Shared CLI plumbing: output (text vs --json), progress bars, option groups. No physics here."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import click
+
+json_option = click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
+
+
+def _clean(obj: Any) -> Any:
+    """Make an object JSON-safe: numpy scalars → float, NaN/inf → None."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, str):
+        return _clean(obj.tolist())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return obj
+
+
+def to_json(obj: Any) -> str:
+    """Strict JSON text (no NaN)."""
+    return json.dumps(_clean(obj), indent=2, allow_nan=False)
+
+
+def emit(result: dict[str, Any], as_json: bool, human: Callable[[dict[str, Any]], str] | None = None) -> None:
+    """Print the result: JSON on stdout with --json, else human text on stdout."""
+    if as_json:
+        click.echo(to_json(result))
+    else:
+        text = human(result) if human else "\n".join(f"{k}: {v}" for k, v in _clean(result).items())
+        click.echo(text)
+
+
+def info(msg: str) -> None:
+    """Human-oriented message on stderr (never pollutes --json stdout)."""
+    click.echo(msg, err=True)
+
+
+@contextmanager
+def progress(description: str, total: float | None, enabled: bool = True) -> Iterator[Callable[[float], None]]:
+    """A rich progress bar on stderr; yields `advance(amount)`. Silent when stderr is not a TTY."""
+    if not enabled or not sys.stderr.isatty():
+        yield lambda _amount: None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeRemainingColumn(),
+                  console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(description, total=total)
+        yield lambda amount: bar.advance(task, amount)

@@ -1,0 +1,104 @@
+"""The `tcal` console script: a click group whose commands are imported only when run.
+
+This is the only place that maps TcalError to exit code 2 (one line on stderr, no traceback).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Any
+
+import click
+
+# name -> (module under tcal.cli, attribute, one-line help). Kept here so `tcal --help` imports nothing heavy.
+COMMANDS: dict[str, tuple[str, str, str]] = {
+    "simulate": ("cmd_simulate", "simulate", "Run a built-in scenario: no TC, fixed setpoint and ES."),
+    "decode": ("cmd_decode", "decode", "Decode a CAN log with a DBC into canonical SI channels."),
+    "synth": ("cmd_synth", "synth", "Write a simulated machine log (BLF/ASC) through the reference DBC."),
+    "fit-tire": ("cmd_fit", "fit_tire", "Fit Magic Formula coefficients with intervals and κ*."),
+    "tire-info": ("cmd_fit", "tire_info", "Print B, C, D, E, κ*, μ* of a .tir or FIT.json at a load."),
+    "validate": ("cmd_validate", "validate", "Drive the model with logged torque; compare speeds."),
+    "calibrate-force": ("cmd_force", "calibrate_force", "Calibrate the pushing-force map on a load-cell run."),
+    "estimate-force": ("cmd_force", "estimate_force", "Estimate pushing force from cylinder pressures."),
+    "replay": ("cmd_replay", "replay", "Replay a field log through PID + augmented ES; predict the gain."),
+    "view": ("cmd_replay", "view", "Open a .rrd recording in the rerun viewer."),
+}
+
+
+class LazyGroup(click.Group):
+    """A group that imports a command's module only when that command is invoked."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return [name for name in COMMANDS if self._available(name)]
+
+    @staticmethod
+    def _available(name: str) -> bool:
+        mod = COMMANDS[name][0]
+        return importlib.util.find_spec(f"tcal.cli.{mod}") is not None
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in COMMANDS or not self._available(cmd_name):
+            return None
+        mod, attr, _ = COMMANDS[cmd_name]
+        return getattr(importlib.import_module(f"tcal.cli.{mod}"), attr)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, COMMANDS[name][2]) for name in self.list_commands(ctx)]
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("tcal")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "0+unknown"
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(_version(), prog_name="tcal")
+def cli() -> None:
+    """tcal: field calibration and log analysis for wheel-loader traction control.
+
+    \b
+    Example:
+      tcal replay sample_logs/push_high_mu.blf
+      tcal simulate --scenario paper-high-mu --json
+    """
+
+
+def main(argv: list[str] | None = None) -> Any:
+    """Entry point: run the group, turning bad input into one line on stderr and exit 2."""
+    from tcal.toolkit.errors import TcalError
+
+    try:
+        rv = cli.main(args=argv, prog_name="tcal", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except click.Abort:
+        click.echo("tcal: aborted", err=True)
+        sys.exit(1)
+    except click.UsageError as exc:
+        cmd = exc.ctx.command_path if exc.ctx else "tcal"
+        click.echo(f"{cmd}: {exc.format_message()}", err=True)
+        sys.exit(2)
+    except click.ClickException as exc:
+        click.echo(f"tcal: {exc.format_message()}", err=True)
+        sys.exit(exc.exit_code if exc.exit_code else 1)
+    except TcalError as exc:
+        click.echo(f"tcal: error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        click.echo("tcal: interrupted", err=True)
+        sys.exit(130)
+    if isinstance(rv, int) and rv:
+        sys.exit(rv)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,28 @@
+"""Error types shared by every room of tcal.
+
+`TcalError` means *bad input*: the CLI prints its message as one line on stderr and exits 2.
+Anything else escaping a command is an internal error (exit 1).
+"""
+
+from __future__ import annotations
+
+
+class TcalError(Exception):
+    """Bad input or usage. The message must name the file, line/frame and what is wrong."""
+
+    def __init__(self, message: str, *, path: object | None = None, where: str | None = None) -> None:
+        parts = []
+        if path is not None:
+            parts.append(str(path))
+        if where:
+            parts.append(where)
+        prefix = ": ".join(parts)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class PartialDataError(TcalError):
+    """A reader or decoder failed part-way; `partial` holds what was good before the fault."""
+
+    def __init__(self, message: str, *, partial: object = None, **kw: object) -> None:
+        super().__init__(message, **kw)  # type: ignore[arg-type]
+        self.partial = partial

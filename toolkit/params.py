@@ -1,0 +1,230 @@
+"""Machine parameters (contract §3) as dataclasses, loaded from / written to the machine TOML.
+
+Every key has the built-in reference-machine default: a compact wheel loader of about 3.6 t.
+Unknown sections or keys, wrong types and non-physical values are TcalErrors naming the key.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from .errors import TcalError
+from .implement_params import ImplementParams
+
+G = 9.81  # m/s², standard gravity used throughout the model
+
+
+def _pos(**kw: Any) -> Any:
+    """A dataclass field that must be > 0."""
+    return field(metadata={"check": "positive"}, **kw)
+
+
+def _nonneg(**kw: Any) -> Any:
+    """A dataclass field that must be >= 0."""
+    return field(metadata={"check": "nonnegative"}, **kw)
+
+
+@dataclass(frozen=True)
+class ChassisParams:
+    """Chassis (eqs. 1, 3–4). Lengths in m, mass in kg."""
+
+    mass: float = _pos(default=3600.0)
+    cg_to_front: float = _nonneg(default=0.95)  # l1
+    cg_to_rear: float = _nonneg(default=0.79)  # l2
+    cg_height: float = _nonneg(default=0.9)  # h_CG
+    rolling_resistance: float = _nonneg(default=0.02)  # coefficient of the weight
+
+    @property
+    def wheelbase(self) -> float:
+        """l = l1 + l2 (m)."""
+        return self.cg_to_front + self.cg_to_rear
+
+
+@dataclass(frozen=True)
+class WheelParams:
+    """Wheel and tyre (eqs. 2, 12–13)."""
+
+    dynamic_radius: float = _pos(default=0.394)  # r_d, m
+    inertia: float = _pos(default=8.0)  # I_w, kg·m², each wheel
+    relaxation_length: float = _pos(default=0.25)  # B in eq. 13, m
+
+
+@dataclass(frozen=True)
+class DrivelineParams:
+    """Open differentials and locked transfer case (eqs. 6–9)."""
+
+    diff_ratio: float = _pos(default=15.0)  # R_diff, driveshaft to wheel
+    shaft_stiffness: float = _pos(default=1.0e4)  # k_DS, N·m/rad
+    shaft_damping: float = _nonneg(default=100.0)  # c_DS, N·m·s/rad
+
+
+@dataclass(frozen=True)
+class DriveParams:
+    """Torque into the transfer case for scenarios: a torque-converter-like curve (not in the paper).
+
+    T_E(ω_DS) = stall_torque · (1 − ω_DS / free_speed), clipped to [0, stall_torque]:
+    full torque at stall, falling with driveshaft speed, so a spinning wheel set stays bounded.
+    """
+
+    stall_torque: float = _pos(default=900.0)  # N·m at the transfer case
+    free_speed: float = _pos(default=40.0)  # rad/s of the driveshaft where the torque reaches 0
+
+
+@dataclass(frozen=True)
+class BrakeParams:
+    """Brake hydraulics (section 3.4)."""
+
+    torque_per_pressure: float = _pos(default=2.5e-4)  # N·m/Pa at each wheel
+    time_constant: float = _pos(default=0.04)  # s, valve + line lag
+    max_pressure: float = _pos(default=1.2e7)  # Pa
+
+
+@dataclass(frozen=True)
+class PileParams:
+    """Pile contact (eq. 5)."""
+
+    stiffness: float = _nonneg(default=1.0e5)  # k_p, N/m
+    damping: float = _nonneg(default=1.0e4)  # c_p, N·s/m
+    force_height: float = _nonneg(default=0.5)  # h_p, m
+
+
+@dataclass(frozen=True)
+class MachineParams:
+    """The whole machine: one dataclass per TOML section."""
+
+    chassis: ChassisParams = field(default_factory=ChassisParams)
+    wheel: WheelParams = field(default_factory=WheelParams)
+    driveline: DrivelineParams = field(default_factory=DrivelineParams)
+    drive: DriveParams = field(default_factory=DriveParams)
+    brake: BrakeParams = field(default_factory=BrakeParams)
+    pile: PileParams = field(default_factory=PileParams)
+    implement: ImplementParams = field(default_factory=ImplementParams)
+    name: str = "reference"
+
+    def with_values(self, values: dict[str, float]) -> MachineParams:
+        """Copy with dotted keys replaced, e.g. ``{"chassis.mass": 4000.0}``; bare names are searched."""
+        out = self
+        for key, val in values.items():
+            section, name = resolve_key(key)
+            sec = getattr(out, section)
+            out = replace(out, **{section: replace(sec, **{name: float(val)})})
+        validate(out)
+        return out
+
+    def get(self, key: str) -> float:
+        """Value of a dotted or bare key."""
+        section, name = resolve_key(key)
+        return float(getattr(getattr(self, section), name))
+
+
+def _sections() -> dict[str, type]:
+    return {f.name: f.default_factory for f in fields(MachineParams) if is_dataclass(f.default_factory)}  # type: ignore[misc]
+
+
+def resolve_key(key: str) -> tuple[str, str]:
+    """Map ``"mass"`` or ``"chassis.mass"`` to ``("chassis", "mass")``; unknown keys are TcalErrors."""
+    secs = _sections()
+    if "." in key:
+        section, name = key.split(".", 1)
+        if section in secs and name in {f.name for f in fields(secs[section])}:
+            return section, name
+        raise TcalError(f"unknown machine parameter {key!r}")
+    hits = [(s, key) for s, cls in secs.items() if key in {f.name for f in fields(cls)}]
+    if len(hits) == 1:
+        return hits[0]
+    if not hits:
+        raise TcalError(f"unknown machine parameter {key!r}")
+    raise TcalError(f"ambiguous machine parameter {key!r}: use one of {[f'{s}.{k}' for s, k in hits]}")
+
+
+def _check_value(section: str, f: Any, value: Any) -> float:
+    where = f"[{section}] {f.name}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TcalError(f"{where} must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise TcalError(f"{where} must be finite, got {value}")
+    check = f.metadata.get("check")
+    if check == "positive" and value <= 0:
+        raise TcalError(f"{where} must be > 0, got {value}")
+    if check == "nonnegative" and value < 0:
+        raise TcalError(f"{where} must be >= 0, got {value}")
+    return value
+
+
+def validate(m: MachineParams) -> None:
+    """Cross-field checks (each message names the keys)."""
+    for section, cls in _sections().items():
+        sec = getattr(m, section)
+        for f in fields(cls):
+            _check_value(section, f, getattr(sec, f.name))
+    if m.chassis.wheelbase <= 0:
+        raise TcalError("[chassis] cg_to_front + cg_to_rear (wheelbase l1 + l2) must be > 0")
+    if hasattr(m.implement, "validate"):
+        m.implement.validate()
+
+
+def machine_from_dict(data: dict[str, Any], *, source: str = "<machine>") -> MachineParams:
+    """Build MachineParams from parsed TOML; unknown sections/keys and bad values are TcalErrors."""
+    secs = _sections()
+    kwargs: dict[str, Any] = {}
+    name = data.get("name", "reference") if isinstance(data.get("name", ""), str) else None
+    if name is None:
+        raise TcalError("'name' must be a string", path=source)
+    for section, body in data.items():
+        if section == "name":
+            continue
+        if section not in secs:
+            raise TcalError(f"unknown section [{section}] (known: {', '.join(secs)})", path=source)
+        if not isinstance(body, dict):
+            raise TcalError(f"[{section}] must be a table", path=source)
+        cls = secs[section]
+        known = {f.name: f for f in fields(cls)}
+        vals = {}
+        for key, value in body.items():
+            if key not in known:
+                raise TcalError(f"unknown key [{section}] {key} (known: {', '.join(known)})", path=source)
+            try:
+                vals[key] = _check_value(section, known[key], value)
+            except TcalError as exc:
+                raise TcalError(str(exc), path=source) from None
+        kwargs[section] = cls(**vals)
+    m = MachineParams(**kwargs, name=name)
+    try:
+        validate(m)
+    except TcalError as exc:
+        raise TcalError(str(exc), path=source) from None
+    return m
+
+
+def load_machine(path: str | os.PathLike[str] | None) -> MachineParams:
+    """Load a machine TOML file; ``None`` gives the built-in reference machine."""
+    if path is None:
+        return MachineParams()
+    p = Path(path)
+    if not p.is_file():
+        raise TcalError("machine file not found", path=p)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise TcalError(f"TOML syntax error: {exc}", path=p) from None
+    except UnicodeDecodeError:
+        raise TcalError("not a UTF-8 text file", path=p) from None
+    return machine_from_dict(data, source=str(p))
+
+
+def machine_to_toml(m: MachineParams) -> str:
+    """Serialise every key (round-trips through `machine_from_dict`)."""
+    lines = [f'name = "{m.name}"', ""]
+    for section in _sections():
+        sec = getattr(m, section)
+        lines.append(f"[{section}]")
+        for f in fields(sec):
+            lines.append(f"{f.name} = {float(getattr(sec, f.name))!r}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,103 @@
+"""Unit conversion at the edges of tcal (pint). Inside tcal everything is SI.
+
+The pint registry is built lazily on first use so importing tcal stays fast.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from .errors import TcalError
+
+# Unit spellings found in real DBCs that pint does not know as written.
+_ALIASES: dict[str, str] = {
+    "": "dimensionless",
+    "-": "dimensionless",
+    "%": "percent",
+    "rpm": "revolution / minute",
+    "RPM": "revolution / minute",
+    "1/min": "revolution / minute",
+    "U/min": "revolution / minute",
+    "Nm": "newton * meter",
+    "N.m": "newton * meter",
+    "N*m": "newton * meter",
+    "km/h": "kilometer / hour",
+    "kph": "kilometer / hour",
+    "kmh": "kilometer / hour",
+    "deg": "degree",
+    "°": "degree",
+    "degC": "degC",
+    "°C": "degC",
+    "rad/s": "radian / second",
+    "m/s2": "meter / second ** 2",
+    "m/s^2": "meter / second ** 2",
+    "mps": "meter / second",
+    "psi": "psi",
+    "mbar": "millibar",
+    "bar": "bar",
+    "kPa": "kilopascal",
+    "MPa": "megapascal",
+    "kN": "kilonewton",
+}
+
+# Canonical SI unit of each dimensionality that tcal uses.
+_SI_TARGETS = [
+    "radian / second",  # before dimensionless: rpm is angle/time
+    "meter / second ** 2",
+    "meter / second",
+    "newton * meter",
+    "newton",
+    "pascal",
+    "radian",
+    "meter",
+    "second",
+    "kilogram",
+    "kelvin",
+    "dimensionless",
+]
+
+
+@lru_cache(maxsize=1)
+def ureg() -> Any:
+    """The shared pint UnitRegistry (created once, lazily)."""
+    import pint
+
+    return pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
+
+
+def _parse(unit: str) -> Any:
+    reg = ureg()
+    text = _ALIASES.get(unit.strip(), unit.strip())
+    try:
+        return reg.parse_units(text)
+    except Exception as exc:  # pint raises several types; all mean "unknown unit"
+        raise TcalError(f"unknown unit {unit!r}") from exc
+
+
+@lru_cache(maxsize=256)
+def si_factor(unit: str, target: str | None = None) -> tuple[float, float, str]:
+    """Return (scale, offset, si_unit) with value_si = value * scale + offset.
+
+    `target` forces the SI unit (e.g. ``"pascal"``); a dimensionally wrong unit is a TcalError.
+    """
+    reg = ureg()
+    src = _parse(unit)
+    candidates = [target] if target else _SI_TARGETS
+    for cand in candidates:
+        dst = reg.parse_units(cand)
+        if reg.Quantity(1.0, src).dimensionality == reg.Quantity(1.0, dst).dimensionality:
+            q0 = reg.Quantity(0.0, src).to(dst).magnitude
+            q1 = reg.Quantity(1.0, src).to(dst).magnitude
+            return float(q1 - q0), float(q0), cand
+    if target:
+        raise TcalError(f"unit {unit!r} cannot be converted to {target!r}")
+    raise TcalError(f"unit {unit!r} has no SI target known to tcal")
+
+
+def to_si(values: np.ndarray | float, unit: str, target: str | None = None) -> np.ndarray:
+    """Convert `values` given in `unit` to SI (or to `target`)."""
+    scale, offset, _ = si_factor(unit, target)
+    return np.asarray(values, dtype=float) * scale + offset
