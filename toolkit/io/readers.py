@@ -63,6 +63,11 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
         raise TcalError("no such file", path=path)
     if chunk_frames < 1:
         raise ValueError("chunk_frames must be >= 1")
+    if fmt == "blf":
+        from ._blf import iter_blf
+
+        yield from iter_blf(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
+        return
     yield from _iter_python_can(path, fmt, tz=tz, chunk_frames=chunk_frames)
 
 

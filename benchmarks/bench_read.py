@@ -1,0 +1,110 @@
+"""Log-reader benchmark: tcal's BLF reader vs python-can's BLFReader on the same synthetic BLF, plus peak memory.
+
+Usage: python benchmarks/bench_read.py [--frames 2000000] [--file /tmp/tcal_bench_read.blf] [--big 10000000]
+
+Writes the BLF once with python-can's BLFWriter (kept for re-runs), then times
+  * tcal.toolkit.io.readers.read_log (our numpy/numba BLF parser, chunked),
+  * python-can BLFReader iterated to the end (Message objects; the peer),
+and prints frames/s for both and the ratio. Peak memory of read_log is measured with tracemalloc
+(numpy buffers are traced) and the process's max RSS. With --big N it also streams an N-frame file through
+iter_log_chunks and reports the peak (the 10-million-frame case of the issue).
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+
+def make_blf(path: Path, n: int, seed: int = 1) -> None:
+    """n classic frames on 2 channels, 20 ids, random payloads, 1 ms apart (python-can BLFWriter)."""
+    import can
+
+    rng = np.random.default_rng(seed)
+    ids = rng.integers(0, 0x7FF, 20)
+    payload = rng.integers(0, 256, (4096, 8), dtype=np.uint8)
+    tmp = path.with_suffix(".tmp.blf")
+    with can.BLFWriter(str(tmp)) as w:
+        for i in range(n):
+            w.on_message_received(can.Message(timestamp=1.7e9 + i * 1e-3, arbitration_id=int(ids[i % 20]),
+                                              is_extended_id=False, data=payload[i % 4096].tobytes(),
+                                              channel=i % 2))
+    tmp.rename(path)
+
+
+def ensure(path: Path, n: int) -> None:
+    if not path.exists():
+        t0 = time.perf_counter()
+        make_blf(path, n)
+        print(f"wrote {path} ({n} frames) in {time.perf_counter() - t0:.1f} s")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=2_000_000)
+    ap.add_argument("--file", type=Path, default=Path("/tmp/tcal_bench_read.blf"))
+    ap.add_argument("--big", type=int, default=0, help="also stream a file of this many frames")
+    args = ap.parse_args()
+
+    import can
+
+    from tcal.toolkit.io.readers import iter_log_chunks, read_log
+
+    ensure(args.file, args.frames)
+    read_log(args.file.with_name("warmup.blf")) if False else None
+    # warm-up (numba JIT / cache load) on a small slice of work
+    next(iter(iter_log_chunks(args.file, chunk_frames=1000)))
+
+    t0 = time.perf_counter()
+    fr = read_log(args.file)
+    t_ours = time.perf_counter() - t0
+    n = len(fr)
+    del fr
+
+    t0 = time.perf_counter()
+    m = 0
+    for _ in can.BLFReader(str(args.file)):
+        m += 1
+    t_pc = time.perf_counter() - t0
+    assert m == n, (m, n)
+
+    print(f"BLF {n} frames ({args.file.stat().st_size / 1e6:.1f} MB)")
+    print(f"  tcal read_log        : {t_ours:7.3f} s  {n / t_ours / 1e6:6.2f} M frames/s")
+    print(f"  python-can BLFReader : {t_pc:7.3f} s  {n / t_pc / 1e6:6.2f} M frames/s")
+    print(f"  speed-up             : {t_pc / t_ours:6.1f} x")
+
+    tracemalloc.start()
+    fr = read_log(args.file)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    print(f"  read_log peak traced memory: {peak / 1e6:.0f} MB (result arrays "
+          f"{sum(a.nbytes for a in (fr.time, fr.channel, fr.arbitration_id, fr.is_extended, fr.dlc, fr.data, fr.is_fd)) / 1e6:.0f} MB)")
+    del fr
+
+    if args.big:
+        big = args.file.with_name(f"tcal_bench_read_{args.big}.blf")
+        ensure(big, args.big)
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        k = 0
+        for chunk in iter_log_chunks(big):
+            k += len(chunk)
+        t_big = time.perf_counter() - t0
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        print(f"BLF {k} frames streamed by iter_log_chunks: {t_big:.2f} s, peak traced {peak / 1e6:.0f} MB")
+        tracemalloc.start()
+        fr = read_log(big)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        print(f"BLF {len(fr)} frames with read_log (all in memory): peak traced {peak / 1e6:.0f} MB")
+    print(f"process max RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
