@@ -22,7 +22,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "calibrate-force": ("cmd_force", "calibrate_force", "Calibrate the pushing-force map on a load-cell run."),
     "estimate-force": ("cmd_force", "estimate_force", "Estimate pushing force from cylinder pressures."),
     "replay": ("cmd_replay", "replay", "Replay a field log through PID + augmented ES; predict the gain."),
-    "view": ("cmd_replay", "view", "Open a .rrd recording in the rerun viewer."),
+    "view": ("cmd_view", "view", "Open a .rrd recording in the rerun viewer."),
 }
 
 

@@ -1,0 +1,42 @@
+"""`tcal view RUN.rrd`: open a rerun recording (e.g. from `tcal replay --rerun`) in the rerun viewer."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .common import emit, json_option
+
+
+def _human(result: dict[str, Any]) -> str:
+    verb = "opened" if result["spawned"] else "would open"
+    lines = [f"{verb}: {result['path']}", f"command: {' '.join(result['command'])}"]
+    lines += [f"recording: {r['application_id']} / {r['recording_id']}" for r in result["recordings"]]
+    lines.append(f"views: {', '.join(result['views']) or '(no blueprint)'}")
+    lines.append(f"entities: {len(result['entities'])}")
+    return "\n".join(lines)
+
+
+@click.command("view")
+@click.argument("rrd", type=click.Path(path_type=Path, dir_okay=True))
+@click.option("--dry-run", is_flag=True, help="Check the file and print the viewer command; start nothing.")
+@click.option("--wait", is_flag=True, help="Block until the viewer is closed (default: detach).")
+@json_option
+def view(rrd: Path, dry_run: bool, wait: bool, as_json: bool) -> None:
+    """Open a .rrd recording in the rerun viewer bundled with rerun-sdk.
+
+    The file is checked first (it must be a rerun .rrd holding a recording); its recordings,
+    entities and blueprint views are listed. With --json one object with `path`, `recordings`,
+    `entities`, `views`, `command`, `spawned`, `pid`, `returncode` goes to stdout.
+
+    \b
+    Example:
+      tcal replay log.blf --rerun run.rrd
+      tcal view run.rrd
+      tcal view run.rrd --dry-run --json
+    """
+    from tcal.replay.recording import open_viewer
+
+    emit(open_viewer(rrd, dry_run=dry_run, wait=wait).to_dict(), as_json, human=_human)
