@@ -1,0 +1,407 @@
+"""Fit the Magic Formula (paper eq. 10) to slip/friction data, with 95 % intervals for B, C, D, E, κ*, μ*.
+
+Two models:
+- "none": μ(κ) = D·sin(C·atan(Bκ − E(Bκ − atan Bκ))) with constant coefficients (eq. 10; F_x = μ·F_z, eq. 11).
+- "mf61": the MF 6.1 load dependence about FNOMIN, dfz = (Fz − FNOMIN)/FNOMIN:
+  D(Fz) = pDx1 + pDx2·dfz, Kx = Fz·(pKx1 + pKx2·dfz)·exp(pKx3·dfz), B = Kx/(C·D·Fz) (Pacejka 2006, 4.E13–4.E16).
+
+Bounded robust nonlinear least squares (scipy.optimize.least_squares, trf) from several data-driven
+starts; constraints B > 0, C > 0, D > 0, E ≤ 1. Intervals from the Jacobian covariance (t quantile, delta
+method for κ*, μ*) or from a seeded pairs bootstrap (percentile). κ*, μ* use tcal.toolkit.tire (exact).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from tcal.toolkit.errors import TcalError
+from tcal.toolkit.tire import kappa_peak, mf_mu, mu_peak
+
+LOSSES = ("linear", "soft_l1", "huber")
+LOAD_MODELS = ("none", "mf61")
+DERIVED = ("B", "C", "D", "E", "kappa_peak", "mu_peak")
+
+_E_MIN, _E_MAX = -50.0, 1.0
+_TINY = 1e-9
+
+
+# ------------------------------------------------------------------------------------------------ models
+
+
+@dataclass(frozen=True)
+class Model:
+    """A parametrised μ(κ, dfz) with analytic Jacobian, box bounds and the map to (B, C, D, E) at dfz = 0."""
+
+    name: str
+    names: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+    @property
+    def p(self) -> int:
+        return len(self.names)
+
+
+CONSTANT = Model("none", ("B", "C", "D", "E"), (_TINY, _TINY, _TINY, _E_MIN), (1e3, 3.0, 10.0, _E_MAX))
+MF61 = Model("mf61", ("C", "E", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3"),
+             (_TINY, _E_MIN, _TINY, -10.0, _TINY, -1e3, -20.0), (3.0, _E_MAX, 10.0, 10.0, 1e4, 1e3, 20.0))
+
+
+def _bcde(model: Model, theta: np.ndarray, dfz: np.ndarray | float) -> tuple[Any, Any, Any, Any]:
+    """B, C, D, E of eq. 10 at relative load dfz (arrays broadcast over the last axis of theta)."""
+    if model is CONSTANT:
+        return theta[0], theta[1], theta[2], theta[3]
+    c, e, pd1, pd2, pk1, pk2, pk3 = theta
+    d = pd1 + pd2 * dfz
+    b = (pk1 + pk2 * dfz) * np.exp(pk3 * dfz) / (c * d)
+    return b, c, d, e
+
+
+def predict(model: Model, theta: np.ndarray, kappa: np.ndarray, dfz: np.ndarray | float = 0.0) -> np.ndarray:
+    """μ(κ) of the model (eq. 10 with the model's B, C, D, E)."""
+    b, c, d, e = _bcde(model, theta, dfz)
+    return mf_mu(kappa, b, c, d, e)
+
+
+def jacobian(model: Model, theta: np.ndarray, kappa: np.ndarray, dfz: np.ndarray | float = 0.0) -> np.ndarray:
+    """Analytic ∂μ/∂θ of eq. 10 (n × p), chain rule through B(θ), D(θ) for the mf61 model."""
+    b, c, d, e = _bcde(model, theta, dfz)
+    bk = b * kappa
+    atbk = np.arctan(bk)
+    phi = bk - e * (bk - atbk)
+    at = np.arctan(phi)
+    s, co = np.sin(c * at), np.cos(c * at)
+    g = d * co * c / (1.0 + phi * phi)
+    dmu_db = g * kappa * ((1.0 - e) + e / (1.0 + bk * bk))
+    dmu_dc = d * co * at
+    dmu_dd = s
+    dmu_de = -g * (bk - atbk)
+    if model is CONSTANT:
+        return np.column_stack([dmu_db, dmu_dc, dmu_dd, dmu_de])
+    _, _, _, _, pk1, pk2, pk3 = theta
+    dfz = np.broadcast_to(dfz, np.shape(kappa))
+    ex = np.exp(pk3 * dfz)
+    db_dpk1 = ex / (c * d)
+    dpd = dmu_dd - dmu_db * b / d  # ∂μ/∂D with B's 1/D dependence
+    cols = [dmu_dc - dmu_db * b / c, dmu_de, dpd, dpd * dfz, dmu_db * db_dpk1, dmu_db * db_dpk1 * dfz,
+            dmu_db * b * dfz]
+    return np.column_stack(cols)
+
+
+def derived(model: Model, theta: np.ndarray) -> np.ndarray:
+    """(B, C, D, E, κ*, μ*) at the nominal load (dfz = 0); κ*, μ* exact (tcal.toolkit.tire)."""
+    b, c, d, e = (float(v) for v in _bcde(model, np.asarray(theta, dtype=float), 0.0))
+    return np.array([b, c, d, e, float(kappa_peak(b, c, e)), float(mu_peak(b, c, d, e))])
+
+
+# ------------------------------------------------------------------------------------------- fitting core
+
+
+def _weights(loss: str, r: np.ndarray, f_scale: float) -> np.ndarray:
+    """IRLS weights ρ'(z), z = (r/f_scale)², of scipy's losses."""
+    z = (r / f_scale) ** 2
+    if loss == "soft_l1":
+        return 1.0 / np.sqrt(1.0 + z)
+    if loss == "huber":
+        return np.where(z <= 1.0, 1.0, 1.0 / np.sqrt(np.maximum(z, 1.0)))
+    return np.ones_like(r)
+
+
+def _solve(model: Model, theta0: np.ndarray, kappa: np.ndarray, mu: np.ndarray, dfz: np.ndarray | float,
+           loss: str, f_scale: float) -> tuple[np.ndarray, float]:
+    """One bounded least-squares run; returns (θ, cost)."""
+    from scipy.optimize import least_squares
+
+    lo, hi = np.array(model.lower), np.array(model.upper)
+    x0 = np.clip(np.asarray(theta0, dtype=float), lo + 1e-12 * (1 + np.abs(lo)), hi - 1e-12 * (1 + np.abs(hi)))
+
+    def fun(th: np.ndarray) -> np.ndarray:
+        return predict(model, th, kappa, dfz) - mu
+
+    def jac(th: np.ndarray) -> np.ndarray:
+        return jacobian(model, th, kappa, dfz)
+
+    with np.errstate(all="ignore"):
+        res = least_squares(fun, x0, jac=jac, bounds=(lo, hi), loss=loss, f_scale=f_scale, method="trf",
+                            x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
+    cost = float(res.cost) if np.isfinite(res.cost) else np.inf
+    return res.x, cost
+
+
+def starting_values(kappa: np.ndarray, mu: np.ndarray) -> list[np.ndarray]:
+    """Several (B, C, D, E) starts from the data: peak height and position, initial slope.
+
+    The data are folded with the odd symmetry of eq. 10 (|κ|, sign(κ)·μ), so braking-side slips count too.
+    """
+    ka = np.abs(kappa)
+    ma = np.sign(kappa) * mu
+    order = np.argsort(ka)
+    ka, ma = ka[order], ma[order]
+    nb = int(np.clip(len(ka) // 8, 3, 25))
+    edges = np.unique(np.quantile(ka, np.linspace(0, 1, nb + 1)))
+    centers, meds = [], []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        sel = (ka >= lo) & (ka <= hi)
+        if sel.any():
+            centers.append(float(np.median(ka[sel])))
+            meds.append(float(np.median(ma[sel])))
+    meds_a, centers_a = np.array(meds), np.array(centers)
+    i = int(np.argmax(meds_a))
+    d0 = float(meds_a[i])
+    if not d0 > 0:
+        raise TcalError("no positive friction in the data: μ·sign(κ) ≤ 0 everywhere (check the sign of fx "
+                        "against slip_ratio)")
+    kp0 = max(float(centers_a[i]), 1e-3)
+    small = (ka > 0) & (ka <= max(kp0 / 3.0, ka[min(4, len(ka) - 1)]))
+    k0 = float(np.sum(ka[small] * ma[small]) / np.sum(ka[small] ** 2)) if small.sum() >= 2 else 3.0 * d0 / kp0
+    starts = []
+    for c in (1.2, 1.5, 1.9):
+        for e in (-1.0, 0.0, 0.6):
+            x_star = float(kappa_peak(1.0, c, e))
+            cands = [x_star / kp0]
+            if k0 > 0:
+                cands.append(k0 / (c * d0))
+            for b in cands:
+                if np.isfinite(b) and b > 0:
+                    starts.append(np.array([b, c, d0, e]))
+    return starts
+
+
+@dataclass
+class FitResult:
+    """A fit: model, θ, its covariance, (B, C, D, E, κ*, μ*) at FNOMIN with 95 % intervals, and goodness of fit."""
+
+    model: Model
+    theta: np.ndarray
+    cov: np.ndarray
+    values: dict[str, float]
+    ci95: dict[str, list[float]]
+    rmse: float
+    r2: float
+    n: int
+    loss: str
+    f_scale: float
+    fnomin: float | None
+    ci_method: str
+    at_bound: list[str] = field(default_factory=list)
+    theta_ci95: dict[str, list[float]] = field(default_factory=dict)
+    bootstrap: int = 0
+    seed: int | None = None
+    boot_failures: int = 0
+
+    def mu(self, kappa: np.ndarray, fz: np.ndarray | float | None = None) -> np.ndarray:
+        """Fitted μ(κ) (at Fz for the mf61 model; at FNOMIN when fz is None)."""
+        return predict(self.model, self.theta, np.asarray(kappa, dtype=float), self._dfz(fz))
+
+    def _dfz(self, fz: np.ndarray | float | None) -> np.ndarray | float:
+        if self.model is CONSTANT or fz is None or self.fnomin is None:
+            return 0.0
+        return (np.asarray(fz, dtype=float) - self.fnomin) / self.fnomin
+
+    def band(self, kappa: np.ndarray, fz: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Pointwise 95 % confidence band of μ(κ) by the delta method."""
+        from scipy.stats import t as student
+
+        kappa = np.asarray(kappa, dtype=float)
+        jac = jacobian(self.model, self.theta, kappa, self._dfz(fz))
+        var = np.einsum("ij,jk,ik->i", jac, self.cov, jac)
+        half = student.ppf(0.975, max(self.n - self.model.p, 1)) * np.sqrt(np.maximum(var, 0.0))
+        m = self.mu(kappa, fz)
+        return m - half, m + half
+
+
+def _covariance(model: Model, theta: np.ndarray, kappa: np.ndarray, mu: np.ndarray, dfz: np.ndarray | float,
+                loss: str, f_scale: float) -> np.ndarray:
+    """Covariance of θ: s²(JᵀJ)⁻¹ for linear loss; the M-estimator sandwich A⁻¹BA⁻¹ (A = JᵀWJ,
+    B = Jᵀdiag(ψ²)J, ψ = w·r, scaled by n/(n − p)) for robust losses. Pseudo-inverse if singular."""
+    jac = jacobian(model, theta, kappa, dfz)
+    r = predict(model, theta, kappa, dfz) - mu
+    n, p = jac.shape
+    if loss == "linear":
+        s2 = float(r @ r) / max(n - p, 1)
+        return s2 * np.linalg.pinv(jac.T @ jac, rcond=1e-13)
+    w = _weights(loss, r, f_scale)
+    a_inv = np.linalg.pinv(jac.T @ (jac * w[:, None]), rcond=1e-13)
+    psi = w * r
+    b = jac.T @ (jac * (psi * psi)[:, None])
+    return a_inv @ b @ a_inv * n / max(n - p, 1)
+
+
+def _derived_cov(model: Model, theta: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Delta-method covariance of (B, C, D, E, κ*, μ*) by central differences of `derived`."""
+    p = model.p
+    g = np.zeros((len(DERIVED), p))
+    lo, hi = np.array(model.lower), np.array(model.upper)
+    for j in range(p):
+        h = 1e-6 * max(abs(theta[j]), 1e-3)
+        tp, tm = theta.copy(), theta.copy()
+        tp[j] = min(theta[j] + h, hi[j])
+        tm[j] = max(theta[j] - h, lo[j])
+        g[:, j] = (derived(model, tp) - derived(model, tm)) / (tp[j] - tm[j])
+    return g @ cov @ g.T
+
+
+def _delta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -> dict[str, list[float]]:
+    """t-intervals of (B, C, D, E, κ*, μ*); κ* is unbounded above when the C interval reaches C ≤ 1
+    (no interior peak cannot be excluded), and when κ* itself is infinite."""
+    from scipy.stats import t as student
+
+    tq = float(student.ppf(0.975, max(n - model.p, 1)))
+    vals = derived(model, theta)
+    with np.errstate(invalid="ignore"):
+        dcov = _derived_cov(model, theta, cov) if np.all(np.isfinite(vals)) else np.full((6, 6), np.inf)
+    se = np.sqrt(np.maximum(np.diag(dcov), 0.0))
+    out = {}
+    for i, name in enumerate(DERIVED):
+        out[name] = [float(vals[i] - tq * se[i]), float(vals[i] + tq * se[i])]
+    out["kappa_peak"][0] = max(out["kappa_peak"][0], 0.0)
+    for name in ("B", "C", "D"):
+        out[name][0] = max(out[name][0], 0.0)
+    out["E"][1] = min(out["E"][1], 1.0)
+    if out["C"][0] <= 1.0 or not np.isfinite(vals[4]):
+        out["kappa_peak"][1] = float("inf")
+    if not np.isfinite(vals[4]):
+        out["kappa_peak"][0] = out["kappa_peak"][0] if np.isfinite(out["kappa_peak"][0]) else 0.0
+    return out
+
+
+def _theta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -> dict[str, list[float]]:
+    from scipy.stats import t as student
+
+    tq = float(student.ppf(0.975, max(n - model.p, 1)))
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return {name: [float(theta[j] - tq * se[j]), float(theta[j] + tq * se[j])] for j, name in enumerate(model.names)}
+
+
+def _order_interval(samples: np.ndarray) -> list[float]:
+    """Percentile 95 % interval by order statistics (safe with ±inf samples)."""
+    s = np.sort(samples[~np.isnan(samples)])
+    if s.size == 0:
+        return [float("nan"), float("nan")]
+    lo = s[int(np.floor(0.025 * (s.size - 1)))]
+    hi = s[int(np.ceil(0.975 * (s.size - 1)))]
+    return [float(lo), float(hi)]
+
+
+def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, loss: str = "linear",
+           load_model: str = "none", fnomin: float | None = None, bootstrap: int = 0, seed: int | None = 0,
+           progress: Callable[[float], None] | None = None, label: str = "data") -> FitResult:
+    """Fit eq. 10 (or the mf61 load model) to μ(κ) samples; see the module docstring.
+
+    `label` names the data set in error messages. `progress(k)` is called as bootstrap resamples finish.
+    """
+    kappa = np.asarray(kappa, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    if loss not in LOSSES:
+        raise TcalError(f"unknown loss {loss!r} (choose from {', '.join(LOSSES)})")
+    if load_model not in LOAD_MODELS:
+        raise TcalError(f"unknown load model {load_model!r} (choose from {', '.join(LOAD_MODELS)})")
+    model = CONSTANT if load_model == "none" else MF61
+    n = int(kappa.size)
+    if n <= model.p:
+        raise TcalError(f"only {n} usable rows, need more than the {model.p} parameters of the "
+                        f"{'eq. 10' if model is CONSTANT else 'mf61 load'} model", path=label)
+    if not np.all(np.isfinite(kappa)) or not np.all(np.isfinite(mu)):
+        raise TcalError("non-finite slip or friction values", path=label)
+    if np.ptp(kappa) == 0:
+        raise TcalError("all rows have the same slip ratio; nothing to fit", path=label)
+    dfz: np.ndarray | float = 0.0
+    if model is MF61:
+        if fz is None:
+            raise TcalError("--load-model mf61 needs an fz column", path=label)
+        fz = np.asarray(fz, dtype=float)
+        if fnomin is None:
+            fnomin = float(np.median(fz))
+        if np.ptp(fz) < 0.05 * fnomin:
+            raise TcalError(f"Fz spans only {np.min(fz):.6g}…{np.max(fz):.6g} N (< 5 % of FNOMIN): "
+                            "use --load-model none", path=label)
+        dfz = (fz - fnomin) / fnomin
+    elif fnomin is None and fz is not None:
+        fnomin = float(np.median(fz))
+
+    # 1. Constant-coefficient multi-start, plain least squares.
+    best, best_cost = None, np.inf
+    for th0 in starting_values(kappa, mu):
+        th, cost = _solve(CONSTANT, th0, kappa, mu, 0.0, "linear", 1.0)
+        if cost < best_cost:
+            best, best_cost = th, cost
+    if best is None or not np.isfinite(best_cost):
+        raise TcalError("the fit did not converge from any starting value", path=label)
+    # 2. Load model, started from the constant fit.
+    if model is MF61:
+        b, c, d, e = best
+        cands = [np.array([c, e, d, pd2, b * c * d, 0.0, 0.0]) for pd2 in (0.0, -0.1 * d, 0.1 * d)]
+        best, best_cost = None, np.inf
+        for th0 in cands:
+            th, cost = _solve(MF61, th0, kappa, mu, dfz, "linear", 1.0)
+            if cost < best_cost:
+                best, best_cost = th, cost
+    # 3. Robust refit with f_scale = 1.4826·MAD of the least-squares residuals.
+    f_scale = 1.0
+    if loss != "linear":
+        r = predict(model, best, kappa, dfz) - mu
+        f_scale = float(1.4826 * np.median(np.abs(r - np.median(r))))
+        f_scale = max(f_scale, 1e-9 * max(float(np.max(np.abs(mu))), 1e-9))
+        best, _ = _solve(model, best, kappa, mu, dfz, loss, f_scale)
+    theta = best
+    resid = predict(model, theta, kappa, dfz) - mu
+    rmse = float(np.sqrt(np.mean(resid ** 2)))
+    sst = float(np.sum((mu - mu.mean()) ** 2))
+    r2 = float(1.0 - np.sum(resid ** 2) / sst) if sst > 0 else float("nan")
+    cov = _covariance(model, theta, kappa, mu, dfz, loss, f_scale)
+    lo, hi = np.array(model.lower), np.array(model.upper)
+    at_bound = [nm for j, nm in enumerate(model.names)
+                if theta[j] <= lo[j] + 1e-9 * (1 + abs(lo[j])) or theta[j] >= hi[j] - 1e-9 * (1 + abs(hi[j]))]
+    vals = derived(model, theta)
+    ci = _delta_intervals(model, theta, cov, n)
+    ci_method = "delta (Jacobian covariance, t quantile)"
+    failures = 0
+    if bootstrap and bootstrap > 0:
+        rng = np.random.default_rng(seed)
+        samples = np.empty((bootstrap, len(DERIVED)))
+        for k in range(bootstrap):
+            idx = rng.integers(0, n, n)
+            dk = dfz[idx] if isinstance(dfz, np.ndarray) else 0.0
+            th, cost = _solve(model, theta, kappa[idx], mu[idx], dk, loss, f_scale)
+            if np.isfinite(cost):
+                samples[k] = derived(model, th)
+            else:
+                samples[k] = np.nan
+                failures += 1
+            if progress is not None:
+                progress(1)
+        ci = {name: _order_interval(samples[:, i]) for i, name in enumerate(DERIVED)}
+        ci_method = f"bootstrap (pairs, {bootstrap} resamples, seed {seed}, percentile)"
+    return FitResult(model=model, theta=theta, cov=cov, values=dict(zip(DERIVED, map(float, vals), strict=True)),
+                     ci95=ci, rmse=rmse, r2=r2, n=n, loss=loss, f_scale=f_scale, fnomin=fnomin,
+                     ci_method=ci_method, at_bound=at_bound,
+                     theta_ci95=_theta_intervals(model, theta, cov, n), bootstrap=int(bootstrap or 0),
+                     seed=seed if bootstrap else None, boot_failures=failures)
+
+
+def fit_to_dict(res: FitResult) -> dict[str, Any]:
+    """The contract §5 keys (B, C, D, E, kappa_peak, mu_peak, rmse, r2, n, ci95) plus provenance extras.
+
+    `load_coefficients` always holds the .tir names (PCX1, PDX1, PDX2, PEX1, PKX1–3) so the fit can be
+    written as a .tir or evaluated at any load by tcal.fit.tire_io.load_tire.
+    """
+    out: dict[str, Any] = {k: res.values[k] for k in DERIVED}
+    out.update(rmse=res.rmse, r2=res.r2, n=res.n, ci95=res.ci95)
+    if res.model is CONSTANT:
+        b, c, d, e = (float(v) for v in res.theta)
+        coeffs = {"PCX1": c, "PDX1": d, "PDX2": 0.0, "PEX1": e, "PKX1": b * c * d, "PKX2": 0.0, "PKX3": 0.0}
+    else:
+        coeffs = dict(zip(("PCX1", "PEX1", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3"),
+                          (float(v) for v in res.theta), strict=True))
+    out.update(
+        rmse_unit="friction coefficient (Fx/Fz)", loss=res.loss, f_scale=res.f_scale,
+        load_model=res.model.name, fnomin=res.fnomin, load_coefficients=coeffs,
+        parameters=dict(zip(res.model.names, map(float, res.theta), strict=True)),
+        parameters_ci95=res.theta_ci95, ci_method=res.ci_method, bootstrap=res.bootstrap, seed=res.seed,
+        bootstrap_failures=res.boot_failures, at_bound=res.at_bound,
+        kappa_peak_method="exact (tcal.toolkit.tire.kappa_peak of eq. 10 at FNOMIN)",
+    )
+    return out

@@ -1,0 +1,374 @@
+"""Tyre data in and out: test-data tables (contract §4), FIT.json / .tir curves (`load_tire`), and the
+library ends of `tcal fit-tire` (`fit_tire_file`) and `tcal tire-info` (`tire_info`)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+from tcal.toolkit.errors import TcalError
+from tcal.toolkit.tire import MagicFormula, kappa_peak, mf_mu
+
+from .tir import LongitudinalMF, at_load, fx0, load_tir
+
+MAX_ABS_SLIP = 1.5
+
+# --------------------------------------------------------------------------------------------- curves
+
+
+class Coefficients(MagicFormula):
+    """tcal.toolkit.tire.MagicFormula that also unpacks: `B, C, D, E = curve.coefficients`."""
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        return iter((self.B, self.C, self.D, self.E))
+
+
+@dataclass(frozen=True)
+class TireCurve:
+    """Longitudinal pure-slip friction curve μ(κ) = Fx0/Fz at one load.
+
+    `coefficients` are eq. 10's B, C, D, E (traction side) at that load; `mu` evaluates the full curve,
+    including any .tir shifts SHx, SVx and the sgn(κ)-dependent curvature (PEX4). `kappa_peak`/`mu_peak`
+    are the traction-side (κ > 0) maximum; `peak_method` says how they were obtained.
+    """
+
+    coefficients: Coefficients
+    kappa_peak: float
+    mu_peak: float
+    fz: float | None
+    source: str
+    mf_version: str
+    peak_method: str
+    _mu: Callable[[np.ndarray], np.ndarray] = field(repr=False, compare=False)
+    extras: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def mu(self, kappa: ArrayLike) -> np.ndarray:
+        """μ(κ) = Fx0(κ)/Fz (eq. 10 for a fit; Pacejka 4.E9 for a .tir)."""
+        return self._mu(np.asarray(kappa, dtype=float))
+
+    def force(self, kappa: ArrayLike, fz: ArrayLike | None = None) -> np.ndarray:
+        """F_x = μ(κ)·F_z (eq. 11), N; F_z defaults to the curve's load."""
+        load = self.fz if fz is None else fz
+        if load is None:
+            raise TcalError(f"{self.source}: no load known; pass fz")
+        return self.mu(kappa) * np.asarray(load, dtype=float)
+
+
+def curve_from_tir_params(p: LongitudinalMF, fz: float | None = None) -> TireCurve:
+    """The curve of .tir coefficients at load `fz` (default FNOMIN).
+
+    With SHx = SVx = 0 the peak is eq. 10's exact κ*; otherwise the full Fx0 is eq. 10 shifted, so
+    κ* = κx* − SHx and μ* = D + SVx/Fz exactly (checked in the tests by bounded scalar optimisation to 1e-10).
+    """
+    load = p.fnomin if fz is None else float(fz)
+    if not load > 0:
+        raise TcalError(f"load must be > 0 N, got {load}", path=p.source)
+    lp = at_load(p, load)
+    if not (math.isfinite(lp.B) and lp.D > 0):
+        raise TcalError(f"μx = {lp.D:.6g} at Fz = {load:.6g} N: no friction curve at this load", path=p.source)
+    kx_star = float(kappa_peak(lp.B, lp.C, lp.E))
+    k_star = kx_star - lp.shx
+    m_star = lp.D + lp.svx_per_fz if math.isfinite(kx_star) else lp.D * math.sin(lp.C * math.pi / 2) + lp.svx_per_fz
+    shifted = lp.shx != 0.0 or lp.svx_per_fz != 0.0
+    method = ("exact: eq. 10 peak of the shifted Fx0 (κ* = κx* − SHx, μ* = Dx/Fz + SVx/Fz)" if shifted
+              else "exact (eq. 10, tcal.toolkit.tire.kappa_peak)")
+    kb = float(kappa_peak(lp.B, lp.C, lp.E_braking))
+    extras = {"SHx": lp.shx, "SVx_per_Fz": lp.svx_per_fz, "E_braking": lp.E_braking,
+              "kappa_peak_braking": -kb - lp.shx, "mu_peak_braking": -lp.D + lp.svx_per_fz,
+              "fnomin": p.fnomin, "family": p.family}
+    return TireCurve(coefficients=Coefficients(lp.B, lp.C, lp.D, lp.E), kappa_peak=k_star, mu_peak=m_star,
+                     fz=load, source=p.source, mf_version=p.mf_version, peak_method=method,
+                     _mu=lambda k: fx0(p, k, load) / load, extras=extras)
+
+
+def tir_params_from_fit(fit: dict[str, Any], source: str = "<fit>") -> LongitudinalMF:
+    """The LongitudinalMF equivalent of one FIT.json fit (its `load_coefficients`, FNOMIN)."""
+    try:
+        lc = fit["load_coefficients"]
+        fnomin = fit.get("fnomin")
+        vals = {k.lower(): float(lc[k]) for k in ("PCX1", "PDX1", "PDX2", "PEX1", "PKX1", "PKX2", "PKX3")}
+    except (KeyError, TypeError, ValueError):
+        vals, fnomin = _fit_without_load_coefficients(fit, source), fit.get("fnomin")
+    if fnomin is None or not float(fnomin) > 0:
+        fnomin = 1.0  # constant coefficients: FNOMIN does not change the curve
+    return LongitudinalMF(fnomin=float(fnomin), **vals, family="MF6.1", mf_version="61", source=source)
+
+
+def _fit_without_load_coefficients(fit: dict[str, Any], source: str) -> dict[str, float]:
+    try:
+        b, c, d, e = (float(fit[k]) for k in ("B", "C", "D", "E"))
+    except (KeyError, TypeError, ValueError):
+        raise TcalError("not a tcal fit: needs B, C, D, E (or load_coefficients)", path=source) from None
+    return {"pcx1": c, "pdx1": d, "pdx2": 0.0, "pex1": e, "pkx1": b * c * d, "pkx2": 0.0, "pkx3": 0.0}
+
+
+def _select_fit(doc: dict[str, Any], source: str, surface: str | None) -> tuple[dict[str, Any], str | None]:
+    """The single fit of a FIT.json, or the one named by `surface` in its `fits`."""
+    if "fits" in doc:
+        fits = doc["fits"]
+        if not isinstance(fits, dict) or not fits:
+            raise TcalError("'fits' must be a non-empty object surface → fit", path=source)
+        if surface is None:
+            if len(fits) == 1:
+                name = next(iter(fits))
+                return fits[name], name
+            raise TcalError(f"several surfaces ({', '.join(map(str, fits))}): choose one with --surface "
+                            "(load_tire(..., surface=...))", path=source)
+        if str(surface) not in fits:
+            raise TcalError(f"no surface {surface!r} (have: {', '.join(map(str, fits))})", path=source)
+        return fits[str(surface)], str(surface)
+    if surface is not None and str(surface) != str(doc.get("surface", surface)):
+        raise TcalError(f"no surface {surface!r} in a single-surface fit", path=source)
+    return doc, doc.get("surface")
+
+
+def curve_from_fit(fit: dict[str, Any], fz: float | None = None, source: str = "<fit>") -> TireCurve:
+    """The curve of one FIT.json fit; `fz` matters only for the mf61 load model (default FNOMIN)."""
+    if fit.get("load_model", "none") == "mf61":
+        p = tir_params_from_fit(fit, source)
+        c = curve_from_tir_params(p, fz)
+        return TireCurve(coefficients=c.coefficients, kappa_peak=c.kappa_peak, mu_peak=c.mu_peak, fz=c.fz,
+                         source=source, mf_version="tcal-fit (mf61 load model)", peak_method=c.peak_method,
+                         _mu=c._mu, extras={"fnomin": p.fnomin, "load_model": "mf61"})
+    coeffs = _fit_without_load_coefficients(fit, source)
+    b = coeffs["pkx1"] / (coeffs["pcx1"] * coeffs["pdx1"]) if "B" not in fit else float(fit["B"])
+    mf = Coefficients(b, coeffs["pcx1"], coeffs["pdx1"], coeffs["pex1"])
+    load = float(fz) if fz is not None else (float(fit["fnomin"]) if fit.get("fnomin") else None)
+    return TireCurve(coefficients=mf, kappa_peak=mf.kappa_peak, mu_peak=mf.mu_peak, fz=load, source=source,
+                     mf_version="tcal-fit (eq. 10, constant coefficients)",
+                     peak_method="exact (eq. 10, tcal.toolkit.tire.kappa_peak)",
+                     _mu=lambda k: mf_mu(k, mf.B, mf.C, mf.D, mf.E), extras={"load_model": "none"})
+
+
+def load_tire(path: str | os.PathLike[str], fz: float | None = None, surface: str | None = None) -> TireCurve:
+    """Load a tyre curve from a .tir (MF 5.2 / 6.1 / PAC2002) or a tcal FIT.json, at load `fz`.
+
+    A FIT.json with several surfaces needs `surface`; a .tir is evaluated at FNOMIN when `fz` is None.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise TcalError("no such file", path=p)
+    if p.suffix.lower() == ".tir":
+        return curve_from_tir_params(load_tir(p), fz)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TcalError(f"cannot read: {exc}", path=p) from None
+    except json.JSONDecodeError as exc:
+        raise TcalError(f"not JSON (and not a .tir): {exc.msg}", path=p, where=f"line {exc.lineno}") from None
+    if not isinstance(doc, dict):
+        raise TcalError("a FIT.json must hold a JSON object", path=p)
+    fit, name = _select_fit(doc, str(p), surface)
+    curve = curve_from_fit(fit, fz, source=str(p))
+    if name is not None:
+        curve.extras["surface"] = name
+    return curve
+
+
+# ----------------------------------------------------------------------------------------------- data
+
+
+@dataclass
+class TireData:
+    """Usable rows of a tyre test table, SI: slip κ, μ = Fx/Fz (or given μ), Fz (N) if known, surface labels."""
+
+    kappa: np.ndarray
+    mu: np.ndarray
+    fz: np.ndarray | None
+    surface: np.ndarray | None
+    dropped: dict[str, int]
+    source: str
+    columns: dict[str, str]
+
+
+def _read_table(path: Path) -> Any:
+    import pandas as pd
+
+    if not path.is_file():
+        raise TcalError("no such file", path=path)
+    try:
+        if path.suffix.lower() in (".parquet", ".pq"):
+            return pd.read_parquet(path)
+        return pd.read_csv(path)
+    except (ValueError, OSError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise TcalError(f"cannot read the table: {msg}", path=path) from None
+
+
+def _numeric(df: Any, col: str, path: Path, csv: bool) -> np.ndarray:
+    import pandas as pd
+
+    vals = pd.to_numeric(df[col], errors="coerce")
+    bad = vals.isna() & df[col].notna() & (df[col].astype(str).str.strip() != "")
+    if bad.any():
+        i = int(np.flatnonzero(bad.to_numpy())[0])
+        where = f"line {i + 2}" if csv else f"row {i}"
+        raise TcalError(f"column {col!r} is not numeric: {df[col].iloc[i]!r}", path=path, where=where)
+    return vals.to_numpy(dtype=float)
+
+
+def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio", fx_col: str = "fx",
+                   fz_col: str = "fz", mu_col: str = "mu", surface_col: str = "surface") -> TireData:
+    """Read a CSV/parquet tyre table (contract §4). Rows with NaN or |slip| > 1.5 (and Fz ≤ 0) are dropped
+    and counted; fx/fz take precedence over mu when both are present."""
+    p = Path(path)
+    df = _read_table(p)
+    csv = p.suffix.lower() not in (".parquet", ".pq")
+    have = [str(c) for c in df.columns]
+    if slip_col not in have:
+        raise TcalError(f"missing column {slip_col!r} (have: {', '.join(have) or 'none'}); use --slip-col",
+                        path=p)
+    if fx_col in have and fz_col in have:
+        kind = "force"
+    elif mu_col in have:
+        kind = "mu"
+    else:
+        missing = [c for c in (fx_col, fz_col) if c not in have]
+        raise TcalError(f"missing column {' and '.join(map(repr, missing))} and no {mu_col!r} column "
+                        f"(have: {', '.join(have)}); use --fx-col/--fz-col or --mu-col", path=p)
+    kappa = _numeric(df, slip_col, p, csv)
+    if kind == "force":
+        fx = _numeric(df, fx_col, p, csv)
+        fz: np.ndarray | None = _numeric(df, fz_col, p, csv)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mu = fx / fz
+        cols = {"slip": slip_col, "fx": fx_col, "fz": fz_col}
+    else:
+        mu = _numeric(df, mu_col, p, csv)
+        fz = None
+        cols = {"slip": slip_col, "mu": mu_col}
+    surface = df[surface_col].astype(str).to_numpy() if surface_col in have else None
+    raw_ok = np.isfinite(kappa) & (np.isfinite(fx) & np.isfinite(fz) if kind == "force" else np.isfinite(mu))
+    nan = ~raw_ok
+    if surface is not None:
+        nan |= df[surface_col].isna().to_numpy()
+    out_range = ~nan & (np.abs(kappa) > MAX_ABS_SLIP)
+    bad_fz = ~nan & ~out_range & (fz <= 0) if fz is not None else np.zeros_like(nan)
+    keep = ~(nan | out_range | bad_fz)
+    dropped = {"nan": int(nan.sum()), "slip_out_of_range": int(out_range.sum()), "fz_nonpositive": int(bad_fz.sum())}
+    if not keep.any():
+        raise TcalError(f"no usable rows: {len(kappa)} rows, {dropped['nan']} with NaN, "
+                        f"{dropped['slip_out_of_range']} with |slip| > {MAX_ABS_SLIP}, "
+                        f"{dropped['fz_nonpositive']} with fz <= 0", path=p)
+    return TireData(kappa=kappa[keep], mu=mu[keep], fz=None if fz is None else fz[keep],
+                    surface=None if surface is None else surface[keep], dropped=dropped, source=str(p), columns=cols)
+
+
+# ------------------------------------------------------------------------------------------ commands
+
+
+def _reference_wheel_load() -> float:
+    """Mean static wheel load of the reference machine (mass·g/4), used as FNOMIN when nothing else is known."""
+    from tcal.toolkit.params import G, MachineParams
+
+    return MachineParams().chassis.mass * G / 4.0
+
+
+def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = (), plot: str | None = None,
+                  loss: str = "linear", bootstrap: int = 0, seed: int = 0, load_model: str = "none",
+                  fnomin: float | None = None, slip_col: str = "slip_ratio", fx_col: str = "fx", fz_col: str = "fz",
+                  mu_col: str = "mu", progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """`tcal fit-tire`: read, fit (per surface), write `-o` outputs (.json and/or .tir) and the plot.
+
+    Returns the contract §5 result (top-level fit keys, or `fits` by surface) with `dropped` counts.
+    """
+    from .magic_formula import fit_mu, fit_to_dict
+    from .tir import write_tir
+
+    for out in outputs:
+        if Path(out).suffix.lower() not in (".json", ".tir"):
+            raise TcalError("output must end in .json or .tir", path=out)
+    if plot is not None and Path(plot).suffix.lower() not in (".png", ".pdf", ".svg"):
+        raise TcalError("plot must end in .png, .pdf or .svg", path=plot)
+    data = read_tire_data(path, slip_col=slip_col, fx_col=fx_col, fz_col=fz_col, mu_col=mu_col)
+    groups: list[tuple[str | None, np.ndarray]]
+    if data.surface is None:
+        groups = [(None, np.ones(data.kappa.size, dtype=bool))]
+    else:
+        groups = [(str(s), data.surface == s) for s in dict.fromkeys(data.surface.tolist())]
+    fits: dict[str | None, dict[str, Any]] = {}
+    results = {}
+    for name, sel in groups:
+        label = data.source if name is None else f"{data.source} (surface {name})"
+        fz = None if data.fz is None else data.fz[sel]
+        res = fit_mu(data.kappa[sel], data.mu[sel], fz, loss=loss, load_model=load_model, fnomin=fnomin,
+                     bootstrap=bootstrap, seed=seed, progress=progress, label=label)
+        if res.fnomin is None:
+            res.fnomin = _reference_wheel_load()
+        d = fit_to_dict(res)
+        d["fnomin"] = res.fnomin
+        d["fnomin_source"] = ("--fnomin" if fnomin is not None else "median fz" if fz is not None
+                              else "reference machine mass·g/4 (no fz column; curve does not depend on it)")
+        d["slip_range"] = [float(data.kappa[sel].min()), float(data.kappa[sel].max())]
+        if fz is not None:
+            d["fz_range"] = [float(fz.min()), float(fz.max())]
+        fits[name] = d
+        results[name] = res
+    extras = {"dropped": data.dropped, "n_dropped": int(sum(data.dropped.values())), "source": data.source,
+              "columns": data.columns}
+    if data.surface is None:
+        result: dict[str, Any] = {**fits[None], **extras}
+    else:
+        result = {"fits": fits, "surfaces": list(fits), **extras}
+    written: list[str] = []
+    for out in outputs:
+        if Path(out).suffix.lower() == ".json":
+            from tcal.toolkit.atomic import write_text_atomic
+
+            write_text_atomic(out, _json_text(result))
+            written.append(str(out))
+        else:
+            for name, d in fits.items():
+                target = Path(out) if name is None else Path(out).with_name(f"{Path(out).stem}_{_safe(name)}.tir")
+                p = tir_params_from_fit(d, source=str(target))
+                write_tir(target, p, kpumin=min(d["slip_range"][0], 0.0), kpumax=max(d["slip_range"][1], 0.0),
+                          fzmin=d.get("fz_range", [None, None])[0], fzmax=d.get("fz_range", [None, None])[1],
+                          comments=[f"Fitted by tcal fit-tire from {data.source}"
+                                    + ("" if name is None else f", surface {name}"),
+                                    f"load model {d['load_model']}, loss {d['loss']}, n = {d['n']}"])
+                written.append(str(target))
+    if plot is not None:
+        from .plot import plot_fits
+
+        plot_fits(plot, data, results)
+        written.append(str(plot))
+    result["written"] = written
+    return result
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name) or "surface"
+
+
+def _json_text(result: dict[str, Any]) -> str:
+    """Strict JSON (NaN/inf → null), as cli.common.to_json does."""
+    def clean(o: Any) -> Any:
+        if isinstance(o, dict):
+            return {str(k): clean(v) for k, v in o.items()}
+        if isinstance(o, list | tuple):
+            return [clean(v) for v in o]
+        if isinstance(o, np.generic):
+            o = o.item()
+        if isinstance(o, float) and not math.isfinite(o):
+            return None
+        return o
+
+    return json.dumps(clean(result), indent=2, allow_nan=False) + "\n"
+
+
+def tire_info(path: str | os.PathLike[str], fz: float | None = None, surface: str | None = None) -> dict[str, Any]:
+    """`tcal tire-info`: fz, B, C, D, E, kappa_peak, mu_peak, mf_version (+ peak method, shifts) at a load."""
+    curve = load_tire(path, fz=fz, surface=surface)
+    b, c, d, e = curve.coefficients
+    out: dict[str, Any] = {"fz": curve.fz, "B": b, "C": c, "D": d, "E": e, "kappa_peak": curve.kappa_peak,
+                           "mu_peak": curve.mu_peak, "mf_version": curve.mf_version,
+                           "peak_method": curve.peak_method, "source": curve.source}
+    out.update(curve.extras)
+    return out
