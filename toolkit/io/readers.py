@@ -7,9 +7,8 @@ See docs/io.md ("Readers") for the behaviour on each known trap of the formats.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
-
-import numpy as np
 
 from ..errors import PartialDataError, TcalError
 from .frames import Frames
@@ -64,11 +63,20 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
     if chunk_frames < 1:
         raise ValueError("chunk_frames must be >= 1")
     if fmt == "blf":
-        from ._blf import iter_blf
+        from ._blf import iter_blf as it
+    elif fmt == "asc":
+        from ._text import iter_asc as it
+    elif fmt == "candump":
+        from ._text import iter_candump as it
+    elif fmt == "mf4":
+        from ._mf4 import iter_mf4 as it
+    else:
+        it = partial(_iter_python_can, fmt=fmt)
+    if tz is not None:
+        from ._text import zone
 
-        yield from iter_blf(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
-        return
-    yield from _iter_python_can(path, fmt, tz=tz, chunk_frames=chunk_frames)
+        zone(tz)  # fail early on an unknown zone name
+    yield from it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
 
 
 def read_log(path: str | Path, fmt: str | None = None, *, tz: str | None = None, keep_going: bool = False,
@@ -83,93 +91,108 @@ def read_log(path: str | Path, fmt: str | None = None, *, tz: str | None = None,
         for chunk in iter_log_chunks(path, fmt, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames):
             parts.append(chunk)
     except PartialDataError as exc:
-        partial = Frames.concat(parts) if parts else Frames.empty(source=str(path))
-        partial.notes.append(str(exc))
-        raise PartialDataError(str(exc), partial=partial) from None
+        got = Frames.concat(parts) if parts else Frames.empty(source=str(path))
+        got.notes.append(str(exc))
+        raise PartialDataError(str(exc), partial=got) from None
     if not parts:
         return Frames.empty(source=str(path))
-    out = Frames.concat(parts)
-    return out
+    return parts[0] if len(parts) == 1 else Frames.concat(parts)
 
 
-# --------------------------------------------------------------------------- python-can fallback
+# ------------------------------------------------------------------------- TRC and CSV through python-can
 
 
-class _Builder:
-    """Accumulates python-can Messages into preallocated numpy columns."""
+def _utc_shift(start_read_as_utc: float | None, tz: str | None) -> float:
+    """Seconds to add to times python-can computed from a local wall-clock start read as UTC."""
+    if start_read_as_utc is None or tz is None:
+        return 0.0
+    from datetime import UTC, datetime
 
-    def __init__(self, n: int, width: int = 8) -> None:
-        self.n = 0
-        self.time = np.empty(n)
-        self.channel = np.empty(n, np.int16)
-        self.arb = np.empty(n, np.uint32)
-        self.ext = np.empty(n, bool)
-        self.dlc = np.empty(n, np.uint8)
-        self.data = np.zeros((n, width), np.uint8)
-        self.fd = np.empty(n, bool)
-        self.n_error = 0
-        self.n_remote = 0
+    from ._text import zone
 
-    def full(self) -> bool:
-        return self.n >= self.time.shape[0]
-
-    def frames(self, source: str, start_time: float | None) -> Frames:
-        k = self.n
-        return Frames(self.time[:k].copy(), self.channel[:k].copy(), self.arb[:k].copy(), self.ext[:k].copy(),
-                      self.dlc[:k].copy(), self.data[:k].copy(), self.fd[:k].copy(), self.n_error, self.n_remote,
-                      start_time, source)
+    naive = datetime.fromtimestamp(start_read_as_utc, UTC).replace(tzinfo=None)
+    return naive.replace(tzinfo=zone(tz)).timestamp() - start_read_as_utc
 
 
-def _iter_python_can(path: Path, fmt: str, *, tz: str | None, chunk_frames: int) -> Iterator[Frames]:
+def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
+                     chunk_frames: int) -> Iterator[Frames]:
+    """TRC (PCAN-View, 1-based channels on disk → 0-based) and python-can CSV, through python-can readers.
+
+    python-can logs (and skips) TRC lines it cannot parse; those warnings are turned into errors here.
+    """
+    import logging
+
     import can
+    from can.util import dlc2len
 
-    readers = {"blf": can.BLFReader, "asc": can.ASCReader, "candump": can.CanutilsLogReader,
-               "trc": can.TRCReader, "csv": can.CSVReader, "mf4": can.MF4Reader}
-    if fmt == "asc" and path.name.lower().endswith(".gz"):
-        import gzip
+    from ._text import _Rows
 
-        fh = gzip.open(path, "rt")
-        reader = can.ASCReader(fh)
-    else:
-        reader = readers[fmt](str(path))
-    width = 8
-    b = _Builder(chunk_frames, width)
-    names: dict[str, int] = {}
+    src = str(path)
+    warnings: list[str] = []
+
+    class _Catch(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            if record.levelno >= logging.WARNING:
+                warnings.append(record.getMessage())
+
+    log = logging.getLogger("can.io.trc")
+    handler = _Catch()
+    log.addHandler(handler)
+    rows = _Rows()
+    k = 0  # messages seen (data, error, remote)
+    shift: float | None = None
+    start: float | None = None
+    notes: list[str] = []
+    fault: str | None = None
+
+    def where(i: int) -> str:
+        return f"line {i + 2}" if fmt == "csv" else f"message {i + 1}"
+
+    reader = None
     try:
+        reader = can.TRCReader(src) if fmt == "trc" else can.CSVReader(src)
         for msg in reader:
+            if warnings:
+                break
+            if shift is None:
+                st = getattr(reader, "_start_time", None) if fmt == "trc" else None
+                st = st or None  # TRC 1.0 has no start time (python-can keeps 0)
+                shift = _utc_shift(st, tz)
+                if st is not None:
+                    start = st + shift
+                    if tz is None:
+                        notes.append("TRC start time read as UTC (pass tz= the logger clock's IANA zone)")
+            k += 1
             if msg.is_error_frame:
-                b.n_error += 1
+                rows.n_error += 1
                 continue
             if msg.is_remote_frame:
-                b.n_remote += 1
+                rows.n_remote += 1
                 continue
-            if len(msg.data) > b.data.shape[1]:
-                b.data = np.pad(b.data, ((0, 0), (0, 64 - b.data.shape[1])))
-            i = b.n
-            b.time[i] = msg.timestamp
-            ch = msg.channel
-            if isinstance(ch, str):
-                ch = names.setdefault(ch, len(names))
-            elif ch is None:
-                ch = 0
-            if fmt == "trc":
-                ch = ch - 1
-            b.channel[i] = ch
-            b.arb[i] = msg.arbitration_id
-            b.ext[i] = msg.is_extended_id
             d = bytes(msg.data)
-            b.dlc[i] = len(d)
-            b.data[i, : len(d)] = np.frombuffer(d, np.uint8)
-            b.fd[i] = msg.is_fd
-            b.n += 1
-            if b.full():
-                yield b.frames(str(path), None)
-                b = _Builder(chunk_frames, b.data.shape[1])
-    except TcalError:
-        raise
+            if fmt == "trc":
+                need = dlc2len(msg.dlc) if msg.is_fd else min(msg.dlc, 8)
+                if len(d) < need:
+                    fault = f"{where(k - 1)}: DLC {msg.dlc} needs {need} data bytes, {len(d)} present (truncated?)"
+                    break
+            ch = int(msg.channel) - 1 if fmt == "trc" and msg.channel is not None else 0
+            rows.add(msg.timestamp + shift, ch, msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_fd), d)
+            if len(rows) >= chunk_frames:
+                yield rows.frames(src, None, notes)
+                notes = []
+                rows = _Rows()
+        if fault is None and warnings:
+            fault = f"after {where(k - 1) if k else 'the header'}: {warnings[0]}"
     except Exception as exc:  # python-can raises many types on bad input
-        raise TcalError(f"cannot read {fmt} log after {b.n} frames: {exc}", path=path) from None
+        fault = f"{where(k)}: cannot parse ({type(exc).__name__}: {exc})"
     finally:
-        reader.stop()
-    if b.n or b.n_error or b.n_remote:
-        yield b.frames(str(path), None)
+        log.removeHandler(handler)
+        if reader is not None:
+            reader.stop()
+    if fault is not None and not keep_going:
+        raise TcalError(fault, path=path)
+    out = rows.frames(src, None, notes)
+    out.start_time = start
+    yield out
+    if fault is not None:
+        raise PartialDataError(fault, path=path)

@@ -1,0 +1,356 @@
+"""Text CAN log readers (Vector ASC, candump -L) straight into numpy columns, with line numbers in every error.
+
+TRC and python-can CSV go through python-can's readers (readers._iter_python_can); these two formats are
+parsed here because python-can skips malformed lines of them silently and loses the ASC `date` header.
+"""
+
+from __future__ import annotations
+
+import gzip
+import re
+from collections.abc import Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PartialDataError, TcalError
+from .frames import Frames
+
+_DLC2LEN = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+_MONTHS = {"jan": 1, "feb": 2, "mar": 3, "mär": 3, "mrz": 3, "apr": 4, "may": 5, "mai": 5, "jun": 6, "jul": 7,
+           "aug": 8, "sep": 9, "oct": 10, "okt": 10, "nov": 11, "dec": 12, "dez": 12}
+
+
+def zone(tz: str | None):
+    """tzinfo for an IANA zone name (UTC if None); TcalError for an unknown name."""
+    if tz is None:
+        return UTC
+    from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+    try:
+        return ZoneInfo(tz)
+    except (ZoneInfoNotFoundError, ValueError):
+        raise TcalError(f"unknown time zone {tz!r} (expected an IANA name such as 'Europe/Berlin')") from None
+
+
+class _Rows:
+    """Frames of one chunk collected row by row."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.ch: list[int] = []
+        self.id: list[int] = []
+        self.ext: list[bool] = []
+        self.fd: list[bool] = []
+        self.data: list[bytes] = []
+        self.n_error = 0
+        self.n_remote = 0
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def add(self, t: float, ch: int, can_id: int, ext: bool, fd: bool, data: bytes) -> None:
+        self.t.append(t)
+        self.ch.append(ch)
+        self.id.append(can_id)
+        self.ext.append(ext)
+        self.fd.append(fd)
+        self.data.append(data)
+
+    def frames(self, source: str, start: float | None, notes: list[str]) -> Frames:
+        n = len(self.t)
+        dlc = np.fromiter((len(d) for d in self.data), np.uint8, n)
+        fd = np.array(self.fd, bool)
+        width = 64 if n and (fd.any() or int(dlc.max()) > 8) else 8
+        data = np.frombuffer(b"".join(d.ljust(width, b"\0") for d in self.data), np.uint8).reshape(n, width)
+        t = np.array(self.t, np.float64)
+        if start is not None:
+            t = t + start
+        return Frames(t, np.array(self.ch, np.int16), np.array(self.id, np.uint32), np.array(self.ext, bool),
+                      dlc, data.copy(), fd, self.n_error, self.n_remote, start, source, notes)
+
+
+def _open_text(path: Path):
+    if path.name.lower().endswith(".gz"):
+        return gzip.open(path, "rt", encoding="latin-1", newline=None)
+    return open(path, encoding="latin-1", newline=None)
+
+
+# ----------------------------------------------------------------------------------------------------- ASC
+
+
+def parse_asc_date(text: str, tz: str | None) -> float | None:
+    """Epoch seconds of an ASC `date` string such as 'Sam Sep 30 15:06:13.191 2017' or
+    'Tue May 27 04:09:35.000 pm 2014' (English or German names), read in zone `tz` (UTC if None)."""
+    tok = text.split()
+    if len(tok) < 4:
+        return None
+    tok = tok[1:]  # weekday
+    month = _MONTHS.get(tok[0][:3].lower())
+    try:
+        day = int(tok[1])
+        hms = tok[2]
+        rest = tok[3:]
+        ampm = None
+        if rest and rest[0].lower() in ("am", "pm"):
+            ampm = rest[0].lower()
+            rest = rest[1:]
+        year = int(rest[0])
+        h, m, s = hms.split(":")
+        hour, minute, sec = int(h), int(m), float(s)
+    except (ValueError, IndexError):
+        return None
+    if month is None:
+        return None
+    if ampm == "pm" and hour < 12:
+        hour += 12
+    elif ampm == "am" and hour == 12:
+        hour = 0
+    try:
+        dt = datetime(year, month, day, hour, minute, int(sec), tzinfo=zone(tz))
+    except ValueError:
+        return None
+    return dt.timestamp() + (sec - int(sec))
+
+
+_ASC_TIME = re.compile(r"^\d+\.\d+$")
+
+
+def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
+    """Vector ASC (also .asc.gz): classic and CANFD lines; error and remote frames counted.
+
+    Times: seconds from the measurement start as written; when the header has a `date` line they are made
+    absolute by adding that date (read in zone `tz`, UTC if None). `timestamps relative` headers (each time a
+    delta from the previous event) are accumulated.
+    """
+    src = str(path)
+    base = 16
+    start: float | None = None
+    relative = False
+    notes: list[str] = []
+    rows = _Rows()
+    fault: str | None = None
+    last_t = 0.0
+    in_header = True
+    with _open_text(path) as fh:
+        lineno = 0
+        try:
+            for lineno, line in enumerate(fh, 1):  # noqa: B007
+                tok = line.split()
+                if not tok:
+                    continue
+                if in_header:
+                    low = tok[0].lower()
+                    if low == "date":
+                        start = parse_asc_date(line.strip()[4:], tz)
+                        if start is None:
+                            notes.append(f"line {lineno}: cannot parse the date header; times are relative")
+                        elif tz is None:
+                            notes.append("ASC date header read as UTC (pass tz= the logger clock's IANA zone)")
+                        continue
+                    if low == "base" and len(tok) >= 2:
+                        base = 10 if tok[1].lower() == "dec" else 16
+                        if len(tok) >= 4 and tok[2].lower() == "timestamps" and tok[3].lower() == "relative":
+                            relative = True
+                            notes.append("ASC 'timestamps relative': times accumulated from per-event deltas")
+                        continue
+                if not _ASC_TIME.match(tok[0]):
+                    continue  # comments, Begin/End Triggerblock, header lines
+                in_header = False
+                t = float(tok[0])
+                if relative:
+                    t = last_t + t
+                last_t = t
+                if len(tok) < 2:
+                    raise _LineError(lineno, "line ends after the timestamp")
+                kind = tok[1]
+                if kind == "CANFD":
+                    _asc_fd(tok, t, base, rows, lineno)
+                elif kind.isdigit():
+                    _asc_classic(tok, t, base, rows, lineno)
+                else:
+                    continue  # "CAN 1 Status:...", "Start of measurement", other buses and events
+                if len(rows) >= chunk_frames:
+                    yield rows.frames(src, start, notes)
+                    notes = []
+                    rows = _Rows()
+        except _LineError as exc:
+            fault = f"line {exc.lineno}: {exc.msg}"
+        except (UnicodeDecodeError, EOFError, OSError, gzip.BadGzipFile) as exc:
+            fault = f"after line {lineno}: cannot read: {exc}"
+    yield from _finish(path, rows, start, notes, fault, keep_going)
+
+
+class _LineError(Exception):
+    def __init__(self, lineno: int, msg: str) -> None:
+        super().__init__(msg)
+        self.lineno = lineno
+        self.msg = msg
+
+
+def _hex_bytes(tok: list[str], base: int, lineno: int) -> bytes:
+    try:
+        if base == 16:
+            return bytes.fromhex("".join(x.rjust(2, "0") for x in tok))
+        return bytes(int(x, 10) for x in tok)
+    except ValueError:
+        raise _LineError(lineno, f"bad data byte in {' '.join(tok)!r}") from None
+
+
+def _asc_id(text: str, base: int, lineno: int) -> tuple[int, bool]:
+    ext = text[-1:] in ("x", "X")
+    try:
+        v = int(text[:-1] if ext else text, base)
+    except ValueError:
+        raise _LineError(lineno, f"bad CAN identifier {text!r}") from None
+    return v & 0x1FFFFFFF, ext
+
+
+def _asc_classic(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) -> None:
+    # <time> <ch> <id> <Rx|Tx> d <dlc> <bytes...> [Length = ...]   |   <time> <ch> ErrorFrame ...
+    if tok[2].lower() == "errorframe":
+        rows.n_error += 1
+        return
+    if len(tok) < 4 or tok[3] not in ("Rx", "Tx"):
+        return  # Statistic:, J1939TP and other events
+    ch = int(tok[1]) - 1
+    if len(tok) < 5:
+        raise _LineError(lineno, "frame line ends after the direction")
+    if tok[4][:1].lower() == "r":
+        rows.n_remote += 1
+        return
+    can_id, ext = _asc_id(tok[2], base, lineno)
+    if len(tok) < 6:
+        raise _LineError(lineno, "frame line has no DLC")
+    try:
+        dlc = int(tok[5], base)
+    except ValueError:
+        raise _LineError(lineno, f"bad DLC {tok[5]!r}") from None
+    n = min(8, _DLC2LEN[dlc] if dlc < 16 else 8)
+    data_tok = tok[6:6 + n]
+    if len(data_tok) < n or any(len(x) > 2 for x in data_tok):
+        raise _LineError(lineno, f"DLC {tok[5]} needs {n} data bytes, the line has fewer (truncated?)")
+    rows.add(t, ch, can_id, ext, False, _hex_bytes(data_tok, base, lineno))
+
+
+def _asc_fd(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) -> None:
+    # <time> CANFD <ch> <Rx|Tx> <id> [name] <brs> <esi> <dlc> <data_length> <bytes...> <duration> ...
+    if len(tok) < 5:
+        raise _LineError(lineno, "CANFD line too short")
+    if tok[4].lower() == "errorframe":
+        rows.n_error += 1
+        return
+    try:
+        ch = int(tok[2]) - 1
+    except ValueError:
+        raise _LineError(lineno, f"bad channel {tok[2]!r}") from None
+    can_id, ext = _asc_id(tok[4], base, lineno)
+    i = 5 if len(tok) > 5 and tok[5].isdigit() else 6
+    if len(tok) < i + 4:
+        raise _LineError(lineno, "CANFD line ends before the data length")
+    try:
+        int(tok[i + 2], 16)
+        dlen = int(tok[i + 3])
+    except ValueError:
+        raise _LineError(lineno, f"bad DLC/data length {tok[i + 2]!r} {tok[i + 3]!r}") from None
+    if dlen == 0:
+        rows.n_remote += 1  # as python-can: a CANFD line without data is a remote frame
+        return
+    data_tok = tok[i + 4:i + 4 + dlen]
+    if len(data_tok) < dlen or dlen > 64 or any(len(x) > 2 for x in data_tok):
+        raise _LineError(lineno, f"data length {dlen} but fewer data bytes on the line (truncated?)")
+    rows.add(t, ch, can_id, ext, True, _hex_bytes(data_tok, base, lineno))
+
+
+def _finish(path: Path, rows: _Rows, start: float | None, notes: list[str], fault: str | None,
+            keep_going: bool) -> Iterator[Frames]:
+    if fault is not None and not keep_going:
+        raise TcalError(fault, path=path)
+    yield rows.frames(str(path), start, notes)
+    if fault is not None:
+        raise PartialDataError(fault, path=path)
+
+
+# ------------------------------------------------------------------------------------------------- candump
+
+_CANDUMP = re.compile(r"^\((\d+(?:\.\d*)?)\)\s+(\S+)\s+([0-9A-Fa-f]+)#(#?)([0-9A-Fa-f.]*|R\d*)\s*([RT])?\s*$")
+
+
+class ChannelNames:
+    """Interface names ("can0", "vcan1") → 0-based channel numbers: the trailing digits when free, else the
+    next unused number. `mapping` keeps what was assigned (reported in a note)."""
+
+    def __init__(self) -> None:
+        self.mapping: dict[str, int] = {}
+
+    def __call__(self, name: str) -> int:
+        ch = self.mapping.get(name)
+        if ch is None:
+            m = re.search(r"(\d+)$", name)
+            used = set(self.mapping.values())
+            ch = int(m.group(1)) if m and int(m.group(1)) not in used and int(m.group(1)) < 32767 else None
+            if ch is None:
+                ch = 0
+                while ch in used:
+                    ch += 1
+            self.mapping[name] = ch
+        return ch
+
+    def note(self) -> str:
+        return "channels from interface names: " + ", ".join(f"{k}→{v}" for k, v in self.mapping.items())
+
+
+def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
+    """candump -L lines `(epoch) iface ID#DATA [R|T]` (also `ID#R`, `ID##<flags><data>` for CAN FD).
+
+    Times are the epoch seconds written (already UTC; `tz` is not needed). 3-digit identifiers are 11-bit,
+    8-digit ones 29-bit; an identifier with the error flag 0x20000000 is an error frame (counted).
+    """
+    del tz
+    src = str(path)
+    names = ChannelNames()
+    rows = _Rows()
+    fault: str | None = None
+    match = _CANDUMP.match
+    lineno = 0
+    with _open_text(path) as fh:
+        try:
+            for lineno, line in enumerate(fh, 1):  # noqa: B007
+                m = match(line)
+                if m is None:
+                    if not line.strip():
+                        continue
+                    raise _LineError(lineno, f"not a candump -L line (expected '(time) iface ID#DATA'): "
+                                             f"{line.strip()[:60]!r}")
+                ts, iface, sid, fdmark, payload, _dir = m.groups()
+                can_id = int(sid, 16)
+                if len(sid) > 3:
+                    if can_id & 0x20000000:
+                        rows.n_error += 1
+                        continue
+                    ext = True
+                    can_id &= 0x1FFFFFFF
+                else:
+                    ext = False
+                if payload[:1] == "R":
+                    rows.n_remote += 1
+                    continue
+                payload = payload.replace(".", "")
+                if fdmark:
+                    if not payload:
+                        raise _LineError(lineno, "CAN FD frame without the flags digit")
+                    payload = payload[1:]
+                if len(payload) % 2 or len(payload) > (128 if fdmark else 16):
+                    raise _LineError(lineno, f"bad data field {payload!r} (odd length or too long)")
+                rows.add(float(ts), names(iface), can_id, ext, bool(fdmark), bytes.fromhex(payload))
+                if len(rows) >= chunk_frames:
+                    yield rows.frames(src, None, [])
+                    rows = _Rows()
+        except _LineError as exc:
+            fault = f"line {exc.lineno}: {exc.msg}"
+        except (UnicodeDecodeError, EOFError, OSError, gzip.BadGzipFile) as exc:
+            fault = f"after line {lineno}: cannot read: {exc}"
+    notes = [names.note()] if names.mapping and any(
+        not k.endswith(str(v)) for k, v in names.mapping.items()) else []
+    yield from _finish(path, rows, None, notes, fault, keep_going)
