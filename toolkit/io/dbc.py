@@ -1,0 +1,368 @@
+"""DBC → vectorised decode plan: every frame of a message decoded at once with numpy.
+
+The DBC is parsed by cantools; `compile_plan` turns each message into a `MessagePlan` of plain numbers
+(bit position, length, byte order, sign, float, scale, offset, multiplexer tree). `decode_rows` then
+extracts all signals of N frames with a handful of numpy operations per signal and gives exactly the
+physical values of `cantools.Database.decode_message(..., decode_choices=False, scaling=True)`:
+
+- raw bits: little-endian (Intel) signals take bits [start, start+length) counting from the LSB of byte 0;
+  big-endian (Motorola) signals start at their MSB, numbered in cantools' sawtooth order;
+- sign: two's complement of `length` bits; float: IEEE single (32 bit) or double (64 bit);
+- physical = raw * scale + offset (choices are kept as integers);
+- multiplexing (incl. extended multiplexing, SG_MUL_VAL_): a signal is present in a frame only when its
+  multiplexer is present and has one of the signal's multiplexer ids; a multiplexer value that selects no
+  known branch makes the whole frame a decode error (cantools raises DecodeError there);
+- a frame shorter than the message length is a decode error (cantools' `allow_truncated=False`); longer
+  frames are decoded from their first bytes (`allow_excess=True`).
+
+J1939 "not available"/"error" values are handled by `j1939.na_threshold` when `j1939_na=True`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import TcalError
+from . import j1939 as _j1939
+
+_U64 = np.uint64
+
+
+@dataclass(frozen=True)
+class SignalPlan:
+    """One signal as plain numbers.
+
+    seq_start: bit index of the LSB (little-endian) or network bit index of the MSB (big-endian, counting
+        bit 7 of byte 0 as 0).
+    mux_parent / mux_ids: the multiplexer signal and the values of it that select this signal.
+    mux_known: for a multiplexer, every value that selects a branch (others are decode errors).
+    na_threshold: raw values >= this are J1939 "error"/"not available" (None: no such range).
+    """
+
+    name: str
+    seq_start: int
+    length: int
+    little_endian: bool
+    signed: bool
+    is_float: bool
+    scale: float
+    offset: float
+    unit: str
+    minimum: float | None
+    maximum: float | None
+    has_choices: bool
+    is_multiplexer: bool
+    mux_parent: str | None
+    mux_ids: frozenset[int] | None
+    mux_known: frozenset[int] | None
+    na_threshold: int | None
+
+    @property
+    def first_byte(self) -> int:
+        return self.seq_start // 8
+
+    @property
+    def resolution(self) -> float:
+        """One raw step in the DBC unit (0 for float signals)."""
+        return 0.0 if self.is_float else abs(float(self.scale))
+
+
+@dataclass(frozen=True)
+class MessagePlan:
+    """A DBC message: identifier, length, signals in decode order (multiplexers before their children)."""
+
+    name: str
+    frame_id: int
+    is_extended: bool
+    length: int
+    signals: tuple[SignalPlan, ...]
+    j1939: bool
+    pgn: int | None
+    source_address: int | None
+    cycle_time_s: float | None
+
+    def signal(self, name: str) -> SignalPlan:
+        for s in self.signals:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+
+@dataclass
+class DecodePlan:
+    """All messages of a DBC. `db` is the cantools Database (for encoding and listing)."""
+
+    messages: list[MessagePlan]
+    path: str
+    j1939: bool
+    db: Any = field(repr=False, default=None)
+
+    def message(self, name: str) -> MessagePlan:
+        for m in self.messages:
+            if m.name == name:
+                return m
+        raise KeyError(name)
+
+    def find_signal(self, dotted: str) -> tuple[MessagePlan, SignalPlan] | None:
+        """`Message.Signal` → (message, signal), or None."""
+        msg_name, _, sig_name = dotted.partition(".")
+        for m in self.messages:
+            if m.name == msg_name:
+                for s in m.signals:
+                    if s.name == sig_name:
+                        return m, s
+        return None
+
+
+def load_dbc(path: str | Path) -> Any:
+    """Parse a DBC with cantools (strict); any problem → TcalError naming the file."""
+    import cantools
+
+    path = Path(path)
+    if not path.is_file():
+        raise TcalError("no such file", path=path)
+    if path.suffix.lower() != ".dbc":
+        raise TcalError(f"expected a .dbc file, got suffix {path.suffix!r}", path=path)
+    try:
+        return cantools.database.load_file(str(path), database_format="dbc", strict=True)
+    except Exception as exc:  # cantools raises ParseError, UnsupportedDatabaseFormatError, ValueError...
+        text = " ".join(str(exc).split())
+        raise TcalError(f"cannot parse DBC: {text[:300]}", path=path) from None
+
+
+def _is_j1939_db(db: Any) -> bool:
+    attrs = getattr(db.dbc, "attributes", None) or {}
+    proto = attrs.get("ProtocolType")
+    return proto is not None and str(proto.value).strip().upper() == "J1939"
+
+
+def _cycle_time(msg: Any) -> float | None:
+    ct = msg.cycle_time
+    if ct is None and msg.dbc is not None:
+        attr = msg.dbc.attributes.get("GenMsgCycleTime")
+        ct = attr.value if attr is not None else None
+    return float(ct) / 1000.0 if ct else None
+
+
+def _signal_plan(sig: Any, msg: Any, j1939: bool) -> SignalPlan:
+    if sig.byte_order == "little_endian":
+        seq, le = int(sig.start), True
+    else:
+        seq, le = 8 * (sig.start // 8) + (7 - sig.start % 8), False
+    is_float = bool(sig.conversion.is_float)
+    choices = sig.conversion.choices
+    known = None
+    if sig.is_multiplexer:
+        ids: set[int] = set()
+        for s in msg.signals:
+            if s.multiplexer_signal == sig.name and s.multiplexer_ids is not None:
+                ids.update(int(i) for i in s.multiplexer_ids)
+        if choices:
+            ids.update(int(k) for k in choices)
+        known = frozenset(ids)
+    na = None
+    if j1939 and not sig.is_signed and not is_float and not sig.is_multiplexer:
+        na = _j1939.na_threshold(sig.length)
+    return SignalPlan(
+        name=sig.name, seq_start=seq, length=int(sig.length), little_endian=le, signed=bool(sig.is_signed),
+        is_float=is_float, scale=sig.scale, offset=sig.offset, unit=sig.unit or "",
+        minimum=sig.minimum, maximum=sig.maximum, has_choices=bool(choices), is_multiplexer=bool(sig.is_multiplexer),
+        mux_parent=sig.multiplexer_signal,
+        mux_ids=None if sig.multiplexer_ids is None else frozenset(int(i) for i in sig.multiplexer_ids),
+        mux_known=known, na_threshold=na,
+    )
+
+
+def _ordered(signals: list[Any]) -> list[Any]:
+    """Multiplexers before the signals they select (stable otherwise)."""
+    done: set[str] = set()
+    out: list[Any] = []
+    pending = list(signals)
+    while pending:
+        rest = []
+        for s in pending:
+            if s.multiplexer_signal is None or s.multiplexer_signal in done:
+                out.append(s)
+                done.add(s.name)
+            else:
+                rest.append(s)
+        if len(rest) == len(pending):  # parent missing: cantools would never select them
+            out.extend(rest)
+            break
+        pending = rest
+    return out
+
+
+def compile_plan(db: Any, path: str = "") -> DecodePlan:
+    """Compile a cantools Database into a `DecodePlan`."""
+    db_j1939 = _is_j1939_db(db)
+    messages = []
+    for msg in db.messages:
+        if msg.is_container:
+            continue
+        j = bool(msg.is_extended_frame and (db_j1939 or msg.protocol == "j1939"))
+        pgn = sa = None
+        if msg.is_extended_frame:
+            pgn = _j1939.pgn_of(msg.frame_id)
+            sa = msg.frame_id & 0xFF
+        sigs = tuple(_signal_plan(s, msg, j) for s in _ordered(list(msg.signals)))
+        messages.append(MessagePlan(
+            name=msg.name, frame_id=int(msg.frame_id), is_extended=bool(msg.is_extended_frame),
+            length=int(msg.length), signals=sigs, j1939=j, pgn=pgn, source_address=sa,
+            cycle_time_s=_cycle_time(msg),
+        ))
+    return DecodePlan(messages, path, db_j1939 or any(m.j1939 for m in messages), db)
+
+
+def load_plan(path: str | Path) -> DecodePlan:
+    """Parse and compile a DBC file."""
+    return compile_plan(load_dbc(path), str(path))
+
+
+# --------------------------------------------------------------------------- bit extraction
+
+
+def _words(data: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First 8 bytes of each row as little-endian and big-endian uint64."""
+    d = np.ascontiguousarray(data[:, :8])
+    if d.shape[1] < 8:
+        d = np.ascontiguousarray(np.pad(d, ((0, 0), (0, 8 - d.shape[1]))))
+    le = d.view("<u8").reshape(-1)
+    return le, le.byteswap()
+
+
+def extract_raw(data: np.ndarray, sig: SignalPlan, words: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Raw unsigned bits of `sig` from payload rows `data` (uint8, (n, width)) as uint64 (n,)."""
+    n_bits = sig.length
+    mask = _U64(0xFFFFFFFFFFFFFFFF) if n_bits == 64 else _U64((1 << n_bits) - 1)
+    if sig.little_endian:
+        last_bit = sig.seq_start + n_bits
+        if last_bit <= 64 and words is not None:
+            return (words[0] >> _U64(sig.seq_start)) & mask
+        b0, shift = divmod(sig.seq_start, 8)
+        nbytes = (shift + n_bits + 7) // 8
+        out = np.zeros(data.shape[0], np.uint64)
+        for k in range(nbytes):
+            col = data[:, b0 + k].astype(np.uint64)
+            pos = 8 * k - shift
+            out |= (col << _U64(pos)) if pos >= 0 else (col >> _U64(-pos))
+        return out & mask
+    ss = sig.seq_start
+    if ss + n_bits <= 64 and words is not None:
+        return (words[1] >> _U64(64 - ss - n_bits)) & mask
+    b0, o = divmod(ss, 8)
+    nbytes = (o + n_bits + 7) // 8
+    trailing = 8 * nbytes - o - n_bits
+    out = np.zeros(data.shape[0], np.uint64)
+    for k in range(nbytes):
+        col = data[:, b0 + k].astype(np.uint64)
+        if k == 0:
+            col &= _U64((1 << (8 - o)) - 1)
+        pos = 8 * (nbytes - 1 - k) - trailing
+        out |= (col << _U64(pos)) if pos >= 0 else (col >> _U64(-pos))
+    return out
+
+
+def raw_to_number(raw: np.ndarray, sig: SignalPlan) -> np.ndarray:
+    """Raw bits → the number cantools unpacks (float64): sign-extended integer or IEEE float."""
+    if sig.is_float:
+        if sig.length == 32:
+            return raw.astype(np.uint32).view(np.float32).astype(np.float64)
+        if sig.length == 64:
+            return raw.view(np.float64).copy()
+        raise TcalError(f"float signal {sig.name} has length {sig.length} (must be 32 or 64)")
+    if sig.signed:
+        sh = _U64(64 - sig.length)
+        return ((raw << sh).view(np.int64) >> np.int64(64 - sig.length)).astype(np.float64)
+    return raw.astype(np.float64)
+
+
+@dataclass
+class MessageDecode:
+    """Decoded frames of one message: `ok` (n,) frames that decoded; `values` name → float64 (n,), NaN where
+    the signal is absent (multiplexing, failed frame, J1939 not-available); `raw_na` name → bool mask of
+    frames where the value was J1939 "error"/"not available"; `error_kind` (n,) 0 ok, 1 short, 2 bad mux."""
+
+    ok: np.ndarray
+    values: dict[str, np.ndarray]
+    error_kind: np.ndarray
+    raw_na: dict[str, np.ndarray]
+
+
+def decode_rows(msg: MessagePlan, data: np.ndarray, length: np.ndarray, *, signals: set[str] | None = None,
+                j1939_na: bool = True, allow_truncated: bool = False) -> MessageDecode:
+    """Decode payload rows `data` (uint8 (n, width)) with valid byte counts `length` (n,) as `msg`.
+
+    `signals` limits which values are returned (multiplexers are always evaluated); J1939 not-available
+    values become NaN when `j1939_na`. With `allow_truncated` (cantools' option of the same name) a short
+    frame is no error: the signals lying wholly in its bytes are decoded, the others are NaN.
+    """
+    n = data.shape[0]
+    width = data.shape[1]
+    if width < msg.length:
+        data = np.pad(data, ((0, 0), (0, msg.length - width)))
+    words = _words(data) if msg.length <= 8 else None
+    length = np.asarray(length)
+    short = length < msg.length
+    error_kind = np.where(short & (not allow_truncated), 1, 0).astype(np.int8)
+    avail_bits = length.astype(np.int64) * 8 if allow_truncated and short.any() else None
+    present: dict[str, np.ndarray] = {}
+    mux_value: dict[str, np.ndarray] = {}
+    values: dict[str, np.ndarray] = {}
+    raw_na: dict[str, np.ndarray] = {}
+    all_rows = np.ones(n, bool)
+    for sig in msg.signals:
+        if sig.mux_parent is None:
+            here = all_rows
+        elif sig.mux_parent in mux_value:
+            ids = np.fromiter(sig.mux_ids or (), dtype=np.int64)
+            here = present[sig.mux_parent] & np.isin(mux_value[sig.mux_parent], ids)
+        else:
+            here = np.zeros(n, bool)
+        if avail_bits is not None:
+            here = here & (avail_bits >= sig.seq_start + sig.length)
+        want = signals is None or sig.name in signals
+        if not (want or sig.is_multiplexer):
+            present[sig.name] = here
+            continue
+        raw = extract_raw(data, sig, words)
+        phys = raw_to_number(raw, sig) * sig.scale + sig.offset
+        if sig.is_multiplexer:
+            with np.errstate(invalid="ignore"):
+                mv = np.trunc(phys)
+                finite = np.isfinite(mv)
+                mvi = np.where(finite, mv, -1).astype(np.int64)
+            known = np.fromiter(sig.mux_known or (), dtype=np.int64)
+            bad = here & ~(finite & np.isin(mvi, known))
+            error_kind[bad & (error_kind == 0)] = 2
+            mux_value[sig.name] = mvi
+        present[sig.name] = here
+        if want:
+            if sig.na_threshold is not None and j1939_na:
+                na = raw >= _U64(sig.na_threshold)
+                raw_na[sig.name] = na & here
+                phys = np.where(na, np.nan, phys)
+            values[sig.name] = phys
+    ok = error_kind == 0
+    for name, v in values.items():
+        v[~(present[name] & ok)] = np.nan
+    return MessageDecode(ok, values, error_kind, raw_na)
+
+
+def describe(plan: DecodePlan) -> list[dict[str, Any]]:
+    """Messages and signals of a plan as plain dicts (for `tcal decode --list`)."""
+    out = []
+    for m in plan.messages:
+        out.append({
+            "message": m.name, "frame_id": f"0x{m.frame_id:X}", "extended": m.is_extended, "length": m.length,
+            "j1939": m.j1939, "pgn": None if m.pgn is None else f"0x{m.pgn:04X}",
+            "cycle_time_s": m.cycle_time_s,
+            "signals": [{"name": s.name, "unit": s.unit, "length": s.length, "scale": s.scale, "offset": s.offset,
+                         "signed": s.signed, "float": s.is_float, "choices": s.has_choices,
+                         "multiplexer": s.is_multiplexer, "mux_parent": s.mux_parent} for s in m.signals],
+        })
+    return out

@@ -1,0 +1,350 @@
+"""Log → canonical SI signals: read frames, reassemble J1939 transport, decode with the plan, map, tabulate.
+
+Library entry point: `decode_log(...) -> DecodeResult` (`.signals`: pandas DataFrame with `time` in s from
+the first frame plus canonical SI channels; `.stats`: the counts of contract §5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import PartialDataError, TcalError
+from . import j1939 as _j1939
+from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
+from .frames import Frames
+from .mapping import ChannelMap, load_mapping
+
+OUTPUT_SUFFIXES = (".parquet", ".csv")
+_MAX_EXAMPLES = 5
+
+
+def reference_dbc() -> Path:
+    """Path of the reference machine DBC shipped with tcal."""
+    return Path(str(resources.files("tcal.toolkit") / "data" / "reference_machine.dbc"))
+
+
+def reference_map() -> Path:
+    """Path of the reference machine mapping shipped with tcal."""
+    return Path(str(resources.files("tcal.toolkit") / "data" / "reference_map.toml"))
+
+
+@dataclass
+class DecodeResult:
+    """Decoded log.
+
+    signals: DataFrame, `time` (s from the first frame of the log) + one column per channel (SI units);
+        without a rate each column holds values at its own sample times, NaN elsewhere.
+    stats: frames, decoded, unknown_id, errors, duration_s, channels (contract §5) and extras
+        (transport_frames, tp_messages, tp_incomplete, unknown_examples, error_examples, notes, start_time).
+    series: channel → (time s, SI values) at the channel's own sample times (before any resampling).
+    """
+
+    signals: Any
+    stats: dict[str, Any]
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+
+def _resolve_inputs(dbc_path: str | Path | None, map_path: str | Path | None) -> tuple[DecodePlan, list[ChannelMap]]:
+    if dbc_path is None:
+        dbc_path = reference_dbc()
+        if map_path is None:
+            map_path = reference_map()
+    plan = load_plan(dbc_path)
+    if map_path is None and Path(dbc_path).read_bytes() == reference_dbc().read_bytes():
+        map_path = reference_map()
+    mapping = load_mapping(map_path, plan)
+    if not mapping:
+        raise TcalError("no DBC signal is named like a canonical channel; give a mapping file (--map)",
+                        path=dbc_path)
+    return plan, mapping
+
+
+def _match(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray, from_tp: np.ndarray | None = None) -> np.ndarray:
+    """Message index of every frame (-1: unknown).
+
+    An exact identifier match wins; otherwise extended frames match J1939 messages by PGN, and messages
+    reassembled from J1939 transport (`from_tp`) match any extended DBC message by PGN.
+    """
+    import pandas as pd
+
+    key = can_id.astype(np.int64) | (is_ext.astype(np.int64) << 31)
+    if from_tp is not None:
+        key = key | (from_tp.astype(np.int64) << 32)
+    codes, uniq = pd.factorize(key, sort=False)
+    exact = {(m.frame_id | (int(m.is_extended) << 31)): i for i, m in enumerate(plan.messages)}
+    by_pgn: dict[int, int] = {}
+    any_pgn: dict[int, int] = {}
+    for i, m in enumerate(plan.messages):
+        if m.pgn is not None:
+            any_pgn.setdefault(m.pgn, i)
+            if m.j1939:
+                by_pgn.setdefault(m.pgn, i)
+    lut = np.full(len(uniq) + 1, -1, np.int32)
+    for k, u in enumerate(np.asarray(uniq).tolist()):
+        ident = u & 0xFFFFFFFF
+        if ident in exact:
+            lut[k] = exact[ident]
+        elif ident >> 31:
+            pgn = _j1939.pgn_of(ident & 0x1FFFFFFF)
+            lut[k] = (any_pgn if u >> 32 else by_pgn).get(pgn, -1)
+    return lut[codes]
+
+
+@dataclass
+class _Rows:
+    time: np.ndarray
+    can_id: np.ndarray
+    is_ext: np.ndarray
+    length: np.ndarray
+    data: np.ndarray
+    frame_no: np.ndarray  # index in the log's frames (TP messages: their last TP.DT frame)
+
+
+def _pick_source(m: MessagePlan, sa: np.ndarray, cmap: ChannelMap, notes: list[str]) -> np.ndarray | None:
+    """Row mask for the channel's source address (None: all rows)."""
+    if not m.j1939:
+        return None
+    if cmap.source_address is not None:
+        return sa == cmap.source_address
+    present, counts = np.unique(sa, return_counts=True)
+    if present.size <= 1:
+        return None
+    if m.source_address is not None and m.source_address not in (0xFE, 0xFF) and m.source_address in present:
+        chosen = m.source_address
+    else:
+        chosen = int(present[np.argmax(counts)])
+    others = ", ".join(f"0x{int(p):02X}" for p in present if p != chosen)
+    notes.append(f"{cmap.channel}: {m.name} sent by several source addresses; using 0x{chosen:02X} "
+                 f"(also {others}); set source_address in the mapping to choose")
+    return sa == chosen
+
+
+def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *, rate: float | None = None,
+                  start: float | None = None, stop: float | None = None) -> DecodeResult:
+    """Decode `frames` with `plan` and `mapping` (see `decode_log`)."""
+    n_total = len(frames)
+    notes = list(frames.notes)
+    t0 = float(np.min(frames.time)) if n_total else 0.0
+    rel = frames.time - t0
+    if start is not None or stop is not None:
+        keep = np.ones(n_total, bool)
+        if start is not None:
+            keep &= rel >= start
+        if stop is not None:
+            keep &= rel <= stop
+        frames = frames.select(keep)
+        frame_no = np.flatnonzero(keep)
+        rel = rel[keep]
+    else:
+        frame_no = np.arange(n_total)
+    n = len(frames)
+    dlc = frames.dlc.astype(np.int32)
+    uses_tp = plan.j1939 or any(m.is_extended and m.length > 8 for m in plan.messages)
+    tp = None
+    if uses_tp and n:
+        tp = _j1939.reassemble(rel, frames.arbitration_id, frames.is_extended, dlc, frames.data)
+    if tp is not None and tp.time.size:
+        tp_frame = np.searchsorted(rel, tp.time) if np.all(np.diff(rel) >= 0) else np.zeros(tp.time.size, int)
+        plain = ~tp.consumed
+        width = max(frames.data.shape[1], tp.data.shape[1])
+        rows = _Rows(
+            np.concatenate([rel[plain], tp.time]),
+            np.concatenate([frames.arbitration_id[plain], tp.arbitration_id]),
+            np.concatenate([frames.is_extended[plain], np.ones(tp.time.size, bool)]),
+            np.concatenate([dlc[plain], tp.length]),
+            np.concatenate([np.pad(frames.data[plain], ((0, 0), (0, width - frames.data.shape[1]))),
+                            np.pad(tp.data, ((0, 0), (0, width - tp.data.shape[1])))]),
+            np.concatenate([frame_no[plain], frame_no[np.minimum(tp_frame, max(n - 1, 0))]]),
+        )
+        from_tp = np.concatenate([np.zeros(int(plain.sum()), bool), np.ones(tp.time.size, bool)])
+    else:
+        plain = ~tp.consumed if tp is not None else np.ones(n, bool)
+        if plain.all():
+            rows = _Rows(rel, frames.arbitration_id, frames.is_extended, dlc, frames.data, frame_no)
+        else:
+            rows = _Rows(rel[plain], frames.arbitration_id[plain], frames.is_extended[plain], dlc[plain],
+                         frames.data[plain], frame_no[plain])
+        from_tp = None
+    n_transport = int(tp.consumed.sum()) if tp is not None else 0
+
+    msg_idx = _match(plan, rows.can_id, rows.is_ext, from_tp)
+    unknown = msg_idx < 0
+    unknown_examples: list[str] = []
+    if unknown.any():
+        ids, counts = np.unique(rows.can_id[unknown], return_counts=True)
+        top = np.argsort(-counts, kind="stable")[:_MAX_EXAMPLES]
+        unknown_examples = [f"0x{int(ids[k]):X} x{int(counts[k])}" for k in top]
+
+    wanted: dict[str, set[str]] = {}
+    for c in mapping:
+        wanted.setdefault(c.message, set()).add(c.signal)
+    order = np.argsort(msg_idx, kind="stable")
+    bounds = np.searchsorted(msg_idx[order], np.arange(len(plan.messages) + 1))
+    decoded = 0
+    errors = tp.incomplete if tp is not None else 0
+    error_examples: list[str] = list(tp.examples) if tp is not None else []
+    per_msg: dict[str, tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]] = {}
+    for i, m in enumerate(plan.messages):
+        sel = order[bounds[i]:bounds[i + 1]]
+        if sel.size == 0:
+            continue
+        res = decode_rows(m, rows.data[sel], rows.length[sel], signals=wanted.get(m.name, set()),
+                          allow_truncated=m.is_extended and m.length > 8)
+        n_ok = int(res.ok.sum())
+        decoded += n_ok
+        if n_ok < sel.size:
+            errors += sel.size - n_ok
+            for k in np.flatnonzero(~res.ok)[: max(0, _MAX_EXAMPLES - len(error_examples))]:
+                r = sel[k]
+                why = (f"{int(rows.length[r])} data bytes, DBC says {m.length}" if res.error_kind[k] == 1
+                       else "multiplexer value selects no signal")
+                error_examples.append(f"frame {int(rows.frame_no[r])} (t={rows.time[r]:.6f} s, "
+                                      f"0x{int(rows.can_id[r]):X} {m.name}): {why}")
+        if m.name in wanted:
+            keep = res.ok
+            per_msg[m.name] = (sel[keep], (rows.can_id[sel[keep]] & 0xFF).astype(np.int64),
+                               {k: v[keep] for k, v in res.values.items()})
+
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for c in mapping:
+        if c.message not in per_msg:
+            series[c.channel] = (np.zeros(0), np.zeros(0))
+            notes.append(f"{c.channel}: no {c.message} frames in the log")
+            continue
+        sel, sa, values = per_msg[c.message]
+        t = rows.time[sel]
+        v = values[c.signal]
+        mask = _pick_source(plan.message(c.message), sa, c, notes)
+        if mask is not None:
+            t, v = t[mask], v[mask]
+            if t.size == 0:
+                notes.append(f"{c.channel}: no {c.message} frames from source address 0x{c.source_address:02X}")
+        if t.size > 1 and np.any(np.diff(t) < 0):
+            o = np.argsort(t, kind="stable")
+            t, v = t[o], v[o]
+        series[c.channel] = (t, c.to_si(v))
+
+    signals = _tabulate(series, mapping, rate, start, stop)
+    duration = float(rel.max() - rel.min()) if n else 0.0
+    stats: dict[str, Any] = {
+        "frames": n, "decoded": decoded, "unknown_id": int(unknown.sum()), "errors": int(errors),
+        "duration_s": duration, "channels": [c.channel for c in mapping],
+        "transport_frames": n_transport, "tp_messages": int(tp.time.size) if tp is not None else 0,
+        "frames_in_log": n_total, "error_frames": frames.n_error, "remote_frames": frames.n_remote,
+        "unknown_examples": unknown_examples, "error_examples": error_examples[:_MAX_EXAMPLES],
+        "notes": notes, "start_time": None if frames.start_time is None else float(frames.start_time),
+        "time_offset_s": t0,
+    }
+    return DecodeResult(signals, stats, series)
+
+
+def _resample(t: np.ndarray, v: np.ndarray, grid: np.ndarray, previous: bool) -> np.ndarray:
+    """Linear interpolation (NaN propagates from either neighbour) or previous value; NaN outside [t0, t1]."""
+    out = np.full(grid.size, np.nan)
+    if t.size == 0:
+        return out
+    inside = (grid >= t[0]) & (grid <= t[-1])
+    g = grid[inside]
+    k = np.clip(np.searchsorted(t, g, side="right") - 1, 0, t.size - 1)
+    if previous or t.size == 1:
+        out[inside] = v[k]
+        return out
+    k = np.minimum(k, t.size - 2)
+    dt = t[k + 1] - t[k]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(dt > 0, (g - t[k]) / np.where(dt > 0, dt, 1.0), 0.0)
+    out[inside] = v[k] + (v[k + 1] - v[k]) * frac
+    exact = (g == t[k + 1])
+    out_inside = out[inside]
+    out_inside[exact] = v[k + 1][exact]
+    out[inside] = out_inside
+    return out
+
+
+def _tabulate(series: dict[str, tuple[np.ndarray, np.ndarray]], mapping: list[ChannelMap], rate: float | None,
+              start: float | None, stop: float | None) -> Any:
+    import pandas as pd
+
+    names = [c.channel for c in mapping]
+    if rate is not None:
+        if not rate > 0:
+            raise TcalError(f"--rate must be > 0, got {rate}")
+        ends = [s[0][-1] for s in series.values() if s[0].size]
+        begins = [s[0][0] for s in series.values() if s[0].size]
+        lo = start if start is not None else (min(begins) if begins else 0.0)
+        lo = np.ceil(lo * rate - 1e-9) / rate
+        hi = stop if stop is not None else (max(ends) if ends else lo)
+        grid = lo + np.arange(int(np.floor((hi - lo) * rate + 1e-9)) + 1) / rate if hi >= lo else np.zeros(0)
+        cols = {"time": grid}
+        for c in mapping:
+            t, v = series[c.channel]
+            cols[c.channel] = _resample(t, v, grid, c.is_enum)
+        return pd.DataFrame(cols)
+    times = [s[0] for s in series.values() if s[0].size]
+    grid = np.unique(np.concatenate(times)) if times else np.zeros(0)
+    cols = {"time": grid}
+    for name in names:
+        t, v = series[name]
+        col = np.full(grid.size, np.nan)
+        if t.size:
+            col[np.searchsorted(grid, t)] = v
+        cols[name] = col
+    return pd.DataFrame(cols)
+
+
+def _read(log_path: str | Path, fmt: str | None, tz: str | None, keep_going: bool) -> Frames:
+    from .readers import read_log
+
+    try:
+        return read_log(log_path, fmt, tz=tz, keep_going=keep_going)
+    except PartialDataError as exc:
+        if not keep_going:
+            raise
+        part = exc.partial if isinstance(exc.partial, Frames) else Frames.empty(source=str(log_path))
+        if str(exc) not in part.notes:
+            part.notes.append(str(exc))
+        return part
+
+
+def check_output(path: str | Path) -> Path:
+    """TcalError unless `path` ends in .parquet or .csv and its folder exists."""
+    path = Path(path)
+    if path.suffix.lower() not in OUTPUT_SUFFIXES:
+        raise TcalError(f"output must end in {' or '.join(OUTPUT_SUFFIXES)}, got {path.suffix!r}", path=path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise TcalError("output folder does not exist", path=folder)
+    return path
+
+
+def write_signals(signals: Any, path: str | Path) -> None:
+    """Write a signals table atomically as Parquet or CSV (by suffix)."""
+    from ..atomic import atomic_path
+
+    path = check_output(path)
+    with atomic_path(path) as tmp:
+        if path.suffix.lower() == ".parquet":
+            signals.to_parquet(tmp, index=False)
+        else:
+            signals.to_csv(tmp, index=False, float_format="%.10g")
+
+
+def decode_log(log_path: str | Path, dbc_path: str | Path | None = None, map_path: str | Path | None = None, *,
+               rate: float | None = None, start: float | None = None, stop: float | None = None,
+               tz: str | None = None, fmt: str | None = None, keep_going: bool = False) -> DecodeResult:
+    """Read a CAN log and decode it into canonical SI channels.
+
+    dbc_path None → the reference machine DBC (and, with map_path None, its mapping); a DBC without a
+    mapping maps the signals named like canonical channels (the reference DBC gets its own mapping).
+    `rate` resamples every channel onto a common grid (linear; previous value for enums/choices);
+    `start`/`stop` (s from the first frame) cut the log; `tz`, `fmt`, `keep_going` go to the reader — with
+    `keep_going` the frames read before a fault are decoded and the fault is listed in `stats["notes"]`.
+    """
+    plan, mapping = _resolve_inputs(dbc_path, map_path)
+    frames = _read(log_path, fmt, tz, keep_going)
+    return decode_frames(frames, plan, mapping, rate=rate, start=start, stop=stop)

@@ -1,0 +1,130 @@
+"""Signal mapping (contract §2): DBC signals → canonical SI channels (contract §1).
+
+value_SI = to_SI(decoded_physical × scale + offset, unit), `unit` defaulting to the DBC signal's unit.
+Each canonical channel has a fixed SI unit, so a unit of the wrong dimension is an error naming the channel.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..errors import TcalError
+from ..units import si_factor
+from .dbc import DecodePlan
+
+_P = "pascal"
+#: canonical channel → SI unit (pint spelling), contract §1
+CANONICAL: dict[str, str] = {
+    "drive_torque": "newton * meter",
+    "engine_speed": "radian / second",
+    "wheel_speed_fl": "radian / second", "wheel_speed_fr": "radian / second",
+    "wheel_speed_rl": "radian / second", "wheel_speed_rr": "radian / second",
+    "vehicle_speed": "meter / second",
+    "accel_x": "meter / second ** 2",
+    "brake_pressure_fl": _P, "brake_pressure_fr": _P, "brake_pressure_rl": _P, "brake_pressure_rr": _P,
+    "foot_brake_pressure": _P,
+    "tc_valve_command_fl": _P, "tc_valve_command_fr": _P, "tc_valve_command_rl": _P, "tc_valve_command_rr": _P,
+    "boom_head_pressure": _P, "boom_rod_pressure": _P, "bucket_head_pressure": _P, "bucket_rod_pressure": _P,
+    "boom_angle": "radian", "bucket_angle": "radian",
+    "push_force_ref": "newton",
+}
+
+
+@dataclass(frozen=True)
+class ChannelMap:
+    """How one canonical channel is obtained: si = (phys * scale + offset) * si_scale + si_offset."""
+
+    channel: str
+    message: str
+    signal: str
+    unit: str
+    scale: float = 1.0
+    offset: float = 0.0
+    source_address: int | None = None
+    si_scale: float = 1.0
+    si_offset: float = 0.0
+    is_enum: bool = False
+
+    def to_si(self, phys: Any) -> Any:
+        return (phys * self.scale + self.offset) * self.si_scale + self.si_offset
+
+    def from_si(self, si: Any) -> Any:
+        """Inverse of `to_si`: SI value → the DBC signal's physical value."""
+        return ((si - self.si_offset) / self.si_scale - self.offset) / self.scale
+
+
+def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMap:
+    if isinstance(spec, str):
+        spec = {"signal": spec}
+    if not isinstance(spec, dict) or "signal" not in spec:
+        raise TcalError(f"channel {channel!r}: expected \"Message.Signal\" or a table with 'signal'", path=where)
+    extra = set(spec) - {"signal", "unit", "scale", "offset", "source_address"}
+    if extra:
+        raise TcalError(f"channel {channel!r}: unknown key(s) {', '.join(sorted(extra))}", path=where)
+    dotted = spec["signal"]
+    if not isinstance(dotted, str) or "." not in dotted:
+        raise TcalError(f"channel {channel!r}: signal must be \"Message.Signal\", got {dotted!r}", path=where)
+    found = plan.find_signal(dotted)
+    if found is None:
+        raise TcalError(f"channel {channel!r}: signal {dotted!r} is not in the DBC {plan.path}", path=where)
+    msg, sig = found
+    unit = spec.get("unit", sig.unit)
+    try:
+        scale = float(spec.get("scale", 1.0))
+        offset = float(spec.get("offset", 0.0))
+    except (TypeError, ValueError):
+        raise TcalError(f"channel {channel!r}: scale/offset must be numbers", path=where) from None
+    if scale == 0:
+        raise TcalError(f"channel {channel!r}: scale must not be 0", path=where)
+    sa = spec.get("source_address")
+    if sa is not None:
+        if not isinstance(sa, int) or not 0 <= sa <= 255:
+            raise TcalError(f"channel {channel!r}: source_address must be an integer 0..255", path=where)
+        if not msg.j1939:
+            raise TcalError(f"channel {channel!r}: source_address given but {msg.name} is not a J1939 message",
+                            path=where)
+    if not isinstance(unit, str):
+        raise TcalError(f"channel {channel!r}: unit must be a string", path=where)
+    try:
+        k, c, _ = si_factor(unit, CANONICAL[channel])
+    except TcalError as exc:
+        raise TcalError(f"channel {channel!r} ({dotted}): {exc}", path=where) from None
+    return ChannelMap(channel, msg.name, sig.name, unit, scale, offset, sa, k, c,
+                      sig.has_choices or sig.is_multiplexer)
+
+
+def load_mapping(path: str | Path | None, plan: DecodePlan) -> list[ChannelMap]:
+    """Read a mapping TOML (or, with None, map DBC signals whose name is a canonical channel)."""
+    if path is None:
+        return default_mapping(plan)
+    path = Path(path)
+    if not path.is_file():
+        raise TcalError("no such file", path=path)
+    if path.suffix.lower() != ".toml":
+        raise TcalError(f"expected a .toml mapping file, got suffix {path.suffix!r}", path=path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise TcalError(f"cannot parse mapping: {exc}", path=path) from None
+    table = doc.get("channels")
+    if not isinstance(table, dict) or not table:
+        raise TcalError("mapping has no [channels] table", path=path)
+    out = []
+    for channel, spec in table.items():
+        if channel not in CANONICAL:
+            raise TcalError(f"unknown channel {channel!r} (canonical channels: {', '.join(CANONICAL)})", path=path)
+        out.append(_resolve(plan, channel, spec, str(path)))
+    return out
+
+
+def default_mapping(plan: DecodePlan) -> list[ChannelMap]:
+    """Without a mapping file: every DBC signal named exactly like a canonical channel (first one wins)."""
+    out: dict[str, ChannelMap] = {}
+    for m in plan.messages:
+        for s in m.signals:
+            if s.name in CANONICAL and s.name not in out:
+                out[s.name] = _resolve(plan, s.name, f"{m.name}.{s.name}", plan.path or "<dbc>")
+    return list(out.values())

@@ -1,0 +1,182 @@
+"""Synthetic CAN log writer: canonical SI channels → DBC frames → BLF or ASC (used by `tcal synth`).
+
+Each message carrying at least one given channel is sent every GenMsgCycleTime (0.1 s if the DBC has none),
+message k of the DBC `k * STAGGER_S` after the cycle start (frames of one cycle follow each other as on a
+bus). A message samples its channels by zero-order hold (the latest sample at or before its send time),
+converts SI → the DBC unit through the mapping, clips to the signal's [min, max] and is encoded by cantools
+(which does the quantisation). Signals without a channel (or NaN) are sent as J1939 "not available"
+(all ones) where that exists, else as the in-range value nearest 0. The output is a pure function of the
+input: the BLF header time is `start_time`, the ASC header date is `start_time` in UTC.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import TcalError
+from .dbc import MessagePlan, SignalPlan
+from .decode import _resolve_inputs
+from .mapping import CANONICAL, ChannelMap
+
+STAGGER_S = 0.0005  # s between consecutive messages of one cycle (about one 29-bit frame at 250 kbit/s)
+DEFAULT_CYCLE_S = 0.1
+LOG_SUFFIXES = (".blf", ".asc")
+
+
+def _na_physical(sig: SignalPlan) -> float:
+    """Physical value whose raw bits are all ones."""
+    return float(((1 << sig.length) - 1) * sig.scale + sig.offset)
+
+
+def _fill_value(sig: SignalPlan, j1939: bool) -> float:
+    if j1939 and sig.na_threshold is not None:
+        return _na_physical(sig)
+    lo = -np.inf if sig.minimum is None else sig.minimum
+    hi = np.inf if sig.maximum is None else sig.maximum
+    return float(np.clip(0.0, lo, hi)) if lo <= hi else 0.0
+
+
+def _check(signals: Any, path: Path, noise: dict[str, float] | None) -> np.ndarray:
+    if path.suffix.lower() not in LOG_SUFFIXES:
+        raise TcalError(f"log output must end in {' or '.join(LOG_SUFFIXES)}, got {path.suffix!r}", path=path)
+    if "time" not in signals.columns:
+        raise TcalError("signals table has no 'time' column", path=path)
+    t = np.asarray(signals["time"], dtype=float)
+    if t.size == 0:
+        raise TcalError("signals table is empty", path=path)
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+        raise TcalError("signals 'time' must be finite and non-decreasing", path=path)
+    for name in noise or {}:
+        if name not in CANONICAL:
+            raise TcalError(f"noise given for unknown channel {name!r}", path=path)
+    return t
+
+
+def _schedule(plan_msgs: list[tuple[int, MessagePlan]], t: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    out = []
+    for k, m in plan_msgs:
+        cycle = m.cycle_time_s or DEFAULT_CYCLE_S
+        phase = k * STAGGER_S
+        n = int(np.floor((t[-1] - t[0] - phase) / cycle + 1e-9)) + 1
+        if n > 0:
+            out.append((k, t[0] + phase + cycle * np.arange(n)))
+    return out
+
+
+def _encode_message(msg: Any, m: MessagePlan, cols: dict[str, np.ndarray | float]) -> list[bytes]:
+    """Encode one message per row; rows with identical values reuse the encoded payload."""
+    names = [s.name for s in m.signals]
+    n = max((np.size(v) for v in cols.values()), default=1)
+    arrays = [np.broadcast_to(np.asarray(cols[s], float), (n,)) for s in names]
+    table = np.column_stack(arrays) if arrays else np.zeros((n, 0))
+    cache: dict[bytes, bytes] = {}
+    out = []
+    for row in table:
+        key = row.tobytes()
+        data = cache.get(key)
+        if data is None:
+            values = {}
+            for s, v in zip(m.signals, row.tolist(), strict=True):
+                values[s.name] = v if s.is_float else (int(round(v)) if s.scale == 1 and s.offset == 0 else v)
+            data = bytes(msg.encode(values, scaling=True, padding=False, strict=False))
+            cache[key] = data
+        out.append(data)
+    return out
+
+
+def _message_columns(m: MessagePlan, idx: np.ndarray, si: dict[str, np.ndarray],
+                     by_signal: dict[tuple[str, str], ChannelMap]) -> dict[str, np.ndarray | float]:
+    cols: dict[str, np.ndarray | float] = {}
+    for s in m.signals:
+        fill = _fill_value(s, m.j1939)
+        cmap = by_signal.get((m.name, s.name))
+        if cmap is None or cmap.channel not in si:
+            cols[s.name] = fill
+            continue
+        phys = np.asarray(cmap.from_si(si[cmap.channel][idx]), float)
+        lo = -np.inf if s.minimum is None else s.minimum
+        hi = np.inf if s.maximum is None else s.maximum
+        phys = np.clip(phys, lo, hi)
+        cols[s.name] = np.where(np.isfinite(phys), phys, fill)
+    return cols
+
+
+def write_log(signals: Any, path: str | Path, *, dbc_path: str | Path | None = None,
+              map_path: str | Path | None = None, seed: int = 0, noise: dict[str, float] | None = None,
+              start_time: float = 0.0) -> int:
+    """Write `signals` (`time` s + canonical SI channels) as a BLF or ASC log through the DBC; returns frames.
+
+    `noise`: channel → standard deviation (SI) of Gaussian noise added before encoding (generator seeded
+    with `seed`). dbc/map None → the reference machine's files. Written atomically.
+    """
+    import can
+
+    from ..atomic import atomic_path
+
+    path = Path(path)
+    t = _check(signals, path, noise)
+    plan, mapping = _resolve_inputs(dbc_path, map_path)
+    rng = np.random.default_rng(seed)
+    si: dict[str, np.ndarray] = {}
+    for c in mapping:
+        if c.channel in signals.columns:
+            v = np.asarray(signals[c.channel], dtype=float).copy()
+            if noise and noise.get(c.channel):
+                v = v + rng.normal(0.0, float(noise[c.channel]), v.size)
+            si[c.channel] = v
+    if not si:
+        raise TcalError("signals table has none of the mapped channels "
+                        f"({', '.join(c.channel for c in mapping)})", path=path)
+    by_signal = {(c.message, c.signal): c for c in mapping}
+    used = [(k, m) for k, m in enumerate(plan.messages)
+            if any(by_signal.get((m.name, s.name)) is not None and by_signal[(m.name, s.name)].channel in si
+                   for s in m.signals)]
+    times, ids, payloads, order_key = [], [], [], []
+    for k, send in _schedule(used, t):
+        m = plan.messages[k]
+        idx = np.clip(np.searchsorted(t, send + 1e-12, side="right") - 1, 0, t.size - 1)
+        cols = _message_columns(m, idx, si, by_signal)
+        payloads.extend(_encode_message(plan.db.get_message_by_name(m.name), m, cols))
+        times.append(send)
+        ids.append(np.full(send.size, k))
+        order_key.append(np.arange(send.size))
+    all_t = np.concatenate(times)
+    all_k = np.concatenate(ids)
+    order = np.lexsort((all_k, all_t))
+    fmt = path.suffix.lower()
+    with atomic_path(path) as tmp:
+        writer = can.BLFWriter(str(tmp)) if fmt == ".blf" else _FixedDateASCWriter(str(tmp), start_time)
+        try:
+            for j in order.tolist():
+                m = plan.messages[int(all_k[j])]
+                writer.on_message_received(can.Message(
+                    timestamp=start_time + float(all_t[j]), arbitration_id=m.frame_id,
+                    is_extended_id=m.is_extended, dlc=m.length, data=payloads[j], channel=0))
+        finally:
+            writer.stop()
+    return int(order.size)
+
+
+def _fixed_asc_writer_class() -> type:
+    import can
+
+    class FixedDateASCWriter(can.ASCWriter):
+        """python-can's ASCWriter with the header date fixed to the log's start time (UTC), not 'now'."""
+
+        def __init__(self, file: str, start_time: float) -> None:
+            from datetime import UTC, datetime
+
+            self._fixed = datetime.fromtimestamp(start_time, tz=UTC)
+            super().__init__(file)
+
+        def _format_header_datetime(self, dt: Any) -> str:
+            return super()._format_header_datetime(self._fixed)
+
+    return FixedDateASCWriter
+
+
+def _FixedDateASCWriter(file: str, start_time: float) -> Any:  # noqa: N802 - factory keeps `can` import lazy
+    return _fixed_asc_writer_class()(file, start_time)
