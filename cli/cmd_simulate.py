@@ -1,0 +1,66 @@
+"""`tcal simulate`: run a built-in scenario with no TC, a fixed setpoint and extremum seeking."""
+
+from __future__ import annotations
+
+import click
+
+from .common import emit, info, json_option
+
+
+def _human(d: dict) -> str:
+    tconv = "never" if d["t_converge_s"] is None else f"{d['t_converge_s']:.2f} s"
+    return "\n".join([
+        f"scenario          {d['scenario']}   ({d['integrator']}, dt = {d['dt_s'] * 1e3:g} ms)",
+        f"ΣF_x no TC        {d['force_no_tc_N'] / 1e3:8.2f} kN   (mean over the last second)",
+        f"ΣF_x fixed κ_ref  {d['force_fixed_N'] / 1e3:8.2f} kN   (κ_ref = {d['setpoint']:g}, "
+        f"gain {d['gain_fixed']:+.1%})",
+        f"ΣF_x {d['es_mode']:<9s} ES {d['force_es_N'] / 1e3:8.2f} kN   gain {d['gain_es']:+.1%}",
+        f"κ_opt (sweep)     {d['kappa_opt']:.3f}    κ̂ final {d['kappa_final']:.3f}    converged after {tconv}",
+    ])
+
+
+@click.command("simulate")
+@click.option("--scenario", "scenario_name", required=True, metavar="NAME",
+              help="paper-high-mu, paper-low-mu or split-mu.")
+@click.option("--es", "es_mode", type=click.Choice(["augmented", "standard", "off"]), default="augmented",
+              show_default=True, help="Extremum-seeking variant for the ES run.")
+@click.option("--setpoint", type=float, default=0.4, show_default=True,
+              help="Fixed slip setpoint, and the ES starting value κ0.")
+@click.option("--duration", type=float, default=None, help="Simulated time in s (default 10).")
+@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
+              help="Machine TOML (contract §3); default: the reference machine.")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the three runs' time series (SI units) to this CSV.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+              help="Write speeds, ΣF_x and the setpoint to this PNG.")
+@json_option
+def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float | None, machine_path: str | None,
+             csv_path: str | None, plot_path: str | None, as_json: bool) -> None:
+    """Run a built-in scenario three ways: no TC, fixed setpoint, and ES.
+
+    Prints the final pushing force of each (mean ΣF_x over the last second), the traction gain of ES over no
+    TC, the best fixed setpoint κ_opt found by a batch sweep, and when the ES estimate settled within 0.03
+    of it.
+
+    \b
+    Example:
+      tcal simulate --scenario paper-high-mu
+      tcal simulate --scenario paper-low-mu --es standard --json --plot low.png
+    """
+    from tcal.toolkit.atomic import atomic_path
+    from tcal.toolkit.control import ESParams
+    from tcal.toolkit.params import load_machine
+    from tcal.toolkit.scenarios import get_scenario, plot_summary, summarize_scenario, summary_frame, with_duration
+
+    scenario = with_duration(get_scenario(scenario_name), duration)
+    machine = load_machine(machine_path)
+    summary = summarize_scenario(machine, scenario, setpoint=setpoint, es=ESParams(mode=es_mode))
+    result = summary.to_dict()
+    if csv_path:
+        with atomic_path(csv_path, suffix=".csv") as tmp:
+            summary_frame(summary).to_csv(tmp, index=False)
+        info(f"wrote {csv_path}")
+    if plot_path:
+        plot_summary(summary, plot_path)
+        info(f"wrote {plot_path}")
+    emit(result, as_json, _human)

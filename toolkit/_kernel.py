@@ -1,0 +1,259 @@
+"""The simulator's compiled step loop (numba). Imported lazily by tcal.toolkit.simulate.run_batch.
+
+The physics lives in tcal.toolkit.vehicle and tcal.toolkit.control; this module only compiles those same
+functions and strings them together in the fixed-step loop described in tcal.toolkit.simulate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from . import vehicle as _v
+from .control import es_filter_step as _es_filter_py
+from .control import es_update as _es_update_py
+from .control import pid_step as _pid_step_py
+from .simulate_layout import (
+    C_A,
+    C_B,
+    C_BTHR,
+    C_DTC,
+    C_ESMODE,
+    C_GAIN,
+    C_HI,
+    C_HOLD,
+    C_HPF,
+    C_K0,
+    C_KD,
+    C_KI,
+    C_KP,
+    C_LO,
+    C_LPF,
+    C_PERWHEEL,
+    C_PHASE,
+    C_TAUD,
+    C_TAUT,
+    C_TCMODE,
+    C_W,
+    P_BRELAX,
+    P_CDS,
+    P_CP,
+    P_FRR,
+    P_H,
+    P_HP,
+    P_IW,
+    P_KB,
+    P_KDS,
+    P_KP,
+    P_L1,
+    P_L2,
+    P_M,
+    P_PMAX,
+    P_R,
+    P_RDIFF,
+    P_TAUB,
+    P_TSTALL,
+    P_V0,
+    P_WFREE,
+    P_XPILE,
+    TORQUE_SERIES,
+)
+
+mf = njit(_v.magic_formula, inline="always")
+slip_step = njit(_v.slip_step, inline="always")
+brake = njit(_v.brake_torque, inline="always")
+valve = njit(_v.valve_step, inline="always")
+rolling = njit(_v.rolling_resistance, inline="always")
+conv = njit(_v.converter_torque, inline="always")
+pid = njit(_pid_step_py, inline="always")
+es_f = njit(_es_filter_py, inline="always")
+es_u = njit(_es_update_py, inline="always")
+
+@njit(cache=True, parallel=True, fastmath=False)
+def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt, rec_every, v_floor,
+           v_stick, g, freq_f, out):
+    S = P.shape[0]
+    for s in prange(S):
+        m, l1, l2, h = P[s, P_M], P[s, P_L1], P[s, P_L2], P[s, P_H]
+        frr, r, iw, brel = P[s, P_FRR], P[s, P_R], P[s, P_IW], P[s, P_BRELAX]
+        rd, kds, cds = P[s, P_RDIFF], P[s, P_KDS], P[s, P_CDS]
+        tstall, wfree = P[s, P_TSTALL], P[s, P_WFREE]
+        kb, taub, pmax = P[s, P_KB], P[s, P_TAUB], P[s, P_PMAX]
+        kp_, cp_, hp, xpile = P[s, P_KP], P[s, P_CP], P[s, P_HP], P[s, P_XPILE]
+        L = l1 + l2
+        cfz = 0.5 * m * h / L
+        tc_on = CTL[s, C_TCMODE] > 0.5
+        es_mode = int(CTL[s, C_ESMODE] + 0.5)
+        per_wheel = CTL[s, C_PERWHEEL] > 0.5
+        dtc = CTL[s, C_DTC]
+        ctl_every = max(1, int(dtc / dt + 0.5))
+        dtc = ctl_every * dt
+        a_es, w_es = CTL[s, C_A], CTL[s, C_W]
+        hold = CTL[s, C_HOLD]
+        # state
+        x = 0.0
+        v = P[s, P_V0]
+        w = np.empty(4)
+        kap = np.empty(4)
+        theta = np.zeros(4)
+        ptc = np.zeros(4)
+        pcmd = np.zeros(4)
+        integ = np.zeros(4)
+        dterm = np.zeros(4)
+        kprev = np.empty(4)
+        khat = np.empty(4)
+        kref = np.empty(4)
+        xi_f = np.zeros(4)
+        braked = np.zeros(4)
+        fx = np.zeros(4)
+        fz = np.zeros(4)
+        mu = np.zeros(4)
+        fz0 = np.zeros(4)
+        cz = np.zeros(4)
+        tdrv = np.zeros(4)
+        for i in range(4):
+            w[i] = omega0[s, i]
+            kap[i] = kappa0[s, i]
+            kprev[i] = kap[i]
+            khat[i] = CTL[s, C_K0]
+            kref[i] = khat[i]
+            cz[i] = -cfz if i < 2 else cfz
+        eta = 0.0
+        eta_init = False
+        twist = 0.0
+        t_first_brake = -1.0
+        rec_i = 0
+        for k in range(n_steps):
+            t = k * dt
+            # ---------------- controller (zero-order hold between samples) ----------------
+            if tc_on and k % ctl_every == 0:
+                any_braked = False
+                for i in range(4):
+                    braked[i] = 1.0 if pcmd[i] > CTL[s, C_BTHR] else 0.0
+                    if braked[i] > 0.0:
+                        any_braked = True
+                if any_braked and t_first_brake < 0.0:
+                    t_first_brake = t
+                if es_mode > 0:
+                    jn = 0.0
+                    for i in range(4):
+                        jn += fx[i]
+                    jn = jn / (m * g)
+                    # updates start `hold` s after the TC first brakes; the HPF state is reset to J then,
+                    # so the pile-impact step in J never reaches the integrator
+                    if es_mode == 1:
+                        hold_ok = True  # standard ES (fig. 6): no gating at all, from t = 0
+                    else:
+                        hold_ok = t_first_brake >= 0.0 and (t - t_first_brake) >= hold
+                    if hold_ok and not eta_init:
+                        eta = jn
+                        eta_init = True
+                    y_hp, eta = es_f(jn, eta, CTL[s, C_HPF], dtc)
+                    n_est = 4 if per_wheel else 1
+                    for i in range(n_est):
+                        wi = w_es * (freq_f[i] if per_wheel else 1.0)
+                        demod = np.sin(wi * t - CTL[s, C_PHASE])
+                        if es_mode == 1:
+                            act = 1.0  # standard ES (fig. 6): always integrates
+                        elif per_wheel:
+                            act = braked[i]  # augmented, per wheel: only while this wheel is braked
+                        else:
+                            act = 1.0 if any_braked else 0.0  # augmented (fig. 8): while any wheel is braked
+                        if not hold_ok:
+                            act = 0.0
+                        if act > 0.0:
+                            khat[i], xi_f[i] = es_u(khat[i], xi_f[i], y_hp, demod, CTL[s, C_LPF],
+                                                    CTL[s, C_GAIN], CTL[s, C_LO], CTL[s, C_HI], 1.0, dtc)
+                    for i in range(4):
+                        j = i if per_wheel else 0
+                        wi = w_es * (freq_f[i] if per_wheel else 1.0)
+                        khat[i] = khat[j]
+                        kref[i] = khat[j] + a_es * np.sin(wi * t)
+                else:
+                    for i in range(4):
+                        kref[i] = khat[i]
+                for i in range(4):
+                    pcmd[i], integ[i], dterm[i] = pid(kap[i], kprev[i], kref[i], integ[i], dterm[i],
+                                                      CTL[s, C_KP], CTL[s, C_KI], CTL[s, C_KD],
+                                                      CTL[s, C_TAUD], CTL[s, C_TAUT], CTL[s, C_B], pmax, dtc)
+                    kprev[i] = kap[i]
+            # ---------------- drive torque ----------------
+            shaft = 0.25 * rd * (w[0] + w[1] + w[2] + w[3])
+            if torque_mode == TORQUE_SERIES:
+                te = torque[s, k]
+            else:
+                te = conv(shaft, tstall, wfree)
+            pfoot = foot[s, k] if foot.shape[1] > 1 else 0.0
+            # ---------------- pile (eq. 5), rolling resistance ----------------
+            xp = x - xpile
+            fp = 0.0
+            if xp > 0.0:
+                fp = kp_ * xp + cp_ * v
+                if fp < 0.0:
+                    fp = 0.0
+            froll = rolling(frr, m, g, v, v_stick)
+            # ---------------- tyre forces with exact a_x (eqs. 3-4, 10-11) ----------------
+            f0 = 0.5 * (m * g * l2 - fp * hp) / L
+            r0 = 0.5 * (m * g * l1 + fp * hp) / L
+            num = -fp - froll
+            den = m
+            for i in range(4):
+                fz0[i] = f0 if i < 2 else r0
+                mu[i] = mf(kap[i], SURF[s, i, 0], SURF[s, i, 1], SURF[s, i, 2], SURF[s, i, 3])
+                num += mu[i] * fz0[i]
+                den -= mu[i] * cz[i]
+            ax = num / den
+            lifted = False
+            for i in range(4):
+                fz[i] = fz0[i] + cz[i] * ax
+                if fz[i] < 0.0:
+                    lifted = True
+            if lifted:
+                for i in range(4):
+                    fz[i] = max(fz[i], 0.0)
+                sfx = 0.0
+                for i in range(4):
+                    sfx += mu[i] * fz[i]
+                ax = (sfx - fp - froll) / m
+            for i in range(4):
+                fx[i] = mu[i] * fz[i]
+            # ---------------- driveline (eqs. 6-9) ----------------
+            twist_rate = 0.5 * rd * (w[0] + w[1]) - 0.5 * rd * (w[2] + w[3])
+            spring = 0.5 * kds * twist + 0.5 * cds * twist_rate
+            tdsf = 0.5 * te - spring
+            tdsr = 0.5 * te + spring
+            for i in range(4):
+                tdrv[i] = 0.5 * rd * (tdsf if i < 2 else tdsr)
+            # ---------------- wheels (eq. 2) with brakes (3.4) ----------------
+            for i in range(4):
+                pb = max(pfoot, ptc[i])
+                t_other = tdrv[i] - r * fx[i]
+                tb = brake(w[i], t_other, kb * pb, iw, dt)
+                w[i] = w[i] + dt * (t_other - tb) / iw
+                theta[i] += dt * w[i]
+                ptc[i] = valve(ptc[i], pcmd[i], taub, dt)
+            # ---------------- chassis (eq. 1) ----------------
+            v = v + dt * ax
+            x = x + dt * v
+            twist = twist + dt * (0.5 * rd * (w[0] + w[1]) - 0.5 * rd * (w[2] + w[3]))
+            # ---------------- slip (eq. 13) ----------------
+            for i in range(4):
+                kap[i] = slip_step(kap[i], w[i], v, r, brel, v_floor, dt)
+            # ---------------- record ----------------
+            if (k + 1) % rec_every == 0 and rec_i < out.shape[1]:
+                o = out[s, rec_i]
+                o[0], o[1], o[2], o[3], o[4], o[5] = x, v, ax, fp, te, froll
+                for i in range(4):
+                    o[6 + i] = w[i]
+                    o[10 + i] = kap[i]
+                    o[14 + i] = fx[i]
+                    o[18 + i] = fz[i]
+                    o[22 + i] = max(pfoot, ptc[i])
+                    o[26 + i] = pcmd[i]
+                    o[30 + i] = kref[i]
+                    o[34 + i] = khat[i]
+                    o[38 + i] = braked[i]
+                    o[43 + i] = theta[i]
+                o[42] = twist
+                rec_i += 1
+    return out

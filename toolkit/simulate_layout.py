@@ -1,0 +1,28 @@
+"""Index layout of the simulator's packed parameter, controller and record arrays."""
+
+from __future__ import annotations
+
+from .vehicle import WHEELS as _WHEELS
+
+# --- parameter vector layout (per scenario) ------------------------------------------------------------
+(P_M, P_L1, P_L2, P_H, P_FRR, P_R, P_IW, P_BRELAX, P_RDIFF, P_KDS, P_CDS, P_TSTALL, P_WFREE, P_KB, P_TAUB,
+ P_PMAX, P_KP, P_CP, P_HP, P_XPILE, P_V0) = range(21)
+NPAR = 21
+# controller vector layout (per scenario)
+(C_TCMODE, C_K0, C_KP, C_KI, C_KD, C_TAUD, C_TAUT, C_B, C_DTC, C_ESMODE, C_A, C_W, C_HPF, C_GAIN, C_LPF,
+ C_PHASE, C_LO, C_HI, C_PERWHEEL, C_BTHR, C_HOLD) = range(21)
+NCTL = 21
+TC_OFF, TC_ON = 0, 1
+TORQUE_CURVE, TORQUE_SERIES = 0, 1
+
+# --- recorded channels (last axis of SimResult.rec) -------------------------------------------------------
+REC_NAMES = (
+    ["x", "v", "a_x", "f_pile", "t_e", "f_roll"]
+    + [f"omega_{w}" for w in _WHEELS] + [f"kappa_{w}" for w in _WHEELS]
+    + [f"fx_{w}" for w in _WHEELS] + [f"fz_{w}" for w in _WHEELS]
+    + [f"p_brake_{w}" for w in _WHEELS] + [f"p_cmd_{w}" for w in _WHEELS]
+    + [f"kappa_ref_{w}" for w in _WHEELS] + [f"kappa_hat_{w}" for w in _WHEELS]
+    + [f"braked_{w}" for w in _WHEELS] + ["twist", "theta_fl", "theta_fr", "theta_rl", "theta_rr"]
+)
+REC = {name: i for i, name in enumerate(REC_NAMES)}
+NREC = len(REC_NAMES)
