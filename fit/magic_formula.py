@@ -231,7 +231,10 @@ def _covariance(model: Model, theta: np.ndarray, kappa: np.ndarray, mu: np.ndarr
 
 
 def _derived_cov(model: Model, theta: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Delta-method covariance of (B, C, D, E, κ*, μ*) by central differences of `derived`."""
+    """Delta-method variances of (B, C, D, E, κ*, μ*) by central differences of `derived`.
+
+    Returns the diagonal; a quantity that is not finite at θ ± h (κ* = ∞ when C ≤ 1) gets variance ∞.
+    """
     p = model.p
     g = np.zeros((len(DERIVED), p))
     lo, hi = np.array(model.lower), np.array(model.upper)
@@ -240,8 +243,13 @@ def _derived_cov(model: Model, theta: np.ndarray, cov: np.ndarray) -> np.ndarray
         tp, tm = theta.copy(), theta.copy()
         tp[j] = min(theta[j] + h, hi[j])
         tm[j] = max(theta[j] - h, lo[j])
-        g[:, j] = (derived(model, tp) - derived(model, tm)) / (tp[j] - tm[j])
-    return g @ cov @ g.T
+        with np.errstate(invalid="ignore"):
+            g[:, j] = (derived(model, tp) - derived(model, tm)) / (tp[j] - tm[j])
+    bad = ~np.all(np.isfinite(g), axis=1)
+    g[bad] = 0.0
+    var = np.einsum("ij,jk,ik->i", g, cov, g)
+    var[bad] = np.inf
+    return var
 
 
 def _delta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -> dict[str, list[float]]:
@@ -251,20 +259,16 @@ def _delta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -
 
     tq = float(student.ppf(0.975, max(n - model.p, 1)))
     vals = derived(model, theta)
-    with np.errstate(invalid="ignore"):
-        dcov = _derived_cov(model, theta, cov) if np.all(np.isfinite(vals)) else np.full((6, 6), np.inf)
-    se = np.sqrt(np.maximum(np.diag(dcov), 0.0))
+    se = np.sqrt(np.maximum(_derived_cov(model, theta, cov), 0.0))
     out = {}
-    for i, name in enumerate(DERIVED):
-        out[name] = [float(vals[i] - tq * se[i]), float(vals[i] + tq * se[i])]
-    out["kappa_peak"][0] = max(out["kappa_peak"][0], 0.0)
-    for name in ("B", "C", "D"):
-        out[name][0] = max(out[name][0], 0.0)
+    with np.errstate(invalid="ignore"):
+        for i, name in enumerate(DERIVED):
+            out[name] = [float(vals[i] - tq * se[i]), float(vals[i] + tq * se[i])]
+    for name in ("B", "C", "D", "kappa_peak"):
+        out[name][0] = max(out[name][0], 0.0) if np.isfinite(out[name][0]) else 0.0
     out["E"][1] = min(out["E"][1], 1.0)
     if out["C"][0] <= 1.0 or not np.isfinite(vals[4]):
         out["kappa_peak"][1] = float("inf")
-    if not np.isfinite(vals[4]):
-        out["kappa_peak"][0] = out["kappa_peak"][0] if np.isfinite(out["kappa_peak"][0]) else 0.0
     return out
 
 
