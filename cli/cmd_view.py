@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from .common import emit, json_option
+from .common import emit, info, json_option
 
 
 def _human(result: dict[str, Any]) -> str:
@@ -20,23 +20,32 @@ def _human(result: dict[str, Any]) -> str:
 
 
 @click.command("view")
-@click.argument("rrd", type=click.Path(path_type=Path, dir_okay=True))
+@click.argument("rrd", type=click.Path(path_type=Path))
 @click.option("--dry-run", is_flag=True, help="Check the file and print the viewer command; start nothing.")
-@click.option("--wait", is_flag=True, help="Block until the viewer is closed (default: detach).")
+@click.option("--wait", is_flag=True, help="Block until the viewer window is closed (default: detach).")
+@click.option("--web", is_flag=True, help="Serve the web viewer (prints a URL; runs until Ctrl-C). For headless hosts.")
 @json_option
-def view(rrd: Path, dry_run: bool, wait: bool, as_json: bool) -> None:
+def view(rrd: Path, dry_run: bool, wait: bool, web: bool, as_json: bool) -> int:
     """Open a .rrd recording in the rerun viewer bundled with rerun-sdk.
 
     The file is checked first (it must be a rerun .rrd holding a recording); its recordings,
     entities and blueprint views are listed. With --json one object with `path`, `recordings`,
     `entities`, `views`, `command`, `spawned`, `pid`, `returncode` goes to stdout.
+    Exit 2 for a missing or non-.rrd file, or no display (use --web); 1 if the viewer fails.
 
     \b
     Example:
       tcal replay log.blf --rerun run.rrd
       tcal view run.rrd
+      tcal view run.rrd --web
       tcal view run.rrd --dry-run --json
     """
     from tcal.replay.recording import open_viewer
 
-    emit(open_viewer(rrd, dry_run=dry_run, wait=wait).to_dict(), as_json, human=_human)
+    result = open_viewer(rrd, dry_run=dry_run, wait=wait, web=web).to_dict()
+    emit(result, as_json, human=_human)
+    rc = result["returncode"]
+    if rc:
+        info(f"tcal view: the rerun viewer exited with code {rc} (run with --wait to see its messages)")
+        return 1
+    return 0

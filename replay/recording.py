@@ -75,7 +75,8 @@ class SceneGeometry:
 class RecordingData:
     """Measured and replayed signals on one time base, all SI. Any array but `time` may be None (skipped).
 
-    Per-wheel arrays have shape (n, 4) in the order fl, fr, rl, rr; the others shape (n,).
+    Per-wheel arrays have shape (n, 4) in the order fl, fr, rl, rr; the others shape (n,);
+    `kappa_ref` and `kappa_hat` may be either (one setpoint for all wheels, or one per wheel).
     """
 
     time: np.ndarray  # s, non-decreasing
@@ -85,8 +86,8 @@ class RecordingData:
     vehicle_speed_replay: np.ndarray | None = None  # m/s, replayed
     kappa: np.ndarray | None = None  # slip ratio (eq. 12), measured (n, 4)
     kappa_replay: np.ndarray | None = None  # slip ratio, replayed (n, 4)
-    kappa_ref: np.ndarray | None = None  # PID setpoint actually applied (incl. ES dither)
-    kappa_hat: np.ndarray | None = None  # ES estimate of the optimal slip κ*
+    kappa_ref: np.ndarray | None = None  # PID setpoint actually applied (incl. ES dither); (n,) or (n, 4)
+    kappa_hat: np.ndarray | None = None  # ES estimate of the optimal slip κ*; (n,) or (n, 4)
     brake_pressure: np.ndarray | None = None  # Pa, measured (n, 4)
     brake_pressure_replay: np.ndarray | None = None  # Pa, replayed (n, 4)
     force_total: np.ndarray | None = None  # N, ΣF_x (eq. 14) measured / estimated from the log
@@ -103,6 +104,9 @@ class RecordingData:
 
 _PER_WHEEL = {"wheel_speed", "wheel_speed_replay", "kappa", "kappa_replay", "brake_pressure",
               "brake_pressure_replay", "wheel_angle_replay"}
+
+
+_EITHER = {"kappa_ref", "kappa_hat"}  # (n,) or (n, 4)
 
 
 def _array_fields() -> list[str]:
@@ -128,10 +132,27 @@ def validate_data(data: RecordingData) -> dict[str, np.ndarray]:
             continue
         arr = np.asarray(val, dtype=np.float64)
         want = (n, 4) if name in _PER_WHEEL else (n,)
+        if name in _EITHER and arr.shape == (n, 4):
+            want = (n, 4)
         if arr.shape != want:
             raise TcalError(f"recording: {name!r} must have shape {want} (time has {n} samples), got {arr.shape}")
         out[name] = arr
     return out
+
+
+def replayed_fields(sim: Any, row: int = 0) -> dict[str, np.ndarray]:
+    """The `*_replay`, `kappa_ref` and `kappa_hat` fields of one simulated run (tcal.toolkit.simulate.SimResult).
+
+    Duck-typed on `sim[name]` → (S, n), `sim.wheels(prefix)` → (S, n, 4) and `sim.total_fx()` (eq. 14).
+    The arrays are on `sim.time`; resample them onto the log's time base before building `RecordingData`.
+    """
+    return {
+        "wheel_speed_replay": sim.wheels("omega")[row], "vehicle_speed_replay": sim["v"][row],
+        "kappa_replay": sim.wheels("kappa")[row], "kappa_ref": sim.wheels("kappa_ref")[row],
+        "kappa_hat": sim.wheels("kappa_hat")[row], "brake_pressure_replay": sim.wheels("p_brake")[row],
+        "force_total_replay": sim.total_fx()[row], "push_force_replay": sim["f_pile"][row],
+        "position_x_replay": sim["x"][row], "wheel_angle_replay": sim.wheels("theta")[row],
+    }
 
 
 # --- time series ------------------------------------------------------------------------------------------
@@ -174,12 +195,15 @@ def _lighter(rgb: tuple[int, int, int], amount: float = 0.45) -> tuple[int, int,
     return tuple(int(round(c + (255 - c) * amount)) for c in rgb)  # type: ignore[return-value]
 
 
-def _series_style(s: Series) -> tuple[list[str], list[tuple[int, int, int]], float]:
-    """Names, colours and width of one entity's lines (4 for per-wheel fields)."""
+def _series_style(s: Series, per_wheel: bool) -> tuple[list[str], list[tuple[int, int, int]], float]:
+    """Names, colours and width of one entity's lines (4 for per-wheel arrays)."""
     width = _REPLAYED_WIDTH if s.replayed else _MEASURED_WIDTH
-    if s.field in _PER_WHEEL:
+    if per_wheel:
         names = [f"{s.label} {w} ({s.unit})" for w in WHEELS]
-        colours = [_WHEEL_RGB[w] if s.replayed else _lighter(_WHEEL_RGB[w]) for w in WHEELS]
+        if s.field in _EITHER:  # the setpoint / estimate: the series' own hue, shaded per wheel
+            colours = [_lighter(s.rgb, a) for a in (0.0, 0.2, 0.4, 0.6)]
+        else:
+            colours = [_WHEEL_RGB[w] if s.replayed else _lighter(_WHEEL_RGB[w]) for w in WHEELS]
         return names, colours, width
     return [f"{s.label} ({s.unit})"], [s.rgb], width
 
@@ -192,7 +216,7 @@ def _send_series(rec: Any, time_col: Any, arrays: dict[str, np.ndarray]) -> list
     for s in SERIES:
         if s.field not in arrays:
             continue
-        names, colours, width = _series_style(s)
+        names, colours, width = _series_style(s, arrays[s.field].ndim == 2)
         rec.log(s.entity, rr.SeriesLines(names=names, colors=colours, widths=[width] * len(names)), static=True)
         rec.send_columns(s.entity, indexes=[time_col], columns=rr.Scalars.columns(scalars=arrays[s.field]))
         sent.append(s.entity)
@@ -328,17 +352,25 @@ VIEW_TITLES = {"speeds": "Speeds (rad/s, m/s)", "slips": "Slip κ, setpoint κ_r
 
 
 def build_blueprint() -> Any:
-    """Four time-series views (2×2) beside the 3D machine with the position trace under it."""
+    """Four time-series views (2×2) beside the 3D machine with the position trace under it.
+
+    The 3D camera orbits and follows the replayed machine; the side panels start collapsed.
+    """
     import rerun.blueprint as rrb
 
     series = [rrb.TimeSeriesView(origin=f"/{o}", name=VIEW_TITLES[o]) for o in VIEW_ORIGINS]
+    eye = rrb.EyeControls3D(kind="Orbital", position=(-5.0, -9.0, 5.0), look_target=(0.5, 1.5, 0.8),
+                            tracking_entity=f"/{SCENE_ORIGIN}/replayed")
     scene = rrb.Vertical(
-        rrb.Spatial3DView(origin=f"/{SCENE_ORIGIN}", name="Machine"),
+        rrb.Spatial3DView(origin=f"/{SCENE_ORIGIN}", name="Machine", eye_controls=eye),
         rrb.TimeSeriesView(origin="/position", name="Position x (m)"),
         row_shares=[3, 1],
     )
-    return rrb.Blueprint(rrb.Horizontal(rrb.Grid(*series, grid_columns=2), scene, column_shares=[3, 2]),
-                         collapse_panels=False)
+    return rrb.Blueprint(
+        rrb.Horizontal(rrb.Grid(*series, grid_columns=2), scene, column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="expanded", timeline="time"),
+    )
 
 
 # --- writing ----------------------------------------------------------------------------------------------
@@ -479,14 +511,35 @@ class ViewerLaunch:
                 "returncode": self.returncode}
 
 
-def open_viewer(path: str | os.PathLike[str], *, dry_run: bool = False, wait: bool = False) -> ViewerLaunch:
-    """Check that `path` is a readable .rrd, then start the rerun viewer on it (detached unless `wait`)."""
+def has_display(env: dict[str, str] | None = None) -> bool:
+    """Whether a native window can open: always off Linux/BSD; there, DISPLAY or WAYLAND_DISPLAY must be set."""
+    env = dict(os.environ) if env is None else env
+    if sys.platform.startswith(("win", "darwin")):
+        return True
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY") or env.get("WAYLAND_SOCKET"))
+
+
+def open_viewer(path: str | os.PathLike[str], *, dry_run: bool = False, wait: bool = False, web: bool = False,
+                startup_check_s: float = 1.0) -> ViewerLaunch:
+    """Check that `path` is a readable .rrd, then start the rerun viewer on it.
+
+    Native viewer: detached (unless `wait`); a viewer that dies within `startup_check_s` has its exit code in
+    `returncode`. `web`: serve the web viewer (`rerun --web-viewer`, prints its URL) in the foreground until
+    Ctrl-C. With no display for a native window, a TcalError suggests `web`.
+    """
     info = inspect_rrd(path)
-    cmd = [*viewer_executable(), str(Path(path).resolve())]
+    cmd = [*viewer_executable(), *(["--web-viewer"] if web else []), str(Path(path).resolve())]
     if dry_run:
         return ViewerLaunch(info, cmd, spawned=False)
-    if wait:
+    if not web and not has_display():
+        raise TcalError("no display for the viewer window (DISPLAY / WAYLAND_DISPLAY unset); "
+                        "use --web to serve it to a browser", path=info.path)
+    if wait or web:
         return ViewerLaunch(info, cmd, spawned=True, returncode=subprocess.run(cmd, check=False).returncode)
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
-    return ViewerLaunch(info, cmd, spawned=True, pid=proc.pid)
+    try:
+        rc = proc.wait(timeout=startup_check_s) if startup_check_s > 0 else None
+    except subprocess.TimeoutExpired:
+        rc = None
+    return ViewerLaunch(info, cmd, spawned=True, pid=proc.pid, returncode=rc)

@@ -183,7 +183,7 @@ def test_logging_is_column_wise(monkeypatch: pytest.MonkeyPatch, tmp_path: Path)
         calls = [0]
 
         def spy(self, path, *args, _calls=calls, **kw):  # noqa: ANN001
-            if not str(path).startswith(("view/", "container/", "viewport")):  # blueprint parts are not data
+            if self.get_recording_id() == "tcal-replay":  # the data, not the blueprint's own stream
                 _calls[0] += 1
                 assert kw.get("static") is True, f"{path}: only static shapes/styles may be logged per call"
             return orig(self, path, *args, **kw)
@@ -193,7 +193,7 @@ def test_logging_is_column_wise(monkeypatch: pytest.MonkeyPatch, tmp_path: Path)
         sub = RecordingData(**{k: (v[:n] if isinstance(v, np.ndarray) else v) for k, v in d.__dict__.items()})
         write_recording(tmp_path / f"n{n}.rrd", sub)
         counts.append(calls[0])
-    assert counts[0] == counts[1]
+    assert counts[0] == counts[1] > 0
 
 
 @pytest.mark.parametrize("bad, needle", [
@@ -261,21 +261,70 @@ def test_view_dry_run_json_names_file_command_and_views(rrd: Path, capsys: pytes
     assert res["recordings"] == [{"application_id": "tcal", "recording_id": "tcal-replay"}]
 
 
+class FakePopen:
+    """Stands in for the viewer process: records the command, exits with `code` (None = still running)."""
+
+    code: int | None = None
+    seen: dict = {}
+
+    def __init__(self, cmd, **kw):  # noqa: ANN001, ANN003
+        FakePopen.seen = {"cmd": cmd, "kw": kw}
+        self.pid = 4242
+
+    def wait(self, timeout=None):  # noqa: ANN001
+        import subprocess
+
+        if self.code is None:
+            raise subprocess.TimeoutExpired("rerun", timeout)
+        return self.code
+
+
 def test_view_spawns_the_viewer_detached(rrd: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import subprocess
 
-    seen = {}
+    monkeypatch.setattr(subprocess, "Popen", FakePopen)
+    monkeypatch.setattr(FakePopen, "code", None)
+    monkeypatch.setenv("DISPLAY", ":0")
+    res = recmod.open_viewer(rrd)
+    assert res.spawned and res.pid == 4242 and res.returncode is None
+    assert FakePopen.seen["cmd"][-1] == str(rrd.resolve()) and FakePopen.seen["kw"]["start_new_session"] is True
 
-    class FakePopen:
-        pid = 4242
 
-        def __init__(self, cmd, **kw):  # noqa: ANN001, ANN003
-            seen["cmd"], seen["kw"] = cmd, kw
+def test_view_reports_a_viewer_that_dies_at_start(rrd: Path, monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    import subprocess
 
     monkeypatch.setattr(subprocess, "Popen", FakePopen)
-    res = recmod.open_viewer(rrd)
-    assert res.spawned and res.pid == 4242 and seen["cmd"][-1] == str(rrd.resolve())
-    assert seen["kw"]["start_new_session"] is True
+    monkeypatch.setattr(FakePopen, "code", 3)
+    monkeypatch.setenv("DISPLAY", ":0")
+    code, out, err = run_main(["view", str(rrd)], capsys)
+    assert code == 1 and "opened" in out and "exited with code 3" in err
+
+
+def test_view_without_display_suggests_web(rrd: Path, monkeypatch: pytest.MonkeyPatch,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    import subprocess
+
+    monkeypatch.setattr(subprocess, "Popen", FakePopen)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(recmod.sys, "platform", "linux")
+    code, out, err = run_main(["view", str(rrd)], capsys)
+    assert code == 2 and out == "" and "--web" in err and err.count("\n") == 1
+
+
+def test_view_web_serves_in_the_foreground(rrd: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import subprocess
+
+    ran = {}
+
+    def fake_run(cmd, check):  # noqa: ANN001
+        ran["cmd"] = cmd
+        return subprocess.CompletedProcess(cmd, 0)
+
+    monkeypatch.setattr(subprocess, "run", fake_run)
+    res = recmod.open_viewer(rrd, web=True)
+    assert ran["cmd"][-2:] == ["--web-viewer", str(rrd.resolve())] and res.returncode == 0
 
 
 @pytest.mark.parametrize("make", ["missing", "text", "empty", "folder"])
@@ -290,3 +339,32 @@ def test_view_bad_file_exits_2_with_one_line(tmp_path: Path, capsys: pytest.Capt
     code, out, err = run_main(["view", str(path), "--dry-run"], capsys)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and str(path) in err and "Traceback" not in err
+
+
+def test_replayed_fields_maps_simulator_channels(tmp_path: Path) -> None:
+    """A stand-in SimResult with distinct constants per channel: each lands on the documented field."""
+    wheels = ("fl", "fr", "rl", "rr")
+    names = ["x", "v", "f_pile"] + [f"{p}_{w}" for p in ("omega", "kappa", "kappa_ref", "kappa_hat", "p_brake",
+                                                        "fx", "theta") for w in wheels]
+    value = {n: float(i + 1) for i, n in enumerate(names)}
+
+    class FakeSim:
+        time = T
+
+        def __getitem__(self, name: str) -> np.ndarray:
+            return np.full((2, N), value[name])
+
+        def wheels(self, prefix: str) -> np.ndarray:
+            return np.stack([self[f"{prefix}_{w}"] for w in wheels], axis=2)
+
+        def total_fx(self) -> np.ndarray:
+            return self.wheels("fx").sum(axis=2)
+
+    f = recmod.replayed_fields(FakeSim(), row=1)
+    assert f["position_x_replay"][0] == value["x"] and f["push_force_replay"][0] == value["f_pile"]
+    assert f["kappa_hat"][0].tolist() == [value[f"kappa_hat_{w}"] for w in wheels]
+    assert f["force_total_replay"][0] == sum(value[f"fx_{w}"] for w in wheels)
+    path = tmp_path / "sim.rrd"
+    write_recording(path, RecordingData(time=T, **f))
+    _, ref = read_scalars(path, "slips/kappa_ref")
+    assert ref.shape == (N, 4) and ref[0].tolist() == [value[f"kappa_ref_{w}"] for w in wheels]
