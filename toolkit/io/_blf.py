@@ -398,7 +398,7 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
             if fault is None and tail.strip(b"\x00"):
                 fault = f"truncated: the last object of the log-container stream is incomplete ({len(tail)} bytes)"
             if fault is None and file_size and size < file_size:
-                fault = f"truncated: the header says {file_size} bytes, the file has {size}"
+                fault = f"truncated at file byte {size}: the header says the file has {file_size} bytes"
         except _Fault as exc:
             fault = str(exc)
         if fault is not None and not keep_going:

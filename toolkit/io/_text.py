@@ -310,6 +310,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     del tz
     src = str(path)
     names = ChannelNames()
+    unterminated = 0
     rows = _Rows()
     fault: str | None = None
     match = _CANDUMP.match
@@ -323,6 +324,8 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
                         continue
                     raise _LineError(lineno, f"not a candump -L line (expected '(time) iface ID#DATA'): "
                                              f"{line.strip()[:60]!r}")
+                if not line.endswith("\n"):
+                    unterminated = lineno
                 ts, iface, sid, fdmark, payload, _dir = m.groups()
                 can_id = int(sid, 16)
                 if len(sid) > 3:
@@ -353,4 +356,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
             fault = f"after line {lineno}: cannot read: {exc}"
     notes = [names.note()] if names.mapping and any(
         not k.endswith(str(v)) for k, v in names.mapping.items()) else []
+    if unterminated:
+        notes.append(f"line {unterminated} (the last) has no end-of-line: if the file was cut there, "
+                     "its frame may have lost data bytes")
     yield from _finish(path, rows, None, notes, fault, keep_going)
