@@ -232,6 +232,27 @@ def _quat_about_y(angle: np.ndarray) -> np.ndarray:
     return np.column_stack([z, np.sin(half), z, np.cos(half)])
 
 
+def hold_last(values: np.ndarray, fill: float = 0.0) -> np.ndarray:
+    """Replace non-finite samples by the last finite one before them (leading gaps: the first finite, else `fill`).
+
+    For poses only: a dropped sample must not teleport the 3D machine to the origin. Works along axis 0.
+    """
+    v = np.array(values, dtype=np.float64, copy=True)
+    flat = v.reshape(v.shape[0], -1)
+    for j in range(flat.shape[1]):
+        col = flat[:, j]
+        ok = np.isfinite(col)
+        if not ok.any():
+            col[:] = fill
+            continue
+        idx = np.where(ok, np.arange(col.size), 0)
+        np.maximum.accumulate(idx, out=idx)
+        first = int(np.argmax(ok))
+        idx[:first] = first
+        col[:] = col[idx]
+    return v
+
+
 def integrate_angle(time: np.ndarray, speed: np.ndarray) -> np.ndarray:
     """Wheel angle θ(t) = ∫ω dt (trapezoid, θ(0) = 0); NaN speeds count as 0. Shape follows `speed`."""
     w = np.nan_to_num(np.asarray(speed, dtype=np.float64))
@@ -299,21 +320,21 @@ def _send_machine(rec: Any, time_col: Any, root: str, t: np.ndarray, x: np.ndarr
 
     n = t.size
     _log_machine_static(rec, root, g, alpha, label)
-    xs = np.zeros(n) if x is None else np.nan_to_num(x)
+    xs = np.zeros(n) if x is None else hold_last(x)
     rec.send_columns(root, indexes=[time_col], columns=rr.Transform3D.columns(
         translation=np.column_stack([xs, np.full(n, y_offset), np.zeros(n)])))
     centres = _wheel_centres(g)
     for i, w in enumerate(WHEELS):
-        theta = np.zeros(n) if wheel_angle is None else wheel_angle[:, i]
+        theta = np.zeros(n) if wheel_angle is None else hold_last(wheel_angle[:, i])
         rec.send_columns(f"{root}/wheels/{w}", indexes=[time_col], columns=rr.Transform3D.columns(
             translation=np.tile(centres[w], (n, 1)), quaternion=_quat_about_y(theta)))
     pivot = _boom_pivot(g)
     # boom raised by +angle lifts its tip: that is a rotation by −angle about +y.
-    boom_a = np.full(n, _default_boom_angle(g)) if boom is None else np.nan_to_num(boom)
+    boom_a = np.full(n, _default_boom_angle(g)) if boom is None else hold_last(boom, _default_boom_angle(g))
     rec.send_columns(f"{root}/boom", indexes=[time_col], columns=rr.Transform3D.columns(
         translation=np.tile(pivot, (n, 1)), quaternion=_quat_about_y(-boom_a)))
     # bucket kept level with the ground unless its angle is logged (then: relative to the boom, curl positive)
-    bucket_a = boom_a if bucket is None else boom_a + np.nan_to_num(bucket)
+    bucket_a = boom_a if bucket is None else boom_a + hold_last(bucket)
     rec.send_columns(f"{root}/boom/bucket", indexes=[time_col], columns=rr.Transform3D.columns(
         translation=np.tile((g.boom_length, 0.0, 0.0), (n, 1)), quaternion=_quat_about_y(bucket_a)))
 
@@ -324,8 +345,8 @@ def _send_scene(rec: Any, time_col: Any, a: dict[str, np.ndarray], g: SceneGeome
 
     t = a["time"]
     rec.log(SCENE_ORIGIN, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    length = 10.0 + float(np.nanmax(np.abs(np.concatenate(
-        [a.get("position_x", np.zeros(1)), a.get("position_x_replay", np.zeros(1))]))))
+    xs = np.concatenate([np.zeros(1), a.get("position_x", np.zeros(1)), a.get("position_x_replay", np.zeros(1))])
+    length = 10.0 + float(np.max(np.abs(xs[np.isfinite(xs)])))
     rec.log(f"{SCENE_ORIGIN}/ground", rr.Boxes3D(
         centers=[(0.5 * length - 3.0, 0.5 * MEASURED_LANE_Y, -0.02)],
         half_sizes=[(0.5 * length, 0.5 * MEASURED_LANE_Y + 2.0, 0.02)], colors=[(150, 130, 100)],

@@ -368,3 +368,23 @@ def test_replayed_fields_maps_simulator_channels(tmp_path: Path) -> None:
     write_recording(path, RecordingData(time=T, **f))
     _, ref = read_scalars(path, "slips/kappa_ref")
     assert ref.shape == (N, 4) and ref[0].tolist() == [value[f"kappa_ref_{w}"] for w in wheels]
+
+
+def test_hold_last_fills_gaps_with_the_previous_sample() -> None:
+    x = np.array([np.nan, 1.0, np.nan, np.inf, 4.0, np.nan])
+    assert recmod.hold_last(x).tolist() == [1.0, 1.0, 1.0, 1.0, 4.0, 4.0]
+    assert recmod.hold_last(np.full(3, np.nan), fill=-0.5).tolist() == [-0.5] * 3
+    two = recmod.hold_last(np.array([[1.0, np.nan], [np.nan, 2.0]]))
+    assert two.tolist() == [[1.0, 2.0], [1.0, 2.0]]
+
+
+def test_position_gap_does_not_move_the_machine_to_the_origin(tmp_path: Path) -> None:
+    x = 5.0 + 0.75 * T
+    x[100:110] = np.nan
+    path = tmp_path / "gap.rrd"
+    write_recording(path, RecordingData(time=T, position_x_replay=x))
+    _, tr = column(path, "/world/replayed", "Transform3D:translation")
+    xs = np.array(tr)[:, 0, 0]
+    np.testing.assert_allclose(xs[100:110], x[99], atol=1e-5)
+    _, v = read_scalars(path, "position/x/replayed")  # the plotted series keeps the gap
+    assert np.isnan(v[100:110, 0]).all() and v[99, 0] == x[99]
