@@ -26,6 +26,7 @@ DERIVED = ("B", "C", "D", "E", "kappa_peak", "mu_peak")
 
 _E_MIN, _E_MAX = -50.0, 1.0
 _TINY = 1e-9
+_START_ROWS = 1000  # rows used for the multi-start stage on large data sets
 
 
 # ------------------------------------------------------------------------------------------------ models
@@ -326,12 +327,16 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
     elif fnomin is None and fz is not None:
         fnomin = float(np.median(fz))
 
-    # 1. Constant-coefficient multi-start, plain least squares.
-    best, best_cost = None, np.inf
-    for th0 in starting_values(kappa, mu):
-        th, cost = _solve(CONSTANT, th0, kappa, mu, 0.0, "linear", 1.0)
-        if cost < best_cost:
-            best, best_cost = th, cost
+    # 1. Constant-coefficient multi-start, plain least squares; on large sets the starts run on an evenly
+    #    spaced (in κ) subsample and the two best are polished on all rows.
+    sub = np.argsort(kappa)[np.linspace(0, n - 1, _START_ROWS).astype(int)] if n > 2 * _START_ROWS else None
+    ks, ms = (kappa, mu) if sub is None else (kappa[sub], mu[sub])
+    trials = sorted((_solve(CONSTANT, th0, ks, ms, 0.0, "linear", 1.0) for th0 in starting_values(ks, ms)),
+                    key=lambda tc: tc[1])
+    if sub is not None:
+        trials = sorted((_solve(CONSTANT, th, kappa, mu, 0.0, "linear", 1.0) for th, _ in trials[:2]),
+                        key=lambda tc: tc[1])
+    best, best_cost = trials[0] if trials else (None, np.inf)
     if best is None or not np.isfinite(best_cost):
         raise TcalError("the fit did not converge from any starting value", path=label)
     # 2. Load model, started from the constant fit.
