@@ -271,7 +271,8 @@ def raw_to_number(raw: np.ndarray, sig: SignalPlan) -> np.ndarray:
     """Raw bits → the number cantools unpacks (float64): sign-extended integer or IEEE float."""
     if sig.is_float:
         if sig.length == 32:
-            return raw.astype(np.uint32).view(np.float32).astype(np.float64)
+            with np.errstate(invalid="ignore"):
+                return raw.astype(np.uint32).view(np.float32).astype(np.float64)
         if sig.length == 64:
             return raw.view(np.float64).copy()
         raise TcalError(f"float signal {sig.name} has length {sig.length} (must be 32 or 64)")
@@ -279,6 +280,25 @@ def raw_to_number(raw: np.ndarray, sig: SignalPlan) -> np.ndarray:
         sh = _U64(64 - sig.length)
         return ((raw << sh).view(np.int64) >> np.int64(64 - sig.length)).astype(np.float64)
     return raw.astype(np.float64)
+
+
+def scale_raw(raw: np.ndarray, sig: SignalPlan) -> np.ndarray:
+    """Physical value raw * scale + offset, rounded once as cantools does.
+
+    cantools keeps an integer scale as a Python int, so raw * scale is exact before the float conversion;
+    where that product passes 2**53 float arithmetic would round twice, so those rows use Python ints.
+    """
+    num = raw_to_number(raw, sig)
+    out = num * sig.scale + sig.offset
+    exact_int = not sig.is_float and isinstance(sig.scale, int) and (sig.scale, sig.offset) != (1, 0)
+    if not exact_int or sig.length + abs(sig.scale).bit_length() + 1 < 53:  # every product is exact
+        return out
+    big = np.flatnonzero(np.abs(num) * abs(sig.scale) + abs(sig.offset) >= 2.0**53)
+    if big.size:
+        ints = (raw[big] << np.uint64(64 - sig.length)).view(np.int64) >> np.int64(64 - sig.length) \
+            if sig.signed else raw[big]
+        out[big] = [float(int(r) * sig.scale + sig.offset) for r in ints.tolist()]
+    return out
 
 
 @dataclass
@@ -330,7 +350,7 @@ def decode_rows(msg: MessagePlan, data: np.ndarray, length: np.ndarray, *, signa
             present[sig.name] = here
             continue
         raw = extract_raw(data, sig, words)
-        phys = raw_to_number(raw, sig) * sig.scale + sig.offset
+        phys = scale_raw(raw, sig)
         if sig.is_multiplexer:
             with np.errstate(invalid="ignore"):
                 mv = np.trunc(phys)
@@ -366,3 +386,12 @@ def describe(plan: DecodePlan) -> list[dict[str, Any]]:
                          "multiplexer": s.is_multiplexer, "mux_parent": s.mux_parent} for s in m.signals],
         })
     return out
+
+
+def describe_dbc(path: str | Path | None = None) -> list[dict[str, Any]]:
+    """`describe` of a DBC file (None: the reference machine DBC)."""
+    if path is None:
+        from .decode import reference_dbc
+
+        path = reference_dbc()
+    return describe(load_plan(path))

@@ -258,11 +258,11 @@ def _resample(t: np.ndarray, v: np.ndarray, grid: np.ndarray, previous: bool) ->
     dt = t[k + 1] - t[k]
     with np.errstate(invalid="ignore", divide="ignore"):
         frac = np.where(dt > 0, (g - t[k]) / np.where(dt > 0, dt, 1.0), 0.0)
-    out[inside] = v[k] + (v[k + 1] - v[k]) * frac
-    exact = (g == t[k + 1])
-    out_inside = out[inside]
-    out_inside[exact] = v[k + 1][exact]
-    out[inside] = out_inside
+    with np.errstate(invalid="ignore"):
+        val = np.where(frac == 0, v[k], v[k] + (v[k + 1] - v[k]) * frac)
+    exact = g == t[k + 1]
+    val[exact] = v[k + 1][exact]
+    out[inside] = val
     return out
 
 
@@ -348,3 +348,12 @@ def decode_log(log_path: str | Path, dbc_path: str | Path | None = None, map_pat
     plan, mapping = _resolve_inputs(dbc_path, map_path)
     frames = _read(log_path, fmt, tz, keep_going)
     return decode_frames(frames, plan, mapping, rate=rate, start=start, stop=stop)
+
+
+def decode_to_file(log_path: str | Path, out_path: str | Path, dbc_path: str | Path | None = None,
+                   map_path: str | Path | None = None, **options: Any) -> dict[str, Any]:
+    """`decode_log` then write `.signals` atomically to `out_path` (.parquet or .csv); returns `.stats`."""
+    check_output(out_path)
+    result = decode_log(log_path, dbc_path, map_path, **options)
+    write_signals(result.signals, out_path)
+    return dict(result.stats, output=str(out_path), rows=int(len(result.signals)))

@@ -56,6 +56,19 @@ class ChannelMap:
         return ((si - self.si_offset) / self.si_scale - self.offset) / self.scale
 
 
+def _has_angle(unit: str) -> bool:
+    """True if `unit` names an angle (deg, rad, rev, rpm...): pint treats angles as dimensionless, so a
+    plain number or a percentage would otherwise pass as radians."""
+    from ..units import _parse, ureg
+
+    reg = ureg()
+    for name in _parse(unit)._units:
+        root = reg.get_root_units(name)[1]
+        if "radian" in str(root):
+            return True
+    return False
+
+
 def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMap:
     if isinstance(spec, str):
         spec = {"signal": spec}
@@ -92,6 +105,9 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
         k, c, _ = si_factor(unit, CANONICAL[channel])
     except TcalError as exc:
         raise TcalError(f"channel {channel!r} ({dotted}): {exc}", path=where) from None
+    if "radian" in CANONICAL[channel] and not _has_angle(unit):
+        raise TcalError(f"channel {channel!r} ({dotted}): unit {unit!r} is not an angle or angular speed "
+                        "(use e.g. 'deg', 'rad', 'rpm', 'rad/s')", path=where)
     return ChannelMap(channel, msg.name, sig.name, unit, scale, offset, sa, k, c,
                       sig.has_choices or sig.is_multiplexer)
 

@@ -1,0 +1,85 @@
+"""`tcal decode`: CAN log + DBC (+ mapping) → wide table of canonical SI channels."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from .common import emit, json_option, progress
+
+
+def _human_list(result: dict[str, Any]) -> str:
+    lines = []
+    for m in result["messages"]:
+        rate = f", {1 / m['cycle_time_s']:g} Hz" if m["cycle_time_s"] else ""
+        pgn = f", PGN {m['pgn']}" if m["j1939"] else ""
+        lines.append(f"{m['message']} ({m['frame_id']}, {m['length']} bytes{pgn}{rate})")
+        for s in m["signals"]:
+            extra = " [choices]" if s["choices"] else ""
+            extra += " [multiplexer]" if s["multiplexer"] else ""
+            extra += f" [mux {s['mux_parent']}]" if s["mux_parent"] else ""
+            lines.append(f"  {s['name']}: {s['length']} bit{'s' if s['length'] > 1 else ''}, "
+                         f"x{s['scale']:g} {s['offset']:+g} {s['unit'] or '-'}{extra}")
+    return "\n".join(lines)
+
+
+def _human(result: dict[str, Any]) -> str:
+    lines = [f"wrote {result['output']}: {result['rows']} rows, {len(result['channels'])} channels "
+             f"({', '.join(result['channels'])})",
+             f"frames {result['frames']}, decoded {result['decoded']}, unknown id {result['unknown_id']}, "
+             f"errors {result['errors']}, duration {result['duration_s']:.3f} s"]
+    if result.get("tp_messages"):
+        lines.append(f"J1939 transport: {result['tp_messages']} messages from {result['transport_frames']} frames")
+    if result["unknown_examples"]:
+        lines.append("unknown ids (most frequent): " + ", ".join(result["unknown_examples"]))
+    for e in result["error_examples"]:
+        lines.append(f"decode error: {e}")
+    for n in result["notes"]:
+        lines.append(f"note: {n}")
+    return "\n".join(lines)
+
+
+@click.command("decode")
+@click.argument("log", required=False, type=click.Path(dir_okay=False))
+@click.option("--dbc", "dbc", type=click.Path(dir_okay=False), help="DBC file (default: the reference machine).")
+@click.option("--map", "map_path", type=click.Path(dir_okay=False), help="Signal mapping TOML (contract §2).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Output table: OUT.parquet or OUT.csv.")
+@click.option("--rate", type=float, help="Resample every channel to this rate (Hz).")
+@click.option("--start", type=float, help="Start of the window (s from the first frame).")
+@click.option("--stop", type=float, help="End of the window (s from the first frame).")
+@click.option("--tz", help="IANA time zone of the logger clock (ASC/BLF local times).")
+@click.option("--format", "fmt", help="Log format if the suffix does not tell (blf, asc, candump, trc, csv, mf4).")
+@click.option("--keep-going", is_flag=True, help="On a damaged log, keep what was decoded before the fault.")
+@click.option("--list", "list_only", is_flag=True, help="Only list the DBC's messages and signals.")
+@json_option
+def decode(log: str | None, dbc: str | None, map_path: str | None, output: str | None, rate: float | None,
+           start: float | None, stop: float | None, tz: str | None, fmt: str | None, keep_going: bool,
+           list_only: bool, as_json: bool) -> None:
+    """Decode a CAN log with a DBC into canonical SI channels.
+
+    Writes a wide table: `time` (s from the first frame) and one column per mapped channel, each at its
+    own sample times (NaN elsewhere) or resampled to --rate. J1939 DBCs match frames by PGN and
+    reassemble transport-protocol messages.
+
+    \b
+    Example:
+      tcal decode run.blf --dbc machine.dbc --map machine_map.toml -o run.parquet
+      tcal decode run.blf -o run.csv --rate 100 --json
+      tcal decode --list --dbc machine.dbc
+    """
+    if list_only:
+        from tcal.toolkit.io.dbc import describe_dbc
+
+        emit({"messages": describe_dbc(dbc)}, as_json, _human_list)
+        return
+    if log is None:
+        raise click.UsageError("missing LOG (or use --list)")
+    if output is None:
+        raise click.UsageError("missing -o OUT.parquet|OUT.csv")
+    from tcal.toolkit.io.decode import decode_to_file
+
+    with progress("decoding", None, enabled=not as_json):
+        result = decode_to_file(log, output, dbc, map_path, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
+                                keep_going=keep_going)
+    emit(result, as_json, _human)
