@@ -151,3 +151,44 @@ def test_comments_and_fortran_exponents():
     t = parse_tir("$ header\n[A]\nX = 1.5D+01 $ comment ! more\nS = 'a $ b' $ c\nW = YES\n{x y}\n1 2\n", "t")
     assert t.find("X").value == 15.0 and t.find("S").value == "a $ b" and t.find("W").value == "YES"
     assert t.tables["A"] == [[1.0, 2.0]]
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(values=st.dictionaries(st.from_regex(r"[A-Z][A-Z0-9_]{0,11}", fullmatch=True), finite, min_size=1,
+                              max_size=12),
+       pad=st.sampled_from(["", " ", "   "]), comment=st.sampled_from(["", " $ note", "  ! x"]),
+       exp_style=st.sampled_from(["repr", "fortran"]))
+def test_parser_reads_back_any_written_numbers(values, pad, comment, exp_style):
+    lines = ["! header", "[SECTION_A]"]
+    for k, v in values.items():
+        text = repr(v) if exp_style == "repr" else f"{v:.16E}".replace("E", "D")
+        lines.append(f"{pad}{k}{pad}={pad}{text}{comment}")
+    tir = parse_tir("\n".join(lines), "h.tir")
+    for i, (k, v) in enumerate(values.items()):
+        entry = tir.find(k)
+        assert entry.line == i + 3
+        assert entry.value == (v if exp_style == "repr" else float(f"{v:.16E}"))
+
+
+coef = st.floats(-5.0, 5.0, allow_nan=False)
+
+
+@settings(max_examples=40, deadline=None)
+@given(fnomin=st.floats(100.0, 1e5), pcx1=st.floats(1.05, 2.5), pdx1=st.floats(0.2, 1.5), pdx2=coef,
+       pex1=st.floats(-5.0, 1.0), pex2=coef, pkx1=st.floats(1.0, 50.0), pkx2=coef, pkx3=coef,
+       phx1=st.floats(-0.01, 0.01), pvx1=st.floats(-0.01, 0.01))
+def test_written_tir_reproduces_fx0(fnomin, pcx1, pdx1, pdx2, pex1, pex2, pkx1, pkx2, pkx3, phx1, pvx1):
+    from tcal.fit.tir import longitudinal_from_tir
+
+    p = LongitudinalMF(fnomin=fnomin, pcx1=pcx1, pdx1=pdx1, pdx2=pdx2, pex1=pex1, pex2=pex2, pkx1=pkx1,
+                       pkx2=pkx2, pkx3=pkx3, phx1=phx1, pvx1=pvx1)
+    q = longitudinal_from_tir(parse_tir(format_tir(p), "w.tir"))
+    k = np.linspace(-1.0, 1.0, 21)
+    fz = fnomin * np.array([0.8, 1.0, 1.2])
+    np.testing.assert_array_equal(fx0(q, k[:, None], fz[None, :]), fx0(p, k[:, None], fz[None, :]))
