@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
 from tcal.fit.tir import LongitudinalMF, at_load, format_tir, fx0, load_tir, parse_tir, read_tir
 from tcal.fit.tire_io import curve_from_tir_params, load_tire
@@ -152,9 +154,6 @@ def test_comments_and_fortran_exponents():
     assert t.find("X").value == 15.0 and t.find("S").value == "a $ b" and t.find("W").value == "YES"
     assert t.tables["A"] == [[1.0, 2.0]]
 
-
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
 
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 
