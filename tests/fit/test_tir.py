@@ -191,3 +191,22 @@ def test_written_tir_reproduces_fx0(fnomin, pcx1, pdx1, pdx2, pex1, pex2, pkx1, 
     k = np.linspace(-1.0, 1.0, 21)
     fz = fnomin * np.array([0.8, 1.0, 1.2])
     np.testing.assert_array_equal(fx0(q, k[:, None], fz[None, :]), fx0(p, k[:, None], fz[None, :]))
+
+
+@needs_real
+def test_fit_recovers_real_tyre_from_braking_only_data():
+    """Data drawn from the measured G275 (95 psi, braking −0.8…0, load-dependent E) with 2 % noise:
+    the mf61 fit finds that tyre's κ* within 0.02 and μ* within 2 % at FNOMIN (odd symmetry of eq. 10)."""
+    from tcal.fit.magic_formula import fit_mu
+
+    path = next(f for f in FILES if "95psi" in f.name)
+    p = load_tir(path)
+    rng = np.random.default_rng(12)
+    k = rng.uniform(-0.8, 0.0, 600)
+    fz = rng.uniform(0.35, 1.4, 600) * p.fnomin
+    mu = fx0(p, k, fz) / fz + rng.normal(0.0, 0.02, k.size)
+    ref = curve_from_tir_params(p)
+    res = fit_mu(k, mu, fz, load_model="mf61", fnomin=p.fnomin)
+    assert abs(res.values["kappa_peak"] - ref.kappa_peak) < 0.02
+    assert abs(res.values["mu_peak"] / ref.mu_peak - 1.0) < 0.02
+    assert res.values["D"] == pytest.approx(p.pdx1, rel=0.02)
