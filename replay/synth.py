@@ -1,0 +1,209 @@
+"""Sample machine logs from the model (`tcal synth`): a simulated run written through the reference DBC.
+
+The vehicle channels come from the same simulator as `tcal simulate` (no traction control, as a field log before
+TC is fitted), the implement channels from the linkage statics of tcal.estimators.linkage (cylinder friction,
+sensor lag and noise), and everything is quantised by the DBC and sent at the DBC's message rates.
+Deterministic for a given name, seed and duration.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+from tcal.toolkit.control import ESParams, PIDParams
+from tcal.toolkit.errors import TcalError
+from tcal.toolkit.params import MachineParams
+from tcal.toolkit.scenarios import get_scenario, run_scenarios, with_duration
+from tcal.toolkit.simulate import SimConfig, controller_vector
+from tcal.toolkit.tire import MagicFormula
+
+SAMPLE_RATE_HZ = 200.0  # simulator output rate fed to the DBC scheduler (faster than any message)
+
+# Sensor noise (1σ, SI) of the vehicle channels; the implement's are in estimators.linkage.SensorNoise.
+VEHICLE_NOISE: dict[str, float] = {
+    "drive_torque": 2.0, "engine_speed": 0.5, "vehicle_speed": 0.003, "accel_x": 0.02,
+    "wheel_speed_fl": 0.004, "wheel_speed_fr": 0.004, "wheel_speed_rl": 0.004, "wheel_speed_rr": 0.004,
+    "brake_pressure_fl": 2e3, "brake_pressure_fr": 2e3, "brake_pressure_rl": 2e3, "brake_pressure_rr": 2e3,
+    "foot_brake_pressure": 2e3, "push_force_ref": 50.0,
+}
+
+SYNTH_RUNS = {
+    "push-high-mu": ("paper-high-mu", "pile push without traction control on the high-μ surface"),
+    "push-low-mu": ("paper-low-mu", "pile push without traction control on the low-μ surface"),
+    "force-calibration": (None, "load-cell calibration run: repeated pushes at several payloads and postures"),
+    "drive-cycle": (None, "accelerations and foot-brake stops without a pile (the paper's fig. 9 validation run)"),
+}
+
+
+def drive_cycle_inputs(duration: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Transfer-case torque T_E (N·m) and foot-valve pressure (Pa) per step of a validation drive cycle.
+
+    Repeating 10 s pattern: idle, accelerate (80–140 N·m), coast, foot-brake stop (2–4 MPa), smoothed so the
+    torque has no steps faster than 0.2 s.
+    """
+    t = np.arange(int(round(duration / dt))) * dt
+    phase = t % 10.0
+    cycle = (t // 10.0).astype(int)
+    level = np.array([110.0, 80.0, 140.0])[cycle % 3]
+    press = np.array([3.0e6, 2.0e6, 4.0e6])[cycle % 3]
+    torque = np.where((phase >= 1.0) & (phase < 5.0), level, 0.0)
+    foot = np.where((phase >= 6.0) & (phase < 8.5), press, 0.0)
+    kernel = np.ones(int(0.2 / dt)) / int(0.2 / dt)
+    return np.convolve(torque, kernel, mode="same"), np.convolve(foot, kernel, mode="same")
+
+
+def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
+    """Truth table of a drive cycle on the high-μ surface (no pile, no TC): logged torque and foot brake."""
+    import pandas as pd
+    from tcal.toolkit.simulate import SimInputs, machine_vector, run_batch, surfaces_array
+    from tcal.toolkit.tire import HIGH_MU
+
+    duration = 30.0 if duration is None else duration
+    if duration < 5.0:
+        raise TcalError(f"a drive cycle needs at least 5 s, got --duration {duration}")
+    cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
+    torque, foot = drive_cycle_inputs(duration + 0.1, cfg.dt)
+    inputs = SimInputs(surfaces=surfaces_array(HIGH_MU), v0=np.zeros(1), pile_x=np.full(1, np.inf),
+                       torque=torque[None, :], foot=foot[None, :])
+    ctl = controller_vector(False, 0.4, PIDParams(), ESParams(mode="off"))[None, :]
+    r = run_batch(machine_vector(machine)[None, :], ctl, inputs, duration, cfg)
+    t = np.concatenate([[0.0], r.time])
+
+    def col(values: np.ndarray, initial: float = 0.0) -> np.ndarray:
+        return np.concatenate([[initial], values])
+
+    cols: dict[str, np.ndarray] = {"time": t, "drive_torque": col(r["t_e"][0], torque[0])}
+    cols["engine_speed"] = _engine_speed(cols["drive_torque"], machine.drive.stall_torque)
+    cols["vehicle_speed"] = col(r["v"][0])
+    cols["accel_x"] = col(r["a_x"][0])
+    for i, w in enumerate(("fl", "fr", "rl", "rr")):
+        cols[f"wheel_speed_{w}"] = col(r.wheels("omega")[0, :, i])
+        cols[f"brake_pressure_{w}"] = col(r.wheels("p_brake")[0, :, i], foot[0])
+    cols["foot_brake_pressure"] = col(np.interp(r.time, np.arange(len(foot)) * cfg.dt, foot), foot[0])
+    return pd.DataFrame(cols), {"max_speed_m_s": float(r["v"][0].max())}, [HIGH_MU] * 4, duration
+
+
+@dataclass
+class SynthResult:
+    """What was written and the truth behind it (SI)."""
+
+    name: str
+    path: str
+    frames: int
+    duration_s: float
+    surfaces: list[MagicFormula] | None = None
+    truth: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON summary."""
+        d: dict[str, object] = {"name": self.name, "path": self.path, "frames": self.frames,
+                                "duration_s": self.duration_s}
+        if self.surfaces:
+            d["surface"] = self.surfaces[0].as_dict()
+        d.update(self.truth)
+        return d
+
+
+def _engine_speed(t_e: np.ndarray, stall_torque: float) -> np.ndarray:
+    """A plausible engine speed (rad/s): high idle 230 rad/s pulled down 15 % at converter stall (cosmetic)."""
+    return 230.0 * (1.0 - 0.15 * np.clip(t_e / stall_torque, 0.0, 1.0))
+
+
+def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, duration: float | None = None):
+    """Truth table (pandas, `time` + canonical SI channels) of a simulated push without TC, and its facts."""
+    import pandas as pd
+    from tcal.estimators.linkage import push_trajectory, synthesize_implement
+
+    scenario = with_duration(get_scenario(scenario_name), duration)
+    pid, off = PIDParams(), ESParams(mode="off")
+    cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
+    r = run_scenarios(machine, scenario, [controller_vector(False, 0.4, pid, off)], cfg)
+    t = np.concatenate([[0.0], r.time])
+    first = {name: r[name][0] for name in ("t_e", "v", "a_x", "f_pile")}
+
+    def col(values: np.ndarray, initial: float) -> np.ndarray:
+        return np.concatenate([[initial], values])
+
+    v0 = scenario.v0
+    cols: dict[str, np.ndarray] = {"time": t}
+    cols["drive_torque"] = col(first["t_e"], first["t_e"][0])
+    cols["engine_speed"] = _engine_speed(cols["drive_torque"], machine.drive.stall_torque)
+    cols["vehicle_speed"] = col(first["v"], v0)
+    cols["accel_x"] = col(first["a_x"], 0.0)
+    for i, w in enumerate(("fl", "fr", "rl", "rr")):
+        cols[f"wheel_speed_{w}"] = col(r.wheels("omega")[0, :, i], v0 / machine.wheel.dynamic_radius)
+        cols[f"brake_pressure_{w}"] = col(r.wheels("p_brake")[0, :, i], 0.0)
+        cols[f"tc_valve_command_{w}"] = col(r.wheels("p_cmd")[0, :, i], 0.0)
+    cols["foot_brake_pressure"] = np.zeros_like(t)
+    f_pile = col(first["f_pile"], 0.0)
+    contact = np.nonzero(f_pile > 0)[0]
+    t_contact = float(t[contact[0]]) if len(contact) else float(t[-1])
+    rng = np.random.default_rng(seed)
+    traj = push_trajectory(t, rng=rng, contact_s=t_contact, peak_force=float(f_pile.max()))
+    impl = synthesize_implement(t, f_pile, traj["vertical_load"], traj["boom_angle"], traj["bucket_angle"],
+                                rng=rng, params=machine.implement)
+    cols.update(impl)
+    fx = r.total_fx()[0]
+    last = r.time >= r.time[-1] - 1.0
+    truth = {
+        "t_contact_s": t_contact,
+        "baseline_force_true_N": float(fx[last].mean()),
+        "push_force_true_peak_N": float(f_pile.max()),
+    }
+    surfaces = list(scenario.surfaces)
+    fz = r.wheels("fz")[0][last].mean(axis=0)
+    best = sum(s.mu_peak * fz[i] for i, s in enumerate(surfaces))
+    truth["force_at_peak_friction_N"] = float(best)
+    truth["traction_gain_true"] = float(best / truth["baseline_force_true_N"] - 1.0)
+    truth["kappa_peak_true"] = float(surfaces[0].kappa_peak)
+    return pd.DataFrame(cols), truth, surfaces, scenario.duration
+
+
+def calibration_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
+    """Truth table of a load-cell calibration run: machine at rest against a load cell, implement working."""
+    import pandas as pd
+    from tcal.estimators.linkage import calibration_trajectory, synthesize_implement
+
+    duration = 60.0 if duration is None else duration
+    if duration < 10.0:
+        raise TcalError(f"a calibration run needs at least 10 s, got --duration {duration}")
+    t = np.arange(0.0, duration + 1e-9, 1.0 / SAMPLE_RATE_HZ)
+    rng = np.random.default_rng(seed)
+    traj = calibration_trajectory(t, rng=rng)
+    impl = synthesize_implement(t, traj["push_force"], traj["vertical_load"], traj["boom_angle"],
+                                traj["bucket_angle"], rng=rng, params=machine.implement)
+    zeros = np.zeros_like(t)
+    cols: dict[str, np.ndarray] = {"time": t, "push_force_ref": traj["push_force"],
+                                   "drive_torque": zeros + 0.0, "vehicle_speed": zeros, "accel_x": zeros}
+    for w in ("fl", "fr", "rl", "rr"):
+        cols[f"wheel_speed_{w}"] = zeros
+        cols[f"brake_pressure_{w}"] = zeros
+    cols["foot_brake_pressure"] = zeros
+    cols.update(impl)
+    return pd.DataFrame(cols), {"push_force_true_peak_N": float(traj["push_force"].max())}, None, duration
+
+
+def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, duration: float | None = None,
+              machine: MachineParams | None = None) -> SynthResult:
+    """Simulate run `name` (see SYNTH_RUNS) and write it as a BLF or ASC log through the reference DBC."""
+    from tcal.toolkit.io.writer import write_log
+
+    if name not in SYNTH_RUNS:
+        raise TcalError(f"unknown synth run {name!r} (known: {', '.join(SYNTH_RUNS)})")
+    suffix = os.fspath(out_path).lower().rsplit(".", 1)[-1]
+    if suffix not in ("blf", "asc"):
+        raise TcalError("output must end in .blf or .asc", path=out_path)
+    machine = machine or MachineParams()
+    scenario_name, _ = SYNTH_RUNS[name]
+    if name == "drive-cycle":
+        table, truth, surfaces, dur = drive_cycle_signals(machine, seed=seed, duration=duration)
+    elif scenario_name is None:
+        table, truth, surfaces, dur = calibration_signals(machine, seed=seed, duration=duration)
+    else:
+        table, truth, surfaces, dur = push_signals(scenario_name, machine, seed=seed, duration=duration)
+    noise = {k: v for k, v in VEHICLE_NOISE.items() if k in table.columns}
+    frames = write_log(table, out_path, seed=seed + 1, noise=noise, start_time=1_767_225_600.0)
+    return SynthResult(name=name, path=os.fspath(out_path), frames=frames, duration_s=float(dur),
+                       surfaces=surfaces, truth=truth)
