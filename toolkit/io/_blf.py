@@ -325,12 +325,18 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
     size = path.stat().st_size
     with open(path, "rb") as fh, ThreadPoolExecutor(2) as pool:
         head = fh.read(FILE_HEADER.size)
-        if len(head) < FILE_HEADER.size or head[:4] != b"LOGG":
+        if not b"LOGG".startswith(head[:4]) or (len(head) >= 4 and head[:4] != b"LOGG"):
             raise TcalError("not a BLF file (no LOGG signature at byte 0)", path=path)
+        if len(head) < FILE_HEADER.size:
+            msg = f"truncated at file byte {len(head)}: inside the BLF file header"
+            raise (PartialDataError(msg, path=path) if keep_going else TcalError(msg, path=path))
         h = FILE_HEADER.unpack(head)
         header_size, file_size = h[1], h[10]
-        if header_size < FILE_HEADER.size or header_size > size:
+        if header_size < FILE_HEADER.size:
             raise TcalError(f"bad BLF header size {header_size}", path=path, where="byte 4")
+        if header_size > size:
+            msg = f"truncated at file byte {size}: inside the {header_size}-byte BLF file header"
+            raise (PartialDataError(msg, path=path) if keep_going else TcalError(msg, path=path))
         start = systemtime_to_epoch(h[14:22], tz)
         notes: list[str] = []
         if start is not None and tz is None:

@@ -254,10 +254,17 @@ def _asc_fd(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) -> No
         dlen = int(tok[i + 3])
     except ValueError:
         raise _LineError(lineno, f"bad DLC/data length {tok[i + 2]!r} {tok[i + 3]!r}") from None
-    if dlen == 0:
-        rows.n_remote += 1  # as python-can: a CANFD line without data is a remote frame
-        return
     data_tok = tok[i + 4:i + 4 + dlen]
+    if dlen == 0:
+        # remote frame if the <flags> field (after duration and length) has bit 4 (RTR); python-can calls
+        # every CANFD line without data remote, which we follow when the flags field is missing
+        try:
+            remote = bool(int(tok[i + 6], 16) & 0x10)
+        except (IndexError, ValueError):
+            remote = True
+        if remote:
+            rows.n_remote += 1
+            return
     if len(data_tok) < dlen or dlen > 64 or any(len(x) > 2 for x in data_tok):
         raise _LineError(lineno, f"data length {dlen} but fewer data bytes on the line (truncated?)")
     rows.add(t, ch, can_id, ext, True, _hex_bytes(data_tok, base, lineno))

@@ -132,8 +132,9 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
 
     class _Catch(logging.Handler):
         def emit(self, record: logging.LogRecord) -> None:
-            if record.levelno >= logging.WARNING:
-                warnings.append(record.getMessage())
+            text = record.getMessage()
+            if record.levelno >= logging.WARNING and not text.endswith("''"):  # blank lines are harmless
+                warnings.append(text)
 
     log = logging.getLogger("can.io.trc")
     handler = _Catch()

@@ -1,0 +1,180 @@
+"""Property tests: random frames written by python-can's writers read back identically; BLF truncation."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from tcal.toolkit.errors import PartialDataError, TcalError
+from tcal.toolkit.io.readers import iter_log_chunks, read_log
+
+FD_LENGTHS = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64]
+T0 = 1_650_000_000.0
+
+
+@st.composite
+def frame_lists(draw, fd: bool = False, specials: bool = True, max_size: int = 40):
+    """Lists of python-can Messages, times increasing in whole microseconds from T0 (+ a whole ms)."""
+    n = draw(st.integers(0, max_size))
+    out = []
+    t = T0 + draw(st.integers(0, 10_000)) * 1e-3
+    for _ in range(n):
+        t += draw(st.integers(1, 2_000_000)) * 1e-6
+        kind = draw(st.sampled_from(["data"] * 6 + (["error", "remote"] if specials else [])))
+        ext = draw(st.booleans())
+        can_id = draw(st.integers(0, 0x1FFFFFFF if ext else 0x7FF))
+        channel = draw(st.integers(0, 3))
+        is_fd = fd and kind == "data" and draw(st.booleans())
+        length = draw(st.sampled_from(FD_LENGTHS)) if is_fd else draw(st.integers(0, 8))
+        data = draw(st.binary(min_size=length, max_size=length))
+        if kind == "error":
+            m = can.Message(timestamp=round(t, 6), is_error_frame=True, channel=channel)
+        elif kind == "remote":
+            m = can.Message(timestamp=round(t, 6), arbitration_id=can_id, is_extended_id=ext, is_remote_frame=True,
+                            dlc=min(length, 8), channel=channel)
+        else:
+            m = can.Message(timestamp=round(t, 6), arbitration_id=can_id, is_extended_id=ext, data=data,
+                            is_fd=is_fd, channel=channel, dlc=len(data))
+        out.append(m)
+    return out
+
+
+def write(msgs: list, path: Path) -> None:
+    name = path.name
+    if name.endswith(".blf"):
+        w = can.BLFWriter(str(path), max_container_size=512)  # small containers: objects straddle them
+    elif name.endswith(".asc"):
+        w = can.ASCWriter(str(path))
+    elif name.endswith(".log"):
+        w = can.CanutilsLogWriter(str(path))
+    elif name.endswith(".trc"):
+        w = can.TRCWriter(str(path))
+    else:
+        w = can.CSVWriter(str(path))
+    for m in msgs:
+        w.on_message_received(m)
+    w.stop()
+
+
+def check(msgs: list, fr, *, relative: bool, channels: bool = True) -> None:
+    data = [m for m in msgs if not m.is_error_frame and not m.is_remote_frame]
+    assert len(fr) == len(data)
+    assert fr.n_error == sum(m.is_error_frame for m in msgs)
+    assert fr.n_remote == sum(m.is_remote_frame for m in msgs)
+    if not data:
+        return
+    want_t = np.array([m.timestamp for m in data])
+    if relative:  # writers that restart the clock at the first message
+        t0 = msgs[0].timestamp
+        np.testing.assert_allclose(fr.time - fr.time[0], want_t - want_t[0], rtol=0, atol=2e-6)
+        assert fr.time[0] - (fr.start_time or 0) == pytest.approx(want_t[0] - t0, abs=2e-6)
+    else:
+        np.testing.assert_allclose(fr.time, want_t, rtol=0, atol=2e-6)
+    assert fr.arbitration_id.tolist() == [m.arbitration_id for m in data]
+    assert fr.is_extended.tolist() == [m.is_extended_id for m in data]
+    assert fr.dlc.tolist() == [len(m.data) for m in data]
+    assert fr.is_fd.tolist() == [m.is_fd for m in data]
+    if channels:
+        assert fr.channel.tolist() == [m.channel for m in data]
+    for i, m in enumerate(data):
+        assert bytes(fr.data[i, : len(m.data)]) == bytes(m.data)
+        assert not fr.data[i, len(m.data):].any()
+    assert fr.data.shape[1] == (64 if any(m.is_fd for m in data) else 8)
+
+
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@SETTINGS
+@given(frame_lists(fd=True, max_size=120))
+def test_blf_roundtrip(msgs):
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "x.blf"
+        write(msgs, p)
+        check(msgs, read_log(p), relative=False)
+        if msgs:
+            chunks = list(iter_log_chunks(p, chunk_frames=7))
+            assert all(len(c) <= 7 for c in chunks)
+            assert sum(len(c) for c in chunks) == len(read_log(p))
+
+
+@SETTINGS
+@given(frame_lists(fd=True))
+def test_asc_roundtrip(msgs):
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "x.asc"
+        write(msgs, p)
+        check(msgs, read_log(p), relative=True)
+
+
+@SETTINGS
+@given(frame_lists(fd=True))
+def test_candump_roundtrip(msgs):
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "x.log"
+        write(msgs, p)
+        check(msgs, read_log(p), relative=False)
+
+
+@SETTINGS
+@given(frame_lists(specials=False))
+def test_trc_roundtrip(msgs):
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "x.trc"
+        write(msgs, p)
+        check(msgs, read_log(p), relative=True)
+
+
+@SETTINGS
+@given(frame_lists())
+def test_csv_roundtrip(msgs):
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "x.csv"
+        write(msgs, p)
+        check(msgs, read_log(p), relative=False, channels=False)  # python-can CSV has no channel column
+
+
+@settings(max_examples=60, deadline=None)
+@given(frame_lists(fd=True, specials=False, max_size=60).filter(lambda m: len(m) > 0), st.floats(0.0, 1.0))
+def test_blf_truncation_gives_offset_error_or_exact_prefix(msgs, frac):
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "x.blf"
+        write(msgs, p)
+        full = read_log(p)
+        raw = p.read_bytes()
+        cut = int(frac * (len(raw) - 1))
+        q = Path(d) / "cut.blf"
+        q.write_bytes(raw[:cut])
+        try:
+            got = read_log(q)
+        except PartialDataError:
+            raise AssertionError("keep_going=False must raise a plain TcalError") from None
+        except TcalError as exc:
+            assert "byte" in str(exc)
+            with pytest.raises(PartialDataError) as pexc:
+                read_log(q, keep_going=True)
+            got = pexc.value.partial
+            assert str(exc).split(": ", 1)[1] in " ".join(got.notes)
+        else:
+            assert cut == len(raw)  # only the whole file reads without error
+        k = len(got)
+        assert k <= len(full)
+        np.testing.assert_array_equal(got.time, full.time[:k])
+        np.testing.assert_array_equal(got.arbitration_id, full.arbitration_id[:k])
+        np.testing.assert_array_equal(got.dlc, full.dlc[:k])
+        np.testing.assert_array_equal(got.data[:, : full.data.shape[1]], full.data[:k, : got.data.shape[1]])
+
+
+def test_asc_relative_timestamps_accumulate(tmp_path: Path):
+    p = tmp_path / "rel.asc"
+    p.write_text("date Mon Jan 01 00:00:00.000 2024\nbase hex  timestamps relative\nno internal events logged\n"
+                 "   0.500000 1  100  Rx d 1 01\n   0.250000 1  100  Rx d 1 02\n   1.000000 2  1ABx Tx d 2 03 04\n")
+    fr = read_log(p)
+    start = 1704067200.0  # 2024-01-01T00:00:00Z
+    np.testing.assert_allclose(fr.time - start, [0.5, 0.75, 1.75])
+    assert fr.channel.tolist() == [0, 0, 1] and fr.is_extended.tolist() == [False, False, True]
