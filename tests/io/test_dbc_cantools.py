@@ -167,7 +167,7 @@ def layouts(draw):
     return length, start, n_bits, little, signed, is_float, scale, offset
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(layout=layouts(), seed=st.integers(0, 2**32 - 1))
 def test_random_signal_layouts_equal_cantools(layout, seed: int) -> None:
     length, start, n_bits, little, signed, is_float, scale, offset = layout

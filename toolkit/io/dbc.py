@@ -289,7 +289,8 @@ def scale_raw(raw: np.ndarray, sig: SignalPlan) -> np.ndarray:
     where that product passes 2**53 float arithmetic would round twice, so those rows use Python ints.
     """
     num = raw_to_number(raw, sig)
-    out = num * sig.scale + sig.offset
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = num * sig.scale + sig.offset
     exact_int = not sig.is_float and isinstance(sig.scale, int) and (sig.scale, sig.offset) != (1, 0)
     if not exact_int or sig.length + abs(sig.scale).bit_length() + 1 < 53:  # every product is exact
         return out

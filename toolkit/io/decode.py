@@ -111,6 +111,8 @@ def _pick_source(m: MessagePlan, sa: np.ndarray, cmap: ChannelMap, notes: list[s
         return None
     if cmap.source_address is not None:
         return sa == cmap.source_address
+    if sa.size == 0 or np.all(sa == sa[0]):
+        return None
     present, counts = np.unique(sa, return_counts=True)
     if present.size <= 1:
         return None
@@ -211,24 +213,33 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
                                {k: v[keep] for k, v in res.values.items()})
 
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    absent: dict[str, list[str]] = {}
+    picked: dict[tuple[str, int | None], tuple[np.ndarray, np.ndarray | None]] = {}
     for c in mapping:
         if c.message not in per_msg:
             series[c.channel] = (np.zeros(0), np.zeros(0))
-            notes.append(f"{c.channel}: no {c.message} frames in the log")
+            absent.setdefault(c.message, []).append(c.channel)
             continue
         sel, sa, values = per_msg[c.message]
-        t = rows.time[sel]
-        v = values[c.signal]
-        mask = _pick_source(plan.message(c.message), sa, c, notes)
-        if mask is not None:
-            t, v = t[mask], v[mask]
+        key = (c.message, c.source_address)
+        if key not in picked:  # rows (and their time order) shared by every channel of this message/source
+            mask = _pick_source(plan.message(c.message), sa, c, notes)
+            rows_k = np.arange(sel.size) if mask is None else np.flatnonzero(mask)
+            t = rows.time[sel[rows_k]]
+            if t.size > 1 and np.any(np.diff(t) < 0):
+                o = np.argsort(t, kind="stable")
+                rows_k, t = rows_k[o], t[o]
             if t.size == 0:
                 notes.append(f"{c.channel}: no {c.message} frames from source address 0x{c.source_address:02X}")
-        if t.size > 1 and np.any(np.diff(t) < 0):
-            o = np.argsort(t, kind="stable")
-            t, v = t[o], v[o]
+            picked[key] = (t, None if mask is None and rows_k.size == sel.size and
+                           np.all(rows_k == np.arange(sel.size)) else rows_k)
+        t, rows_k = picked[key]
+        v = values[c.signal] if rows_k is None else values[c.signal][rows_k]
         series[c.channel] = (t, c.to_si(v))
 
+    if absent:
+        notes.append("no frames in the log for " + "; ".join(f"{k} ({', '.join(v)})" for k, v in absent.items())
+                     + " — these columns are NaN")
     signals = _tabulate(series, mapping, rate, start, stop)
     duration = float(rel.max() - rel.min()) if n else 0.0
     stats: dict[str, Any] = {
@@ -285,16 +296,17 @@ def _tabulate(series: dict[str, tuple[np.ndarray, np.ndarray]], mapping: list[Ch
             t, v = series[c.channel]
             cols[c.channel] = _resample(t, v, grid, c.is_enum)
         return pd.DataFrame(cols)
-    times = [s[0] for s in series.values() if s[0].size]
-    grid = np.unique(np.concatenate(times)) if times else np.zeros(0)
+    distinct = {id(t): t for t, _ in series.values() if t.size}  # channels of one message share times
+    grid = np.unique(np.concatenate(list(distinct.values()))) if distinct else np.zeros(0)
+    where = {k: np.searchsorted(grid, t) for k, t in distinct.items()}
     cols = {"time": grid}
     for name in names:
         t, v = series[name]
         col = np.full(grid.size, np.nan)
         if t.size:
-            col[np.searchsorted(grid, t)] = v
+            col[where[id(t)]] = v
         cols[name] = col
-    return pd.DataFrame(cols)
+    return pd.DataFrame(cols, copy=False)
 
 
 def _read(log_path: str | Path, fmt: str | None, tz: str | None, keep_going: bool) -> Frames:
