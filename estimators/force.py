@@ -1,0 +1,205 @@
+"""Push-force pipeline: signals table → static estimate (calibrated map) → Kalman filter / RTS smoother.
+
+Library entry points (used by `tcal calibrate-force` / `tcal estimate-force` and by replay):
+
+* `calibrate_force(signals, implement, machine_name=...) -> ForceCalibration`
+* `estimate_force(signals, cal, smooth=False) -> ForceEstimate`
+* `run_calibrate_force(...)`, `run_estimate_force(...)`: the file-level versions the CLI calls.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from tcal.toolkit.errors import TcalError
+from tcal.toolkit.implement_params import ImplementParams
+
+from . import linkage
+from .force_cal import REQUIRED, ForceCalibration, fit_force_map, load_calibration, machine_identity
+from .kalman import PushForceFilter
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+OUT_OF_RANGE_WARN = 0.05  # warn when more than this fraction of samples leaves the calibrated range
+
+
+@dataclass
+class ForceEstimate:
+    """Estimated push force F_p (N) on the log's time base (s), with its 1σ (N)."""
+
+    time: np.ndarray
+    push_force: np.ndarray
+    push_force_std: np.ndarray
+    static: np.ndarray  # unfiltered calibrated static estimate (N)
+    smoothed: bool
+    reference: np.ndarray | None = None  # push_force_ref when the log has one
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def rmse_N(self) -> float | None:
+        if self.reference is None:
+            return None
+        ok = np.isfinite(self.reference)
+        return float(np.sqrt(np.mean((self.push_force[ok] - self.reference[ok]) ** 2)))
+
+    def to_frame(self) -> pd.DataFrame:
+        import pandas as pd
+
+        return pd.DataFrame({"time": self.time, "push_force": self.push_force, "push_force_std": self.push_force_std})
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"n": int(len(self.time)), "smooth": self.smoothed,
+                               "push_force_max_N": float(np.nanmax(self.push_force)) if len(self.time) else None}
+        if self.reference is not None:
+            ok = np.isfinite(self.reference)
+            out["rmse_N"] = self.rmse_N
+            out["rmse_static_N"] = float(np.sqrt(np.mean((self.static[ok] - self.reference[ok]) ** 2)))
+        out["warnings"] = list(self.warnings)
+        return out
+
+
+def _arrays(signals: pd.DataFrame, source: str, need_ref: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """time + required channels as float arrays; missing channels / bad time are TcalErrors naming them."""
+    cols = set(signals.columns)
+    if "time" not in cols:
+        raise TcalError("no 'time' column", path=source)
+    missing = [c for c in REQUIRED if c not in cols]
+    if missing:
+        raise TcalError(f"missing channel(s) {', '.join(missing)} needed for the push-force estimate", path=source)
+    if need_ref and "push_force_ref" not in cols:
+        raise TcalError("no push_force_ref channel: a calibration run needs the load-cell reference", path=source)
+    t = signals["time"].to_numpy(dtype=float)
+    if len(t) < 2:
+        raise TcalError(f"only {len(t)} samples", path=source)
+    bad = np.nonzero(~(np.diff(t) > 0))[0]
+    if bad.size:
+        raise TcalError(f"time not strictly increasing at row {int(bad[0]) + 1}", path=source)
+    names = REQUIRED + (("push_force_ref",) if "push_force_ref" in cols else ())
+    sig = {c: signals[c].to_numpy(dtype=float) for c in names}
+    for c in REQUIRED:
+        nan = np.nonzero(~np.isfinite(sig[c]))[0]
+        if nan.size == len(t):
+            raise TcalError(f"channel {c} has no valid samples", path=source)
+        if nan.size:  # hold the last valid value (sample-and-hold, causal)
+            x = sig[c]
+            idx = np.where(np.isfinite(x), np.arange(len(x)), 0)
+            np.maximum.accumulate(idx, out=idx)
+            first = int(np.argmax(np.isfinite(x)))
+            x = x[idx]
+            x[:first] = x[first]
+            sig[c] = x
+    return t, sig
+
+
+def calibrate_force(signals: pd.DataFrame, implement: ImplementParams | None = None, *,
+                    machine_name: str = "reference", holdout: float = 0.25,
+                    source: str = "<signals>") -> ForceCalibration:
+    """Fit the force map on a load-cell run (needs `push_force_ref`); last `holdout` of the run validates."""
+    impl = implement or ImplementParams()
+    t, sig = _arrays(signals, source, need_ref=True)
+    ref = sig["push_force_ref"]
+    ok = np.isfinite(ref)
+    if ok.sum() < 400:
+        raise TcalError(f"push_force_ref has only {int(ok.sum())} valid samples (need >= 400)", path=source)
+    t, ref = t[ok], ref[ok]
+    sig = {k: v[ok] for k, v in sig.items()}
+    return fit_force_map(t, sig, ref, impl, machine_name=machine_name, holdout=holdout)
+
+
+def range_warnings(cal: ForceCalibration, sig: dict[str, np.ndarray], implement: ImplementParams) -> list[str]:
+    """One message per quantity of which more than 5 % of the samples leave the calibrated range."""
+    fl, ft = linkage.cylinder_forces(implement, sig["boom_head_pressure"], sig["boom_rod_pressure"],
+                                     sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
+    vals = {"boom_angle": sig["boom_angle"], "bucket_angle": sig["bucket_angle"], "lift_force": fl, "tilt_force": ft}
+    out = []
+    for name, x in vals.items():
+        lo, hi = cal.ranges[name]
+        frac = float(np.mean((x < lo) | (x > hi)))
+        if frac > OUT_OF_RANGE_WARN:
+            out.append(f"{name} leaves the calibrated range [{lo:.4g}, {hi:.4g}] in {100 * frac:.0f} % of samples "
+                       f"(seen {np.min(x):.4g}..{np.max(x):.4g}); the estimate is extrapolated there")
+    return out
+
+
+def estimate_force(signals: pd.DataFrame, cal: ForceCalibration, smooth: bool = False, *,
+                   source: str = "<signals>") -> ForceEstimate:
+    """Push force F_p from pressures + angles: calibrated static map, then Kalman filter (RTS if `smooth`)."""
+    t, sig = _arrays(signals, source)
+    z = cal.predict(t, sig)
+    out = PushForceFilter(cal.filter).run(t, z, smooth=smooth)
+    ref = sig.get("push_force_ref")
+    return ForceEstimate(time=t, push_force=out.mean, push_force_std=out.std, static=z, smoothed=smooth,
+                         reference=ref, warnings=range_warnings(cal, sig, cal.implement))
+
+
+# ------------------------------------------------------------------------------------------- file level
+
+
+def load_signals(log_path: str | os.PathLike[str], dbc_path: str | os.PathLike[str] | None = None,
+                 map_path: str | os.PathLike[str] | None = None) -> pd.DataFrame:
+    """Signals table of a log: a decoded table (.csv/.parquet from `tcal decode`) or a CAN log via decode_log."""
+    import pandas as pd
+
+    p = Path(log_path)
+    if not p.is_file():
+        raise TcalError("log file not found", path=p)
+    suffix = p.suffix.lower()
+    if suffix == ".csv":
+        try:
+            return pd.read_csv(p)
+        except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+            raise TcalError(f"cannot read CSV ({exc})", path=p) from None
+    if suffix == ".parquet":
+        try:
+            return pd.read_parquet(p)
+        except Exception as exc:  # pyarrow raises several types for a corrupt file
+            raise TcalError(f"cannot read parquet ({type(exc).__name__}: {exc})", path=p) from None
+    try:
+        from tcal.toolkit.io.decode import decode_log
+    except ImportError:  # pragma: no cover - until the decoder lands
+        raise TcalError("decoding CAN logs is not available in this build; pass a decoded .csv/.parquet",
+                        path=p) from None
+    return decode_log(p, dbc_path, map_path).signals
+
+
+def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.PathLike[str], *,
+                        dbc_path: str | None = None, map_path: str | None = None,
+                        machine_path: str | None = None) -> dict[str, Any]:
+    """`tcal calibrate-force`: fit on a load-cell log, write CAL.json atomically, return the summary."""
+    from tcal.toolkit.atomic import write_text_atomic
+    from tcal.toolkit.params import load_machine
+
+    machine = load_machine(machine_path)
+    signals = load_signals(log_path, dbc_path, map_path)
+    cal = calibrate_force(signals, machine.implement, machine_name=machine.name, source=str(log_path))
+    write_text_atomic(out_path, cal.to_json())
+    v = cal.validation
+    return {"n": int(v["n_train"] + v["n_val"]), "n_train": int(v["n_train"]), "n_val": int(v["n_val"]),
+            "rmse_val_N": v["rmse_N"], "rmse_physics_val_N": v["rmse_physics_N"], "rel_rmse_val": v["rel_rmse"],
+            "peak_N": v["peak_N"], "lag_s": v["lag_s"], "machine": cal.machine_name, "machine_id": cal.machine_id,
+            "output": str(out_path)}
+
+
+def run_estimate_force(log_path: str | os.PathLike[str], cal_path: str | os.PathLike[str],
+                       out_path: str | os.PathLike[str], *, smooth: bool = False, dbc_path: str | None = None,
+                       map_path: str | None = None, machine_path: str | None = None) -> dict[str, Any]:
+    """`tcal estimate-force`: check the calibration is for this machine, estimate, write OUT.csv atomically."""
+    from tcal.toolkit.atomic import atomic_path
+    from tcal.toolkit.params import load_machine
+
+    machine = load_machine(machine_path)
+    cal = load_calibration(cal_path)
+    mid = machine_identity(machine.name, machine.implement)
+    if cal.machine_id != mid:
+        raise TcalError(f"calibrated for machine {cal.machine_name!r} (id {cal.machine_id}), but this machine is "
+                        f"{machine.name!r} (id {mid}); recalibrate or pass the right --machine", path=cal_path)
+    signals = load_signals(log_path, dbc_path, map_path)
+    est = estimate_force(signals, cal, smooth=smooth, source=str(log_path))
+    with atomic_path(out_path) as tmp:
+        est.to_frame().to_csv(tmp, index=False)
+    return {**est.summary(), "output": str(out_path)}

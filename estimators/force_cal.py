@@ -1,0 +1,242 @@
+"""Field calibration of the pushing-force map on a load-cell run (`push_force_ref`).
+
+Model: a ridge regression on physically motivated features, shrunk towards the nominal linkage
+statics. The statics (`linkage.static_coefficients`) give F_p = c_l·F_l + c_t·F_t + c_mb·m_b + c_mk·m_k;
+the features are those four terms (prior weight 1 each, so the prior *is* the physics model), the
+lift/tilt terms times (θ − θ̄) for both angles (first-order geometry errors), a constant, and the
+cylinder-friction terms c·tanh(v/ε) and c·v on each cylinder's rod speed (prior 0). The penalty
+λ·n·Σ s_j²(w_j − w_j⁰)² (s_j = RMS of feature j) is chosen by blocked cross-validation inside the
+training part; the last `holdout` fraction of the run (in time) is the validation set.
+
+Also fitted: the delay τ_m of the static estimate behind the load cell (sensor lag), the Kalman noise
+levels (`kalman.estimate_noise`), and the range of angles and cylinder forces seen in calibration.
+The machine identity (`machine_identity`) is a hash of the machine name and the implement geometry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tcal.toolkit.errors import TcalError
+from tcal.toolkit.implement_params import ImplementParams
+
+from . import linkage
+from .kalman import ForceFilterParams, estimate_noise
+
+FORMAT = "tcal.force_calibration/1"
+PRESSURES = ("boom_head_pressure", "boom_rod_pressure", "bucket_head_pressure", "bucket_rod_pressure")
+ANGLES = ("boom_angle", "bucket_angle")
+REQUIRED = PRESSURES + ANGLES
+FRICTION_EPS = 0.01  # m/s, ε of the tanh friction feature
+RATE_WINDOW_S = 0.15  # s, causal difference window for cylinder speeds
+FIT_CUTOFF_HZ = 3.0  # Hz, low-pass of regressors and reference for the fit only
+FEATURES = ("lift", "tilt", "boom_weight", "bucket_weight", "lift_dboom", "lift_dbucket", "tilt_dboom",
+            "tilt_dbucket", "bias", "lift_coulomb", "tilt_coulomb", "lift_viscous", "tilt_viscous")
+PRIOR = np.array([1.0, 1.0, 1.0, 1.0] + [0.0] * 9)
+
+
+def machine_identity(name: str, implement: ImplementParams) -> str:
+    """Stable 16-hex-digit id of a machine: SHA-256 of its name and every implement value."""
+    text = name + "|" + "|".join(f"{f.name}={float(getattr(implement, f.name))!r}" for f in fields(implement))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def causal_rate(time: np.ndarray, x: np.ndarray, window_s: float = RATE_WINDOW_S) -> np.ndarray:
+    """Backward difference (x_k − x_{k−m})/(t_k − t_{k−m}) over ~window_s: what a controller can compute."""
+    t = np.asarray(time, dtype=float)
+    x = np.asarray(x, dtype=float)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    m = max(1, int(round(window_s / dt)))
+    out = np.zeros_like(x)
+    if len(x) > m:
+        out[m:] = (x[m:] - x[:-m]) / (t[m:] - t[:-m])
+        out[:m] = out[m]
+    return out
+
+
+def features(p: ImplementParams, time: np.ndarray, sig: dict[str, np.ndarray], center: tuple[float, float]
+             ) -> np.ndarray:
+    """Design matrix (n × len(FEATURES)) in N from pressures (Pa) and angles (rad)."""
+    tb, tk = sig["boom_angle"], sig["bucket_angle"]
+    fl, ft = linkage.cylinder_forces(p, sig["boom_head_pressure"], sig["boom_rod_pressure"],
+                                     sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
+    k = linkage.static_coefficients(p, tb, tk)
+    ll, lt = linkage.cylinder_lengths(p, tb, tk)
+    vl, vt = causal_rate(time, ll), causal_rate(time, lt)
+    lift, tilt = k.c_lift * fl, k.c_tilt * ft
+    db, dk = tb - center[0], tk - center[1]
+    kn = 1000.0  # features in N-sized units
+    cols = [lift, tilt, k.c_boom_mass * p.boom_mass, k.c_bucket_mass * p.bucket_mass,
+            lift * db, lift * dk, tilt * db, tilt * dk, np.full_like(lift, kn),
+            k.c_lift * kn * np.tanh(vl / FRICTION_EPS), k.c_tilt * kn * np.tanh(vt / FRICTION_EPS),
+            k.c_lift * kn * vl / 0.05, k.c_tilt * kn * vt / 0.05]
+    return np.column_stack(cols)
+
+
+def zero_phase_lowpass(time: np.ndarray, x: np.ndarray, cutoff_hz: float = FIT_CUTOFF_HZ) -> np.ndarray:
+    """Offline zero-phase 2nd-order Butterworth low-pass (filtfilt); used only for fitting."""
+    from scipy.signal import butter, sosfiltfilt
+
+    fs = 1.0 / float(np.median(np.diff(time)))
+    if cutoff_hz >= 0.45 * fs:
+        return np.asarray(x, dtype=float)
+    return sosfiltfilt(butter(2, cutoff_hz, fs=fs, output="sos"), np.asarray(x, dtype=float))
+
+
+def ridge_to_prior(X: np.ndarray, y: np.ndarray, lam: float, prior: np.ndarray = PRIOR) -> np.ndarray:
+    """argmin ‖y − Xw‖² + λ·n·Σ s_j²(w_j − w⁰_j)², s_j = RMS of column j."""
+    n = len(y)
+    s2 = np.mean(X**2, axis=0) + 1e-12
+    A = X.T @ X + lam * n * np.diag(s2)
+    b = X.T @ y + lam * n * s2 * prior
+    return np.linalg.solve(A, b)
+
+
+def choose_lambda(X: np.ndarray, y: np.ndarray, folds: int = 5, grid: np.ndarray | None = None) -> float:
+    """λ of `ridge_to_prior` with the smallest blocked (contiguous-in-time) cross-validation error."""
+    grid = np.logspace(-7, 1, 17) if grid is None else grid
+    idx = np.array_split(np.arange(len(y)), folds)
+    best, best_err = float(grid[-1]), np.inf
+    for lam in grid:
+        err = 0.0
+        for f in idx:
+            train = np.ones(len(y), bool)
+            train[f] = False
+            w = ridge_to_prior(X[train], y[train], lam)
+            err += float(np.sum((X[f] @ w - y[f]) ** 2))
+        if err < best_err:
+            best, best_err = float(lam), err
+    return best
+
+
+def estimate_lag(time: np.ndarray, est: np.ndarray, ref: np.ndarray, max_lag_s: float = 0.2) -> float:
+    """Delay τ (s) of `est` behind `ref`: minimises ‖est(t) − ref(t − τ)‖, parabola-refined."""
+    t = np.asarray(time, dtype=float)
+    dt = float(np.median(np.diff(t)))
+    lags = np.arange(0, int(max_lag_s / dt) + 1) * dt
+    err = np.array([np.mean((est - np.interp(t - lag, t, ref)) ** 2) for lag in lags])
+    i = int(np.argmin(err))
+    if 0 < i < len(lags) - 1:
+        a, b, c = err[i - 1], err[i], err[i + 1]
+        den = a - 2 * b + c
+        off = 0.5 * (a - c) / den if den > 0 else 0.0
+        return float(max(0.0, (i + off) * dt))
+    return float(lags[i])
+
+
+@dataclass
+class ForceCalibration:
+    """Result of `calibrate_force`; JSON round-trips through `to_json` / `load_calibration`."""
+
+    machine_name: str
+    machine_id: str
+    implement: ImplementParams
+    weights: np.ndarray
+    lam: float
+    center: tuple[float, float]  # rad, (θ̄_b, θ̄_k) of the calibration run
+    filter: ForceFilterParams
+    ranges: dict[str, tuple[float, float]]  # calibrated range: angles (rad), cylinder forces (N), push_force (N)
+    validation: dict[str, float]  # rmse_N, rmse_physics_N, peak_N, rel_rmse, n_train, n_val
+    feature_names: tuple[str, ...] = FEATURES
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def predict(self, time: np.ndarray, sig: dict[str, np.ndarray]) -> np.ndarray:
+        """Static (unfiltered) F_p estimate (N)."""
+        return features(self.implement, time, sig, self.center) @ self.weights
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": FORMAT, "machine_name": self.machine_name, "machine_id": self.machine_id,
+            "implement": asdict(self.implement), "features": list(self.feature_names),
+            "weights": [float(w) for w in self.weights], "lambda": self.lam, "center": list(self.center),
+            "filter": self.filter.to_dict(), "ranges": {k: list(v) for k, v in self.ranges.items()},
+            "validation": self.validation, **self.extra,
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+
+def calibration_from_dict(d: dict[str, Any], source: str = "<calibration>") -> ForceCalibration:
+    """Rebuild a ForceCalibration; a wrong format or missing key is a TcalError naming the file."""
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise TcalError(f"not a force calibration (expected format {FORMAT!r})", path=source)
+    try:
+        feats = tuple(d["features"])
+        if feats != FEATURES:
+            raise TcalError(f"feature set {feats} is not the one this tcal uses", path=source)
+        impl = ImplementParams(**{k: float(v) for k, v in d["implement"].items()})
+        impl.validate()
+        return ForceCalibration(
+            machine_name=str(d["machine_name"]), machine_id=str(d["machine_id"]), implement=impl,
+            weights=np.asarray(d["weights"], dtype=float), lam=float(d["lambda"]),
+            center=(float(d["center"][0]), float(d["center"][1])),
+            filter=ForceFilterParams(**{k: float(v) for k, v in d["filter"].items()}),
+            ranges={k: (float(v[0]), float(v[1])) for k, v in d["ranges"].items()},
+            validation=dict(d["validation"]))
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise TcalError(f"malformed force calibration ({type(exc).__name__}: {exc})", path=source) from None
+
+
+def load_calibration(path: str | os.PathLike[str]) -> ForceCalibration:
+    """Read CAL.json written by `tcal calibrate-force`."""
+    p = Path(path)
+    if not p.is_file():
+        raise TcalError("calibration file not found", path=p)
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise TcalError(f"not valid JSON ({exc})", path=p) from None
+    return calibration_from_dict(d, source=str(p))
+
+
+def _range(x: np.ndarray, margin: float) -> tuple[float, float]:
+    lo, hi = np.nanpercentile(x, [0.5, 99.5])
+    pad = margin * (hi - lo)
+    return float(lo - pad), float(hi + pad)
+
+
+def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray, implement: ImplementParams, *,
+                  machine_name: str = "reference", holdout: float = 0.25) -> ForceCalibration:
+    """Fit the force map, lag and filter noise on arrays (see module docstring). All inputs SI."""
+    t = np.asarray(time, dtype=float)
+    n = len(t)
+    n_val = int(round(holdout * n))
+    n_train = n - n_val
+    if n_train < 200 or n_val < 50:
+        raise TcalError(f"calibration run too short: {n} samples (need >= 400 with a load-cell reference)")
+    tr = slice(0, n_train)
+    center = (float(np.mean(sig["boom_angle"][tr])), float(np.mean(sig["bucket_angle"][tr])))
+    X = features(implement, t, sig, center)
+    phys = X @ PRIOR
+    lag = estimate_lag(t[tr], phys[tr], ref[tr])
+    y = np.interp(t - lag, t, ref)  # the reference as the (lagged) sensors see it
+    y[t - lag < t[0]] = ref[0]
+    # fit on zero-phase low-passed copies: the map is linear in the pressures, so smoothing both sides
+    # removes the sensor noise from the regressors (no errors-in-variables bias) without biasing the fit
+    Xs = features(implement, t, {k: zero_phase_lowpass(t, v) for k, v in sig.items()}, center)
+    ys = zero_phase_lowpass(t, y)
+    lam = choose_lambda(Xs[tr], ys[tr])
+    w = ridge_to_prior(Xs[tr], ys[tr], lam)
+    est = X @ w
+    val = slice(n_train, n)
+    rmse = float(np.sqrt(np.mean((est[val] - ref[val]) ** 2)))
+    rmse_phys = float(np.sqrt(np.mean((phys[val] - ref[val]) ** 2)))
+    peak = float(np.max(np.abs(ref)))
+    filt = estimate_noise(t, est, y, meas_lag=lag, validation=val)
+    fl, ft = linkage.cylinder_forces(implement, sig["boom_head_pressure"], sig["boom_rod_pressure"],
+                                     sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
+    ranges = {"boom_angle": _range(sig["boom_angle"], 0.05), "bucket_angle": _range(sig["bucket_angle"], 0.05),
+              "lift_force": _range(fl, 0.10), "tilt_force": _range(ft, 0.10), "push_force": _range(ref, 0.10)}
+    return ForceCalibration(
+        machine_name=machine_name, machine_id=machine_identity(machine_name, implement), implement=implement,
+        weights=w, lam=lam, center=center, filter=filt, ranges=ranges,
+        validation={"rmse_N": rmse, "rmse_physics_N": rmse_phys, "peak_N": peak,
+                    "rel_rmse": rmse / peak if peak > 0 else float("nan"), "n_train": n_train, "n_val": n_val,
+                    "lag_s": lag})
