@@ -13,6 +13,7 @@ iter_log_chunks and reports the peak (the 10-million-frame case of the issue).
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import time
 import tracemalloc
@@ -49,41 +50,52 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=2_000_000)
     ap.add_argument("--file", type=Path, default=Path("/tmp/tcal_bench_read.blf"))
     ap.add_argument("--big", type=int, default=0, help="also stream a file of this many frames")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
     args = ap.parse_args()
 
     import can
-
     from tcal.toolkit.io.readers import iter_log_chunks, read_log
 
     ensure(args.file, args.frames)
-    read_log(args.file.with_name("warmup.blf")) if False else None
     # warm-up (numba JIT / cache load) on a small slice of work
     next(iter(iter_log_chunks(args.file, chunk_frames=1000)))
 
-    t0 = time.perf_counter()
-    fr = read_log(args.file)
-    t_ours = time.perf_counter() - t0
-    n = len(fr)
-    del fr
+    def ours() -> int:
+        fr = read_log(args.file)
+        return len(fr)
 
-    t0 = time.perf_counter()
-    m = 0
-    for _ in can.BLFReader(str(args.file)):
-        m += 1
-    t_pc = time.perf_counter() - t0
+    def peer() -> int:
+        m = 0
+        for _ in can.BLFReader(str(args.file)):
+            m += 1
+        return m
+
+    # best of `--repeat` runs each, interleaved (the development machine is shared; the minimum is the least
+    # disturbed run)
+    t_ours = t_pc = float("inf")
+    n = m = 0
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        n = ours()
+        t_ours = min(t_ours, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        m = peer()
+        t_pc = min(t_pc, time.perf_counter() - t0)
     assert m == n, (m, n)
 
     print(f"BLF {n} frames ({args.file.stat().st_size / 1e6:.1f} MB)")
     print(f"  tcal read_log        : {t_ours:7.3f} s  {n / t_ours / 1e6:6.2f} M frames/s")
     print(f"  python-can BLFReader : {t_pc:7.3f} s  {n / t_pc / 1e6:6.2f} M frames/s")
-    print(f"  speed-up             : {t_pc / t_ours:6.1f} x")
+    print(f"  speed-up             : {t_pc / t_ours:6.1f} x   (best of {args.repeat}, load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
 
     tracemalloc.start()
     fr = read_log(args.file)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
+    cols = (fr.time, fr.channel, fr.arbitration_id, fr.is_extended, fr.dlc, fr.data, fr.is_fd)
     print(f"  read_log peak traced memory: {peak / 1e6:.0f} MB (result arrays "
-          f"{sum(a.nbytes for a in (fr.time, fr.channel, fr.arbitration_id, fr.is_extended, fr.dlc, fr.data, fr.is_fd)) / 1e6:.0f} MB)")
+          f"{sum(a.nbytes for a in cols) / 1e6:.0f} MB)")
     del fr
 
     if args.big:
