@@ -45,12 +45,42 @@ def ensure(path: Path, n: int) -> None:
         print(f"wrote {path} ({n} frames) in {time.perf_counter() - t0:.1f} s")
 
 
+def bench_text(folder: Path, n: int) -> None:
+    """ASC, candump -L and TRC: our reader vs python-can's on the same file written by python-can."""
+    import can
+    from tcal.toolkit.io.readers import read_log
+
+    rng = np.random.default_rng(2)
+    payload = rng.integers(0, 256, (1024, 8), dtype=np.uint8)
+    writers = {"asc": can.ASCWriter, "log": can.CanutilsLogWriter, "trc": can.TRCWriter}
+    readers = {"asc": can.ASCReader, "log": can.CanutilsLogReader, "trc": can.TRCReader}
+    for suffix, writer in writers.items():
+        path = folder / f"tcal_bench_read_{n}.{suffix}"
+        if not path.exists():
+            w = writer(str(path))
+            for i in range(n):
+                w.on_message_received(can.Message(timestamp=1.7e9 + i * 1e-3, arbitration_id=0x100 + i % 20,
+                                                  is_extended_id=False, data=payload[i % 1024].tobytes(),
+                                                  channel=i % 2))
+            w.stop()
+        t0 = time.perf_counter()
+        k = len(read_log(path))
+        t_ours = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        m = sum(1 for _ in readers[suffix](str(path)))
+        t_pc = time.perf_counter() - t0
+        assert k == m, (suffix, k, m)
+        print(f"{suffix:>4} {n} frames: tcal {t_ours:6.2f} s ({n / t_ours / 1e3:5.0f} k/s), python-can "
+              f"{t_pc:6.2f} s ({n / t_pc / 1e3:5.0f} k/s), ratio {t_pc / t_ours:4.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=2_000_000)
     ap.add_argument("--file", type=Path, default=Path("/tmp/tcal_bench_read.blf"))
     ap.add_argument("--big", type=int, default=0, help="also stream a file of this many frames")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    ap.add_argument("--text", type=int, default=200_000, help="frames for the ASC / candump / TRC comparison (0: skip)")
     args = ap.parse_args()
 
     import can
@@ -97,6 +127,9 @@ def main() -> None:
     print(f"  read_log peak traced memory: {peak / 1e6:.0f} MB (result arrays "
           f"{sum(a.nbytes for a in cols) / 1e6:.0f} MB)")
     del fr
+
+    if args.text:
+        bench_text(args.file.parent, args.text)
 
     if args.big:
         big = args.file.with_name(f"tcal_bench_read_{args.big}.blf")

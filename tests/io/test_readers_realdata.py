@@ -318,3 +318,20 @@ def test_chunks_concatenate_to_the_whole():
     parts = list(iter_log_chunks(blf, chunk_frames=5))
     assert [len(c) for c in parts] == [5, 5, 5, 5, 2]
     np.testing.assert_array_equal(np.concatenate([c.time for c in parts]), read_log(blf).time)
+
+
+def test_blf_python_fallback_equals_compiled(monkeypatch):
+    """Without numba the same object walk runs as plain Python and gives the same frames."""
+    from tcal.toolkit.io import _blf
+
+    if not hasattr(_blf._scan, "py_func"):
+        pytest.skip("numba not installed: the plain-Python walk is already what every test runs")
+    path = CAN / "python-can" / "issue_1905.blf"
+    fast = read_log(path)
+    monkeypatch.setattr(_blf, "_scan", _blf._scan.py_func)
+    monkeypatch.setattr(_blf, "_u16", _blf._u16.py_func)
+    monkeypatch.setattr(_blf, "_u32", _blf._u32.py_func)
+    slow = read_log(path)
+    for name in ("time", "channel", "arbitration_id", "is_extended", "dlc", "data", "is_fd"):
+        np.testing.assert_array_equal(getattr(slow, name), getattr(fast, name))
+    assert slow.notes == fast.notes

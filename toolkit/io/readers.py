@@ -10,6 +10,8 @@ from collections.abc import Iterator
 from functools import partial
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import PartialDataError, TcalError
 from .frames import Frames
 
@@ -96,7 +98,28 @@ def read_log(path: str | Path, fmt: str | None = None, *, tz: str | None = None,
         raise PartialDataError(str(exc), partial=got) from None
     if not parts:
         return Frames.empty(source=str(path))
-    return parts[0] if len(parts) == 1 else Frames.concat(parts)
+    return parts[0] if len(parts) == 1 else _concat_consuming(parts)
+
+
+def _concat_consuming(parts: list[Frames]) -> Frames:
+    """Frames.concat that frees each chunk once copied (peak ≈ result + one chunk, not twice the log)."""
+    n = sum(len(p) for p in parts)
+    width = max(p.data.shape[1] for p in parts)
+    f0 = parts[0]
+    out = Frames(np.empty(n), np.empty(n, np.int16), np.empty(n, np.uint32), np.empty(n, bool),
+                 np.empty(n, np.uint8), np.zeros((n, width), np.uint8), np.empty(n, bool),
+                 sum(p.n_error for p in parts), sum(p.n_remote for p in parts), f0.start_time, f0.source,
+                 [note for p in parts for note in p.notes])
+    row = 0
+    while parts:
+        p = parts.pop(0)
+        k = len(p)
+        for name in ("time", "channel", "arbitration_id", "is_extended", "dlc", "is_fd"):
+            getattr(out, name)[row:row + k] = getattr(p, name)
+        out.data[row:row + k, : p.data.shape[1]] = p.data
+        row += k
+        del p
+    return out
 
 
 # ------------------------------------------------------------------------- TRC and CSV through python-can
