@@ -318,6 +318,12 @@ def test_chunks_concatenate_to_the_whole():
     parts = list(iter_log_chunks(blf, chunk_frames=5))
     assert [len(c) for c in parts] == [5, 5, 5, 5, 2]
     np.testing.assert_array_equal(np.concatenate([c.time for c in parts]), read_log(blf).time)
+    mf4 = CAN / "css-electronics" / "94C49784_00000005_00000002.MF4"
+    parts = list(iter_log_chunks(mf4, chunk_frames=4000))
+    assert [len(c) for c in parts] == [4000, 4000, 1600]
+    whole = read_log(mf4)
+    np.testing.assert_array_equal(np.concatenate([c.data for c in parts]), whole.data)
+    np.testing.assert_array_equal(np.concatenate([c.time for c in parts]), whole.time)
 
 
 def test_blf_python_fallback_equals_compiled(monkeypatch):

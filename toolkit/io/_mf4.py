@@ -11,12 +11,57 @@ from ..errors import TcalError
 from .frames import Frames
 
 
-def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
-    """Data frames of every CAN_DataFrame channel group, time-sorted; CAN_ErrorFrame / CAN_RemoteFrame
-    groups are counted. BusChannel is 1-based in MDF bus logging and is shifted to 0-based.
+def _columns(sig, path: Path, gi: int) -> dict[str, np.ndarray]:
+    """Frames columns of one asammdf Signal of the CAN_DataFrame structure (records of one group)."""
+    rec = sig.samples
+    fields = rec.dtype.names or ()
+    n = len(rec)
 
-    Times: the MDF header start time (an absolute, zone-aware instant, so `tz` is not needed) plus the
-    group's time stamps. The whole file is read at once (asammdf); chunks are cut afterwards.
+    def col(name: str, default) -> np.ndarray:
+        key = f"CAN_DataFrame.{name}"
+        return np.asarray(rec[key]) if key in fields else np.full(n, default)
+
+    if "CAN_DataFrame.DataBytes" not in fields or "CAN_DataFrame.ID" not in fields:
+        raise TcalError(f"CAN_DataFrame group {gi} has no ID/DataBytes channels", path=path)
+    raw_id = col("ID", 0).astype(np.uint32)
+    data = np.asarray(rec["CAN_DataFrame.DataBytes"], np.uint8)
+    if data.ndim == 1:
+        data = data.reshape(n, -1)
+    stored = data.shape[1]
+    dlen = col("DataLength", stored).astype(np.int64)
+    dlc = np.minimum(dlen, stored)
+    data = data * (np.arange(stored) < dlc[:, None])  # bytes past DataLength are not data
+    return {
+        "time": np.asarray(sig.timestamps, np.float64),
+        "channel": col("BusChannel", 1).astype(np.int16) - 1,
+        "id": raw_id & 0x1FFFFFFF,
+        "ext": col("IDE", 0).astype(bool) | ((raw_id & 0x80000000) != 0),
+        "dlc": dlc.astype(np.uint8),
+        "data": data.astype(np.uint8),
+        "fd": col("EDL", 0).astype(bool),
+        "short": dlen > stored,
+    }
+
+
+def _frames(cols: dict[str, np.ndarray], start: float | None, src: str, n_error: int, n_remote: int) -> Frames:
+    width = 64 if cols["fd"].any() or cols["dlc"].max(initial=0) > 8 else 8
+    n = len(cols["time"])
+    data = np.zeros((n, width), np.uint8)
+    w = min(width, cols["data"].shape[1])
+    data[:, :w] = cols["data"][:, :w]
+    notes = []
+    if cols["short"].any():
+        notes.append(f"{int(cols['short'].sum())} frame(s) with DataLength above the stored bytes; dlc clipped")
+    return Frames(cols["time"] + (start or 0.0), cols["channel"], cols["id"], cols["ext"], cols["dlc"], data,
+                  cols["fd"], n_error, n_remote, start, src, notes)
+
+
+def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
+    """Data frames of every CAN_DataFrame channel group; CAN_ErrorFrame / CAN_RemoteFrame groups are counted.
+
+    BusChannel is 1-based in MDF bus logging and is shifted to 0-based. Times: the MDF header start time (a
+    zone-aware instant, so `tz` is not needed) plus the group's time stamps. One data group (the usual case)
+    is read `chunk_frames` records at a time; several groups are read whole and merged by time.
     """
     del tz, keep_going
     try:
@@ -24,8 +69,9 @@ def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
         from asammdf.blocks.v4_constants import FLAG_CG_BUS_EVENT
     except ImportError as exc:  # pragma: no cover
         raise TcalError(f"MF4 needs the asammdf package: {exc}", path=path) from None
+    src = str(path)
     try:
-        mdf = MDF(str(path))
+        mdf = MDF(src)
     except Exception as exc:  # asammdf raises many types on bad files
         raise TcalError(f"cannot open MF4 file: {exc}", path=path) from None
     try:
@@ -33,77 +79,49 @@ def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
             start = mdf.header.start_time.timestamp()
         except Exception:  # noqa: BLE001
             start = None
-        parts: list[dict[str, np.ndarray]] = []
+        groups: list[tuple[int, int]] = []
         n_error = n_remote = 0
         for gi, group in enumerate(mdf.groups):
             cg = group.channel_group
             if not cg.flags & FLAG_CG_BUS_EVENT or cg.cycles_nr == 0:
                 continue
-            names = [c.name for c in group.channels]
+            names = {c.name for c in group.channels}
             if "CAN_ErrorFrame" in names:
                 n_error += int(cg.cycles_nr)
-                continue
-            if "CAN_RemoteFrame" in names:
+            elif "CAN_RemoteFrame" in names:
                 n_remote += int(cg.cycles_nr)
-                continue
-            if "CAN_DataFrame" not in names:
-                continue
+            elif "CAN_DataFrame" in names:
+                groups.append((gi, int(cg.cycles_nr)))
+
+        def get(gi: int, offset: int = 0, count: int | None = None):
             try:
-                sig = mdf.get("CAN_DataFrame", gi, raw=False)
+                return mdf.get("CAN_DataFrame", gi, record_offset=offset, record_count=count, raw=False)
             except Exception as exc:  # noqa: BLE001
-                raise TcalError(f"cannot read CAN_DataFrame group {gi}: {exc}", path=path) from None
-            rec = sig.samples
-            fields = rec.dtype.names
+                raise TcalError(f"cannot read CAN_DataFrame group {gi} at record {offset}: {exc}",
+                                path=path) from None
 
-            nrec = len(rec)
-
-            def col(name: str, default, _rec=rec, _fields=fields, _n=nrec) -> np.ndarray:
-                key = f"CAN_DataFrame.{name}"
-                return np.asarray(_rec[key]) if key in _fields else np.full(_n, default)
-
-            raw_id = col("ID", 0).astype(np.uint32)
-            dlen = col("DataLength", 0).astype(np.int64)
-            data = np.asarray(rec["CAN_DataFrame.DataBytes"], np.uint8)
-            if data.ndim == 1:
-                data = data.reshape(len(rec), -1)
-            stored = data.shape[1]
-            short = dlen > stored
-            parts.append({
-                "time": np.asarray(sig.timestamps, np.float64),
-                "channel": (col("BusChannel", 1).astype(np.int16) - 1),
-                "id": raw_id & 0x1FFFFFFF,
-                "ext": col("IDE", 0).astype(bool) | ((raw_id & 0x80000000) != 0),
-                "dlc": np.minimum(dlen, stored).astype(np.uint8),
-                "data": data,
-                "fd": col("EDL", 0).astype(bool),
-                "short": short,
-            })
+        if not groups:
+            out = Frames.empty(source=src)
+            out.n_error, out.n_remote, out.start_time = n_error, n_remote, start
+            yield out
+            return
+        if len(groups) == 1:
+            gi, total = groups[0]
+            for lo in range(0, total, chunk_frames):
+                cols = _columns(get(gi, lo, min(chunk_frames, total - lo)), path, gi)
+                yield _frames(cols, start, src, n_error if lo == 0 else 0, n_remote if lo == 0 else 0)
+            return
+        parts = [_columns(get(gi), path, gi) for gi, _n in groups]
     finally:
         mdf.close()
-    if not parts:
-        yield Frames(np.zeros(0), np.zeros(0, np.int16), np.zeros(0, np.uint32), np.zeros(0, bool),
-                     np.zeros(0, np.uint8), np.zeros((0, 8), np.uint8), np.zeros(0, bool), n_error, n_remote,
-                     start, str(path))
-        return
-    n = sum(len(p["time"]) for p in parts)
-    width = 64 if any(p["fd"].any() or p["dlc"].max(initial=0) > 8 for p in parts) else 8
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in ("time", "channel", "id", "ext", "dlc", "fd", "short")}
-    data = np.zeros((n, width), np.uint8)
-    row = 0
+    width = max(p["data"].shape[1] for p in parts)
     for p in parts:
-        w = min(width, p["data"].shape[1])
-        data[row:row + len(p["time"]), :w] = p["data"][:, :w]
-        row += len(p["time"])
+        p["data"] = np.pad(p["data"], ((0, 0), (0, width - p["data"].shape[1])))
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     order = np.argsort(cat["time"], kind="stable")
-    t = cat["time"][order] + (start or 0.0)
-    notes = []
-    if cat["short"].any():
-        notes.append(f"{int(cat['short'].sum())} frame(s) with DataLength above the stored bytes; dlc clipped")
-    mask = np.arange(width) < cat["dlc"][order][:, None]
-    data = data[order] * mask
+    cat = {k: v[order] for k, v in cat.items()}
+    n = len(order)
     for lo in range(0, n, chunk_frames):
         sl = slice(lo, lo + chunk_frames)
-        yield Frames(t[sl], cat["channel"][order][sl], cat["id"][order][sl], cat["ext"][order][sl],
-                     cat["dlc"][order][sl], np.ascontiguousarray(data[sl]).astype(np.uint8), cat["fd"][order][sl],
-                     n_error if lo == 0 else 0, n_remote if lo == 0 else 0, start, str(path),
-                     notes if lo == 0 else [])
+        yield _frames({k: v[sl] for k, v in cat.items()}, start, src, n_error if lo == 0 else 0,
+                      n_remote if lo == 0 else 0)
