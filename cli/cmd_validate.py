@@ -1,0 +1,99 @@
+"""`tcal validate`: argument parsing and printing only (logic in tcal.fit.validate)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from .common import emit, info, json_option, progress
+
+
+def _fmt(v: Any, spec: str) -> str:
+    return "—" if v is None or v != v else format(v, spec)
+
+
+def _table(channels: dict[str, dict[str, Any]]) -> list[str]:
+    lines = [f"{'channel':<16}{'unit':<7}{'RMSE':>9}{'NRMSE':>9}{'fit %':>8}{'max err':>9}{'at t (s)':>10}"]
+    for c, m in channels.items():
+        nrmse = None if m["nrmse"] is None or m["nrmse"] != m["nrmse"] else 100 * m["nrmse"]
+        lines.append(f"{c:<16}{m['unit']:<7}{_fmt(m['rmse'], '9.4f')}{_fmt(nrmse, '8.2f')}%"
+                     f"{_fmt(m['fit_pct'], '8.2f')}{_fmt(m['max_error'], '9.4f')}{_fmt(m['t_max_error_s'], '10.3f')}")
+    return lines
+
+
+def _human(d: dict[str, Any]) -> str:
+    o = d["overall"]
+    lines = [
+        f"log      {d['log']}  ({d['duration_s']:.2f} s from t = {d['t0_s']:.3f} s, dt = {d['dt_s'] * 1e3:g} ms, "
+        f"{d['interpolation']} inputs)",
+        f"machine  {d['machine']}",
+        f"tyre     {d['tire_source']}",
+        f"inputs   torque: {d['inputs']['torque']}; brake: {d['inputs']['brake']}",
+        "",
+        *_table(d["channels"]),
+        f"overall  fit % mean {_fmt(o['fit_pct_mean'], '.2f')}, min {_fmt(o['fit_pct_min'], '.2f')} "
+        f"({o['worst_channel']})",
+    ]
+    f = d["fit"]
+    if f is not None:
+        lines += ["", f"calibration ({f['nfev']} evaluations: {f['message']})",
+                  f"{'parameter':<28}{'start':>12}{'fitted':>12}{'± std err':>12}"]
+        for k, p in f["params"].items():
+            lines.append(f"{k:<28}{p['initial']:>12.6g}{p['value']:>12.6g}{p['stderr']:>12.3g}")
+        lines.append("fit % before → after: " + ", ".join(
+            f"{c} {_fmt(f['fit_pct_before'][c], '.2f')} → {_fmt(f['fit_pct_after'][c], '.2f')}"
+            for c in f["fit_pct_after"]))
+        lines.append("(standard errors assume independent residuals: read them as lower bounds)")
+    for n in d["notes"]:
+        lines.append(f"note: {n}")
+    return "\n".join(lines)
+
+
+@click.command("validate")
+@click.argument("log", type=click.Path(dir_okay=False))
+@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
+              help="Machine TOML (contract §3); default: the reference machine.")
+@click.option("--tire", "tire_path", type=click.Path(dir_okay=False), default=None,
+              help="Tyre .tir or FIT.json; default: the high-μ reference surface.")
+@click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None,
+              help="DBC of the log; default: the reference machine DBC.")
+@click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None,
+              help="Signal mapping TOML (contract §2).")
+@click.option("--fit-params", "fit_params", default=None, metavar="P1,P2,…",
+              help="Calibrate these machine parameters (e.g. mass,rolling_resistance) by least squares.")
+@click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
+              help="Write the calibrated machine TOML here (with --fit-params).")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+              help="Write measured vs simulated speeds and the inputs to this PNG.")
+@click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
+              help="How the logged inputs are put onto the 1 ms simulator grid.")
+@json_option
+def validate(log: str, machine_path: str | None, tire_path: str | None, dbc_path: str | None, map_path: str | None,
+             fit_params: str | None, output: str | None, plot_path: str | None, interp: str, as_json: bool) -> None:
+    """Drive the vehicle model open loop with a log's torque and brake pressure and compare speeds.
+
+    The logged drive torque and brake pressures drive the simulator (no traction control, no pile) from the
+    log's initial speeds; simulated vehicle and wheel speeds are compared with the measured ones (the paper's
+    fig. 9): RMSE, NRMSE, fit % and the worst error per channel. --fit-params calibrates machine parameters
+    against the speeds by least squares and -o writes the calibrated machine file.
+
+    \b
+    Example:
+      tcal validate sample_logs/drive_cycle.blf
+      tcal validate run.blf --machine m.toml --tire FIT.json --plot fig9.png --json
+      tcal validate run.blf --machine m.toml --fit-params mass,rolling_resistance -o m_cal.toml
+    """
+    from tcal.fit.validate import validate_log
+
+    names = [p for p in fit_params.split(",")] if fit_params is not None else None
+    with progress("calibrating", None, enabled=bool(names)) as advance:
+        result = validate_log(log, machine_path=machine_path, tire_path=tire_path, dbc_path=dbc_path,
+                              map_path=map_path, fit_params=names, output=output, plot_path=plot_path,
+                              interp=interp, callback=lambda _n: advance(1))
+    d = result.to_dict()
+    if tire_path is None:
+        info("no --tire: using the high-μ reference surface HIGH_MU")
+    for w in d["written"]:
+        info(f"wrote {w}")
+    emit(d, as_json, _human)

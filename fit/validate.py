@@ -1,0 +1,506 @@
+"""Open-loop validation of the vehicle model against a log (the paper's fig. 9), and machine-parameter calibration.
+
+The logged transfer-case torque T_E (`drive_torque`) and brake pressure drive the simulator of
+tcal.toolkit.simulate (traction control off, no pile) from the log's initial state; simulated vehicle speed and
+wheel speeds are compared with the measured ones. `calibrate` fits chosen machine parameters to the speed
+residuals by least squares, with finite-difference Jacobians evaluated as one simulator batch.
+Design choices are in docs/fit.md ("Validation").
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tcal.toolkit.errors import TcalError
+from tcal.toolkit.params import G, MachineParams, resolve_key
+from tcal.toolkit.simulate_layout import (
+    P_BRELAX,
+    P_CDS,
+    P_FRR,
+    P_H,
+    P_IW,
+    P_KB,
+    P_KDS,
+    P_L1,
+    P_L2,
+    P_M,
+    P_R,
+    P_RDIFF,
+)
+
+WHEELS = ("fl", "fr", "rl", "rr")
+SPEED_CHANNELS = ("vehicle_speed",) + tuple(f"wheel_speed_{w}" for w in WHEELS)
+UNITS = {"vehicle_speed": "m/s", **{f"wheel_speed_{w}": "rad/s" for w in WHEELS}}
+CALIPERS = tuple(f"brake_pressure_{w}" for w in WHEELS)
+MIN_DURATION_S = 1.0
+# Initial slip from eq. 12 with this low-speed guard (m/s): at standstill the measured wheel-speed noise
+# (a few mrad/s) must not become a wound-up tyre, which would push the model off at t = 0.
+KAPPA0_V_MIN = 1.0
+INTERPOLATIONS = ("linear", "zoh")
+
+# Machine parameters that act on the open-loop drive model (dotted key → simulator parameter index).
+FITTABLE: dict[str, int] = {
+    "chassis.mass": P_M, "chassis.cg_to_front": P_L1, "chassis.cg_to_rear": P_L2, "chassis.cg_height": P_H,
+    "chassis.rolling_resistance": P_FRR, "wheel.dynamic_radius": P_R, "wheel.inertia": P_IW,
+    "wheel.relaxation_length": P_BRELAX, "driveline.diff_ratio": P_RDIFF, "driveline.shaft_stiffness": P_KDS,
+    "driveline.shaft_damping": P_CDS, "brake.torque_per_pressure": P_KB,
+}
+_NONNEG = {"chassis.cg_to_front", "chassis.cg_to_rear", "chassis.cg_height", "chassis.rolling_resistance",
+           "driveline.shaft_damping"}
+
+
+# ------------------------------------------------------------------------------------------ log → inputs
+@dataclass(frozen=True)
+class LogInputs:
+    """Everything the open-loop run needs, taken from a log (SI).
+
+    torque, brake: (n_steps,) T_E (N·m) and caliper pressure (Pa) applied during step k (t0 + k·dt).
+    measured: channel → (time s, values) of the compared channels inside [t0, t0 + n_steps·dt].
+    """
+
+    t0: float
+    dt: float
+    n_steps: int
+    torque: np.ndarray
+    brake: np.ndarray
+    v0: float
+    omega0: np.ndarray
+    kappa0: np.ndarray
+    measured: dict[str, tuple[np.ndarray, np.ndarray]]
+    interp: str
+    brake_source: str
+    notes: tuple[str, ...] = ()
+
+    @property
+    def duration(self) -> float:
+        """Simulated time (s)."""
+        return self.n_steps * self.dt
+
+    @property
+    def grid(self) -> np.ndarray:
+        """Start time of every simulator step (s, log time)."""
+        return self.t0 + np.arange(self.n_steps) * self.dt
+
+
+def _column(signals: Any, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(time, values) of the finite samples of channel `name`, or None if it has none."""
+    if name not in signals.columns:
+        return None
+    t = np.asarray(signals["time"], dtype=float)
+    y = np.asarray(signals[name], dtype=float)
+    ok = np.isfinite(y) & np.isfinite(t)
+    if not ok.any():
+        return None
+    t, y = t[ok], y[ok]
+    if np.any(np.diff(t) < 0):
+        order = np.argsort(t, kind="stable")
+        t, y = t[order], y[order]
+    return t, y
+
+
+def resample(t: np.ndarray, y: np.ndarray, grid: np.ndarray, interp: str = "linear") -> np.ndarray:
+    """Values of samples (t, y) at `grid`: linear interpolation or zero-order hold (last sample at or before).
+
+    Outside [t[0], t[-1]] the end values are held (callers keep the grid inside the samples).
+    """
+    if interp == "linear":
+        return np.interp(grid, t, y)
+    if interp == "zoh":
+        k = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
+        return y[k]
+    raise TcalError(f"unknown interpolation {interp!r} (use {' or '.join(INTERPOLATIONS)})")
+
+
+def _brake_series(signals: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, list[str]]:
+    """The brake input: the four caliper pressures if logged, else the foot-valve pressure, else none."""
+    calipers = {c: _column(signals, c) for c in CALIPERS}
+    present = [c for c, s in calipers.items() if s is not None]
+    if len(present) == 4:
+        return [calipers[c] for c in CALIPERS], "brake_pressure_fl/fr/rl/rr (mean of the four calipers)", []
+    foot = _column(signals, "foot_brake_pressure")
+    if foot is not None:
+        note = ("" if not present else f" (only {', '.join(present)} of the caliper pressures logged)")
+        return [foot], "foot_brake_pressure" + note, []
+    if present:
+        return ([calipers[c] for c in present], f"mean of {', '.join(present)} (no foot_brake_pressure)",
+                ["not every caliper pressure is logged: the mean of the logged ones brakes all four wheels"])
+    return [], "none", ["no brake pressure in the log: the brakes are taken as released throughout"]
+
+
+def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, interp: str = "linear",
+                source: str = "log") -> LogInputs:
+    """Inputs, initial state and measured speeds of a decoded log (`time` + canonical SI channels).
+
+    The run covers the time where every used channel has samples. Inputs are interpolated onto the 1 ms grid
+    (`interp`: linear or zoh). Initial state: vehicle and wheel speeds at t0 (linear), slip from eq. 12 with a
+    1 m/s low-speed guard.
+    """
+    if interp not in INTERPOLATIONS:
+        raise TcalError(f"unknown interpolation {interp!r} (use {' or '.join(INTERPOLATIONS)})")
+    needed = ("drive_torque",) + SPEED_CHANNELS
+    cols = {c: _column(signals, c) for c in needed}
+    missing = [c for c, s in cols.items() if s is None]
+    if missing:
+        raise TcalError(f"no samples of {', '.join(missing)} (validate needs drive_torque, vehicle_speed and "
+                        "the four wheel speeds)", path=source)
+    brakes, brake_source, notes = _brake_series(signals)
+    used = [s for s in cols.values() if s is not None] + brakes
+    t0 = max(float(t[0]) for t, _ in used)
+    t1 = min(float(t[-1]) for t, _ in used)
+    n_steps = int(np.floor((t1 - t0) / dt + 1e-9))
+    if n_steps * dt < MIN_DURATION_S:
+        span = max(t1 - t0, 0.0)
+        raise TcalError(f"only {span:.3f} s where drive_torque, the speeds and the brake pressure all have "
+                        f"samples; validate needs at least {MIN_DURATION_S:g} s", path=source)
+    grid = t0 + np.arange(n_steps) * dt
+    t_end = t0 + n_steps * dt
+    torque = resample(*cols["drive_torque"], grid, interp)
+    if brakes:
+        brake = np.mean([resample(t, y, grid, interp) for t, y in brakes], axis=0)
+        brake = np.clip(brake, 0.0, None)
+    else:
+        brake = np.zeros(n_steps)
+    v0 = float(np.interp(t0, *cols["vehicle_speed"]))
+    omega0 = np.array([np.interp(t0, *cols[f"wheel_speed_{w}"]) for w in WHEELS])
+    r = machine.wheel.dynamic_radius
+    kappa0 = (r * omega0 - v0) / max(abs(v0), KAPPA0_V_MIN)
+    measured = {}
+    for c in SPEED_CHANNELS:
+        t, y = cols[c]
+        inside = (t >= t0) & (t <= t_end + 1e-12)
+        measured[c] = (t[inside], y[inside])
+    return LogInputs(t0=t0, dt=dt, n_steps=n_steps, torque=torque, brake=brake, v0=v0, omega0=omega0,
+                     kappa0=kappa0, measured=measured, interp=interp, brake_source=brake_source,
+                     notes=tuple(notes))
+
+
+# ------------------------------------------------------------------------------------------ simulation
+def tire_surfaces(tire_path: str | os.PathLike[str] | None, machine: MachineParams) -> tuple[np.ndarray, str, dict]:
+    """(4, 4) B, C, D, E per wheel, the tyre source text, and the coefficients (front/rear) for the report.
+
+    A --tire file is evaluated at each axle's static wheel load (m g l2 / 2l front, m g l1 / 2l rear); without
+    one the high-μ reference surface tcal.toolkit.tire.HIGH_MU is used on every wheel.
+    """
+    from tcal.toolkit.tire import HIGH_MU
+
+    if tire_path is None:
+        front = rear = HIGH_MU
+        source = "default: HIGH_MU (the high-μ reference surface; no --tire given)"
+    else:
+        from .tire_io import load_tire
+
+        c = machine.chassis
+        fz_front = 0.5 * c.mass * G * c.cg_to_rear / c.wheelbase
+        fz_rear = 0.5 * c.mass * G * c.cg_to_front / c.wheelbase
+        front = load_tire(tire_path, fz=fz_front).coefficients
+        rear = load_tire(tire_path, fz=fz_rear).coefficients
+        source = os.fspath(tire_path)
+    surf = np.array([[s.B, s.C, s.D, s.E] for s in (front, front, rear, rear)], dtype=float)
+    coeffs = {axle: {k: float(getattr(s, k)) for k in "BCDE"} for axle, s in (("front", front), ("rear", rear))}
+    return surf, source, coeffs
+
+
+def simulate_log(inputs: LogInputs, machines: np.ndarray, surfaces: np.ndarray) -> dict[str, np.ndarray]:
+    """Open-loop run of every machine row (S, NPAR): channel → (S, m) simulated at the measurement times.
+
+    Traction control off, no pile; the brake input acts as the foot-valve pressure, i.e. directly at every
+    caliper (the kernel's shuttle valve max(p_foot, p_TC) with p_TC = 0).
+    """
+    from tcal.toolkit.control import ESParams, PIDParams
+    from tcal.toolkit.simulate import SimConfig, SimInputs, controller_vector, run_batch
+
+    machines = np.atleast_2d(np.asarray(machines, dtype=float))
+    S = machines.shape[0]
+    ctl = np.repeat(controller_vector(False, 0.4, PIDParams(), ESParams(mode="off"))[None, :], S, axis=0)
+    pad = lambda a: np.concatenate([a, a[-1:]])[None, :]  # noqa: E731  (one spare step for rounding)
+    sim_in = SimInputs(surfaces=surfaces, v0=np.full(S, inputs.v0), pile_x=np.full(S, np.inf),
+                       torque=pad(inputs.torque), foot=pad(inputs.brake),
+                       omega0=np.broadcast_to(inputs.omega0, (S, 4)), kappa0=np.broadcast_to(inputs.kappa0, (S, 4)))
+    res = run_batch(machines, ctl, sim_in, inputs.duration, SimConfig(dt=inputs.dt, record_dt=inputs.dt))
+    t_sim = inputs.t0 + np.concatenate([[0.0], res.time])
+    out: dict[str, np.ndarray] = {}
+    initial = {"vehicle_speed": np.full(S, inputs.v0),
+               **{f"wheel_speed_{w}": np.full(S, inputs.omega0[i]) for i, w in enumerate(WHEELS)}}
+    rec_name = {"vehicle_speed": "v", **{f"wheel_speed_{w}": f"omega_{w}" for w in WHEELS}}
+    for c in SPEED_CHANNELS:
+        series = np.concatenate([initial[c][:, None], res[rec_name[c]]], axis=1)
+        tm = inputs.measured[c][0]
+        out[c] = np.stack([np.interp(tm, t_sim, series[s]) for s in range(S)])
+    return out
+
+
+# ------------------------------------------------------------------------------------------ metrics
+@dataclass(frozen=True)
+class ChannelMetrics:
+    """Agreement of a simulated with a measured channel (units of the channel)."""
+
+    n: int
+    rmse: float
+    nrmse: float  # RMSE / (max − min of the measurement)
+    fit_pct: float  # 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)
+    max_error: float  # max |y − ŷ|
+    t_max_error: float  # s, log time of the worst error
+
+    def to_dict(self) -> dict[str, float]:
+        """JSON keys."""
+        return {"n": self.n, "rmse": self.rmse, "nrmse": self.nrmse, "fit_pct": self.fit_pct,
+                "max_error": self.max_error, "t_max_error_s": self.t_max_error}
+
+
+def channel_metrics(t: np.ndarray, y: np.ndarray, y_hat: np.ndarray) -> ChannelMetrics:
+    """RMSE, NRMSE (by the measurement's range), fit % (NRMSE by the deviation from the mean), max error and when.
+
+    NRMSE / fit % are NaN for a constant measurement (range / deviation zero).
+    """
+    y, y_hat = np.asarray(y, dtype=float), np.asarray(y_hat, dtype=float)
+    if y.size == 0:
+        raise TcalError("no measured samples to compare")
+    e = y - y_hat
+    rmse = float(np.sqrt(np.mean(e * e)))
+    span = float(y.max() - y.min())
+    dev = float(np.linalg.norm(y - y.mean()))
+    k = int(np.argmax(np.abs(e)))
+    return ChannelMetrics(
+        n=int(y.size), rmse=rmse, nrmse=rmse / span if span > 0 else float("nan"),
+        fit_pct=100.0 * (1.0 - float(np.linalg.norm(e)) / dev) if dev > 0 else float("nan"),
+        max_error=float(abs(e[k])), t_max_error=float(np.asarray(t)[k]))
+
+
+def compare(inputs: LogInputs, predicted: dict[str, np.ndarray]) -> dict[str, ChannelMetrics]:
+    """Metrics of every speed channel; `predicted` channel → (m,) at the measurement times."""
+    return {c: channel_metrics(inputs.measured[c][0], inputs.measured[c][1], predicted[c]) for c in SPEED_CHANNELS}
+
+
+def overall(metrics: dict[str, ChannelMetrics]) -> dict[str, Any]:
+    """Summary over channels: mean and minimum fit %, the worst channel, largest NRMSE."""
+    fits = {c: m.fit_pct for c, m in metrics.items() if np.isfinite(m.fit_pct)}
+    worst = min(fits, key=fits.get) if fits else None  # type: ignore[arg-type]
+    nr = [m.nrmse for m in metrics.values() if np.isfinite(m.nrmse)]
+    return {"fit_pct_mean": float(np.mean(list(fits.values()))) if fits else float("nan"),
+            "fit_pct_min": fits[worst] if worst else float("nan"), "worst_channel": worst,
+            "nrmse_max": float(max(nr)) if nr else float("nan")}
+
+
+def speed_residuals(inputs: LogInputs, predicted: dict[str, np.ndarray], r_d: float) -> np.ndarray:
+    """(S, N) simulated − measured speeds in m/s: vehicle speed, then the four wheel speeds × r_d (fixed)."""
+    parts = []
+    for c in SPEED_CHANNELS:
+        scale = 1.0 if c == "vehicle_speed" else r_d
+        parts.append(scale * (predicted[c] - inputs.measured[c][1][None, :]))
+    return np.concatenate(parts, axis=1)
+
+
+# ------------------------------------------------------------------------------------------ calibration
+@dataclass
+class Calibration:
+    """Least-squares calibration of machine parameters (dotted keys) against the speed residuals."""
+
+    names: list[str]
+    initial: np.ndarray
+    values: np.ndarray
+    stderr: np.ndarray  # approximate: s² (JᵀJ)⁻¹, residuals taken as independent
+    machine: MachineParams
+    cost_before: float  # RMS speed residual, m/s
+    cost_after: float
+    nfev: int
+    status: int
+    message: str
+    metrics_before: dict[str, ChannelMetrics] = field(default_factory=dict)
+    metrics_after: dict[str, ChannelMetrics] = field(default_factory=dict)
+    predicted: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON keys."""
+        params = {}
+        for i, k in enumerate(self.names):
+            se = float(self.stderr[i])
+            params[k] = {"initial": float(self.initial[i]), "value": float(self.values[i]), "stderr": se,
+                         "rel_stderr": se / abs(self.values[i]) if self.values[i] != 0 else float("nan")}
+        return {
+            "params": params,
+            "fit_pct_before": {c: m.fit_pct for c, m in self.metrics_before.items()},
+            "fit_pct_after": {c: m.fit_pct for c, m in self.metrics_after.items()},
+            "channels": {c: m.to_dict() for c, m in self.metrics_after.items()},
+            "overall": overall(self.metrics_after),
+            "rms_speed_residual_before_m_s": self.cost_before, "rms_speed_residual_after_m_s": self.cost_after,
+            "nfev": self.nfev, "status": self.status, "message": self.message,
+            "stderr_method": "s²(JᵀJ)⁻¹ at the optimum, central-difference Jacobian; residuals taken as "
+                             "independent, so optimistic for autocorrelated model error",
+        }
+
+
+def fit_keys(names: Sequence[str]) -> list[str]:
+    """Dotted keys of the parameters to fit; unknown or non-fittable names are TcalErrors."""
+    keys: list[str] = []
+    for name in names:
+        name = name.strip()
+        if not name:
+            continue
+        section, key = resolve_key(name)
+        dotted = f"{section}.{key}"
+        if dotted not in FITTABLE:
+            short = ", ".join(k.split(".", 1)[1] for k in FITTABLE)
+            raise TcalError(f"--fit-params: {name!r} does not act on the open-loop drive model (fittable: {short})")
+        if dotted in keys:
+            raise TcalError(f"--fit-params: {name!r} given twice")
+        keys.append(dotted)
+    if not keys:
+        raise TcalError("--fit-params: no parameter named")
+    return keys
+
+
+def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, names: Sequence[str], *,
+              rel_step: float = 1.0e-3, max_nfev: int = 50,
+              callback: Callable[[int], None] | None = None) -> Calibration:
+    """Fit machine parameters `names` to the log by least squares on the speed residuals (scipy least_squares).
+
+    Parameters are scaled by their starting values (a zero start is scaled by 1). The Jacobian is by central
+    differences (relative step `rel_step`), all 2p perturbed machines simulated as one run_batch call.
+    `callback(n_simulations)` is called after each simulator call (for a progress bar).
+    """
+    from scipy.optimize import least_squares
+    from tcal.toolkit.simulate import machine_vector
+
+    keys = fit_keys(names)
+    idx = np.array([FITTABLE[k] for k in keys])
+    p0 = np.array([machine.get(k) for k in keys])
+    scale = np.where(p0 != 0, np.abs(p0), 1.0)
+    base = machine_vector(machine)
+    r_d = machine.wheel.dynamic_radius
+    lower = np.array([0.0 if k in _NONNEG else 1e-3 for k in keys]) * np.where(p0 != 0, 1.0, 0.0)
+    calls = [0]
+
+    def batch(xs: np.ndarray) -> np.ndarray:
+        P = np.repeat(base[None, :], xs.shape[0], axis=0)
+        P[:, idx] = xs * scale
+        calls[0] += 1
+        if callback:
+            callback(calls[0])
+        return speed_residuals(inputs, simulate_log(inputs, P, surfaces), r_d)
+
+    cache: dict[bytes, np.ndarray] = {}
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = batch(x[None, :])[0]
+        return cache[key]
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        h = rel_step * np.maximum(np.abs(x), 1.0)
+        p = x.size
+        xs = np.repeat(x[None, :], 2 * p, axis=0)
+        for j in range(p):
+            xs[2 * j, j] += h[j]
+            xs[2 * j + 1, j] = max(x[j] - h[j], lower[j] / scale[j]) if lower[j] > 0 else x[j] - h[j]
+        r = batch(xs)
+        return np.stack([(r[2 * j] - r[2 * j + 1]) / (xs[2 * j, j] - xs[2 * j + 1, j]) for j in range(p)], axis=1)
+
+    x0 = p0 / scale
+    r0 = fun(x0)
+    lb = lower / scale
+    sol = least_squares(fun, x0, jac=jac, bounds=(lb, np.full(x0.size, np.inf)), method="trf", x_scale=1.0,
+                        max_nfev=max_nfev)
+    r1 = fun(sol.x)
+    J = jac(sol.x)
+    dof = max(r1.size - x0.size, 1)
+    s2 = float(r1 @ r1) / dof
+    cov = s2 * np.linalg.pinv(J.T @ J)
+    stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * scale
+    values = sol.x * scale
+    fitted = machine.with_values(dict(zip(keys, values.tolist(), strict=True)))
+    pred_before = simulate_log(inputs, base[None, :], surfaces)
+    P1 = base.copy()
+    P1[idx] = values
+    pred_after = simulate_log(inputs, P1[None, :], surfaces)
+    return Calibration(
+        names=keys, initial=p0, values=values, stderr=stderr, machine=fitted,
+        cost_before=float(np.sqrt(np.mean(r0 * r0))), cost_after=float(np.sqrt(np.mean(r1 * r1))),
+        nfev=int(sol.nfev), status=int(sol.status), message=str(sol.message),
+        metrics_before=compare(inputs, {c: v[0] for c, v in pred_before.items()}),
+        metrics_after=compare(inputs, {c: v[0] for c, v in pred_after.items()}),
+        predicted={c: v[0] for c, v in pred_after.items()})
+
+
+# ------------------------------------------------------------------------------------------ the command
+@dataclass
+class ValidationResult:
+    """Outcome of `validate_log`; `to_dict` is the JSON of `tcal validate`."""
+
+    log: str
+    machine_source: str
+    tire_source: str
+    surface: dict[str, dict[str, float]]
+    inputs: LogInputs
+    predicted: dict[str, np.ndarray]
+    metrics: dict[str, ChannelMetrics]
+    calibration: Calibration | None = None
+    written: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON: per-channel metrics, overall, tyre source, fitted parameters (or null)."""
+        i = self.inputs
+        return {
+            "log": self.log, "machine": self.machine_source, "tire_source": self.tire_source,
+            "surface": self.surface,
+            "t0_s": i.t0, "duration_s": i.duration, "dt_s": i.dt, "interpolation": i.interp,
+            "inputs": {"torque": "drive_torque", "brake": i.brake_source},
+            "initial_state": {"vehicle_speed": i.v0, "wheel_speeds": i.omega0.tolist(), "kappa": i.kappa0.tolist()},
+            "channels": {c: dict(m.to_dict(), unit=UNITS[c]) for c, m in self.metrics.items()},
+            "overall": overall(self.metrics),
+            "fit": None if self.calibration is None else self.calibration.to_dict(),
+            "written": list(self.written), "notes": list(i.notes) + list(self.notes),
+        }
+
+
+def validate_log(log_path: str | os.PathLike[str], *, machine_path: str | os.PathLike[str] | None = None,
+                 tire_path: str | os.PathLike[str] | None = None, dbc_path: str | os.PathLike[str] | None = None,
+                 map_path: str | os.PathLike[str] | None = None, fit_params: Sequence[str] | None = None,
+                 output: str | os.PathLike[str] | None = None, plot_path: str | os.PathLike[str] | None = None,
+                 interp: str = "linear", callback: Callable[[int], None] | None = None) -> ValidationResult:
+    """`tcal validate`: decode the log, run the model open loop on its inputs, compare; optionally calibrate.
+
+    `output` (needs `fit_params`) receives the calibrated machine TOML; `plot_path` the fig. 9 style plot.
+    """
+    from tcal.toolkit.atomic import write_text_atomic
+    from tcal.toolkit.io.decode import decode_log
+    from tcal.toolkit.params import load_machine, machine_to_toml
+    from tcal.toolkit.simulate import machine_vector
+
+    if output is not None and not fit_params:
+        raise TcalError("-o writes the calibrated machine: give --fit-params too")
+    keys = fit_keys(fit_params) if fit_params else None  # check before the (slow) decode and run
+    for target in (output, plot_path):
+        if target is not None and not Path(target).parent.is_dir():
+            raise TcalError("output folder does not exist", path=Path(target).parent)
+    machine = load_machine(machine_path)
+    surfaces, tire_source, coeffs = tire_surfaces(tire_path, machine)
+    signals = decode_log(log_path, dbc_path, map_path).signals
+    inputs = prepare_log(signals, machine, interp=interp, source=os.fspath(log_path))
+    pred = simulate_log(inputs, machine_vector(machine)[None, :], surfaces)
+    predicted = {c: v[0] for c, v in pred.items()}
+    result = ValidationResult(log=os.fspath(log_path),
+                              machine_source=os.fspath(machine_path) if machine_path else "reference (built-in)",
+                              tire_source=tire_source, surface=coeffs, inputs=inputs, predicted=predicted,
+                              metrics=compare(inputs, predicted))
+    if keys:
+        result.calibration = calibrate(inputs, machine, surfaces, keys, callback=callback)
+        if output is not None:
+            header = (f"# calibrated by tcal validate against {os.fspath(log_path)}: "
+                      + ", ".join(f"{k} = {v:.6g}" for k, v in zip(keys, result.calibration.values, strict=True))
+                      + "\n")
+            write_text_atomic(output, header + machine_to_toml(result.calibration.machine))
+            result.written.append(os.fspath(output))
+    if plot_path is not None:
+        from .validate_plot import plot_validation
+
+        plot_validation(plot_path, result)
+        result.written.append(os.fspath(plot_path))
+    return result
