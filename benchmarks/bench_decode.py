@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -35,9 +36,16 @@ from tcal.toolkit.io.decode import decode_log
 t1 = time.perf_counter()
 r = decode_log(sys.argv[1])
 t2 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "decode_s": t2 - t1, "frames": r.stats["frames"],
-                  "decoded": r.stats["decoded"], "rows": len(r.signals), "cols": r.signals.shape[1],
-                  "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+table = r.signals
+t3 = time.perf_counter()
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+del table, r
+t4 = time.perf_counter()
+r = decode_log(sys.argv[1])
+t5 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "decode_s": t2 - t1, "table_s": t3 - t2, "warm_decode_s": t5 - t4,
+                  "frames": r.stats["frames"], "decoded": r.stats["decoded"], "rows": len(r.signals),
+                  "cols": r.signals.shape[1], "maxrss_mb": rss}))
 """
 
 
@@ -59,8 +67,12 @@ def make_signals(n_frames: int) -> pd.DataFrame:
     return df
 
 
-def run_tcal(path: Path) -> dict:
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(path)], check=True, capture_output=True, text=True)
+def run_tcal(path: Path, cache: bool) -> dict:
+    env = dict(os.environ)
+    if not cache:
+        env["TCAL_CACHE_DIR"] = ""  # compile the plan with cantools and resolve units with pint in the timing
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(path)], check=True, capture_output=True, text=True,
+                         env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -106,16 +118,25 @@ def main() -> None:
         gen = time.perf_counter() - t0
         print(f"generated {n} frames ({path.stat().st_size / 1e6:.1f} MB BLF) in {gen:.1f} s "
               f"({n / gen:,.0f} frames/s with write_log)")
-        ours = run_tcal(path)
-        fps = ours["frames"] / ours["decode_s"]
-        print(f"tcal decode_log: {ours['frames']} frames in {ours['decode_s']:.2f} s = {fps:,.0f} frames/s "
-              f"(+{ours['import_s']:.2f} s imports), table {ours['rows']} x {ours['cols']}, "
-              f"peak RSS {ours['maxrss_mb']:.0f} MB")
         peer = run_peer(path, args.peer_frames)
         pfps = peer["frames"] / peer["seconds"]
-        print(f"peer python-can BLFReader + cantools decode_message: {peer['frames']} frames (subset) in "
-              f"{peer['seconds']:.2f} s = {pfps:,.0f} frames/s")
-        print(f"speed-up: {fps / pfps:.1f}x")
+        print(f"peer python-can BLFReader + cantools decode_message + SI lists: first {peer['frames']} frames "
+              f"(subset) in {peer['seconds']:.2f} s = {pfps:,.0f} frames/s")
+        for cache in (False, True):
+            ours = run_tcal(path, cache)
+            nf = ours["frames"]
+            fps = nf / ours["decode_s"]
+            warm = nf / ours["warm_decode_s"]
+            with_table = nf / (ours["decode_s"] + ours["table_s"])
+            label = "plan cache hit" if cache else "no plan cache (cantools + pint in the timing)"
+            print(f"tcal decode_log (read + decode + map to SI series), fresh process, {label}: {nf} frames in "
+                  f"{ours['decode_s']:.2f} s = {fps:,.0f} frames/s = {fps / pfps:.1f}x peer "
+                  f"(+{ours['import_s']:.2f} s imports)")
+            print(f"  second call in the same process: {ours['warm_decode_s']:.2f} s = {warm:,.0f} frames/s "
+                  f"= {warm / pfps:.1f}x peer")
+            print(f"  + wide table (.signals, {ours['rows']} x {ours['cols']}): {ours['table_s']:.2f} s; "
+                  f"with it {with_table:,.0f} frames/s = {with_table / pfps:.1f}x peer; "
+                  f"peak RSS {ours['maxrss_mb']:.0f} MB")
 
 
 if __name__ == "__main__":

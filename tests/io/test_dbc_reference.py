@@ -166,3 +166,23 @@ def test_decode_rate_and_window(tmp_path: Path) -> None:
     raw = decode_log(out, start=0.5, stop=1.5)
     assert raw.signals["time"].min() >= 0.5 and raw.signals["time"].max() <= 1.5
     assert raw.stats["frames"] < decode_log(out).stats["frames"]
+
+
+def test_plan_cache_gives_the_same_decode(tmp_path: Path, monkeypatch) -> None:
+    from tcal.toolkit.io import decode as dec
+
+    df = _signals(np.arange(0.0, 0.5, 0.001))
+    out = tmp_path / "c.blf"
+    write_log(df, out)
+    monkeypatch.setenv("TCAL_CACHE_DIR", "")
+    fresh = decode_log(out)
+    monkeypatch.setenv("TCAL_CACHE_DIR", str(tmp_path / "cache"))
+    first = decode_log(out)  # compiles and stores
+    stored = list((tmp_path / "cache" / "decode-plans").glob("*.json"))
+    assert len(stored) == 1
+    plan, mapping = dec._resolve_inputs(None, None)
+    assert plan._db is None  # came from the cache: cantools not needed
+    assert plan.messages == load_plan(reference_dbc()).messages
+    second = decode_log(out)
+    for r in (first, second):
+        pd.testing.assert_frame_equal(r.signals, fresh.signals)

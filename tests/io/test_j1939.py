@@ -174,3 +174,26 @@ def test_not_available_and_error_values_become_nan() -> None:
     assert res.raw_na["EngineSpeed"].tolist() == [True, True, False, False]
     res_off = decode_rows(m, data, np.full(4, 8), j1939_na=False)
     assert res_off.values["EngineSpeed"][0] == 0xFFFF * 0.125
+
+
+def test_pdu1_destination_byte_is_not_part_of_the_pgn(tmp_path: Path) -> None:
+    dbc = tmp_path / "tsc1.dbc"
+    dbc.write_text(f'''VERSION ""
+NS_ :
+BS_:
+BU_: X
+BO_ {0x80000000 | 0x0C000003} TSC1: 8 X
+ SG_ RequestedSpeed : 8|16@1+ (0.125,0) [0|8031.875] "rpm" X
+BA_DEF_  "ProtocolType" STRING ;
+BA_DEF_DEF_  "ProtocolType" "";
+BA_ "ProtocolType" "J1939";
+''')
+    plan = load_plan(dbc)
+    assert plan.message("TSC1").pgn == 0x0000
+    mp = tmp_path / "m.toml"
+    mp.write_text('[channels]\nengine_speed = { signal = "TSC1.RequestedSpeed", source_address = 3 }\n')
+    pay = b"\x00" + (4000).to_bytes(2, "little") + b"\xff" * 5
+    frames = _frames([0x0C000003, 0x0C001103, 0x18002103, 0x0C010003], [pay] * 4)
+    r = decode_frames(frames, plan, load_mapping(mp, plan))
+    assert r.stats["decoded"] == 3 and r.stats["unknown_id"] == 1  # PF 0x01 is another PGN
+    np.testing.assert_allclose(r.series["engine_speed"][1], 500 * 2 * np.pi / 60)

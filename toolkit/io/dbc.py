@@ -94,12 +94,42 @@ class MessagePlan:
 
 @dataclass
 class DecodePlan:
-    """All messages of a DBC. `db` is the cantools Database (for encoding and listing)."""
+    """All messages of a DBC. `db` is the cantools Database (for encoding and listing; parsed on demand)."""
 
     messages: list[MessagePlan]
     path: str
     j1939: bool
-    db: Any = field(repr=False, default=None)
+    _db: Any = field(repr=False, default=None)
+
+    @property
+    def db(self) -> Any:
+        if self._db is None:
+            self._db = load_dbc(self.path)
+        return self._db
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain-data form (for the plan cache); ints and floats keep their type."""
+        def sig(s: SignalPlan) -> dict[str, Any]:
+            d = {f: getattr(s, f) for f in SignalPlan.__dataclass_fields__}
+            for k in ("mux_ids", "mux_known"):
+                d[k] = None if d[k] is None else sorted(d[k])
+            return d
+        return {"path": self.path, "j1939": self.j1939, "messages": [
+            {**{f: getattr(m, f) for f in MessagePlan.__dataclass_fields__ if f != "signals"},
+             "signals": [sig(s) for s in m.signals]} for m in self.messages]}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any], path: str) -> DecodePlan:
+        msgs = []
+        for m in d["messages"]:
+            sigs = []
+            for s in m["signals"]:
+                s = dict(s)
+                for k in ("mux_ids", "mux_known"):
+                    s[k] = None if s[k] is None else frozenset(s[k])
+                sigs.append(SignalPlan(**s))
+            msgs.append(MessagePlan(**{**m, "signals": tuple(sigs)}))
+        return cls(msgs, path, d["j1939"])
 
     def message(self, name: str) -> MessagePlan:
         for m in self.messages:
@@ -215,7 +245,7 @@ def compile_plan(db: Any, path: str = "") -> DecodePlan:
             length=int(msg.length), signals=sigs, j1939=j, pgn=pgn, source_address=sa,
             cycle_time_s=_cycle_time(msg),
         ))
-    return DecodePlan(messages, path, db_j1939 or any(m.j1939 for m in messages), db)
+    return DecodePlan(messages, path, db_j1939 or any(m.j1939 for m in messages), _db=db)
 
 
 def load_plan(path: str | Path) -> DecodePlan:

@@ -6,7 +6,8 @@ the first frame plus canonical SI channels; `.stats`: the counts of contract §5
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -33,34 +34,117 @@ def reference_map() -> Path:
     return Path(str(resources.files("tcal.toolkit") / "data" / "reference_map.toml"))
 
 
-@dataclass
 class DecodeResult:
     """Decoded log.
 
     signals: DataFrame, `time` (s from the first frame of the log) + one column per channel (SI units);
-        without a rate each column holds values at its own sample times, NaN elsewhere.
+        without a rate each column holds values at its own sample times, NaN elsewhere. Built on first
+        access (a wide table of a long log is large; `series` alone is cheap).
     stats: frames, decoded, unknown_id, errors, duration_s, channels (contract §5) and extras
-        (transport_frames, tp_messages, tp_incomplete, unknown_examples, error_examples, notes, start_time).
+        (transport_frames, tp_messages, unknown_examples, error_examples, notes, start_time, ...).
     series: channel → (time s, SI values) at the channel's own sample times (before any resampling).
     """
 
-    signals: Any
-    stats: dict[str, Any]
-    series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    def __init__(self, stats: dict[str, Any], series: dict[str, tuple[np.ndarray, np.ndarray]],
+                 table: Callable[[], Any]) -> None:
+        self.stats = stats
+        self.series = series
+        self._table = table
+        self._signals: Any = None
+
+    @property
+    def signals(self) -> Any:
+        if self._signals is None:
+            self._signals = self._table()
+        return self._signals
+
+    def __repr__(self) -> str:
+        return f"DecodeResult(frames={self.stats['frames']}, channels={self.stats['channels']})"
+
+
+_CACHE_FORMAT = 1
+
+
+def _cache_file(dbc_bytes: bytes, map_bytes: bytes | None) -> Path | None:
+    """Where a compiled plan + mapping for these file contents is cached (None: caching disabled).
+
+    `TCAL_CACHE_DIR` (empty string disables), else `$XDG_CACHE_HOME/tcal` or `~/.cache/tcal`.
+    """
+    import hashlib
+    import os
+    from importlib.metadata import version
+
+    root = os.environ.get("TCAL_CACHE_DIR")
+    if root == "":
+        return None
+    if root is None:
+        root = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+                            "tcal")
+    h = hashlib.sha256()
+    for part in (str(_CACHE_FORMAT), version("cantools"), version("pint")):
+        h.update(part.encode())
+    here = Path(__file__).resolve()
+    for src in (here.parent / "dbc.py", here.parent / "mapping.py", here.parent / "j1939.py",
+                here.parent.parent / "units.py"):  # the code that compiles plans and unit factors
+        h.update(src.read_bytes() if src.is_file() else b"")
+    h.update(dbc_bytes)
+    h.update(b"\0map\0" + (map_bytes if map_bytes is not None else b"<default>"))
+    return Path(root) / "decode-plans" / f"{h.hexdigest()[:40]}.json"
+
+
+def _load_cached(cache: Path | None, dbc_path: Path) -> tuple[DecodePlan, list[ChannelMap]] | None:
+    import json
+
+    if cache is None or not cache.is_file():
+        return None
+    try:
+        d = json.loads(cache.read_text(encoding="utf-8"))
+        plan = DecodePlan.from_json(d["plan"], str(dbc_path))
+        return plan, [ChannelMap(**c) for c in d["mapping"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _store_cached(cache: Path | None, plan: DecodePlan, mapping: list[ChannelMap]) -> None:
+    import dataclasses
+    import json
+
+    if cache is None:
+        return
+    try:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        from ..atomic import write_text_atomic
+
+        write_text_atomic(cache, json.dumps({"plan": plan.to_json(),
+                                             "mapping": [dataclasses.asdict(c) for c in mapping]}))
+    except (OSError, TcalError):
+        pass  # a read-only home is no reason to fail a decode
 
 
 def _resolve_inputs(dbc_path: str | Path | None, map_path: str | Path | None) -> tuple[DecodePlan, list[ChannelMap]]:
+    """Compiled plan + mapping; cached by file contents so a repeat run needs neither cantools nor pint."""
     if dbc_path is None:
         dbc_path = reference_dbc()
         if map_path is None:
             map_path = reference_map()
+    dbc_path = Path(dbc_path)
+    if dbc_path.is_file() and dbc_path.suffix.lower() == ".dbc" and (
+            map_path is None or (Path(map_path).is_file() and Path(map_path).suffix.lower() == ".toml")):
+        dbc_bytes = dbc_path.read_bytes()
+        if map_path is None and dbc_bytes == reference_dbc().read_bytes():
+            map_path = reference_map()
+        cache = _cache_file(dbc_bytes, None if map_path is None else Path(map_path).read_bytes())
+        hit = _load_cached(cache, dbc_path)
+        if hit is not None:
+            return hit
+    else:
+        cache = None
     plan = load_plan(dbc_path)
-    if map_path is None and Path(dbc_path).read_bytes() == reference_dbc().read_bytes():
-        map_path = reference_map()
     mapping = load_mapping(map_path, plan)
     if not mapping:
         raise TcalError("no DBC signal is named like a canonical channel; give a mapping file (--map)",
                         path=dbc_path)
+    _store_cached(cache, plan, mapping)
     return plan, mapping
 
 
@@ -185,7 +269,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     wanted: dict[str, set[str]] = {}
     for c in mapping:
         wanted.setdefault(c.message, set()).add(c.signal)
-    order = np.argsort(msg_idx, kind="stable")
+    order = np.argsort(msg_idx.astype(np.int16) if len(plan.messages) < 32000 else msg_idx, kind="stable")  # radix
     bounds = np.searchsorted(msg_idx[order], np.arange(len(plan.messages) + 1))
     decoded = 0
     errors = tp.incomplete if tp is not None else 0
@@ -240,7 +324,6 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     if absent:
         notes.append("no frames in the log for " + "; ".join(f"{k} ({', '.join(v)})" for k, v in absent.items())
                      + " — these columns are NaN")
-    signals = _tabulate(series, mapping, rate, start, stop)
     duration = float(rel.max() - rel.min()) if n else 0.0
     stats: dict[str, Any] = {
         "frames": n, "decoded": decoded, "unknown_id": int(unknown.sum()), "errors": int(errors),
@@ -251,7 +334,9 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         "notes": notes, "start_time": None if frames.start_time is None else float(frames.start_time),
         "time_offset_s": t0,
     }
-    return DecodeResult(signals, stats, series)
+    if rate is not None and not rate > 0:
+        raise TcalError(f"rate must be > 0 Hz, got {rate}")
+    return DecodeResult(stats, series, lambda: _tabulate(series, mapping, rate, start, stop))
 
 
 def _resample(t: np.ndarray, v: np.ndarray, grid: np.ndarray, previous: bool) -> np.ndarray:
