@@ -63,36 +63,52 @@ class ForceEstimate:
         return out
 
 
+def _hold(t_all: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Sample-and-hold of the last finite value (causal); leading NaNs take the first finite value."""
+    ok = np.isfinite(x)
+    idx = np.where(ok, np.arange(len(x)), 0)
+    np.maximum.accumulate(idx, out=idx)
+    out = x[idx]
+    out[: int(np.argmax(ok))] = x[int(np.argmax(ok))]
+    return out
+
+
 def _arrays(signals: pd.DataFrame, source: str, need_ref: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """time + required channels as float arrays; missing channels / bad time are TcalErrors naming them."""
+    """Time base + required channels as float arrays (missing channels / bad time are TcalErrors naming them).
+
+    A decoded log is a wide table with NaN where a channel's message did not arrive: the time base is
+    the rows with a boom_head_pressure sample (the estimator runs when pressures arrive); the other
+    channels are held at their last sample (what a controller on the machine sees), and the load-cell
+    reference, an offline quantity, is interpolated linearly onto that time base.
+    """
     cols = set(signals.columns)
     if "time" not in cols:
         raise TcalError("no 'time' column", path=source)
     missing = [c for c in REQUIRED if c not in cols]
     if missing:
         raise TcalError(f"missing channel(s) {', '.join(missing)} needed for the push-force estimate", path=source)
-    if need_ref and "push_force_ref" not in cols:
-        raise TcalError("no push_force_ref channel: a calibration run needs the load-cell reference", path=source)
-    t = signals["time"].to_numpy(dtype=float)
-    if len(t) < 2:
-        raise TcalError(f"only {len(t)} samples", path=source)
-    bad = np.nonzero(~(np.diff(t) > 0))[0]
+    has_ref = "push_force_ref" in cols and bool(np.isfinite(signals["push_force_ref"].to_numpy(dtype=float)).any())
+    if need_ref and not has_ref:
+        raise TcalError("no push_force_ref samples: a calibration run needs the load-cell reference", path=source)
+    t_all = signals["time"].to_numpy(dtype=float)
+    bad = np.nonzero(~(np.diff(t_all) >= 0))[0]
     if bad.size:
-        raise TcalError(f"time not strictly increasing at row {int(bad[0]) + 1}", path=source)
-    names = REQUIRED + (("push_force_ref",) if "push_force_ref" in cols else ())
-    sig = {c: signals[c].to_numpy(dtype=float) for c in names}
-    for c in REQUIRED:
-        nan = np.nonzero(~np.isfinite(sig[c]))[0]
-        if nan.size == len(t):
+        raise TcalError(f"time decreases at row {int(bad[0]) + 1}", path=source)
+    raw = {c: signals[c].to_numpy(dtype=float) for c in REQUIRED}
+    for c, x in raw.items():
+        if not np.isfinite(x).any():
             raise TcalError(f"channel {c} has no valid samples", path=source)
-        if nan.size:  # hold the last valid value (sample-and-hold, causal)
-            x = sig[c]
-            idx = np.where(np.isfinite(x), np.arange(len(x)), 0)
-            np.maximum.accumulate(idx, out=idx)
-            first = int(np.argmax(np.isfinite(x)))
-            x = x[idx]
-            x[:first] = x[first]
-            sig[c] = x
+    base = np.isfinite(raw["boom_head_pressure"])
+    t = t_all[base]
+    keep = np.concatenate([[True], np.diff(t) > 0])  # duplicate timestamps: first sample wins
+    t = t[keep]
+    if len(t) < 2:
+        raise TcalError(f"only {len(t)} pressure samples", path=source)
+    sig = {c: _hold(t_all, x)[base][keep] for c, x in raw.items()}
+    if has_ref:
+        r = signals["push_force_ref"].to_numpy(dtype=float)
+        ok = np.isfinite(r)
+        sig["push_force_ref"] = np.interp(t, t_all[ok], r[ok], left=np.nan, right=np.nan)
     return t, sig
 
 
@@ -133,6 +149,8 @@ def estimate_force(signals: pd.DataFrame, cal: ForceCalibration, smooth: bool = 
     z = cal.predict(t, sig)
     out = PushForceFilter(cal.filter).run(t, z, smooth=smooth)
     ref = sig.get("push_force_ref")
+    if ref is not None and not np.isfinite(ref).any():
+        ref = None
     return ForceEstimate(time=t, push_force=out.mean, push_force_std=out.std, static=z, smoothed=smooth,
                          reference=ref, warnings=range_warnings(cal, sig, cal.implement))
 
@@ -142,29 +160,36 @@ def estimate_force(signals: pd.DataFrame, cal: ForceCalibration, smooth: bool = 
 
 def load_signals(log_path: str | os.PathLike[str], dbc_path: str | os.PathLike[str] | None = None,
                  map_path: str | os.PathLike[str] | None = None) -> pd.DataFrame:
-    """Signals table of a log: a decoded table (.csv/.parquet from `tcal decode`) or a CAN log via decode_log."""
+    """Signals table of a log: a decoded table (.parquet/.csv from `tcal decode`) or a CAN log (`decode_log`)."""
     import pandas as pd
 
     p = Path(log_path)
     if not p.is_file():
         raise TcalError("log file not found", path=p)
     suffix = p.suffix.lower()
-    if suffix == ".csv":
-        try:
-            return pd.read_csv(p)
-        except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-            raise TcalError(f"cannot read CSV ({exc})", path=p) from None
     if suffix == ".parquet":
         try:
             return pd.read_parquet(p)
         except Exception as exc:  # pyarrow raises several types for a corrupt file
             raise TcalError(f"cannot read parquet ({type(exc).__name__}: {exc})", path=p) from None
-    try:
-        from tcal.toolkit.io.decode import decode_log
-    except ImportError:  # pragma: no cover - until the decoder lands
-        raise TcalError("decoding CAN logs is not available in this build; pass a decoded .csv/.parquet",
-                        path=p) from None
+    if suffix == ".csv" and _is_signals_csv(p):
+        try:
+            return pd.read_csv(p)
+        except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+            raise TcalError(f"cannot read CSV ({exc})", path=p) from None
+    from tcal.toolkit.io.decode import decode_log
+
     return decode_log(p, dbc_path, map_path).signals
+
+
+def _is_signals_csv(path: Path) -> bool:
+    """A decoded signals table (header `time` + canonical channels), not a CAN-frame CSV log."""
+    try:
+        with path.open(encoding="utf-8", errors="replace") as fh:
+            header = [h.strip() for h in fh.readline().split(",")]
+    except OSError:
+        return False
+    return "time" in header and any(c in header for c in REQUIRED + ("push_force_ref",))
 
 
 def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.PathLike[str], *,

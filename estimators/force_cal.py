@@ -48,15 +48,15 @@ def machine_identity(name: str, implement: ImplementParams) -> str:
 
 
 def causal_rate(time: np.ndarray, x: np.ndarray, window_s: float = RATE_WINDOW_S) -> np.ndarray:
-    """Backward difference (x_k − x_{k−m})/(t_k − t_{k−m}) over ~window_s: what a controller can compute."""
+    """Backward difference (x_k − x_j)/(t_k − t_j), t_j the latest sample ≤ t_k − window_s (causal)."""
     t = np.asarray(time, dtype=float)
     x = np.asarray(x, dtype=float)
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    m = max(1, int(round(window_s / dt)))
+    j = np.searchsorted(t, t - window_s, side="right") - 1
+    valid = j >= 0
     out = np.zeros_like(x)
-    if len(x) > m:
-        out[m:] = (x[m:] - x[:-m]) / (t[m:] - t[:-m])
-        out[:m] = out[m]
+    out[valid] = (x[valid] - x[j[valid]]) / (t[valid] - t[j[valid]])
+    first = int(np.argmax(valid)) if valid.any() else len(x)
+    out[:first] = out[first] if first < len(x) else 0.0
     return out
 
 

@@ -91,6 +91,26 @@ class PushForceFilter:
                             innovation=innov, innovation_var=s)
 
 
+def _steady_prior_covariance(F: np.ndarray, Q: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Steady-state prior covariance: the discrete Riccati equation (scipy), or its iteration if ill-posed."""
+    from scipy.linalg import solve_discrete_are
+
+    try:
+        P = solve_discrete_are(F.T, H.T, Q, R)
+        if np.all(np.isfinite(P)):
+            return P
+    except (ValueError, np.linalg.LinAlgError):
+        pass
+    P = Q + np.eye(len(F)) * float(R[0, 0])
+    for _ in range(200000):
+        S = float((H @ P @ H.T + R)[0, 0])
+        Pn = F @ (P - P @ H.T @ H @ P / S) @ F.T + Q
+        if np.max(np.abs(Pn - P)) <= 1e-12 * max(1.0, float(np.max(np.abs(P)))):
+            return Pn
+        P = Pn
+    return P
+
+
 def steady_state_log_likelihood(time: np.ndarray, z: np.ndarray, params: ForceFilterParams) -> float:
     """Innovation log-likelihood of z under the steady-state filter (median dt; fast, for noise fitting).
 
@@ -98,7 +118,6 @@ def steady_state_log_likelihood(time: np.ndarray, z: np.ndarray, params: ForceFi
     e_k = z_k − H·F·x̂_{k−1} is then a fixed linear filter of z (run with `scipy.signal.lfilter`), and
     ℓ = −½ Σ (log 2πS + e²/S) with S = H P Hᵀ + R. Equals the time-varying filter's ℓ once converged.
     """
-    from scipy.linalg import solve_discrete_are
     from scipy.signal import lfilter, ss2tf
 
     t = np.asarray(time, dtype=float)
@@ -107,16 +126,14 @@ def steady_state_log_likelihood(time: np.ndarray, z: np.ndarray, params: ForceFi
     F, Q = _transition(dt, params)
     H = np.array([[1.0, -params.meas_lag, 1.0]])
     R = np.array([[params.meas_var]])
-    P = solve_discrete_are(F.T, H.T, Q + 1e-9 * np.eye(3), R)
+    P = _steady_prior_covariance(F, Q, H, R)
     S = float((H @ P @ H.T + R)[0, 0])
     K = P @ H.T / S
     A = (np.eye(3) - K @ H) @ F
-    # x̂_k = A x̂_{k−1} + K z_k and ŷ_k = H F x̂_k (the next prediction): a fixed linear filter of z
+    # with s_k = x̂_{k−1}: s_{k+1} = A s_k + K z_k and the prediction of z_k is H F s_k, so the
+    # predictions are the output of the state-space system (A, K, H F, 0) driven by z
     num, den = ss2tf(A, K, H @ F, np.zeros((1, 1)))
-    y = lfilter(num[0], den, z - z[0]) + z[0]
-    e = np.empty_like(z)
-    e[0] = 0.0
-    e[1:] = z[1:] - y[:-1]
+    e = z - (lfilter(num[0], den, z - z[0]) + z[0])  # DC gain of the predictor is 1
     burn = min(len(z) // 10, int(5.0 / dt))
     e = e[burn:]
     return float(-0.5 * np.sum(np.log(2 * np.pi * S) + e**2 / S))
@@ -138,10 +155,10 @@ def fit_accel_psd(time: np.ndarray, z: np.ndarray, base: ForceFilterParams, *, q
 
 
 def hf_variance(residual: np.ndarray) -> float:
-    """Variance of the white part of a residual: E[(r_k − r_{k−1})²]/2 (slow parts cancel)."""
-    d = np.diff(np.asarray(residual, dtype=float))
+    """Variance of the white part of a residual: E[(Δ²r)²]/6 (second differences cancel slow parts)."""
+    d = np.diff(np.asarray(residual, dtype=float), 2)
     d = d[np.isfinite(d)]
-    return float(np.mean(d**2) / 2.0)
+    return float(np.mean(d**2) / 6.0)
 
 
 def correlation_time(x: np.ndarray, dt: float, lo: float = 0.5, hi: float = 30.0) -> float:

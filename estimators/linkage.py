@@ -185,11 +185,12 @@ def forces_for_loads(p: ImplementParams, boom_angle: ArrayLike, bucket_angle: Ar
 
 def pressures_for_force(force: ArrayLike, bore: float, rod: float, count: float = 1.0,
                         back_pressure: float = 1.0e6) -> tuple[np.ndarray, np.ndarray]:
-    """(p_head, p_rod) in Pa giving net extending `force` (N), the low side held at `back_pressure`."""
+    """(p_head, p_rod) in Pa giving net extending `force` (N); the lower of the two sits at `back_pressure`."""
     f = np.asarray(force, dtype=float)
     ah, ar = cylinder_areas(bore, rod, count)
-    head = np.where(f >= 0, (f + back_pressure * ar) / ah, back_pressure)
-    rodp = np.where(f >= 0, back_pressure, (back_pressure * ah - f) / ar)
+    head_side = f >= back_pressure * (ah - ar)  # force the head side must carry above the back pressure
+    head = np.where(head_side, (f + back_pressure * ar) / ah, back_pressure)
+    rodp = np.where(head_side, back_pressure, (back_pressure * ah - f) / ar)
     return head, rodp
 
 

@@ -1,0 +1,93 @@
+"""`tcal calibrate-force` and `tcal estimate-force`: pushing force from the implement cylinder pressures."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from .common import emit, info, json_option, progress
+
+_log_options = [
+    click.option("--dbc", "dbc", type=click.Path(dir_okay=False), help="DBC file (default: the reference machine)."),
+    click.option("--map", "map_path", type=click.Path(dir_okay=False), help="Signal mapping TOML (contract §2)."),
+    click.option("--machine", "machine", type=click.Path(dir_okay=False),
+                 help="Machine TOML with the [implement] geometry (default: the reference machine)."),
+]
+
+
+def log_options(f: Any) -> Any:
+    for opt in reversed(_log_options):
+        f = opt(f)
+    return f
+
+
+def _human_cal(r: dict[str, Any]) -> str:
+    return (f"wrote {r['output']}: machine {r['machine']} (id {r['machine_id']}), {r['n']} samples "
+            f"({r['n_train']} fit, {r['n_val']} held out)\n"
+            f"held-out RMSE {r['rmse_val_N']:.0f} N = {100 * r['rel_rmse_val']:.1f} % of the {r['peak_N']:.0f} N peak "
+            f"(uncalibrated linkage model: {r['rmse_physics_val_N']:.0f} N); sensor lag {1000 * r['lag_s']:.0f} ms")
+
+
+def _human_est(r: dict[str, Any]) -> str:
+    lines = [f"wrote {r['output']}: {r['n']} samples, peak push force {r['push_force_max_N']:.0f} N"
+             + (" (RTS-smoothed)" if r["smooth"] else "")]
+    if r.get("rmse_N") is not None:
+        lines.append(f"RMSE against push_force_ref: {r['rmse_N']:.0f} N (static estimate {r['rmse_static_N']:.0f} N)")
+    return "\n".join(lines)
+
+
+@click.command("calibrate-force")
+@click.argument("cal_log", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Calibration file CAL.json.")
+@log_options
+@json_option
+def calibrate_force(cal_log: str, output: str, dbc: str | None, map_path: str | None, machine: str | None,
+                    as_json: bool) -> None:
+    """Calibrate the pushing-force map on a load-cell run.
+
+    CAL_LOG must carry push_force_ref (load cell) besides the boom/bucket cylinder pressures and angles.
+    The map (linkage statics + regularised correction terms) is fitted on the first 75 % of the run and
+    validated on the last 25 %; the Kalman noise levels are estimated from the same run.
+
+    \b
+    Example:
+      tcal calibrate-force sample_logs/force_calibration.blf -o cal.json
+      tcal calibrate-force cal_run.parquet -o cal.json --machine my_loader.toml --json
+    """
+    from tcal.estimators.force import run_calibrate_force
+
+    with progress("calibrating push force", None, enabled=not as_json):
+        result = run_calibrate_force(cal_log, output, dbc_path=dbc, map_path=map_path, machine_path=machine)
+    emit(result, as_json, _human_cal)
+
+
+@click.command("estimate-force")
+@click.argument("log", type=click.Path(dir_okay=False))
+@click.option("--cal", "cal", required=True, type=click.Path(dir_okay=False), help="CAL.json from calibrate-force.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="OUT.csv: time, push_force, push_force_std (s, N, N).")
+@click.option("--smooth", is_flag=True, help="Offline: Rauch–Tung–Striebel smoothing instead of the causal filter.")
+@log_options
+@json_option
+def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | None, map_path: str | None,
+                   machine: str | None, as_json: bool) -> None:
+    """Estimate pushing force from cylinder pressures.
+
+    push_force is the horizontal force of the pile on the bucket (N, positive against the machine's
+    motion), from the calibrated linkage statics and a Kalman filter; push_force_std is its 1σ.
+    The calibration must be for this machine (--machine); leaving its calibrated range is a warning.
+
+    \b
+    Example:
+      tcal estimate-force sample_logs/push_high_mu.blf --cal cal.json -o force.csv
+      tcal estimate-force run.parquet --cal cal.json --smooth -o force.csv --json
+    """
+    from tcal.estimators.force import run_estimate_force
+
+    with progress("estimating push force", None, enabled=not as_json):
+        result = run_estimate_force(log, cal, output, smooth=smooth, dbc_path=dbc, map_path=map_path,
+                                    machine_path=machine)
+    for w in result.get("warnings", []):
+        info(f"warning: {w}")
+    emit(result, as_json, _human_est)
