@@ -25,6 +25,7 @@ LOAD_MODELS = ("none", "mf61")
 DERIVED = ("B", "C", "D", "E", "kappa_peak", "mu_peak")
 
 _E_MIN, _E_MAX = -50.0, 1.0
+_C_MAX = 2.0  # C > 2 would make μ change sign at large slip (μ(∞) = D·sin(Cπ/2) < 0): not a tyre
 _TINY = 1e-9
 _START_ROWS = 1000  # rows used for the multi-start stage on large data sets
 
@@ -46,9 +47,9 @@ class Model:
         return len(self.names)
 
 
-CONSTANT = Model("none", ("B", "C", "D", "E"), (_TINY, _TINY, _TINY, _E_MIN), (1e3, 3.0, 10.0, _E_MAX))
+CONSTANT = Model("none", ("B", "C", "D", "E"), (_TINY, _TINY, _TINY, _E_MIN), (1e3, _C_MAX, 10.0, _E_MAX))
 MF61 = Model("mf61", ("C", "E", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3"),
-             (_TINY, _E_MIN, _TINY, -10.0, _TINY, -1e3, -20.0), (3.0, _E_MAX, 10.0, 10.0, 1e4, 1e3, 20.0))
+             (_TINY, _E_MIN, _TINY, -10.0, _TINY, -1e3, -20.0), (_C_MAX, _E_MAX, 10.0, 10.0, 1e4, 1e3, 20.0))
 
 
 def _bcde(model: Model, theta: np.ndarray, dfz: np.ndarray | float) -> tuple[Any, Any, Any, Any]:
@@ -101,18 +102,31 @@ def derived(model: Model, theta: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------------- fitting core
 
 
-def _weights(loss: str, r: np.ndarray, f_scale: float) -> np.ndarray:
-    """IRLS weights ρ'(z), z = (r/f_scale)², of scipy's losses."""
+def _psi_prime(loss: str, r: np.ndarray, f_scale: float) -> np.ndarray:
+    """dψ/dr of the estimating function ψ(r) = ρ'(z)·r, z = (r/f_scale)², for scipy's losses.
+
+    soft_l1: ψ = r/√(1 + z) → ψ' = (1 + z)^(−3/2); huber: ψ = r (|r| ≤ f), f·sign r beyond → ψ' = 1 or 0.
+    """
     z = (r / f_scale) ** 2
     if loss == "soft_l1":
-        return 1.0 / np.sqrt(1.0 + z)
+        return (1.0 + z) ** -1.5
     if loss == "huber":
-        return np.where(z <= 1.0, 1.0, 1.0 / np.sqrt(np.maximum(z, 1.0)))
+        return np.where(z <= 1.0, 1.0, 0.0)
     return np.ones_like(r)
 
 
+def _psi(loss: str, r: np.ndarray, f_scale: float) -> np.ndarray:
+    """ψ(r) = ρ'(z)·r: the residual as the robust loss sees it."""
+    z = (r / f_scale) ** 2
+    if loss == "soft_l1":
+        return r / np.sqrt(1.0 + z)
+    if loss == "huber":
+        return np.where(z <= 1.0, r, f_scale * np.sign(r))
+    return r
+
+
 def _solve(model: Model, theta0: np.ndarray, kappa: np.ndarray, mu: np.ndarray, dfz: np.ndarray | float,
-           loss: str, f_scale: float) -> tuple[np.ndarray, float]:
+           loss: str, f_scale: float, tol: float = 1e-12) -> tuple[np.ndarray, float]:
     """One bounded least-squares run; returns (θ, cost)."""
     from scipy.optimize import least_squares
 
@@ -127,7 +141,7 @@ def _solve(model: Model, theta0: np.ndarray, kappa: np.ndarray, mu: np.ndarray, 
 
     with np.errstate(all="ignore"):
         res = least_squares(fun, x0, jac=jac, bounds=(lo, hi), loss=loss, f_scale=f_scale, method="trf",
-                            x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
+                            x_scale="jac", xtol=tol, ftol=tol, gtol=tol, max_nfev=400)
     cost = float(res.cost) if np.isfinite(res.cost) else np.inf
     return res.x, cost
 
@@ -216,17 +230,16 @@ class FitResult:
 
 def _covariance(model: Model, theta: np.ndarray, kappa: np.ndarray, mu: np.ndarray, dfz: np.ndarray | float,
                 loss: str, f_scale: float) -> np.ndarray:
-    """Covariance of θ: s²(JᵀJ)⁻¹ for linear loss; the M-estimator sandwich A⁻¹BA⁻¹ (A = JᵀWJ,
-    B = Jᵀdiag(ψ²)J, ψ = w·r, scaled by n/(n − p)) for robust losses. Pseudo-inverse if singular."""
+    """Covariance of θ: s²(JᵀJ)⁻¹ for linear loss; for robust losses the M-estimator sandwich
+    A⁻¹BA⁻¹ with A = Jᵀdiag(ψ')J, B = Jᵀdiag(ψ²)J (Huber 1981), scaled by n/(n − p). Pseudo-inverse if singular."""
     jac = jacobian(model, theta, kappa, dfz)
     r = predict(model, theta, kappa, dfz) - mu
     n, p = jac.shape
     if loss == "linear":
         s2 = float(r @ r) / max(n - p, 1)
         return s2 * np.linalg.pinv(jac.T @ jac, rcond=1e-13)
-    w = _weights(loss, r, f_scale)
-    a_inv = np.linalg.pinv(jac.T @ (jac * w[:, None]), rcond=1e-13)
-    psi = w * r
+    a_inv = np.linalg.pinv(jac.T @ (jac * _psi_prime(loss, r, f_scale)[:, None]), rcond=1e-13)
+    psi = _psi(loss, r, f_scale)
     b = jac.T @ (jac * (psi * psi)[:, None])
     return a_inv @ b @ a_inv * n / max(n - p, 1)
 
@@ -291,6 +304,17 @@ def _order_interval(samples: np.ndarray) -> list[float]:
     return [float(lo), float(hi)]
 
 
+def _multistart(starts: list[np.ndarray], kappa: np.ndarray, mu: np.ndarray, sub: np.ndarray | None, loss: str,
+                f_scale: float) -> list[tuple[np.ndarray, float]]:
+    """Fit eq. 10 loosely from every start (on rows `sub` if given), then polish the best two tightly on all
+    rows; sorted by cost."""
+    ks, ms = (kappa, mu) if sub is None else (kappa[sub], mu[sub])
+    trials = sorted((_solve(CONSTANT, th0, ks, ms, 0.0, loss, f_scale, tol=1e-6) for th0 in starts),
+                    key=lambda tc: tc[1])
+    return sorted((_solve(CONSTANT, th, kappa, mu, 0.0, loss, f_scale) for th, _ in trials[:2]),
+                  key=lambda tc: tc[1])
+
+
 def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, loss: str = "linear",
            load_model: str = "none", fnomin: float | None = None, bootstrap: int = 0, seed: int | None = 0,
            progress: Callable[[float], None] | None = None, label: str = "data") -> FitResult:
@@ -331,11 +355,8 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
     #    spaced (in κ) subsample and the two best are polished on all rows.
     sub = np.argsort(kappa)[np.linspace(0, n - 1, _START_ROWS).astype(int)] if n > 2 * _START_ROWS else None
     ks, ms = (kappa, mu) if sub is None else (kappa[sub], mu[sub])
-    trials = sorted((_solve(CONSTANT, th0, ks, ms, 0.0, "linear", 1.0) for th0 in starting_values(ks, ms)),
-                    key=lambda tc: tc[1])
-    if sub is not None:
-        trials = sorted((_solve(CONSTANT, th, kappa, mu, 0.0, "linear", 1.0) for th, _ in trials[:2]),
-                        key=lambda tc: tc[1])
+    starts = starting_values(ks, ms)
+    trials = _multistart(starts, kappa, mu, sub, "linear", 1.0)
     best, best_cost = trials[0] if trials else (None, np.inf)
     if best is None or not np.isfinite(best_cost):
         raise TcalError("the fit did not converge from any starting value", path=label)
@@ -354,7 +375,10 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
         r = predict(model, best, kappa, dfz) - mu
         f_scale = float(1.4826 * np.median(np.abs(r - np.median(r))))
         f_scale = max(f_scale, 1e-9 * max(float(np.max(np.abs(mu))), 1e-9))
-        best, _ = _solve(model, best, kappa, mu, dfz, loss, f_scale)
+        robust = [_solve(model, best, kappa, mu, dfz, loss, f_scale)]
+        if model is CONSTANT:  # outliers can pull least squares into another basin: restart robustly too
+            robust += _multistart(starts, kappa, mu, sub, loss, f_scale)[:1]
+        best = min(robust, key=lambda tc: tc[1])[0]
     theta = best
     resid = predict(model, theta, kappa, dfz) - mu
     rmse = float(np.sqrt(np.mean(resid ** 2)))

@@ -65,6 +65,23 @@ def test_interval_coverage_is_calibrated():
     assert all(90 <= h <= 99 for h in hits.values()), hits
 
 
+def test_robust_intervals_stay_calibrated_with_outliers():
+    """soft_l1 with 2 % gross outliers: the sandwich intervals still cover (50 sets, ≥ 88 %, not all)."""
+    rng = np.random.default_rng(31)
+    truth = {**TRUE, "kappa_peak": K_TRUE, "mu_peak": TRUE["D"]}
+    hits = {name: 0 for name in truth}
+    for _ in range(50):
+        k, mu = dataset(rng, n=100)
+        bad = rng.choice(k.size, 2, replace=False)
+        mu[bad] += rng.choice([-1.0, 1.0], bad.size) * rng.uniform(0.4, 0.8, bad.size)
+        res = fit_mu(k, mu, loss="soft_l1")
+        for name, v in truth.items():
+            lo, hi = res.ci95[name]
+            hits[name] += lo <= v <= hi
+    assert all(44 <= h <= 50 for h in hits.values()), hits
+    assert sum(hits.values()) < 300, hits  # not trivially wide
+
+
 def test_soft_l1_resists_two_percent_gross_outliers():
     rng = np.random.default_rng(5)
     k, mu = dataset(rng, n=400)
