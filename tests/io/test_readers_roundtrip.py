@@ -178,3 +178,42 @@ def test_asc_relative_timestamps_accumulate(tmp_path: Path):
     start = 1704067200.0  # 2024-01-01T00:00:00Z
     np.testing.assert_allclose(fr.time - start, [0.5, 0.75, 1.75])
     assert fr.channel.tolist() == [0, 0, 1] and fr.is_extended.tolist() == [False, False, True]
+
+
+CANDUMP_VARIANTS = (
+    "(1700000000.000100) can0 123#DEADBEEF R\n"
+    "\n"
+    "(1700000000.000200) can1 18FEF100#0102030405060708 T\r\n"
+    "(1700000000.000300) can0 7FF#R\n"
+    "(1700000000.000400) can0 20000080#0000000000000000\n"
+    "(1700000000.000500) vcan3 1AB##3000102030405060708090A0B\n"
+    "(12345678901234.567891) can0 001#FF\n"  # mantissa above 2**53: the regex path
+    "(1700000000.000700) can0 002#\n"
+    "(1700000000.000800)   can2   003#AA    R\n"
+)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_candump_line_variants_match_python_can(tmp_path: Path, compiled: bool, monkeypatch):
+    from tcal.toolkit.io import _text
+
+    if not compiled:
+        if not hasattr(_text._scan_candump, "py_func"):
+            pytest.skip("numba absent: the plain-Python scanner is what every test runs")
+        for name in ("_scan_candump", "_hexval", "_is_ws"):
+            monkeypatch.setattr(_text, name, getattr(_text, name).py_func)
+    p = tmp_path / "v.log"
+    p.write_bytes(CANDUMP_VARIANTS.encode())
+    fr = read_log(p)
+    ref = list(can.CanutilsLogReader(str(p)))
+    check(ref, fr, relative=False, channels=False)
+    assert fr.channel.tolist() == [0, 1, 3, 0, 0, 2]
+    assert fr.time[3] == float("12345678901234.567891")
+
+
+def test_candump_dotted_data_goes_through_the_regex_path(tmp_path: Path):
+    p = tmp_path / "d.log"
+    p.write_text("(1.5) can0 123#DE.AD.BE.EF\n(2.5) can0 124#0102\n")
+    fr = read_log(p)
+    assert fr.dlc.tolist() == [4, 2] and bytes(fr.data[0, :4]) == bytes.fromhex("DEADBEEF")
+    np.testing.assert_array_equal(fr.time, [1.5, 2.5])

@@ -308,62 +308,334 @@ class ChannelNames:
         return "channels from interface names: " + ", ".join(f"{k}→{v}" for k, v in self.mapping.items())
 
 
+_FNV_OFFSET = 0xCBF29CE484222325
+_FNV_PRIME = 0x100000001B3
+
+
+def _fnv(b: bytes) -> int:
+    """64-bit FNV-1a of an interface name (the same hash as the compiled scanner)."""
+    h = _FNV_OFFSET
+    for c in b:
+        h = ((h ^ c) * _FNV_PRIME) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def _hexval(c):
+    if 48 <= c <= 57:
+        return c - 48
+    if 65 <= c <= 70:
+        return c - 55
+    if 97 <= c <= 102:
+        return c - 87
+    return -1
+
+
+def _is_ws(c):
+    return c == 32 or c == 9
+
+
+def _scan_candump(buf, pos, end, n, t_out, h_out, hpos_out, id_out, ext_out, dlc_out, data_out, fd_out, cnt):
+    """Parse strict candump -L lines of buf[pos:end] into rows n...
+
+    Returns (status, pos, n, lines): 0 → every complete line consumed (pos at an unterminated rest), 1 → output
+    full, 2 → the line at pos needs the Python parser, 3 → a CAN FD frame needs 64-wide rows. `lines` counts the
+    lines consumed.
+    """
+    cap = t_out.shape[0]
+    lines = 0
+    while pos < end:
+        e = pos
+        while e < end and buf[e] != 10:
+            e += 1
+        if e >= end:
+            return 0, pos, n, lines
+        le = e
+        if le > pos and buf[le - 1] == 13:
+            le -= 1
+        p = pos
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        if p == le:
+            pos = e + 1
+            lines += 1
+            continue
+        if buf[p] != 40:  # "("
+            return 2, pos, n, lines
+        p += 1
+        mant = np.int64(0)
+        nd = 0
+        k = 0
+        while p < le and 48 <= buf[p] <= 57:
+            if nd < 18:
+                mant = mant * 10 + (buf[p] - 48)
+            nd += 1
+            p += 1
+        if nd == 0:
+            return 2, pos, n, lines
+        if p < le and buf[p] == 46:  # "."
+            p += 1
+            while p < le and 48 <= buf[p] <= 57:
+                if nd < 18:
+                    mant = mant * 10 + (buf[p] - 48)
+                nd += 1
+                k += 1
+                p += 1
+        # exact integer mantissa (< 2**53) / 10**k is the correctly rounded value, as float() gives
+        if nd > 18 or mant > 9007199254740992 or p >= le or buf[p] != 41:  # ")"
+            return 2, pos, n, lines
+        p += 1
+        q = p
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        if p == q:
+            return 2, pos, n, lines
+        h = np.uint64(_FNV_OFFSET)
+        s0 = p
+        while p < le and not _is_ws(buf[p]):
+            h = (h ^ np.uint64(buf[p])) * np.uint64(_FNV_PRIME)
+            p += 1
+        s1 = p
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        if p == s1:
+            return 2, pos, n, lines
+        cid = np.int64(0)
+        idn = 0
+        while p < le and _hexval(buf[p]) >= 0:
+            cid = cid * 16 + _hexval(buf[p])
+            idn += 1
+            p += 1
+        if idn == 0 or idn > 8 or p >= le or buf[p] != 35:  # "#"
+            return 2, pos, n, lines
+        p += 1
+        isfd = False
+        remote = False
+        if p < le and buf[p] == 35:
+            isfd = True
+            p += 1
+            if p >= le or _hexval(buf[p]) < 0:
+                return 2, pos, n, lines
+            p += 1
+        elif p < le and buf[p] == 82:  # "R"
+            remote = True
+            p += 1
+            while p < le and 48 <= buf[p] <= 57:
+                p += 1
+        ds = p
+        if not remote:
+            while p < le and _hexval(buf[p]) >= 0:
+                p += 1
+        nh = p - ds
+        if nh % 2 == 1 or nh > (128 if isfd else 16):
+            return 2, pos, n, lines
+        q = p
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        if p < le and p > q and (buf[p] == 82 or buf[p] == 84):  # direction R / T
+            p += 1
+            while p < le and _is_ws(buf[p]):
+                p += 1
+        if p != le:
+            return 2, pos, n, lines
+        if idn > 3 and (cid & 0x20000000) != 0:
+            cnt[0] += 1
+        elif remote:
+            cnt[1] += 1
+        else:
+            if n >= cap:
+                return 1, pos, n, lines
+            if isfd and data_out.shape[1] < 64:
+                return 3, pos, n, lines
+            nb = nh // 2
+            for j in range(nb):
+                data_out[n, j] = _hexval(buf[ds + 2 * j]) * 16 + _hexval(buf[ds + 2 * j + 1])
+            t_out[n] = np.float64(mant) / (10.0 ** k)
+            h_out[n] = h
+            hpos_out[n] = s0
+            id_out[n] = cid & 0x1FFFFFFF
+            ext_out[n] = idn > 3
+            dlc_out[n] = nb
+            fd_out[n] = isfd
+            n += 1
+        pos = e + 1
+        lines += 1
+    return 0, pos, n, lines
+
+
+try:  # pragma: no cover - exercised implicitly
+    import numba as _nb
+
+    _hexval = _nb.njit(cache=True, inline="always")(_hexval)
+    _is_ws = _nb.njit(cache=True, inline="always")(_is_ws)
+    _scan_candump = _nb.njit(cache=True, nogil=True)(_scan_candump)
+except ImportError:  # pragma: no cover
+    pass
+
+
+class _CandumpOut:
+    """Output columns of one chunk of candump rows (interface names as hashes until the chunk is emitted)."""
+
+    def __init__(self, cap: int, width: int = 8) -> None:
+        self.cap, self.n = cap, 0
+        self.t = np.empty(cap)
+        self.h = np.empty(cap, np.uint64)
+        self.hpos = np.empty(cap, np.int64)
+        self.id = np.empty(cap, np.uint32)
+        self.ext = np.empty(cap, bool)
+        self.dlc = np.empty(cap, np.uint8)
+        self.data = np.zeros((cap, width), np.uint8)
+        self.fd = np.empty(cap, bool)
+        self.cnt = np.zeros(2, np.int64)
+
+    def grown(self, limit: int) -> _CandumpOut:
+        """A copy with 4× the capacity (at most `limit`)."""
+        g = _CandumpOut(min(limit, self.cap * 4), self.data.shape[1])
+        for name in ("t", "h", "hpos", "id", "ext", "dlc", "fd", "data"):
+            getattr(g, name)[: self.n] = getattr(self, name)[: self.n]
+        g.n, g.cnt = self.n, self.cnt
+        return g
+
+    def widen(self) -> None:
+        data = np.zeros((self.cap, 64), np.uint8)
+        data[:, : self.data.shape[1]] = self.data
+        self.data = data
+
+    def add(self, t: float, name: bytes, can_id: int, ext: bool, fd: bool, payload: bytes) -> int:
+        """Append one row parsed in Python; returns its interface hash."""
+        i = self.n
+        if fd and self.data.shape[1] < 64:
+            self.widen()
+        h = _fnv(name)
+        self.t[i], self.h[i], self.hpos[i], self.id[i], self.ext[i] = t, h, -1, can_id, ext
+        self.dlc[i], self.fd[i] = len(payload), fd
+        self.data[i, : len(payload)] = np.frombuffer(payload, np.uint8)
+        self.n += 1
+        return h
+
+    def frames(self, src: str, hash_names: dict[int, str], names: ChannelNames) -> Frames:
+        k = self.n
+        h = self.h[:k]
+        uniq, first, inv = np.unique(h, return_index=True, return_inverse=True)
+        for j in np.argsort(first):  # assign channel numbers in order of first appearance
+            names(hash_names[int(uniq[j])])
+        chan = np.array([names(hash_names[int(u)]) for u in uniq], np.int16)[inv] if k else np.zeros(0, np.int16)
+        width = 64 if k and (self.fd[:k].any() or int(self.dlc[:k].max()) > 8) else 8
+        return Frames(self.t[:k].copy(), chan, self.id[:k].copy(), self.ext[:k].copy(), self.dlc[:k].copy(),
+                      np.ascontiguousarray(self.data[:k, :width]), self.fd[:k].copy(), int(self.cnt[0]),
+                      int(self.cnt[1]), None, src, [])
+
+
+def _candump_line(line: str, lineno: int, out: _CandumpOut, hash_names: dict[int, str]) -> None:
+    """One line the compiled scanner did not take: parse it with the regex, or raise _LineError."""
+    m = _CANDUMP.match(line)
+    if m is None:
+        if not line.strip():
+            return
+        raise _LineError(lineno, f"not a candump -L line (expected '(time) iface ID#DATA'): {line.strip()[:60]!r}")
+    ts, iface, sid, fdmark, payload, _dir = m.groups()
+    can_id = int(sid, 16)
+    if len(sid) > 3:
+        if can_id & 0x20000000:
+            out.cnt[0] += 1
+            return
+        ext = True
+        can_id &= 0x1FFFFFFF
+    else:
+        ext = False
+    if payload[:1] == "R":
+        out.cnt[1] += 1
+        return
+    payload = payload.replace(".", "")
+    if fdmark:
+        if not payload:
+            raise _LineError(lineno, "CAN FD frame without the flags digit")
+        payload = payload[1:]
+    if len(payload) % 2 or len(payload) > (128 if fdmark else 16):
+        raise _LineError(lineno, f"bad data field {payload!r} (odd length or too long)")
+    name = iface.encode("latin-1")
+    hash_names.setdefault(out.add(float(ts), name, can_id, ext, bool(fdmark), bytes.fromhex(payload)), iface)
+
+
 def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
     """candump -L lines `(epoch) iface ID#DATA [R|T]` (also `ID#R`, `ID##<flags><data>` for CAN FD).
 
     Times are the epoch seconds written (already UTC; `tz` is not needed). 3-digit identifiers are 11-bit,
     8-digit ones 29-bit; an identifier with the error flag 0x20000000 is an error frame (counted).
+    Well-formed lines are parsed by a compiled byte scanner; any other line goes through a regex parser,
+    which either reads it (e.g. data bytes separated by dots) or raises an error naming the line.
     """
     del tz
     src = str(path)
     names = ChannelNames()
+    hash_names: dict[int, str] = {}
     unterminated = 0
-    rows = _Rows()
     fault: str | None = None
-    match = _CANDUMP.match
     lineno = 0
-    with _open_text(path) as fh:
+    out = _CandumpOut(min(chunk_frames, 65536))
+    block = 8 << 20
+    opener = gzip.open if path.name.lower().endswith(".gz") else open
+    with opener(path, "rb") as fh:
         try:
-            for lineno, line in enumerate(fh, 1):  # noqa: B007
-                m = match(line)
-                if m is None:
-                    if not line.strip():
-                        continue
-                    raise _LineError(lineno, f"not a candump -L line (expected '(time) iface ID#DATA'): "
-                                             f"{line.strip()[:60]!r}")
-                if not line.endswith("\n"):
-                    unterminated = lineno
-                ts, iface, sid, fdmark, payload, _dir = m.groups()
-                can_id = int(sid, 16)
-                if len(sid) > 3:
-                    if can_id & 0x20000000:
-                        rows.n_error += 1
-                        continue
-                    ext = True
-                    can_id &= 0x1FFFFFFF
-                else:
-                    ext = False
-                if payload[:1] == "R":
-                    rows.n_remote += 1
-                    continue
-                payload = payload.replace(".", "")
-                if fdmark:
-                    if not payload:
-                        raise _LineError(lineno, "CAN FD frame without the flags digit")
-                    payload = payload[1:]
-                if len(payload) % 2 or len(payload) > (128 if fdmark else 16):
-                    raise _LineError(lineno, f"bad data field {payload!r} (odd length or too long)")
-                rows.add(float(ts), names(iface), can_id, ext, bool(fdmark), bytes.fromhex(payload))
-                if len(rows) >= chunk_frames:
-                    yield rows.frames(src, None, [])
-                    rows = _Rows()
+            rest = b""
+            eof = False
+            while not eof:
+                more = fh.read(block)
+                eof = not more
+                data = rest + more
+                buf = np.frombuffer(data, np.uint8)
+                pos, end = 0, len(data)
+                while True:
+                    n0 = out.n
+                    with np.errstate(over="ignore"):  # FNV hashing wraps on purpose (plain-Python fallback)
+                        status, pos, out.n, lines = _scan_candump(buf, pos, end, out.n, out.t, out.h, out.hpos,
+                                                                  out.id, out.ext, out.dlc, out.data, out.fd, out.cnt)
+                    lineno += lines
+                    if out.n > n0:  # names of interfaces first seen in this block
+                        hs, idx = np.unique(out.h[n0:out.n], return_index=True)
+                        for hv, i in zip(hs.tolist(), idx.tolist(), strict=True):
+                            if hv not in hash_names:
+                                s0 = int(out.hpos[n0 + i])
+                                s1 = s0
+                                while s1 < end and data[s1] not in b" \t\r\n":
+                                    s1 += 1
+                                hash_names[hv] = data[s0:s1].decode("latin-1")
+                    if status == 3:
+                        out.widen()
+                    elif status == 1:
+                        if out.cap < chunk_frames:
+                            out = out.grown(chunk_frames)
+                            continue
+                        yield out.frames(src, hash_names, names)
+                        out = _CandumpOut(chunk_frames, out.data.shape[1])
+                    elif status == 2 or (status == 0 and eof and pos < end):
+                        nl = data.find(b"\n", pos)
+                        stop = end if nl < 0 else nl + 1
+                        if nl < 0 and data[pos:stop].strip():
+                            unterminated = lineno + 1
+                        if out.n >= out.cap:
+                            if out.cap < chunk_frames:
+                                out = out.grown(chunk_frames)
+                            else:
+                                yield out.frames(src, hash_names, names)
+                                out = _CandumpOut(chunk_frames, out.data.shape[1])
+                        lineno += 1
+                        _candump_line(data[pos:stop].decode("latin-1"), lineno, out, hash_names)
+                        pos = stop
+                    else:
+                        break
+                rest = data[pos:]
         except _LineError as exc:
             fault = f"line {exc.lineno}: {exc.msg}"
-        except (UnicodeDecodeError, EOFError, OSError, gzip.BadGzipFile) as exc:
+        except (EOFError, OSError, gzip.BadGzipFile) as exc:
             fault = f"after line {lineno}: cannot read: {exc}"
-    notes = [names.note()] if names.mapping and any(
-        not k.endswith(str(v)) for k, v in names.mapping.items()) else []
+    if fault is not None and not keep_going:
+        raise TcalError(fault, path=path)
+    last = out.frames(src, hash_names, names)
+    if names.mapping and any(not k.endswith(str(v)) for k, v in names.mapping.items()):
+        last.notes.append(names.note())
     if unterminated:
-        notes.append(f"line {unterminated} (the last) has no end-of-line: if the file was cut there, "
-                     "its frame may have lost data bytes")
-    yield from _finish(path, rows, None, notes, fault, keep_going)
+        last.notes.append(f"line {unterminated} (the last) has no end-of-line: if the file was cut there, "
+                          "its frame may have lost data bytes")
+    yield last
+    if fault is not None:
+        raise PartialDataError(fault, path=path)
