@@ -32,19 +32,27 @@ from tcal.toolkit.io.writer import write_log
 _CHILD = r"""
 import json, resource, sys, time
 t0 = time.perf_counter()
-from tcal.toolkit.io.decode import decode_log
+from tcal.toolkit.io.decode import _resolve_inputs, decode_frames, decode_log
+from tcal.toolkit.io.readers import read_log
 t1 = time.perf_counter()
-r = decode_log(sys.argv[1])
+plan, mapping = _resolve_inputs(None, None)      # DBC → plan, mapping → SI factors (cantools, pint or cache)
 t2 = time.perf_counter()
-table = r.signals
+frames = read_log(sys.argv[1])                   # the readers' BLF parser (numba)
 t3 = time.perf_counter()
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-del table, r
+r = decode_frames(frames, plan, mapping)         # match, vectorised decode, SI series
 t4 = time.perf_counter()
-r = decode_log(sys.argv[1])
+table = r.signals                                # wide table
 t5 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "decode_s": t2 - t1, "table_s": t3 - t2, "warm_decode_s": t5 - t4,
-                  "frames": r.stats["frames"], "decoded": r.stats["decoded"], "rows": len(r.signals),
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+n = r.stats["frames"]
+del table, r, frames
+warm = []
+for _ in range(3):
+    a = time.perf_counter()
+    r = decode_log(sys.argv[1])
+    warm.append(time.perf_counter() - a)
+print(json.dumps({"import_s": t1 - t0, "inputs_s": t2 - t1, "read_s": t3 - t2, "decode_s": t4 - t3,
+                  "table_s": t5 - t4, "warm_s": min(warm), "frames": n, "rows": len(r.signals),
                   "cols": r.signals.shape[1], "maxrss_mb": rss}))
 """
 
@@ -77,6 +85,7 @@ def run_tcal(path: Path, cache: bool) -> dict:
 
 
 def run_peer(path: Path, n: int) -> dict:
+    """python-can + cantools on the first `n` frames: reading alone, then reading + decoding + SI lists."""
     import can
     import cantools
 
@@ -86,12 +95,13 @@ def run_peer(path: Path, n: int) -> dict:
     by_msg: dict[str, list] = {}
     for c in mapping:
         by_msg.setdefault(c.message, []).append(c)
+    t0 = time.perf_counter()
+    k = sum(1 for _ in itertools.islice(can.BLFReader(str(path)), n))
+    t_read = time.perf_counter() - t0
     out: dict[str, list] = {c.channel: [] for c in mapping}
     times: dict[str, list] = {c.channel: [] for c in mapping}
     t0 = time.perf_counter()
-    k = 0
     for msg in itertools.islice(can.BLFReader(str(path)), n):
-        k += 1
         try:
             m = db.get_message_by_frame_id(msg.arbitration_id)
             values = m.decode(msg.data, decode_choices=False)
@@ -100,14 +110,18 @@ def run_peer(path: Path, n: int) -> dict:
         for c in by_msg.get(m.name, ()):
             out[c.channel].append(c.to_si(values[c.signal]))
             times[c.channel].append(msg.timestamp)
-    dt = time.perf_counter() - t0
-    return {"frames": k, "seconds": dt}
+    return {"frames": k, "read_s": t_read, "seconds": time.perf_counter() - t0}
+
+
+def best(runs: list[dict], key: str) -> dict:
+    return min(runs, key=lambda r: r[key])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2_000_000)
     ap.add_argument("--peer-frames", type=int, default=200_000)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each side; the best is reported")
     ap.add_argument("--keep", type=Path, help="write the log here instead of a temp folder")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -118,25 +132,25 @@ def main() -> None:
         gen = time.perf_counter() - t0
         print(f"generated {n} frames ({path.stat().st_size / 1e6:.1f} MB BLF) in {gen:.1f} s "
               f"({n / gen:,.0f} frames/s with write_log)")
-        peer = run_peer(path, args.peer_frames)
+        peer = best([run_peer(path, args.peer_frames) for _ in range(args.repeat)], "seconds")
         pfps = peer["frames"] / peer["seconds"]
-        print(f"peer python-can BLFReader + cantools decode_message + SI lists: first {peer['frames']} frames "
-              f"(subset) in {peer['seconds']:.2f} s = {pfps:,.0f} frames/s")
+        print(f"peer python-can BLFReader + cantools decode_message + SI lists, first {peer['frames']} frames "
+              f"(subset; best of {args.repeat}): {peer['seconds']:.2f} s = {pfps:,.0f} frames/s "
+              f"(reading alone {peer['frames'] / peer['read_s']:,.0f} frames/s)")
         for cache in (False, True):
-            ours = run_tcal(path, cache)
+            ours = best([run_tcal(path, cache) for _ in range(args.repeat)], "warm_s")
             nf = ours["frames"]
-            fps = nf / ours["decode_s"]
-            warm = nf / ours["warm_decode_s"]
-            with_table = nf / (ours["decode_s"] + ours["table_s"])
-            label = "plan cache hit" if cache else "no plan cache (cantools + pint in the timing)"
-            print(f"tcal decode_log (read + decode + map to SI series), fresh process, {label}: {nf} frames in "
-                  f"{ours['decode_s']:.2f} s = {fps:,.0f} frames/s = {fps / pfps:.1f}x peer "
-                  f"(+{ours['import_s']:.2f} s imports)")
-            print(f"  second call in the same process: {ours['warm_decode_s']:.2f} s = {warm:,.0f} frames/s "
-                  f"= {warm / pfps:.1f}x peer")
-            print(f"  + wide table (.signals, {ours['rows']} x {ours['cols']}): {ours['table_s']:.2f} s; "
-                  f"with it {with_table:,.0f} frames/s = {with_table / pfps:.1f}x peer; "
-                  f"peak RSS {ours['maxrss_mb']:.0f} MB")
+            fresh = ours["inputs_s"] + ours["read_s"] + ours["decode_s"]
+            label = "plan cache hit" if cache else "no plan cache: cantools parse + pint in the timing"
+            print(f"tcal, fresh process, {label} (best of {args.repeat}):")
+            print(f"  DBC+map {ours['inputs_s']:.2f} s, read_log {ours['read_s']:.2f} s, decode+map "
+                  f"{ours['decode_s']:.2f} s → {nf / fresh:,.0f} frames/s = {nf / fresh / pfps:.1f}x peer "
+                  f"(decode+map alone {nf / ours['decode_s']:,.0f} frames/s; imports {ours['import_s']:.2f} s)")
+            print(f"  wide table (.signals, {ours['rows']} x {ours['cols']}) {ours['table_s']:.2f} s → with it "
+                  f"{nf / (fresh + ours['table_s']):,.0f} frames/s = {nf / (fresh + ours['table_s']) / pfps:.1f}x "
+                  f"peer; peak RSS {ours['maxrss_mb']:.0f} MB")
+            print(f"  decode_log again in the same process: {ours['warm_s']:.2f} s = {nf / ours['warm_s']:,.0f} "
+                  f"frames/s = {nf / ours['warm_s'] / pfps:.1f}x peer")
 
 
 if __name__ == "__main__":

@@ -215,6 +215,8 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     """Decode `frames` with `plan` and `mapping` (see `decode_log`)."""
     n_total = len(frames)
     notes = list(frames.notes)
+    if n_total == 0:
+        notes.append("the log has no data frames")
     t0 = float(np.min(frames.time)) if n_total else 0.0
     rel = frames.time - t0
     if start is not None or stop is not None:
