@@ -180,6 +180,13 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
 
 
 # ------------------------------------------------------------------------------------------ simulation
+def _static_load(machine: MachineParams, axle: str) -> float:
+    """Static load of one wheel (N): m g l2 / 2l at the front, m g l1 / 2l at the rear (eqs. 3–4 at a = 0)."""
+    c = machine.chassis
+    arm = c.cg_to_rear if axle == "front" else c.cg_to_front
+    return 0.5 * c.mass * G * arm / c.wheelbase
+
+
 def tire_surfaces(tire_path: str | os.PathLike[str] | None, machine: MachineParams) -> tuple[np.ndarray, str, dict]:
     """(4, 4) B, C, D, E per wheel, the tyre source text, and the coefficients (front/rear) for the report.
 
@@ -194,14 +201,13 @@ def tire_surfaces(tire_path: str | os.PathLike[str] | None, machine: MachinePara
     else:
         from .tire_io import load_tire
 
-        c = machine.chassis
-        fz_front = 0.5 * c.mass * G * c.cg_to_rear / c.wheelbase
-        fz_rear = 0.5 * c.mass * G * c.cg_to_front / c.wheelbase
-        front = load_tire(tire_path, fz=fz_front).coefficients
-        rear = load_tire(tire_path, fz=fz_rear).coefficients
+        front = load_tire(tire_path, fz=_static_load(machine, "front")).coefficients
+        rear = load_tire(tire_path, fz=_static_load(machine, "rear")).coefficients
         source = os.fspath(tire_path)
+    loads = {axle: _static_load(machine, axle) for axle in ("front", "rear")}
     surf = np.array([[s.B, s.C, s.D, s.E] for s in (front, front, rear, rear)], dtype=float)
-    coeffs = {axle: {k: float(getattr(s, k)) for k in "BCDE"} for axle, s in (("front", front), ("rear", rear))}
+    coeffs = {axle: {**{k: float(getattr(s, k)) for k in "BCDE"}, "fz_N": loads[axle]}
+              for axle, s in (("front", front), ("rear", rear))}
     return surf, source, coeffs
 
 
