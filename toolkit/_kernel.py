@@ -34,6 +34,7 @@ from .simulate_layout import (
     C_TAUD,
     C_TAUT,
     C_TCMODE,
+    C_TRACK,
     C_W,
     P_BRELAX,
     P_CDS,
@@ -105,6 +106,7 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
         kref = np.empty(4)
         xi_f = np.zeros(4)
         braked = np.zeros(4)
+        informs = np.zeros(4)
         fx = np.zeros(4)
         fz = np.zeros(4)
         mu = np.zeros(4)
@@ -128,10 +130,17 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
             # ---------------- controller (zero-order hold between samples) ----------------
             if tc_on and k % ctl_every == 0:
                 any_braked = False
+                any_informs = False
+                track = CTL[s, C_TRACK]
                 for i in range(4):
                     braked[i] = 1.0 if pcmd[i] > CTL[s, C_BTHR] else 0.0
+                    informs[i] = braked[i]
+                    if track > 0.0 and abs(kap[i] - kref[i]) > track:
+                        informs[i] = 0.0
                     if braked[i] > 0.0:
                         any_braked = True
+                    if informs[i] > 0.0:
+                        any_informs = True
                 if any_braked and t_first_brake < 0.0:
                     t_first_brake = t
                 if es_mode > 0:
@@ -156,9 +165,9 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
                         if es_mode == 1:
                             act = 1.0  # standard ES (fig. 6): always integrates
                         elif per_wheel:
-                            act = braked[i]  # augmented, per wheel: only while this wheel is braked
+                            act = informs[i]  # augmented, per wheel: while this wheel is braked and tracking
                         else:
-                            act = 1.0 if any_braked else 0.0  # augmented (fig. 8): while any wheel is braked
+                            act = 1.0 if any_informs else 0.0  # augmented (fig. 8): while a wheel is braked
                         if not hold_ok:
                             act = 0.0
                         if act > 0.0:

@@ -52,6 +52,9 @@ class ESParams:
     `mode`: "standard" (fig. 6) or "augmented" (fig. 8: κ̂ changes only while a wheel is braked) or "off".
     `per_wheel`: one κ̂ per wheel, dither frequencies frequency·(1, 1.13, 1.27, 1.41) (distinct, not harmonics).
     `brake_threshold`: TC command (Pa) above which a wheel counts as braked.
+    `tracking_tolerance` (augmented only; 0 disables): a braked wheel counts only while its slip is within this
+    of its setpoint — a wheel held at a slip far above κ_ref (wound up at standstill, brakes saturated) is
+    braked but its slip does not follow κ_ref, so J carries no information about κ_ref either.
     """
 
     mode: str = "augmented"
@@ -66,6 +69,7 @@ class ESParams:
     per_wheel: bool = False
     brake_threshold: float = 1.0e4
     hold_after_contact: float = 0.2  # s, augmented only: no updates until this long after the first braking
+    tracking_tolerance: float = 0.1  # augmented only: a braked wheel informs κ̂ only while |κ − κ_ref| ≤ this
 
     def __post_init__(self) -> None:
         if self.mode not in ES_MODES:

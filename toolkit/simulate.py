@@ -114,6 +114,7 @@ def controller_vector(tc_on: bool, setpoint: float, pid: PIDParams, es: ESParams
         es.amplitude, 2 * np.pi * es.frequency, es.hpf, es.gain, es.lpf, es.phase)
     c[C_LO], c[C_HI], c[C_PERWHEEL], c[C_BTHR] = es.lower, es.upper, float(es.per_wheel), es.brake_threshold
     c[C_HOLD] = es.hold_after_contact
+    c[C_TRACK] = es.tracking_tolerance
     return c
 
 

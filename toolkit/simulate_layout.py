@@ -10,8 +10,8 @@ from .vehicle import WHEELS as _WHEELS
 NPAR = 21
 # controller vector layout (per scenario)
 (C_TCMODE, C_K0, C_KP, C_KI, C_KD, C_TAUD, C_TAUT, C_B, C_DTC, C_ESMODE, C_A, C_W, C_HPF, C_GAIN, C_LPF,
- C_PHASE, C_LO, C_HI, C_PERWHEEL, C_BTHR, C_HOLD) = range(21)
-NCTL = 21
+ C_PHASE, C_LO, C_HI, C_PERWHEEL, C_BTHR, C_HOLD, C_TRACK) = range(22)
+NCTL = 22
 TC_OFF, TC_ON = 0, 1
 TORQUE_CURVE, TORQUE_SERIES = 0, 1
 

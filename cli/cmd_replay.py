@@ -1,0 +1,89 @@
+"""`tcal replay`: replay a field log through PID + augmented ES and predict the traction gain."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .common import emit, info, json_option, progress
+
+
+def _human(d: dict) -> str:
+    s = d["surface"]
+    lo, hi = d["traction_gain_ci95"]
+    ol = d["open_loop_fit_pct"]
+    rows = [
+        f"log                     {d['log']}",
+        f"push                    {d['push']['t_start_s']:.2f} – {d['push']['t_end_s']:.2f} s "
+        f"({d['push']['duration_s']:.1f} s)",
+        f"surface ({d['tire_source']})".ljust(24) + f"B {s['B']:.3f}  C {s['C']:.3f}  D {s['D']:.3f}  E {s['E']:.3f}"
+        f"   κ* {s['kappa_peak']:.3f}  μ* {s['mu_peak']:.3f}",
+        f"baseline ΣF_x (log)     {d['baseline_force_N'] / 1e3:8.2f} kN   (last {d['force_window_s']:g} s of the push)",
+        f"predicted ΣF_x ({d['es_mode'][:3]} ES) {d['predicted_force_N'] / 1e3:8.2f} kN",
+        f"traction gain           {d['traction_gain']:+.1%}   (95 % interval {lo:+.1%} … {hi:+.1%})",
+        f"final slip setpoint     {d['kappa_setpoint_final']:.3f}   (from κ0 = {d['setpoint0']:g})",
+        f"open-loop fit           vehicle speed {ol['vehicle_speed']:.1f} %",
+    ]
+    rows += [f"warning: {w}" for w in d["warnings"]]
+    return "\n".join(rows)
+
+
+@click.command("replay")
+@click.argument("log", type=click.Path(dir_okay=False))
+@click.option("--dbc", type=click.Path(dir_okay=False), default=None,
+              help="DBC (default: the reference DBC next to LOG, else built in).")
+@click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None, help="Signal mapping TOML.")
+@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None, help="Machine TOML.")
+@click.option("--cal", "cal_path", type=click.Path(dir_okay=False), default=None,
+              help="Force calibration CAL.json (tcal calibrate-force).")
+@click.option("--tire", type=click.Path(dir_okay=False), default=None,
+              help="FIT.json or .tir to use instead of identifying the surface from the log.")
+@click.option("--setpoint0", type=float, default=0.4, show_default=True, help="Initial slip setpoint κ0 of the ES.")
+@click.option("--es", "es_mode", type=click.Choice(["augmented", "standard"]), default="augmented",
+              show_default=True, help="Extremum-seeking variant.")
+@click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the report JSON here.")
+@click.option("--rerun", "rrd_path", type=click.Path(dir_okay=False), default=None,
+              help="Rerun recording (.rrd); default replay.rrd next to the report (or the log without -o).")
+@click.option("--no-rerun", is_flag=True, help="Do not write a rerun recording.")
+@json_option
+def replay(log: str, dbc: str | None, map_path: str | None, machine_path: str | None, cal_path: str | None,
+           tire: str | None, setpoint0: float, es_mode: str, out_path: str | None, rrd_path: str | None,
+           no_rerun: bool, as_json: bool) -> None:
+    """Replay a field log through PID + augmented ES and predict the traction gain.
+
+    Decodes LOG, finds the push against the pile, estimates the pushing force from the cylinder pressures, the
+    slips and the tractive force, identifies the surface (or uses --tire), and replays the machine model from
+    the start of the push with traction control. The gain is the predicted ΣF_x over the last second of the
+    push relative to what the log achieved.
+
+    \b
+    Example:
+      tcal replay sample_logs/push_high_mu.blf
+      tcal replay field.blf --dbc machine.dbc --map map.toml --cal cal.json -o report.json --json
+      tcal view replay.rrd
+    """
+    from tcal.replay.pipeline import replay_log
+    from tcal.toolkit.atomic import write_text_atomic
+
+    from .common import to_json
+
+    with progress("replay", total=6) as advance:
+        report = replay_log(log, dbc=dbc, mapping=map_path, machine_path=machine_path, cal_path=cal_path,
+                            tire=tire, setpoint0=setpoint0, es_mode=es_mode, progress=advance)
+        result = report.to_dict()
+        if not no_rerun:
+            from tcal.replay.recording import write_recording
+
+            base = Path(out_path).parent if out_path else Path(log).parent
+            rrd = Path(rrd_path) if rrd_path else base / "replay.rrd"
+            write_recording(rrd, report.recording)
+            result["rerun"] = str(rrd)
+        advance(1)
+    if out_path:
+        write_text_atomic(out_path, to_json(result) + "\n")
+        info(f"wrote {out_path}")
+    if "rerun" in result:
+        info(f"wrote {result['rerun']} (open it with: tcal view {result['rerun']})")
+    emit(result, as_json, _human)

@@ -1,0 +1,107 @@
+"""Tractive force, slip and wheel loads measured from a log (the inputs of replay's surface identification).
+
+ΣF_x is estimated two ways and fused:
+- chassis side (the contract's definition, eq. 1): ΣF_x = m a_x + F_roll + F_p, with F_p from the cylinder
+  pressures (tcal.estimators.force) — unbiased when the force calibration is, but the Kalman estimate of F_p
+  cannot follow the step of c_p·v (≈ 10 kN) at pile contact and smears it over ±0.2 s;
+- wheel side (eq. 2 summed over the wheels, eqs. 6–9 summed over the axles: Σ T_drive = R_diff T_E):
+  ΣF_x = (R_diff T_E − I_w Σ ω̇_i − Σ T_B,i) / r_d — independent of F_p and immediate, but it inherits any bias
+  of the drive-torque signal, and is unknown while a braked wheel is held (T_B is then not k_b·p).
+They are fused complementarily: ΣF_x = wheel + LPF(chassis − wheel), zero-phase (offline), 0.5 Hz crossover:
+the level comes from the chassis side, the fast part from the wheels. Where the wheel side is invalid, the
+chassis side is used alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from tcal.toolkit import vehicle as v
+from tcal.toolkit.params import G, MachineParams
+
+FUSION_CROSSOVER_HZ = 0.5
+HELD_WHEEL_SPEED = 0.05  # rad/s: below this with brake pressure applied, the brake torque is unknown
+SLIP_V_FLOOR = 0.02  # m/s, the same floor of eq. 13 as the simulator (tcal.toolkit.simulate.SimConfig)
+
+
+@dataclass
+class TractionMeasurement:
+    """Per-sample measured quantities on the log's time base (SI)."""
+
+    time: np.ndarray
+    kappa: np.ndarray  # (n, 4) relaxation slip of eq. 13 from measured ω and v
+    kappa_algebraic: np.ndarray  # (n, 4) eq. 12 with a 0.1 m/s guard
+    fz: np.ndarray  # (n, 4) eqs. 3–4
+    fx_total: np.ndarray  # fused ΣF_x
+    fx_chassis: np.ndarray
+    fx_wheel: np.ndarray
+    wheel_valid: np.ndarray  # bool (n,)
+    accel: np.ndarray
+
+    @property
+    def kappa_mean(self) -> np.ndarray:
+        """Load-weighted mean slip (n,): the slip that ΣF_x/ΣF_z belongs to on a uniform surface."""
+        return (self.kappa * self.fz).sum(axis=1) / self.fz.sum(axis=1)
+
+    @property
+    def mu(self) -> np.ndarray:
+        """ΣF_x / ΣF_z (n,)."""
+        return self.fx_total / self.fz.sum(axis=1)
+
+
+def relaxation_slip(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, r_d: float, relax_len: float,
+                    v_floor: float = SLIP_V_FLOOR, kappa0: np.ndarray | float = 0.0) -> np.ndarray:
+    """Eq. 13 integrated along measured wheel speeds (n, 4) and vehicle speed (n,), same scheme as the simulator."""
+    n = len(time)
+    out = np.empty((n, omega.shape[1]))
+    k = np.broadcast_to(np.asarray(kappa0, dtype=float), (omega.shape[1],)).copy()
+    out[0] = k
+    dt = np.diff(time)
+    for i in range(1, n):
+        k = v.slip_step(k, omega[i], v_x[i], r_d, relax_len, v_floor, dt[i - 1])
+        out[i] = k
+    return out
+
+
+def _zero_phase_lowpass(x: np.ndarray, fs: float, fc: float) -> np.ndarray:
+    from scipy.signal import butter, sosfiltfilt
+
+    if fc >= 0.5 * fs or len(x) < 16:
+        return x.copy()
+    sos = butter(2, fc, fs=fs, output="sos")
+    return sosfiltfilt(sos, x)
+
+
+def measure_traction(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, drive_torque: np.ndarray,
+                     push_force: np.ndarray, machine: MachineParams, *, accel: np.ndarray | None = None,
+                     brake_pressure: np.ndarray | None = None) -> TractionMeasurement:
+    """Slip, wheel loads and fused ΣF_x from measured signals on a uniform time base.
+
+    omega (n, 4) rad/s; v_x (n,) m/s; drive_torque (n,) N·m (T_E); push_force (n,) N; accel (n,) m/s² (from
+    v_x when None); brake_pressure (n, 4) Pa at the calipers (None = no braking).
+    """
+    t = np.asarray(time, dtype=float)
+    dt = float(np.median(np.diff(t)))
+    ch, wh, dl = machine.chassis, machine.wheel, machine.driveline
+    a = np.gradient(v_x, t) if accel is None else np.asarray(accel, dtype=float)
+    f_roll = v.rolling_resistance(ch.rolling_resistance, ch.mass, G, v_x, 0.01)
+    fx_chassis = ch.mass * a + f_roll + push_force
+    wdot = np.gradient(omega, t, axis=0)
+    t_brake = np.zeros_like(omega)
+    valid = np.ones(len(t), dtype=bool)
+    if brake_pressure is not None:
+        bp = np.nan_to_num(np.asarray(brake_pressure, dtype=float))
+        t_brake = machine.brake.torque_per_pressure * bp * np.sign(omega)
+        held = (np.abs(omega) < HELD_WHEEL_SPEED) & (bp > 1e4)
+        valid = ~held.any(axis=1)
+    fx_wheel = (dl.diff_ratio * drive_torque - wh.inertia * wdot.sum(axis=1) - t_brake.sum(axis=1)) / wh.dynamic_radius
+    wheel_side = np.where(valid, fx_wheel, fx_chassis)
+    fused = wheel_side + _zero_phase_lowpass(fx_chassis - wheel_side, 1.0 / dt, FUSION_CROSSOVER_HZ)
+    fzf, fzr = v.wheel_loads(ch.mass, G, ch.cg_to_front, ch.cg_to_rear, ch.cg_height, machine.pile.force_height,
+                             a, push_force)
+    fz = np.stack([fzf, fzf, fzr, fzr], axis=1)
+    kap = relaxation_slip(t, omega, v_x, wh.dynamic_radius, wh.relaxation_length)
+    kap_alg = v.slip_algebraic(omega, v_x[:, None], wh.dynamic_radius, 0.1)
+    return TractionMeasurement(time=t, kappa=kap, kappa_algebraic=kap_alg, fz=fz, fx_total=fused,
+                               fx_chassis=fx_chassis, fx_wheel=fx_wheel, wheel_valid=valid, accel=a)

@@ -1,0 +1,109 @@
+"""What replay identifies from a log: the push phase, the drive-torque curve and the pile."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from tcal.toolkit.errors import TcalError
+
+PUSH_MIN_FORCE_N = 2000.0
+PUSH_REL_THRESHOLD = 0.1
+PUSH_MIN_DURATION_S = 1.0
+
+
+@dataclass(frozen=True)
+class PushPhase:
+    """Indices (inclusive) and times (s) of the push: pile contact to the end of the push."""
+
+    i_start: int
+    i_end: int
+    t_start: float
+    t_end: float
+    threshold_N: float
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+
+def find_push(time: np.ndarray, push_force: np.ndarray, *, source: str = "log") -> PushPhase:
+    """The push is where F_p exceeds max(2 kN, 10 % of its peak), from its first to its last such sample.
+
+    A log without a push of at least 1 s is a TcalError (no report claims a gain without a push).
+    """
+    fp = np.nan_to_num(np.asarray(push_force, dtype=float), nan=0.0)
+    peak = float(fp.max()) if fp.size else 0.0
+    thr = max(PUSH_MIN_FORCE_N, PUSH_REL_THRESHOLD * peak)
+    above = np.nonzero(fp > thr)[0]
+    if peak <= PUSH_MIN_FORCE_N or not len(above):
+        raise TcalError(f"no push phase: the estimated pushing force never exceeds {PUSH_MIN_FORCE_N:.0f} N "
+                        f"(peak {peak:.0f} N)", path=source)
+    i0, i1 = int(above[0]), int(above[-1])
+    dur = float(time[i1] - time[i0])
+    if dur < PUSH_MIN_DURATION_S:
+        raise TcalError(f"no push phase: the push lasts only {dur:.2f} s (need ≥ {PUSH_MIN_DURATION_S:g} s)",
+                        path=source)
+    return PushPhase(i0, i1, float(time[i0]), float(time[i1]), thr)
+
+
+@dataclass(frozen=True)
+class DriveCurve:
+    """T_E(ω_DS) = stall_torque·(1 − ω_DS/free_speed), fitted to the logged torque; `r2` of the fit."""
+
+    stall_torque: float
+    free_speed: float
+    r2: float
+    identified: bool
+    note: str = ""
+
+
+def fit_drive_curve(shaft_speed: np.ndarray, torque: np.ndarray, *, min_r2: float = 0.8) -> DriveCurve:
+    """Least-squares line through (ω_DS, T_E); identified when the torque falls with speed (slope < 0, R² ≥ min_r2).
+
+    The closed-loop replay needs it: braking a spinning wheel set lowers the driveshaft speed, and a torque
+    converter then delivers more torque — replaying the logged torque instead would cap the force at the
+    logged value.
+    """
+    w = np.asarray(shaft_speed, dtype=float)
+    tq = np.asarray(torque, dtype=float)
+    ok = np.isfinite(w) & np.isfinite(tq)
+    w, tq = w[ok], tq[ok]
+    if len(w) < 10 or np.ptp(w) < 1.0:
+        return DriveCurve(float(np.nanmean(tq)) if len(tq) else 0.0, np.inf, 0.0, False,
+                          "driveshaft speed hardly varies: torque–speed curve not identifiable")
+    A = np.stack([np.ones_like(w), w], axis=1)
+    (a, b), *_ = np.linalg.lstsq(A, tq, rcond=None)
+    res = tq - (a + b * w)
+    r2 = 1.0 - float(res @ res) / max(float(((tq - tq.mean()) ** 2).sum()), 1e-300)
+    if b >= 0 or a <= 0 or r2 < min_r2:
+        return DriveCurve(float(a), np.inf, r2, False,
+                          f"logged torque does not fall with driveshaft speed (slope {b:.3g} N·m·s, R² {r2:.2f})")
+    return DriveCurve(float(a), float(-a / b), r2, True)
+
+
+@dataclass(frozen=True)
+class PileFit:
+    """Eq. 5 parameters fitted to the estimated push force: F_p = k_p x_p + c_p ẋ_p (x_p from pile contact)."""
+
+    stiffness: float
+    damping: float
+    r2: float
+    identified: bool
+
+
+def fit_pile(time: np.ndarray, v_x: np.ndarray, push_force: np.ndarray, phase: PushPhase,
+             default: tuple[float, float]) -> PileFit:
+    """Non-negative least squares of F_p on (x_p, ẋ_p) over the push; falls back to `default` if R² < 0.5."""
+    from scipy.optimize import nnls
+
+    sl = slice(phase.i_start, phase.i_end + 1)
+    t, v, fp = time[sl], v_x[sl], push_force[sl]
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    A = np.stack([x, v], axis=1)
+    (k, c), _ = nnls(A, fp)
+    res = fp - A @ np.array([k, c])
+    r2 = 1.0 - float(res @ res) / max(float(((fp - fp.mean()) ** 2).sum()), 1e-300)
+    if r2 < 0.5 or k <= 0:
+        return PileFit(default[0], default[1], r2, False)
+    return PileFit(float(k), float(c), r2, True)
