@@ -36,15 +36,20 @@ def plot_fits(path: str | os.PathLike[str], data: Any, results: dict[str | None,
             for load, ls in ((fz.min(), ":"), (fz.max(), "--")):
                 top.plot(grid, res.mu(grid, load), color="C0", lw=1, ls=ls, label=f"fit at Fz = {load:.0f} N")
         ks, ms = res.values["kappa_peak"], res.values["mu_peak"]
-        if np.isfinite(ks):
+        if np.isfinite(ks):  # mark κ* on each side that has data (eq. 10 is odd: −κ*, −μ* when braking)
             kl, kh = res.ci95["kappa_peak"]
-            top.axvline(ks, color="C3", lw=1)
-            top.axvspan(kl, min(kh, grid.max()), color="C3", alpha=0.1)
-            top.plot([ks], [ms], "o", color="C3", label=f"κ* = {ks:.4f}, μ* = {ms:.4f}")
+            for side in (1.0, -1.0):
+                if not np.any(side * k > 0):
+                    continue
+                a, b = sorted((side * kl, side * min(kh, 1.5)))
+                top.axvline(side * ks, color="C3", lw=1)
+                top.axvspan(max(a, grid.min()), min(b, grid.max()), color="C3", alpha=0.1)
+                top.plot([side * ks], [side * ms], "o", color="C3",
+                         label=f"κ* = {ks:.4f}, μ* = {ms:.4f}" if side > 0 or not np.any(k > 0) else None)
         top.set_ylabel("μ = Fx/Fz")
         top.set_title(f"surface {name}" if name is not None else "Magic Formula fit (eq. 10)")
         top.grid(alpha=0.3)
-        top.legend(fontsize=8, loc="lower right")
+        top.legend(fontsize=8, loc="best")
         bot.scatter(k, mu - res.mu(k, fz), s=5, alpha=0.5, color="0.4")
         bot.axhline(0.0, color="C0", lw=1)
         bot.set_xlabel("slip ratio κ")
