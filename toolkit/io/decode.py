@@ -148,35 +148,46 @@ def _resolve_inputs(dbc_path: str | Path | None, map_path: str | Path | None) ->
     return plan, mapping
 
 
+def _lookup(keys: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """values[i] where keys[i] == query (keys sorted), else -1."""
+    if keys.size == 0:
+        return np.full(query.shape, -1, np.int32)
+    pos = np.minimum(np.searchsorted(keys, query), keys.size - 1)
+    return np.where(keys[pos] == query, values[pos], -1).astype(np.int32)
+
+
+def _table(pairs: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    k = np.array(sorted(pairs), dtype=np.int64)
+    return k, np.array([pairs[int(x)] for x in k], dtype=np.int32)
+
+
 def _match(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray, from_tp: np.ndarray | None = None) -> np.ndarray:
     """Message index of every frame (-1: unknown).
 
     An exact identifier match wins; otherwise extended frames match J1939 messages by PGN, and messages
     reassembled from J1939 transport (`from_tp`) match any extended DBC message by PGN.
     """
-    import pandas as pd
-
-    key = can_id.astype(np.int64) | (is_ext.astype(np.int64) << 31)
-    if from_tp is not None:
-        key = key | (from_tp.astype(np.int64) << 32)
-    codes, uniq = pd.factorize(key, sort=False)
-    exact = {(m.frame_id | (int(m.is_extended) << 31)): i for i, m in enumerate(plan.messages)}
+    exact: dict[int, int] = {}
     by_pgn: dict[int, int] = {}
     any_pgn: dict[int, int] = {}
     for i, m in enumerate(plan.messages):
+        exact.setdefault(m.frame_id | (int(m.is_extended) << 31), i)
         if m.pgn is not None:
             any_pgn.setdefault(m.pgn, i)
             if m.j1939:
                 by_pgn.setdefault(m.pgn, i)
-    lut = np.full(len(uniq) + 1, -1, np.int32)
-    for k, u in enumerate(np.asarray(uniq).tolist()):
-        ident = u & 0xFFFFFFFF
-        if ident in exact:
-            lut[k] = exact[ident]
-        elif ident >> 31:
-            pgn = _j1939.pgn_of(ident & 0x1FFFFFFF)
-            lut[k] = (any_pgn if u >> 32 else by_pgn).get(pgn, -1)
-    return lut[codes]
+    key = can_id.astype(np.int64) | (is_ext.astype(np.int64) << 31)
+    idx = _lookup(*_table(exact), key)
+    if by_pgn or (from_tp is not None and any_pgn):
+        rest = np.flatnonzero((idx < 0) & is_ext)
+        if rest.size:
+            pgn = _j1939.pgn_array(can_id[rest]).astype(np.int64)
+            found = _lookup(*_table(by_pgn), pgn)
+            if from_tp is not None:
+                tp_rows = from_tp[rest]
+                found[tp_rows] = _lookup(*_table(any_pgn), pgn[tp_rows])
+            idx[rest] = found
+    return idx
 
 
 @dataclass
