@@ -42,6 +42,8 @@ MIN_DURATION_S = 1.0
 # (a few mrad/s) must not become a wound-up tyre, which would push the model off at t = 0.
 KAPPA0_V_MIN = 1.0
 INTERPOLATIONS = ("linear", "zoh")
+MAX_RECORD_BYTES = 2.5e8  # cap on the simulator's recorded arrays per run_batch call
+INPUT_GAP_NOTE_S = 0.25  # an input channel with a longer gap between samples gets a note
 
 # Machine parameters that act on the open-loop drive model (dotted key → simulator parameter index).
 FITTABLE: dict[str, int] = {
@@ -116,20 +118,36 @@ def resample(t: np.ndarray, y: np.ndarray, grid: np.ndarray, interp: str = "line
     raise TcalError(f"unknown interpolation {interp!r} (use {' or '.join(INTERPOLATIONS)})")
 
 
-def _brake_series(signals: Any) -> tuple[list[tuple[np.ndarray, np.ndarray]], str, list[str]]:
+Series = dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+def _brake_series(signals: Any) -> tuple[Series, str, list[str]]:
     """The brake input: the four caliper pressures if logged, else the foot-valve pressure, else none."""
     calipers = {c: _column(signals, c) for c in CALIPERS}
-    present = [c for c, s in calipers.items() if s is not None]
+    present = {c: s for c, s in calipers.items() if s is not None}
     if len(present) == 4:
-        return [calipers[c] for c in CALIPERS], "brake_pressure_fl/fr/rl/rr (mean of the four calipers)", []
+        return present, "brake_pressure_fl/fr/rl/rr (mean of the four calipers)", []
     foot = _column(signals, "foot_brake_pressure")
     if foot is not None:
         note = ("" if not present else f" (only {', '.join(present)} of the caliper pressures logged)")
-        return [foot], "foot_brake_pressure" + note, []
+        return {"foot_brake_pressure": foot}, "foot_brake_pressure" + note, []
     if present:
-        return ([calipers[c] for c in present], f"mean of {', '.join(present)} (no foot_brake_pressure)",
+        return (present, f"mean of {', '.join(present)} (no foot_brake_pressure)",
                 ["not every caliper pressure is logged: the mean of the logged ones brakes all four wheels"])
-    return [], "none", ["no brake pressure in the log: the brakes are taken as released throughout"]
+    return {}, "none", ["no brake pressure in the log: the brakes are taken as released throughout"]
+
+
+def _gap_note(name: str, t: np.ndarray, t0: float, t1: float) -> str | None:
+    """A note if `name` has a gap longer than INPUT_GAP_NOTE_S inside [t0, t1] (bridged by the interpolation)."""
+    k0, k1 = np.searchsorted(t, t0, side="right") - 1, np.searchsorted(t, t1, side="left") + 1
+    seg = t[max(k0, 0):k1]
+    if seg.size < 2:
+        return None
+    gaps = np.diff(seg)
+    k = int(np.argmax(gaps))
+    if gaps[k] <= INPUT_GAP_NOTE_S:
+        return None
+    return f"{name} has no samples for {gaps[k]:.2f} s from t = {seg[k]:.3f} s (bridged by the interpolation)"
 
 
 def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, interp: str = "linear",
@@ -149,7 +167,7 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
         raise TcalError(f"no samples of {', '.join(missing)} (validate needs drive_torque, vehicle_speed and "
                         "the four wheel speeds)", path=source)
     brakes, brake_source, notes = _brake_series(signals)
-    used = [s for s in cols.values() if s is not None] + brakes
+    used = [s for s in cols.values() if s is not None] + list(brakes.values())
     t0 = max(float(t[0]) for t, _ in used)
     t1 = min(float(t[-1]) for t, _ in used)
     n_steps = int(np.floor((t1 - t0) / dt + 1e-9))
@@ -160,8 +178,12 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
     grid = t0 + np.arange(n_steps) * dt
     t_end = t0 + n_steps * dt
     torque = resample(*cols["drive_torque"], grid, interp)
+    for name, (t, _) in {"drive_torque": cols["drive_torque"], **brakes}.items():
+        note = _gap_note(name, t, t0, t_end)
+        if note:
+            notes.append(note)
     if brakes:
-        brake = np.mean([resample(t, y, grid, interp) for t, y in brakes], axis=0)
+        brake = np.mean([resample(t, y, grid, interp) for t, y in brakes.values()], axis=0)
         brake = np.clip(brake, 0.0, None)
     else:
         brake = np.zeros(n_steps)
@@ -211,32 +233,51 @@ def tire_surfaces(tire_path: str | os.PathLike[str] | None, machine: MachinePara
     return surf, source, coeffs
 
 
+def record_every(n_steps: int, max_bytes: float | None = None) -> int:
+    """Simulator steps per recorded sample: every step unless two scenarios' records would exceed `max_bytes`
+    (default MAX_RECORD_BYTES: a 1 ms record up to about 5 min of log)."""
+    from tcal.toolkit.simulate_layout import NREC
+
+    return max(1, int(np.ceil(2 * n_steps * NREC * 8 / (max_bytes or MAX_RECORD_BYTES))))
+
+
 def simulate_log(inputs: LogInputs, machines: np.ndarray, surfaces: np.ndarray) -> dict[str, np.ndarray]:
     """Open-loop run of every machine row (S, NPAR): channel → (S, m) simulated at the measurement times.
 
     Traction control off, no pile; the brake input acts as the foot-valve pressure, i.e. directly at every
-    caliper (the kernel's shuttle valve max(p_foot, p_TC) with p_TC = 0).
+    caliper (the kernel's shuttle valve max(p_foot, p_TC) with p_TC = 0). Recorded every step (coarser only for
+    logs of hours, see `record_every`), then linearly interpolated onto the measurement times. Rows are run in
+    chunks that keep the recorded arrays below MAX_RECORD_BYTES.
     """
     from tcal.toolkit.control import ESParams, PIDParams
     from tcal.toolkit.simulate import SimConfig, SimInputs, controller_vector, run_batch
+    from tcal.toolkit.simulate_layout import NREC
 
     machines = np.atleast_2d(np.asarray(machines, dtype=float))
     S = machines.shape[0]
-    ctl = np.repeat(controller_vector(False, 0.4, PIDParams(), ESParams(mode="off"))[None, :], S, axis=0)
+    every = record_every(inputs.n_steps)
+    n_rec = inputs.n_steps // every
+    chunk = max(2, int(MAX_RECORD_BYTES // max(n_rec * NREC * 8, 1)))
+    cfg = SimConfig(dt=inputs.dt, record_dt=every * inputs.dt)
+    ctl = controller_vector(False, 0.4, PIDParams(), ESParams(mode="off"))
     pad = lambda a: np.concatenate([a, a[-1:]])[None, :]  # noqa: E731  (one spare step for rounding)
-    sim_in = SimInputs(surfaces=surfaces, v0=np.full(S, inputs.v0), pile_x=np.full(S, np.inf),
-                       torque=pad(inputs.torque), foot=pad(inputs.brake),
-                       omega0=np.broadcast_to(inputs.omega0, (S, 4)), kappa0=np.broadcast_to(inputs.kappa0, (S, 4)))
-    res = run_batch(machines, ctl, sim_in, inputs.duration, SimConfig(dt=inputs.dt, record_dt=inputs.dt))
-    t_sim = inputs.t0 + np.concatenate([[0.0], res.time])
-    out: dict[str, np.ndarray] = {}
-    initial = {"vehicle_speed": np.full(S, inputs.v0),
-               **{f"wheel_speed_{w}": np.full(S, inputs.omega0[i]) for i, w in enumerate(WHEELS)}}
     rec_name = {"vehicle_speed": "v", **{f"wheel_speed_{w}": f"omega_{w}" for w in WHEELS}}
-    for c in SPEED_CHANNELS:
-        series = np.concatenate([initial[c][:, None], res[rec_name[c]]], axis=1)
-        tm = inputs.measured[c][0]
-        out[c] = np.stack([np.interp(tm, t_sim, series[s]) for s in range(S)])
+    initial = {"vehicle_speed": inputs.v0, **{f"wheel_speed_{w}": inputs.omega0[i] for i, w in enumerate(WHEELS)}}
+    out = {c: np.empty((S, inputs.measured[c][0].size)) for c in SPEED_CHANNELS}
+    for lo in range(0, S, chunk):
+        rows = machines[lo:lo + chunk]
+        n = rows.shape[0]
+        sim_in = SimInputs(surfaces=surfaces, v0=np.full(n, inputs.v0), pile_x=np.full(n, np.inf),
+                           torque=pad(inputs.torque), foot=pad(inputs.brake),
+                           omega0=np.broadcast_to(inputs.omega0, (n, 4)),
+                           kappa0=np.broadcast_to(inputs.kappa0, (n, 4)))
+        res = run_batch(rows, np.repeat(ctl[None, :], n, axis=0), sim_in, inputs.duration, cfg)
+        t_sim = inputs.t0 + np.concatenate([[0.0], res.time])
+        for c in SPEED_CHANNELS:
+            rec = res[rec_name[c]]
+            tm = inputs.measured[c][0]
+            for s in range(n):
+                out[c][lo + s] = np.interp(tm, t_sim, np.concatenate([[initial[c]], rec[s]]))
     return out
 
 

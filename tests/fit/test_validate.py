@@ -126,6 +126,14 @@ def test_brake_input_choice():
     assert none.brake_source == "none" and np.all(none.brake == 0) and "released" in none.notes[0]
 
 
+def test_input_gaps_are_noted():
+    tab = table(duration=4.0, foot=0.0)
+    tab.loc[(tab.time > 1.0) & (tab.time < 2.2), "drive_torque"] = np.nan
+    notes = prepare_log(tab, M).notes
+    assert len(notes) == 1 and "drive_torque has no samples for 1.20 s from t = 1.000 s" in notes[0]
+    assert prepare_log(table(duration=4.0, foot=0.0), M).notes == ()
+
+
 def test_initial_slip_guarded_at_standstill():
     tab = table(v0=0.0)
     tab["wheel_speed_fl"] = 0.01  # 4 mm/s of wheel-speed noise must not become a slip of 0.2
@@ -165,6 +173,21 @@ def test_batch_rows_are_independent_machines():
     single = simulate_log(inp, P[2:3], SURF)["vehicle_speed"]
     assert np.array_equal(pred[2], single[0])
     assert pred[1, -1] > pred[0, -1] > pred[2, -1]
+
+
+def test_coarse_record_and_chunks_match_the_fine_record(monkeypatch):
+    import tcal.fit.validate as val
+
+    inp = prepare_log(table(torque=110.0, duration=4.0), M)
+    P = np.repeat(machine_vector(M)[None, :], 3, axis=0)
+    P[:, 0] = [3000.0, 3600.0, 4500.0]
+    fine = simulate_log(inp, P, SURF)
+    assert val.record_every(inp.n_steps) == 1 and val.record_every(4 * 3600 * 1000) > 1
+    monkeypatch.setattr(val, "MAX_RECORD_BYTES", 1.0e6)  # → every 4th step, chunks of 2 scenarios
+    assert val.record_every(inp.n_steps) == 4  # ceil(2·4000·47·8 / 1e6)
+    coarse = simulate_log(inp, P, SURF)
+    for c in SPEED_CHANNELS:  # wheels carry the ~40 Hz driveshaft mode, which a 4 ms record interpolates
+        assert np.max(np.abs(coarse[c] - fine[c])) < (2e-3 if c == "vehicle_speed" else 1e-2), c
 
 
 def test_tire_loads_are_the_static_wheel_loads():
