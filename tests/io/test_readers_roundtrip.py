@@ -217,3 +217,49 @@ def test_candump_dotted_data_goes_through_the_regex_path(tmp_path: Path):
     fr = read_log(p)
     assert fr.dlc.tolist() == [4, 2] and bytes(fr.data[0, :4]) == bytes.fromhex("DEADBEEF")
     np.testing.assert_array_equal(fr.time, [1.5, 2.5])
+
+
+ASC_VARIANTS = (
+    "date Mon Jan 01 00:00:00.000 2024\r\n"
+    "base hex  timestamps absolute\r\n"
+    "internal events logged\r\n"
+    "Begin Triggerblock Mon Jan 01 00:00:00.000 2024\r\n"
+    "   0.000000 Start of measurement\r\n"
+    "   0.100000 1  123             Rx   d 8 01 02 03 04 05 06 07 08  Length = 228016 BitCount = 117 ID = 291\r\n"
+    "   0.200000 2  1ABCDEFx        Tx   d 3 aa bb cc\r\n"
+    "   0.300000 1  7FF             Rx   d D 55 AA 01 02 03 04 05 06\r\n"
+    "   0.400000 1  12              Rx   d 0\r\n"
+    "   0.500000 1  Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%\r\n"
+    "   0.600000 3  100             Tx   r\r\n"
+    "   0.700000 1  ErrorFrame\r\n"
+    "   0.800000 CANFD   2 Rx        300                                   1 0 9 12 01 02 03 04 05 06 07 08 09 0a 0b"
+    " 0c   102203  133   303000 e0006659 46500250 4b140250 20011736 2001040d\r\n"
+    "  12.250000 4  5               Rx   d 1 7\r\n"
+    "End TriggerBlock\r\n"
+)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_asc_line_variants_match_python_can(tmp_path: Path, compiled: bool, monkeypatch):
+    from tcal.toolkit.io import _text
+
+    if not compiled:
+        if not hasattr(_text._scan_asc, "py_func"):
+            pytest.skip("numba absent: the plain-Python scanner is what every test runs")
+        for name in ("_scan_asc", "_hexval", "_is_ws"):
+            monkeypatch.setattr(_text, name, getattr(_text, name).py_func)
+    p = tmp_path / "v.asc"
+    p.write_bytes(ASC_VARIANTS.encode())
+    fr = read_log(p)
+    ref = list(can.ASCReader(str(p)))
+    assert fr.start_time == 1704067200.0
+    fr.time = fr.time - fr.start_time  # python-can: relative to the measurement start
+    check(ref, fr, relative=False)
+    assert fr.dlc.tolist() == [8, 3, 8, 0, 12, 1]
+
+
+def test_asc_short_data_is_an_error_naming_the_line(tmp_path: Path):
+    p = tmp_path / "s.asc"
+    p.write_text(ASC_VARIANTS.replace("d 3 aa bb cc", "d 3 aa bb  Length = 5"))
+    with pytest.raises(TcalError, match="line 7: DLC 3 needs 3 data bytes"):
+        read_log(p)

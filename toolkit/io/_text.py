@@ -71,12 +71,6 @@ class _Rows:
                       dlc, data.copy(), fd, self.n_error, self.n_remote, start, source, notes)
 
 
-def _open_text(path: Path):
-    if path.name.lower().endswith(".gz"):
-        return gzip.open(path, "rt", encoding="latin-1", newline=None)
-    return open(path, encoding="latin-1", newline=None)
-
-
 # ----------------------------------------------------------------------------------------------------- ASC
 
 
@@ -117,69 +111,278 @@ def parse_asc_date(text: str, tz: str | None) -> float | None:
 _ASC_TIME = re.compile(r"^\d+\.\d+$")
 
 
+class _AscState:
+    """What the ASC header said, and the running time for `timestamps relative` files."""
+
+    def __init__(self, tz: str | None) -> None:
+        self.tz = tz
+        self.base = 16
+        self.start: float | None = None
+        self.relative = False
+        self.last_t = 0.0
+        self.in_header = True
+        self.notes: list[str] = []
+
+    @property
+    def fast(self) -> bool:
+        """Whether the compiled scanner may take lines (hex, absolute times, header done)."""
+        return not self.in_header and self.base == 16 and not self.relative
+
+
+def _asc_line(line: str, lineno: int, st: _AscState, out: _Cols) -> None:
+    """One ASC line in Python: header lines, CANFD, error and remote frames, events; raises _LineError."""
+    tok = line.split()
+    if not tok:
+        return
+    if st.in_header:
+        low = tok[0].lower()
+        if low == "date":
+            st.start = parse_asc_date(line.strip()[4:], st.tz)
+            if st.start is None:
+                st.notes.append(f"line {lineno}: cannot parse the date header; times are relative")
+            elif st.tz is None:
+                st.notes.append("ASC date header read as UTC (pass tz= the logger clock's IANA zone)")
+            return
+        if low == "base" and len(tok) >= 2:
+            st.base = 10 if tok[1].lower() == "dec" else 16
+            if len(tok) >= 4 and tok[2].lower() == "timestamps" and tok[3].lower() == "relative":
+                st.relative = True
+                st.notes.append("ASC 'timestamps relative': times accumulated from per-event deltas")
+            return
+    if not _ASC_TIME.match(tok[0]):
+        return  # comments, Begin/End Triggerblock, header lines
+    st.in_header = False
+    t = float(tok[0])
+    if st.relative:
+        t = st.last_t + t
+    st.last_t = t
+    if len(tok) < 2:
+        raise _LineError(lineno, "line ends after the timestamp")
+    kind = tok[1]
+    if kind == "CANFD":
+        _asc_fd(tok, t, st.base, out, lineno)
+    elif kind.isdigit():
+        _asc_classic(tok, t, st.base, out, lineno)
+    # else: "CAN 1 Status:...", "Start of measurement", other buses and events
+
+
+def _scan_asc(buf, pos, end, n, t_out, ch_out, id_out, ext_out, dlc_out, data_out, fd_out, dlc2len):
+    """Compiled path for the common ASC line `<time> <ch> <id>[x] Rx|Tx d <dlc> <bytes...> [anything]`
+    (hex base). Returns (status, pos, n, lines) like _scan_candump (2: the line needs the Python parser)."""
+    cap = t_out.shape[0]
+    lines = 0
+    while pos < end:
+        e = pos
+        while e < end and buf[e] != 10:
+            e += 1
+        if e >= end:
+            return 0, pos, n, lines
+        le = e
+        if le > pos and buf[le - 1] == 13:
+            le -= 1
+        p = pos
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        mant = np.int64(0)
+        nd = 0
+        k = 0
+        while p < le and 48 <= buf[p] <= 57:
+            if nd < 18:
+                mant = mant * 10 + (buf[p] - 48)
+            nd += 1
+            p += 1
+        if nd == 0 or p >= le or buf[p] != 46:
+            return 2, pos, n, lines
+        p += 1
+        while p < le and 48 <= buf[p] <= 57:
+            if nd < 18:
+                mant = mant * 10 + (buf[p] - 48)
+            nd += 1
+            k += 1
+            p += 1
+        if k == 0 or nd > 18 or mant > 9007199254740992 or p >= le or not _is_ws(buf[p]):
+            return 2, pos, n, lines
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        chn = 0
+        cd = 0
+        while p < le and 48 <= buf[p] <= 57 and cd < 6:
+            chn = chn * 10 + (buf[p] - 48)
+            cd += 1
+            p += 1
+        if cd == 0 or p >= le or not _is_ws(buf[p]):
+            return 2, pos, n, lines
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        cid = np.int64(0)
+        idn = 0
+        while p < le and _hexval(buf[p]) >= 0:
+            cid = cid * 16 + _hexval(buf[p])
+            idn += 1
+            p += 1
+        if idn == 0 or idn > 8:
+            return 2, pos, n, lines
+        ext = False
+        if p < le and (buf[p] == 120 or buf[p] == 88):  # x / X
+            ext = True
+            p += 1
+        if p >= le or not _is_ws(buf[p]):
+            return 2, pos, n, lines
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        if p + 2 > le or not ((buf[p] == 82 or buf[p] == 84) and buf[p + 1] == 120):  # "Rx" / "Tx"
+            return 2, pos, n, lines
+        p += 2
+        if p >= le or not _is_ws(buf[p]):
+            return 2, pos, n, lines
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        if p + 1 >= le or buf[p] != 100 or not _is_ws(buf[p + 1]):  # "d"
+            return 2, pos, n, lines
+        p += 1
+        while p < le and _is_ws(buf[p]):
+            p += 1
+        if p >= le or _hexval(buf[p]) < 0 or (p + 1 < le and not _is_ws(buf[p + 1])):
+            return 2, pos, n, lines
+        nb = dlc2len[_hexval(buf[p])]
+        if nb > 8:
+            nb = 8
+        p += 1
+        if n >= cap:
+            return 1, pos, n, lines
+        for j in range(nb):
+            q = p
+            while p < le and _is_ws(buf[p]):
+                p += 1
+            if p == q or p + 2 > le:
+                return 2, pos, n, lines
+            hi = _hexval(buf[p])
+            lo = _hexval(buf[p + 1])
+            if hi < 0 or lo < 0 or (p + 2 < le and not _is_ws(buf[p + 2])):
+                return 2, pos, n, lines
+            data_out[n, j] = hi * 16 + lo
+            p += 2
+        for j in range(nb, data_out.shape[1]):
+            data_out[n, j] = 0
+        t_out[n] = np.float64(mant) / (10.0 ** k)
+        ch_out[n] = chn - 1
+        id_out[n] = cid & 0x1FFFFFFF
+        ext_out[n] = ext
+        dlc_out[n] = nb
+        fd_out[n] = False
+        n += 1
+        pos = e + 1
+        lines += 1
+    return 0, pos, n, lines
+
+
+_ASC_DLC2LEN = np.array(_DLC2LEN, np.int64)
+
+
+class _Cols:
+    """Growable output columns of one chunk (ASC): compiled and Python paths write the same arrays."""
+
+    def __init__(self, cap: int, width: int = 8) -> None:
+        self.cap, self.n = cap, 0
+        self.t = np.empty(cap)
+        self.ch = np.empty(cap, np.int16)
+        self.id = np.empty(cap, np.uint32)
+        self.ext = np.empty(cap, bool)
+        self.dlc = np.empty(cap, np.uint8)
+        self.data = np.zeros((cap, width), np.uint8)
+        self.fd = np.empty(cap, bool)
+        self.n_error = 0
+        self.n_remote = 0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def grown(self, limit: int) -> _Cols:
+        g = _Cols(min(limit, self.cap * 4), self.data.shape[1])
+        for name in ("t", "ch", "id", "ext", "dlc", "fd", "data"):
+            getattr(g, name)[: self.n] = getattr(self, name)[: self.n]
+        g.n, g.n_error, g.n_remote = self.n, self.n_error, self.n_remote
+        return g
+
+    def add(self, t: float, ch: int, can_id: int, ext: bool, fd: bool, payload: bytes) -> None:
+        if (fd or len(payload) > 8) and self.data.shape[1] < 64:
+            data = np.zeros((self.cap, 64), np.uint8)
+            data[:, : self.data.shape[1]] = self.data
+            self.data = data
+        i = self.n
+        self.t[i], self.ch[i], self.id[i], self.ext[i], self.fd[i], self.dlc[i] = t, ch, can_id, ext, fd, len(payload)
+        self.data[i, :] = 0
+        self.data[i, : len(payload)] = np.frombuffer(payload, np.uint8)
+        self.n += 1
+
+    def frames(self, src: str, start: float | None, notes: list[str]) -> Frames:
+        k = self.n
+        width = 64 if k and (self.fd[:k].any() or int(self.dlc[:k].max()) > 8) else 8
+        t = self.t[:k] + start if start is not None else self.t[:k].copy()
+        return Frames(t, self.ch[:k].copy(), self.id[:k].copy(), self.ext[:k].copy(), self.dlc[:k].copy(),
+                      np.ascontiguousarray(self.data[:k, :width]), self.fd[:k].copy(), self.n_error, self.n_remote,
+                      start, src, notes)
+
+
 def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
     """Vector ASC (also .asc.gz): classic and CANFD lines; error and remote frames counted.
 
     Times: seconds from the measurement start as written; when the header has a `date` line they are made
     absolute by adding that date (read in zone `tz`, UTC if None). `timestamps relative` headers (each time a
-    delta from the previous event) are accumulated.
+    delta from the previous event) are accumulated. Plain classic data lines go through a compiled scanner,
+    every other line through the Python parser (which names the line of any fault).
     """
     src = str(path)
-    base = 16
-    start: float | None = None
-    relative = False
-    notes: list[str] = []
-    rows = _Rows()
+    st = _AscState(tz)
+    out = _Cols(min(chunk_frames, 65536))
     fault: str | None = None
-    last_t = 0.0
-    in_header = True
-    with _open_text(path) as fh:
-        lineno = 0
+    lineno = 0
+    opener = gzip.open if path.name.lower().endswith(".gz") else open
+    first = True
+    with opener(path, "rb") as fh:
         try:
-            for lineno, line in enumerate(fh, 1):  # noqa: B007
-                tok = line.split()
-                if not tok:
-                    continue
-                if in_header:
-                    low = tok[0].lower()
-                    if low == "date":
-                        start = parse_asc_date(line.strip()[4:], tz)
-                        if start is None:
-                            notes.append(f"line {lineno}: cannot parse the date header; times are relative")
-                        elif tz is None:
-                            notes.append("ASC date header read as UTC (pass tz= the logger clock's IANA zone)")
+            rest = b""
+            eof = False
+            while not eof:
+                more = fh.read(8 << 20)
+                eof = not more
+                data = rest + more
+                buf = np.frombuffer(data, np.uint8)
+                pos, end = 0, len(data)
+                while True:
+                    if st.fast:
+                        status, pos, out.n, lines = _scan_asc(buf, pos, end, out.n, out.t, out.ch, out.id, out.ext,
+                                                              out.dlc, out.data, out.fd, _ASC_DLC2LEN)
+                        lineno += lines
+                    else:
+                        status = 2 if pos < end and data.find(b"\n", pos) >= 0 else 0
+                    if status == 0 and eof and pos < end:
+                        status = 2  # the unterminated last line
+                    if status == 1 or (status == 2 and out.n >= out.cap):
+                        if out.cap < chunk_frames:
+                            out = out.grown(chunk_frames)
+                        else:
+                            yield out.frames(src, st.start, st.notes if first else [])
+                            first = False
+                            out = _Cols(chunk_frames, out.data.shape[1])
                         continue
-                    if low == "base" and len(tok) >= 2:
-                        base = 10 if tok[1].lower() == "dec" else 16
-                        if len(tok) >= 4 and tok[2].lower() == "timestamps" and tok[3].lower() == "relative":
-                            relative = True
-                            notes.append("ASC 'timestamps relative': times accumulated from per-event deltas")
-                        continue
-                if not _ASC_TIME.match(tok[0]):
-                    continue  # comments, Begin/End Triggerblock, header lines
-                in_header = False
-                t = float(tok[0])
-                if relative:
-                    t = last_t + t
-                last_t = t
-                if len(tok) < 2:
-                    raise _LineError(lineno, "line ends after the timestamp")
-                kind = tok[1]
-                if kind == "CANFD":
-                    _asc_fd(tok, t, base, rows, lineno)
-                elif kind.isdigit():
-                    _asc_classic(tok, t, base, rows, lineno)
-                else:
-                    continue  # "CAN 1 Status:...", "Start of measurement", other buses and events
-                if len(rows) >= chunk_frames:
-                    yield rows.frames(src, start, notes)
-                    notes = []
-                    rows = _Rows()
+                    if status != 2:
+                        break
+                    nl = data.find(b"\n", pos)
+                    stop = end if nl < 0 else nl + 1
+                    lineno += 1
+                    _asc_line(data[pos:stop].decode("latin-1"), lineno, st, out)
+                    pos = stop
+                rest = data[pos:]
         except _LineError as exc:
             fault = f"line {exc.lineno}: {exc.msg}"
-        except (UnicodeDecodeError, EOFError, OSError, gzip.BadGzipFile) as exc:
+        except (EOFError, OSError, gzip.BadGzipFile) as exc:
             fault = f"after line {lineno}: cannot read: {exc}"
-    yield from _finish(path, rows, start, notes, fault, keep_going)
+    if fault is not None and not keep_going:
+        raise TcalError(fault, path=path)
+    yield out.frames(src, st.start, st.notes if first else [])
+    if fault is not None:
+        raise PartialDataError(fault, path=path)
 
 
 class _LineError(Exception):
@@ -268,15 +471,6 @@ def _asc_fd(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) -> No
     if len(data_tok) < dlen or dlen > 64 or any(len(x) > 2 for x in data_tok):
         raise _LineError(lineno, f"data length {dlen} but fewer data bytes on the line (truncated?)")
     rows.add(t, ch, can_id, ext, True, _hex_bytes(data_tok, base, lineno))
-
-
-def _finish(path: Path, rows: _Rows, start: float | None, notes: list[str], fault: str | None,
-            keep_going: bool) -> Iterator[Frames]:
-    if fault is not None and not keep_going:
-        raise TcalError(fault, path=path)
-    yield rows.frames(str(path), start, notes)
-    if fault is not None:
-        raise PartialDataError(fault, path=path)
 
 
 # ------------------------------------------------------------------------------------------------- candump
@@ -639,3 +833,11 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     yield last
     if fault is not None:
         raise PartialDataError(fault, path=path)
+
+
+try:  # pragma: no cover - exercised implicitly
+    import numba as _nb2
+
+    _scan_asc = _nb2.njit(cache=True, nogil=True)(_scan_asc)
+except ImportError:  # pragma: no cover
+    pass
