@@ -101,3 +101,18 @@ def test_help_has_examples():
     for cmd in ("fit-tire", "tire-info"):
         r = CliRunner().invoke(cli, [cmd, "--help"])
         assert r.exit_code == 0 and "Example:" in r.output
+
+
+def test_tire_info_surface_option(tmp_path):
+    rng = np.random.default_rng(2)
+    k = rng.uniform(-0.2, 1.0, 200)
+    mu = mf(k, 8.0, 1.6, 0.8, 0.2) * np.where(np.arange(200) % 2, 1.0, 0.5) + rng.normal(0, 0.005, 200)
+    f = tmp_path / "s.csv"
+    pd.DataFrame({"slip_ratio": k, "mu": mu, "surface": np.where(np.arange(200) % 2, "dry", "wet")}).to_csv(f)
+    out = tmp_path / "fit.json"
+    r = CliRunner().invoke(cli, ["fit-tire", str(f), "-o", str(out), "--json"])
+    assert set(json.loads(r.stdout)["fits"]) == {"dry", "wet"}
+    wet = json.loads(CliRunner().invoke(cli, ["tire-info", str(out), "--surface", "wet", "--json"]).stdout)
+    assert wet["mu_peak"] == pytest.approx(0.4, rel=0.02) and wet["surface"] == "wet"
+    r = run_tcal("tire-info", out)
+    assert r.returncode == 2 and "several surfaces" in r.stderr

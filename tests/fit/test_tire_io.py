@@ -135,3 +135,24 @@ def test_load_tire_rejects_non_fits(tmp_path):
     f.write_text("{oops")
     with pytest.raises(TcalError, match="line 1"):
         load_tire(f)
+
+
+def test_mf61_bootstrap_intervals_bracket_the_estimate(tmp_path):
+    f = tmp_path / "t.csv"
+    table(400, load_range=(6000.0, 10000.0)).to_csv(f, index=False)
+    res = fit_tire_file(f, load_model="mf61", bootstrap=40, seed=3)
+    delta = fit_tire_file(f, load_model="mf61")
+    assert res["ci_method"].startswith("bootstrap") and res["bootstrap_failures"] == 0
+    for key in ("B", "C", "D", "E", "kappa_peak", "mu_peak"):
+        lo, hi = res["ci95"][key]
+        dlo, dhi = delta["ci95"][key]
+        assert lo <= res[key] <= hi
+        assert 1 / 3 < (hi - lo) / (dhi - dlo) < 3, key  # the two methods agree on the scale
+
+
+def test_output_suffix_is_checked(tmp_path):
+    f = tmp_path / "t.csv"
+    table(50).to_csv(f, index=False)
+    with pytest.raises(TcalError, match=r"\.json or \.tir"):
+        fit_tire_file(f, outputs=(str(tmp_path / "fit.txt"),))
+    assert not (tmp_path / "fit.txt").exists()
