@@ -58,10 +58,10 @@ def _human(result: dict[str, Any]) -> str:
 @click.option("--load-model", type=click.Choice(["none", "mf61"]), default="none", show_default=True,
               help="mf61: D and slip stiffness depend on Fz about FNOMIN.")
 @click.option("--fnomin", type=click.FloatRange(min=0, min_open=True), help="Nominal load, N (default median fz).")
-@click.option("--slip-col", default="slip_ratio", show_default=True)
-@click.option("--fx-col", default="fx", show_default=True)
-@click.option("--fz-col", default="fz", show_default=True)
-@click.option("--mu-col", default="mu", show_default=True)
+@click.option("--slip-col", default="slip_ratio", show_default=True, help="Slip-ratio column.")
+@click.option("--fx-col", default="fx", show_default=True, help="Longitudinal force column, N.")
+@click.option("--fz-col", default="fz", show_default=True, help="Wheel load column, N.")
+@click.option("--mu-col", default="mu", show_default=True, help="Friction column (used without fx/fz).")
 @json_option
 def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, bootstrap: int, seed: int,
              load_model: str, fnomin: float | None, slip_col: str, fx_col: str, fz_col: str, mu_col: str,
