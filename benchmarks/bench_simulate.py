@@ -9,12 +9,17 @@ Measured in one run:
      aggregate speed = Σ simulated seconds / wall seconds (also on one thread, for the scaling);
   3. the peer: the same model's continuous right-hand side (written below from tcal.toolkit.vehicle) for the
      open-loop no-TC push (converter drive curve, no brakes, pile contact), integrated by scipy.integrate.solve_ivp
-     (RK45, DOP853, LSODA, Radau). For each method the loosest rtol whose solution agrees with tcal's 1 ms result
-     to max |Δv| < 1e-3 m/s and max |ΔΣF_x| < 0.5 % of peak ΣF_x is timed against tcal on the same case.
+     (RK45, DOP853, LSODA, Radau), once with the numpy right-hand side (the ordinary peer) and once with the same
+     function compiled by numba (scipy's best case). rtol is swept from 1e-2 down (atol = rtol/100); two choices:
+       agree   — the loosest rtol whose solution agrees with tcal's 1 ms result to max |Δv| < 3e-3 m/s and
+                 max |ΔΣF_x| < 0.5 % of peak ΣF_x (1e-3 m/s is not reachable: tcal's own 1 ms error is 2.5e-3 m/s,
+                 at the pile contact, which it detects at step granularity);
+       matched — the loosest rtol whose error against a tight reference (DOP853, rtol 1e-10) is no larger than
+                 tcal's on max |Δv|, max |ΔΣF_x| and the last-second ΣF_x.
      The pile contact is a jump in F_p (c_p·v at first touch), so solve_ivp stops at the contact with an event and
      restarts: that is how an adaptive integrator has to treat it.
   4. tcal's own accuracy: dt = 1 ms vs 0.25 ms (same controller period) on both cases, and the open-loop
-     1 ms result against a tight-tolerance solve_ivp reference (rtol 1e-10).
+     results against the reference.
 
 ΣF_x is compared as recorded (tcal records the tyre forces of the state at the start of its last step) and the
 solve_ivp value is evaluated on its state at the recorded instants.
@@ -39,7 +44,7 @@ SCENARIO = "paper-high-mu"
 DURATION = 10.0
 V_TOL = 3e-3  # m/s, agreement criterion on the speed (tcal's own 1 ms error at the pile contact is 2.5e-3)
 F_TOL = 5e-3  # fraction of peak ΣF_x, agreement criterion on the total tractive force
-RTOLS = (1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6, 3e-7, 1e-7, 3e-8, 1e-8)
+RTOLS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6, 3e-7, 1e-7, 3e-8, 1e-8)
 METHODS = ("RK45", "DOP853", "LSODA", "Radau")
 
 
@@ -241,7 +246,7 @@ def run(args: argparse.Namespace) -> dict:
     res = {}
     for nt in (1, n_all):
         numba.set_num_threads(nt)
-        reps = max(2, args.repeat // 8)
+        reps = max(3, args.repeat // 4)
         c0 = time.process_time()
         best, med, r = timed(lambda b=batch: run_scenarios(machine, scenario, b, duration=DURATION), reps)
         cpu = (time.process_time() - c0) / reps
@@ -280,9 +285,9 @@ def run(args: argparse.Namespace) -> dict:
                 agree = d_tcal["max_dv"] < V_TOL and d_tcal["max_dF_rel"] < F_TOL
                 matched = all(d_ref[k] <= tcal_err[k] for k in tcal_err)
                 new = [key for key, hit in (("agree", agree), ("matched", matched)) if hit and row[key] is None]
-                if new and wall < 30.0:
+                if new and wall < 30.0:  # best of several, as for tcal (short runs dodge preemption)
                     wall = min(wall, timed(lambda m=model, me=method, rt=rtol: solve_peer(m, q, surf, t, me, rt),
-                                           2)[0])
+                                           5 if wall < 1.0 else 2)[0])
                 for key in new:
                     row[key] = {"rtol": rtol, "atol": rtol * 1e-2, "nfev": nfev, "wall_s": wall,
                                 "vs_tcal": d_tcal, "vs_reference": d_ref, "tcal_faster_x": wall / best_t}
@@ -375,6 +380,8 @@ def human(o: dict) -> str:
     e = p["tcal_error_vs_reference"]
     lines.append(f"tcal 1 ms error vs reference: max|Δv| {e['max_dv']:.2e} m/s, max|ΔΣF_x| {e['max_dF_rel']:.3%} "
                  f"of peak, final ΣF_x {e['final_dF_rel']:.1e}")
+    lines.append(f"numpy and numba right-hand sides agree to max|Δv| {p['numpy_vs_numba_rhs_max_dv']:.1e} m/s "
+                 "(LSODA 1e-8 vs the reference)")
     for key, f in p["fastest"].items():
         if f:
             lines.append(f"fastest peer, {key.replace('_', ', ')} rhs: {f['method']} rtol {f['rtol']:g} "
