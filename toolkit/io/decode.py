@@ -321,15 +321,14 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         key = (c.message, c.source_address)
         if key not in picked:  # rows (and their time order) shared by every channel of this message/source
             mask = _pick_source(plan.message(c.message), sa, c, notes)
-            rows_k = np.arange(sel.size) if mask is None else np.flatnonzero(mask)
-            t = rows.time[sel[rows_k]]
+            rows_k = None if mask is None else np.flatnonzero(mask)
+            t = rows.time[sel] if rows_k is None else rows.time[sel[rows_k]]
             if t.size > 1 and np.any(np.diff(t) < 0):
                 o = np.argsort(t, kind="stable")
-                rows_k, t = rows_k[o], t[o]
+                rows_k, t = (o if rows_k is None else rows_k[o]), t[o]
             if t.size == 0:
                 notes.append(f"{c.channel}: no {c.message} frames from source address 0x{c.source_address:02X}")
-            picked[key] = (t, None if mask is None and rows_k.size == sel.size and
-                           np.all(rows_k == np.arange(sel.size)) else rows_k)
+            picked[key] = (t, rows_k)
         t, rows_k = picked[key]
         v = values[c.signal] if rows_k is None else values[c.signal][rows_k]
         series[c.channel] = (t, c.to_si(v))
