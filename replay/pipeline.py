@@ -205,7 +205,7 @@ def _sim_machine(machine: MachineParams, drive: DriveCurve, pile: PileFit) -> Ma
 def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapping: str | None = None,
                machine_path: str | None = None, cal_path: str | None = None, tire: str | None = None,
                setpoint0: float = 0.4, es_mode: str = "augmented", seed: int = 0,
-               progress: Any = None) -> ReplayReport:
+               es_params: ESParams | None = None, progress: Any = None) -> ReplayReport:
     """Run the whole replay pipeline on one log (see the module docstring)."""
     from tcal.estimators.force import estimate_force
     from tcal.estimators.force_cal import load_calibration, machine_identity
@@ -280,7 +280,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     mv = machine_vector(m_sim)
     pid = PIDParams()
     off = ESParams(mode="off")
-    es = ESParams(mode=es_mode)
+    es = replace(es_params, mode=es_mode) if es_params is not None else ESParams(mode=es_mode)
 
     # Each axle starts with both wheels at their mean speed: past the friction peak the left–right mode of an
     # open differential is unstable (one wheel spins up), and sensor noise in the initial speeds would seed a

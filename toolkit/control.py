@@ -69,7 +69,7 @@ class ESParams:
     per_wheel: bool = False
     brake_threshold: float = 1.0e4
     hold_after_contact: float = 0.2  # s, augmented only: no updates until this long after the first braking
-    tracking_tolerance: float = 0.1  # augmented only: a braked wheel informs κ̂ only while |κ − κ_ref| ≤ this
+    tracking_tolerance: float = 0.2  # augmented only: a braked wheel informs κ̂ only while |κ − κ_ref| ≤ this
 
     def __post_init__(self) -> None:
         if self.mode not in ES_MODES:
