@@ -119,15 +119,15 @@ def estimate_lag(time: np.ndarray, est: np.ndarray, ref: np.ndarray, max_lag_s: 
     """Delay τ (s) of `est` behind `ref`: minimises ‖est(t) − ref(t − τ)‖, parabola-refined."""
     t = np.asarray(time, dtype=float)
     dt = float(np.median(np.diff(t)))
-    lags = np.arange(0, int(max_lag_s / dt) + 1) * dt
+    lags = np.arange(-1, int(max_lag_s / dt) + 1) * dt  # one negative step so a lag near 0 can be refined
     err = np.array([np.mean((est - np.interp(t - lag, t, ref)) ** 2) for lag in lags])
     i = int(np.argmin(err))
+    lag = float(lags[i])
     if 0 < i < len(lags) - 1:
         a, b, c = err[i - 1], err[i], err[i + 1]
         den = a - 2 * b + c
-        off = 0.5 * (a - c) / den if den > 0 else 0.0
-        return float(max(0.0, (i + off) * dt))
-    return float(lags[i])
+        lag += 0.5 * (a - c) / den * dt if den > 0 else 0.0
+    return float(max(0.0, lag))
 
 
 @dataclass
