@@ -406,9 +406,10 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
               callback: Callable[[int], None] | None = None) -> Calibration:
     """Fit machine parameters `names` to the log by least squares on the speed residuals (scipy least_squares).
 
-    Parameters are scaled by their starting values (a zero start is scaled by 1). The Jacobian is by central
-    differences (relative step `rel_step`), all 2p perturbed machines simulated as one run_batch call.
-    `callback(n_simulations)` is called after each simulator call (for a progress bar).
+    Parameters are scaled by their starting values (a zero start is scaled by 1). The Jacobian is by forward
+    differences (relative step `rel_step`) during the iterations — the p perturbed machines simulated as one
+    run_batch call — and by central differences (2p machines, one call) at the optimum for the standard errors.
+    `callback(n_calls)` is called after each simulator call (for a progress bar).
     """
     from scipy.optimize import least_squares
     from tcal.toolkit.simulate import machine_vector
@@ -439,15 +440,18 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
             cache[key] = batch(x[None, :])[0]
         return cache[key]
 
-    def jac(x: np.ndarray) -> np.ndarray:
+    def jac(x: np.ndarray, central: bool = False) -> np.ndarray:
+        """Forward differences (p machines in one batch; the base run is cached) or central (2p machines)."""
         h = rel_step * np.maximum(np.abs(x), 1.0)
         p = x.size
-        xs = np.repeat(x[None, :], 2 * p, axis=0)
-        for j in range(p):
-            xs[2 * j, j] += h[j]
-            xs[2 * j + 1, j] = max(x[j] - h[j], lower[j] / scale[j]) if lower[j] > 0 else x[j] - h[j]
-        r = batch(xs)
-        return np.stack([(r[2 * j] - r[2 * j + 1]) / (xs[2 * j, j] - xs[2 * j + 1, j]) for j in range(p)], axis=1)
+        up = x[None, :] + np.diag(h)
+        if not central:
+            return ((batch(up) - fun(x)[None, :]) / h[:, None]).T
+        down = x[None, :] - np.diag(h)
+        down = np.maximum(down, np.where(lower > 0, lower / scale, -np.inf)[None, :])
+        r = batch(np.concatenate([up, down]))
+        step = up[np.arange(p), np.arange(p)] - down[np.arange(p), np.arange(p)]
+        return ((r[:p] - r[p:]) / step[:, None]).T
 
     x0 = p0 / scale
     r0 = fun(x0)
@@ -455,7 +459,7 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
     sol = least_squares(fun, x0, jac=jac, bounds=(lb, np.full(x0.size, np.inf)), method="trf", x_scale=1.0,
                         max_nfev=max_nfev)
     r1 = fun(sol.x)
-    J = jac(sol.x)
+    J = jac(sol.x, central=True)
     dof = max(r1.size - x0.size, 1)
     s2 = float(r1 @ r1) / dof
     cov = s2 * np.linalg.pinv(J.T @ J)
