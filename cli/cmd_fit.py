@@ -85,6 +85,12 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
                                fz_col=fz_col, mu_col=mu_col, progress=advance)
     if result["n_dropped"]:
         info(f"tcal fit-tire: dropped {result['n_dropped']} rows: {result['dropped']}")
+    for name, fit in (result["fits"].items() if "fits" in result else [(None, result)]):
+        where = "" if name is None else f" (surface {name})"
+        if fit["at_bound"]:
+            info(f"tcal fit-tire: warning{where}: {', '.join(fit['at_bound'])} at a bound; intervals unreliable")
+        if fit["kappa_peak"] == float("inf"):
+            info(f"tcal fit-tire: warning{where}: no interior peak (C <= 1): the data do not reach κ*")
     emit(result, as_json, human=_human)
 
 

@@ -278,7 +278,7 @@ def _delta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -
     with np.errstate(invalid="ignore"):
         for i, name in enumerate(DERIVED):
             out[name] = [float(vals[i] - tq * se[i]), float(vals[i] + tq * se[i])]
-    for name in ("B", "C", "D", "kappa_peak"):
+    for name in ("B", "C", "D", "kappa_peak", "mu_peak"):
         out[name][0] = max(out[name][0], 0.0) if np.isfinite(out[name][0]) else 0.0
     out["E"][1] = min(out["E"][1], 1.0)
     if out["C"][0] <= 1.0 or not np.isfinite(vals[4]):
