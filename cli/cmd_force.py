@@ -25,8 +25,9 @@ def log_options(f: Any) -> Any:
 def _human_cal(r: dict[str, Any]) -> str:
     return (f"wrote {r['output']}: machine {r['machine']} (id {r['machine_id']}), {r['n']} samples "
             f"({r['n_train']} fit, {r['n_val']} held out)\n"
-            f"held-out RMSE {r['rmse_val_N']:.0f} N = {100 * r['rel_rmse_val']:.1f} % of the {r['peak_N']:.0f} N peak "
-            f"(uncalibrated linkage model: {r['rmse_physics_val_N']:.0f} N); sensor lag {1000 * r['lag_s']:.0f} ms")
+            f"held-out RMSE: filtered {r['rmse_N']:.0f} N ({100 * r['rmse_N'] / r['peak_N']:.1f} % of the "
+            f"{r['peak_N']:.0f} N peak), static map {r['rmse_val_N']:.0f} N, uncalibrated linkage model "
+            f"{r['rmse_physics_val_N']:.0f} N; sensor lag {1000 * r['lag_s']:.0f} ms")
 
 
 def _human_est(r: dict[str, Any]) -> str:

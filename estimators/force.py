@@ -195,7 +195,11 @@ def _is_signals_csv(path: Path) -> bool:
 def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.PathLike[str], *,
                         dbc_path: str | None = None, map_path: str | None = None,
                         machine_path: str | None = None) -> dict[str, Any]:
-    """`tcal calibrate-force`: fit on a load-cell log, write CAL.json atomically, return the summary."""
+    """`tcal calibrate-force`: fit on a load-cell log, write CAL.json atomically, return the summary.
+
+    `rmse_N` (contract §5) is the held-out RMSE of what `estimate-force` outputs (causal filter);
+    `rmse_val_N` that of the static map alone, `rmse_physics_val_N` that of the uncalibrated statics.
+    """
     from tcal.toolkit.atomic import write_text_atomic
     from tcal.toolkit.params import load_machine
 
@@ -204,8 +208,9 @@ def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.Pat
     cal = calibrate_force(signals, machine.implement, machine_name=machine.name, source=str(log_path))
     write_text_atomic(out_path, cal.to_json())
     v = cal.validation
-    return {"n": int(v["n_train"] + v["n_val"]), "n_train": int(v["n_train"]), "n_val": int(v["n_val"]),
-            "rmse_val_N": v["rmse_N"], "rmse_physics_val_N": v["rmse_physics_N"], "rel_rmse_val": v["rel_rmse"],
+    return {"n": int(v["n_train"] + v["n_val"]), "rmse_N": v["rmse_filtered_N"],
+            "n_train": int(v["n_train"]), "n_val": int(v["n_val"]), "rmse_val_N": v["rmse_N"],
+            "rmse_physics_val_N": v["rmse_physics_N"], "rel_rmse_val": v["rel_rmse"],
             "peak_N": v["peak_N"], "lag_s": v["lag_s"], "machine": cal.machine_name, "machine_id": cal.machine_id,
             "output": str(out_path)}
 

@@ -27,7 +27,7 @@ from tcal.toolkit.errors import TcalError
 from tcal.toolkit.implement_params import ImplementParams
 
 from . import linkage
-from .kalman import ForceFilterParams, estimate_noise
+from .kalman import ForceFilterParams, PushForceFilter, estimate_noise
 
 FORMAT = "tcal.force_calibration/1"
 PRESSURES = ("boom_head_pressure", "boom_rod_pressure", "bucket_head_pressure", "bucket_rod_pressure")
@@ -142,7 +142,7 @@ class ForceCalibration:
     center: tuple[float, float]  # rad, (θ̄_b, θ̄_k) of the calibration run
     filter: ForceFilterParams
     ranges: dict[str, tuple[float, float]]  # calibrated range: angles (rad), cylinder forces (N), push_force (N)
-    validation: dict[str, float]  # rmse_N, rmse_physics_N, peak_N, rel_rmse, n_train, n_val
+    validation: dict[str, float]  # held out: rmse_N (static map), rmse_filtered_N, rmse_physics_N; peak_N, …
     feature_names: tuple[str, ...] = FEATURES
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -230,6 +230,8 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     rmse_phys = float(np.sqrt(np.mean((phys[val] - ref[val]) ** 2)))
     peak = float(np.max(np.abs(ref)))
     filt = estimate_noise(t, est, y, meas_lag=lag, validation=val)
+    filtered = PushForceFilter(filt).run(t[val], est[val]).mean
+    rmse_filt = float(np.sqrt(np.mean((filtered - ref[val]) ** 2)))
     fl, ft = linkage.cylinder_forces(implement, sig["boom_head_pressure"], sig["boom_rod_pressure"],
                                      sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
     ranges = {"boom_angle": _range(sig["boom_angle"], 0.05), "bucket_angle": _range(sig["bucket_angle"], 0.05),
@@ -237,6 +239,6 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     return ForceCalibration(
         machine_name=machine_name, machine_id=machine_identity(machine_name, implement), implement=implement,
         weights=w, lam=lam, center=center, filter=filt, ranges=ranges,
-        validation={"rmse_N": rmse, "rmse_physics_N": rmse_phys, "peak_N": peak,
+        validation={"rmse_N": rmse, "rmse_filtered_N": rmse_filt, "rmse_physics_N": rmse_phys, "peak_N": peak,
                     "rel_rmse": rmse / peak if peak > 0 else float("nan"), "n_train": n_train, "n_val": n_val,
                     "lag_s": lag})

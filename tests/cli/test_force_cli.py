@@ -49,6 +49,7 @@ def test_calibrate_json_and_cal_file(files):
     d, _, _, summary, _ = files
     assert summary["n"] == 6000 and summary["n_val"] == 1500
     assert summary["rel_rmse_val"] < 0.05
+    assert summary["rmse_N"] < summary["rmse_val_N"]  # the filter helps on the held-out part too
     cal = json.loads((d / "cal.json").read_text())
     assert cal["machine_name"] == "reference" and len(cal["machine_id"]) == 16
     assert set(cal["ranges"]) >= {"boom_angle", "bucket_angle", "lift_force", "tilt_force"}

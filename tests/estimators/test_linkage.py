@@ -103,7 +103,10 @@ def test_pressures_for_force_roundtrip(force, back):
 
 
 def test_edge_height_matches_pile_force_height_at_push_posture():
-    assert L.edge_height(P, L.PUSH_BOOM_ANGLE, -L.PUSH_BOOM_ANGLE) == pytest.approx(0.5, abs=0.01)
+    from tcal.toolkit.params import MachineParams
+
+    h_p = MachineParams().pile.force_height
+    assert L.edge_height(P, L.PUSH_BOOM_ANGLE, -L.PUSH_BOOM_ANGLE) == pytest.approx(h_p, abs=0.01)
 
 
 def test_pure_horizontal_force_on_a_weightless_bucket_hand_computed():
