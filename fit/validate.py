@@ -210,26 +210,30 @@ def _static_load(machine: MachineParams, axle: str) -> float:
 
 
 def tire_surfaces(tire_path: str | os.PathLike[str] | None, machine: MachineParams) -> tuple[np.ndarray, str, dict]:
-    """(4, 4) B, C, D, E per wheel, the tyre source text, and the coefficients (front/rear) for the report.
+    """(4, 4) B, C, D, E per wheel, the tyre source text, and the coefficients (front/rear, `fz_N`) for the report.
 
     A --tire file is evaluated at each axle's static wheel load (m g l2 / 2l front, m g l1 / 2l rear); without
     one the high-μ reference surface tcal.toolkit.tire.HIGH_MU is used on every wheel.
     """
     from tcal.toolkit.tire import HIGH_MU
 
+    shifted = False
     if tire_path is None:
         front = rear = HIGH_MU
         source = "default: HIGH_MU (the high-μ reference surface; no --tire given)"
     else:
         from .tire_io import load_tire
 
-        front = load_tire(tire_path, fz=_static_load(machine, "front")).coefficients
-        rear = load_tire(tire_path, fz=_static_load(machine, "rear")).coefficients
+        curves = [load_tire(tire_path, fz=_static_load(machine, axle)) for axle in ("front", "rear")]
+        front, rear = (c.coefficients for c in curves)
+        shifted = any("shifted" in c.peak_method for c in curves)
         source = os.fspath(tire_path)
     loads = {axle: _static_load(machine, axle) for axle in ("front", "rear")}
     surf = np.array([[s.B, s.C, s.D, s.E] for s in (front, front, rear, rear)], dtype=float)
     coeffs = {axle: {**{k: float(getattr(s, k)) for k in "BCDE"}, "fz_N": loads[axle]}
               for axle, s in (("front", front), ("rear", rear))}
+    if shifted:
+        coeffs["note"] = "the .tir's SHx/SVx shifts are dropped: the simulator uses eq. 10's B, C, D, E only"
     return surf, source, coeffs
 
 
@@ -541,6 +545,8 @@ def validate_log(log_path: str | os.PathLike[str], *, machine_path: str | os.Pat
                               machine_source=os.fspath(machine_path) if machine_path else "reference (built-in)",
                               tire_source=tire_source, surface=coeffs, inputs=inputs, predicted=predicted,
                               metrics=compare(inputs, predicted))
+    if "note" in coeffs:
+        result.notes.append(coeffs.pop("note"))
     if keys:
         result.calibration = calibrate(inputs, machine, surfaces, keys, callback=callback)
         if output is not None:

@@ -61,6 +61,23 @@ def test_human_table():
     assert "vehicle_speed" in out and "fit %" in out and "HIGH_MU" in out and "wheel_speed_rr" in out
 
 
+def test_tire_file_is_used_and_its_dropped_shifts_noted():
+    tir = REPO / ".." / "shared" / "realdata" / "tir" / "chrono__CityBus_Pac02Tire.tir"
+    if not tir.is_file():
+        pytest.skip("realdata absent")
+    from tcal.fit.tire_io import load_tire
+
+    d = json.loads(invoke("validate", SAMPLE, "--tire", tir, "--json").stdout)
+    assert d["tire_source"] == str(tir) and set(d["surface"]) == {"front", "rear"}
+    front = load_tire(tir, fz=d["surface"]["front"]["fz_N"]).coefficients
+    assert d["surface"]["front"]["B"] == pytest.approx(front.B)
+    assert any("SHx/SVx" in n for n in d["notes"])
+    # the log was made on the reference high-μ surface (slip stiffness BCD ≈ 3); the bus tyre's BCD ≈ 20 gives
+    # far less slip, so the wheel speeds miss by several times the reference-tyre error (0.04 rad/s)
+    ref = json.loads(invoke("validate", SAMPLE, "--json").stdout)
+    assert d["channels"]["wheel_speed_fl"]["rmse"] > 3 * ref["channels"]["wheel_speed_fl"]["rmse"]
+
+
 @pytest.fixture(scope="module")
 def bad_logs(tmp_path_factory):
     from tcal.toolkit.io.writer import write_log
