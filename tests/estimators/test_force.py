@@ -196,3 +196,17 @@ def test_causal_rate_is_exact_on_a_ramp_and_causal():
     x2 = x.copy()
     x2[300:] += 1.0
     assert np.array_equal(causal_rate(t, x2, 0.1)[:300], v[:300])
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.booleans(), min_size=800, max_size=800), st.sampled_from(["boom_angle", "bucket_rod_pressure"]))
+def test_any_gap_pattern_equals_holding_the_last_sample(cal, gaps, channel):
+    """A wide table with NaN gaps in one channel is read as sample-and-hold of that channel."""
+    _, _, log = _push(44)
+    gappy = log.copy()
+    mask = np.array(gaps)
+    mask[0] = False
+    gappy.loc[mask, channel] = np.nan
+    a = estimate_force(gappy, cal)
+    b = estimate_force(gappy.ffill(), cal)
+    assert np.allclose(a.push_force, b.push_force) and len(a.time) == len(log)

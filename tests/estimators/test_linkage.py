@@ -179,3 +179,11 @@ def test_implement_section_round_trips_through_machine_toml():
     assert back.implement == m.implement
     with pytest.raises(TcalError, match=r"\[implement\] lift_rod"):
         machine_from_dict({"implement": {"lift_rod": 0.2}})
+
+
+def test_every_implement_field_is_a_float_with_a_default():
+    from dataclasses import MISSING, fields
+
+    for f in fields(ImplementParams):
+        assert f.default is not MISSING and isinstance(f.default, float), f.name
+    ImplementParams().validate()  # the reference machine is valid
