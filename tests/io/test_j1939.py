@@ -197,3 +197,15 @@ BA_ "ProtocolType" "J1939";
     r = decode_frames(frames, plan, load_mapping(mp, plan))
     assert r.stats["decoded"] == 3 and r.stats["unknown_id"] == 1  # PF 0x01 is another PGN
     np.testing.assert_allclose(r.series["engine_speed"][1], 500 * 2 * np.pi / 60)
+
+
+def test_pretty_j1939_candump_log_eec1_matches_cantools(tmp_path: Path) -> None:
+    log = _need(PRETTY / "tests_candump.log")
+    mp = tmp_path / "m.toml"
+    mp.write_text('[channels]\nengine_speed = { signal = "EEC1.EngineSpeed", unit = "rpm" }\n')
+    r = decode_log(log, _need(CSS_DBC), mp)
+    assert r.stats["frames"] == 3 and r.stats["decoded"] == 1 and r.stats["unknown_id"] == 2
+    db = cantools.database.load_file(str(CSS_DBC))
+    ref = db.get_message_by_name("EEC1").decode(bytes.fromhex("207D87481400F087"), decode_choices=False)
+    assert r.series["engine_speed"][1].tolist() == pytest.approx([ref["EngineSpeed"] * 2 * np.pi / 60])
+    assert ref["EngineSpeed"] == 0x1448 * 0.125
