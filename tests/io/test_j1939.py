@@ -209,3 +209,36 @@ def test_pretty_j1939_candump_log_eec1_matches_cantools(tmp_path: Path) -> None:
     ref = db.get_message_by_name("EEC1").decode(bytes.fromhex("207D87481400F087"), decode_choices=False)
     assert r.series["engine_speed"][1].tolist() == pytest.approx([ref["EngineSpeed"] * 2 * np.pi / 60])
     assert ref["EngineSpeed"] == 0x1448 * 0.125
+
+
+@given(payload=st.binary(min_size=9, max_size=1785), bam=st.booleans(), sa=st.integers(0, 253),
+       da=st.integers(0, 253), pgn=st.sampled_from([0xFEE3, 0xFECA, 0xFEEC, 0xEF00, 0x1200, 0x0000]),
+       noise=st.lists(st.integers(0, 0x1FFFFFFF), max_size=5), seed=st.integers(0, 1000))
+def test_tp_reassembly_round_trip(payload: bytes, bam: bool, sa: int, da: int, pgn: int, noise: list[int],
+                                  seed: int) -> None:
+    """Any payload sent as BAM or RTS/CTS (packets interleaved with unrelated traffic) comes back intact."""
+    n_pk = -(-len(payload) // 7)
+    dest = 0xFF if bam else da
+    size = len(payload).to_bytes(2, "little")
+    cm = bytes([32 if bam else 16]) + size + bytes([n_pk, 0xFF if bam else 16]) + pgn.to_bytes(3, "little")
+    ids = [j1939.make_id(7, 0xEC00, sa, dest)]
+    rows = [cm]
+    if not bam:  # the receiver's CTS, which carries no data
+        ids.append(j1939.make_id(7, 0xEC00, dest, sa))
+        rows.append(bytes([17, n_pk, 1, 0xFF, 0xFF]) + pgn.to_bytes(3, "little"))
+    rng = np.random.default_rng(seed)
+    for k in range(n_pk):
+        chunk = payload[7 * k: 7 * k + 7].ljust(7, b"\xff")
+        ids.append(j1939.make_id(7, 0xEB00, sa, dest))
+        rows.append(bytes([k + 1]) + chunk)
+        if noise and rng.random() < 0.3:
+            nid = noise[int(rng.integers(len(noise)))]
+            if (nid >> 16) & 0xFF not in (0xEB, 0xEC):
+                ids.append(nid)
+                rows.append(bytes(8))
+    f = _frames(ids, rows)
+    tp = _reassemble(f)
+    assert tp.incomplete == 0 and tp.time.size == 1
+    assert int(tp.length[0]) == len(payload) and bytes(tp.data[0, : len(payload)]) == payload
+    assert j1939.pgn_of(int(tp.arbitration_id[0])) == pgn and int(tp.arbitration_id[0]) & 0xFF == sa
+    assert int(tp.consumed.sum()) == len(rows) - sum(1 for i in ids if (i >> 16) & 0xFF not in (0xEB, 0xEC))
