@@ -122,3 +122,12 @@ def test_keep_going_keeps_data_before_the_fault(blf: Path, tmp_path: Path, capsy
     assert any("trunc" in n for n in js["notes"])
     df = pd.read_csv(tmp_path / "o.csv")
     assert len(df) == js["decoded"] and df["vehicle_speed"].dropna().to_numpy() == pytest.approx(1.5)
+
+
+def test_real_bad_message_length_dbc_is_one_line(capsys) -> None:
+    bad = ROOT / ".." / "shared" / "realdata" / "can" / "cantools" / "bad_message_length.dbc"
+    if not bad.exists():
+        pytest.skip("realdata not available")
+    code, out, err = _run_main(["decode", "--list", "--dbc", str(bad)], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "bad_message_length.dbc" in err and "does not fit" in err
