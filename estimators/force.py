@@ -142,6 +142,13 @@ def range_warnings(cal: ForceCalibration, sig: dict[str, np.ndarray], implement:
     return out
 
 
+def static_estimate(signals: pd.DataFrame, cal: ForceCalibration, *, source: str = "<signals>"
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(time, unfiltered calibrated F_p) — cheap: no Kalman filter; used to locate pushes in long logs."""
+    t, sig = _arrays(signals, source)
+    return t, cal.predict(t, sig)
+
+
 def estimate_force(signals: pd.DataFrame, cal: ForceCalibration, smooth: bool = False, *,
                    source: str = "<signals>") -> ForceEstimate:
     """Push force F_p from pressures + angles: calibrated static map, then Kalman filter (RTS if `smooth`)."""

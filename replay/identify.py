@@ -10,6 +10,7 @@ from tcal.toolkit.errors import TcalError
 PUSH_MIN_FORCE_N = 2000.0
 PUSH_REL_THRESHOLD = 0.1
 PUSH_MIN_DURATION_S = 1.0
+PUSH_MERGE_GAP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -21,30 +22,49 @@ class PushPhase:
     t_start: float
     t_end: float
     threshold_N: float
+    n_pushes: int = 1  # pushes found in the log; the longest is replayed
 
     @property
     def duration(self) -> float:
         return self.t_end - self.t_start
 
 
-def find_push(time: np.ndarray, push_force: np.ndarray, *, source: str = "log") -> PushPhase:
-    """The push is where F_p exceeds max(2 kN, 10 % of its peak), from its first to its last such sample.
+def push_segments(time: np.ndarray, push_force: np.ndarray, threshold: float,
+                  merge_gap_s: float = PUSH_MERGE_GAP_S) -> list[tuple[int, int]]:
+    """Runs (first, last index) where F_p > threshold; runs separated by less than `merge_gap_s` are joined."""
+    above = np.asarray(push_force) > threshold
+    if not above.any():
+        return []
+    edges = np.diff(np.concatenate([[0], above.astype(np.int8), [0]]))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1
+    runs: list[tuple[int, int]] = [(int(starts[0]), int(ends[0]))]
+    for a, b in zip(starts[1:], ends[1:], strict=True):
+        if time[a] - time[runs[-1][1]] < merge_gap_s:
+            runs[-1] = (runs[-1][0], int(b))
+        else:
+            runs.append((int(a), int(b)))
+    return runs
 
-    A log without a push of at least 1 s is a TcalError (no report claims a gain without a push).
+
+def find_push(time: np.ndarray, push_force: np.ndarray, *, source: str = "log") -> PushPhase:
+    """The push: where F_p exceeds max(2 kN, 10 % of its peak), pile contact to the end of the push.
+
+    A log with several pushes (a shift of loading cycles) gives the longest one (the latest of equals); a log
+    without a push of at least 1 s is a TcalError (no report claims a gain without a push).
     """
     fp = np.nan_to_num(np.asarray(push_force, dtype=float), nan=0.0)
     peak = float(fp.max()) if fp.size else 0.0
     thr = max(PUSH_MIN_FORCE_N, PUSH_REL_THRESHOLD * peak)
-    above = np.nonzero(fp > thr)[0]
-    if peak <= PUSH_MIN_FORCE_N or not len(above):
+    runs = push_segments(time, fp, thr) if peak > PUSH_MIN_FORCE_N else []
+    if not runs:
         raise TcalError(f"no push phase: the estimated pushing force never exceeds {PUSH_MIN_FORCE_N:.0f} N "
                         f"(peak {peak:.0f} N)", path=source)
-    i0, i1 = int(above[0]), int(above[-1])
+    i0, i1 = max(runs, key=lambda r: (time[r[1]] - time[r[0]], r[0]))
     dur = float(time[i1] - time[i0])
     if dur < PUSH_MIN_DURATION_S:
-        raise TcalError(f"no push phase: the push lasts only {dur:.2f} s (need ≥ {PUSH_MIN_DURATION_S:g} s)",
+        raise TcalError(f"no push phase: the longest push lasts only {dur:.2f} s (need ≥ {PUSH_MIN_DURATION_S:g} s)",
                         path=source)
-    return PushPhase(i0, i1, float(time[i0]), float(time[i1]), thr)
+    return PushPhase(i0, i1, float(time[i0]), float(time[i1]), thr, len(runs))
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,9 @@ from .identify import DriveCurve, PileFit, PushPhase, find_push, fit_drive_curve
 DECODE_RATE_HZ = 100.0
 LEAD_IN_S = 0.2  # the replay starts this long before pile contact
 WINDOW_S = 1.0  # forces are compared over the last second of the push
+DRIVE_FIT_LEAD_S = 0.5  # the torque–speed curve is fitted from this long before contact to the end of the push
+CROP_BEFORE_S = 5.0  # rows kept before the coarse push start (lead-in, filter settling)
+CROP_AFTER_S = 2.0
 N_DRAWS = 48  # surfaces drawn from the fit's covariance for the gain interval
 REFERENCE_FILES = {"dbc": "reference_machine.dbc", "map": "reference_map.toml",
                    "machine": "reference_machine.toml", "cal": "reference_force_cal.json"}
@@ -63,6 +66,24 @@ def load_log_signals(log_path: str | os.PathLike[str], dbc: Path, mapping: Path,
     if missing:
         raise TcalError(f"log lacks channel(s) {', '.join(missing)}", path=p)
     return sig.interpolate(limit_direction="both")
+
+
+def crop_to_push(sig, cal, *, source: str, before_s: float = CROP_BEFORE_S, after_s: float = CROP_AFTER_S):
+    """The rows around the longest push, located on the cheap static F_p estimate (low-passed, zero phase).
+
+    Everything after this (Kalman smoothing, slip integration, the replay) then costs the push's length, not
+    the log's: an hour of driving with one push is as quick to replay as the push.
+    """
+    from scipy.signal import butter, sosfiltfilt
+    from tcal.estimators.force import static_estimate
+
+    t, z = static_estimate(sig, cal, source=source)
+    fs = 1.0 / float(np.median(np.diff(t)))
+    if len(z) > 32:
+        z = sosfiltfilt(butter(2, min(2.0, 0.4 * fs), fs=fs, output="sos"), z)
+    coarse = find_push(t, z, source=source)
+    keep = (t >= coarse.t_start - before_s) & (t <= coarse.t_end + after_s)
+    return sig.loc[keep].reset_index(drop=True)
 
 
 @dataclass
@@ -168,7 +189,8 @@ class ReplayReport:
             "es_mode": self.es_mode,
             "setpoint0": self.setpoint0,
             "push": {"t_start_s": self.push.t_start, "t_end_s": self.push.t_end,
-                     "duration_s": self.push.duration, "threshold_N": self.push.threshold_N},
+                     "duration_s": self.push.duration, "threshold_N": self.push.threshold_N,
+                     "pushes_in_log": self.push.n_pushes},
             "force_window_s": WINDOW_S,
             "baseline_std_N": self.baseline_std_N,
             "open_loop_fit_pct": {k: v["fit_pct"] for k, v in self.open_loop.items()},
@@ -228,7 +250,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     if cal.machine_id != mid:
         raise TcalError(f"force calibration is for machine {cal.machine_name!r} (id {cal.machine_id}), not "
                         f"{machine.name!r} (id {mid}); recalibrate or pass the right --machine", path=cal_p)
-    sig = load_log_signals(log_path, dbc_p, map_p)
+    sig = crop_to_push(load_log_signals(log_path, dbc_p, map_p), cal, source=src)
     step(1)
     t = sig["time"].to_numpy(float)
     omega = np.stack([sig[f"wheel_speed_{w}"].to_numpy(float) for w in WHEELS], axis=1)
@@ -240,6 +262,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
              else np.repeat(foot[:, None], 4, axis=1))
     accel = sig["accel_x"].to_numpy(float) if "accel_x" in sig else None
     est = estimate_force(sig, cal, smooth=True, source=src)
+    if len(est.time) != len(t):  # the grid is filled, so the estimator runs on every row
+        raise TcalError("push-force estimate is not on the log's time grid", path=src)
     warnings = list(est.warnings)
     meas = measure_traction(t, omega, v_x, torque, est.push_force, machine, accel=accel, brake_pressure=brake)
     # The pile sees what the tyres push minus inertia and rolling resistance: the fused ΣF_x follows the
@@ -255,7 +279,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     else:
         surface = surface_from_tire(tire)
     shaft = 0.25 * machine.driveline.diff_ratio * omega.sum(axis=1)
-    drive = fit_drive_curve(shaft, torque)
+    around = (t >= push.t_start - DRIVE_FIT_LEAD_S) & (t <= push.t_end)  # the approach and the push itself
+    drive = fit_drive_curve(shaft[around], torque[around])
     if not drive.identified:
         warnings.append(f"{drive.note}; the ES replay uses the logged torque, so it cannot show the extra "
                         "torque a converter delivers when the wheels are braked (gain understated)")
