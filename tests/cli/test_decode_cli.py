@@ -131,3 +131,20 @@ def test_real_bad_message_length_dbc_is_one_line(capsys) -> None:
     code, out, err = _run_main(["decode", "--list", "--dbc", str(bad)], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "bad_message_length.dbc" in err and "does not fit" in err
+
+
+def test_format_option_reads_an_unknown_suffix(tmp_path: Path) -> None:
+    src = ROOT / ".." / "shared" / "realdata" / "can" / "pretty_j1939" / "tests_candump.log"
+    if not src.exists():
+        pytest.skip("realdata not available")
+    odd = tmp_path / "capture.dat"
+    odd.write_bytes(src.read_bytes())
+    dbc = src.parents[1] / "css-electronics" / "CSS-Electronics-SAE-J1939-DEMO.dbc"
+    mp = tmp_path / "m.toml"
+    mp.write_text('[channels]\nengine_speed = "EEC1.EngineSpeed"\n')
+    out = tmp_path / "o.csv"
+    r = CliRunner().invoke(cli, ["decode", str(odd), "--format", "candump", "--dbc", str(dbc), "--map", str(mp),
+                                 "-o", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["decoded"] == 1
+    assert pd.read_csv(out)["engine_speed"].tolist() == pytest.approx([0x1448 * 0.125 * 2 * np.pi / 60])
