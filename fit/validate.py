@@ -424,25 +424,33 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
     scale = np.where(p0 != 0, np.abs(p0), 1.0)
     base = machine_vector(machine)
     r_d = machine.wheel.dynamic_radius
-    lower = np.array([0.0 if k in _NONNEG else 1e-3 for k in keys]) * np.where(p0 != 0, 1.0, 0.0)
+    lower = np.array([0.0 if k in _NONNEG else 1e-3 * abs(v) for k, v in zip(keys, p0, strict=True)])
     calls = [0]
 
-    def batch(xs: np.ndarray) -> np.ndarray:
+    def run(xs: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         P = np.repeat(base[None, :], xs.shape[0], axis=0)
         P[:, idx] = xs * scale
         calls[0] += 1
         if callback:
             callback(calls[0])
-        return speed_residuals(inputs, simulate_log(inputs, P, surfaces), r_d)
+        pred = simulate_log(inputs, P, surfaces)
+        return speed_residuals(inputs, pred, r_d), pred
 
-    cache: dict[bytes, np.ndarray] = {}
+    def batch(xs: np.ndarray) -> np.ndarray:
+        return run(xs)[0]
+
+    last: dict[bytes, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
+
+    def fun_pred(x: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        key = x.tobytes()
+        if key not in last:
+            last.clear()
+            r, pred = run(x[None, :])
+            last[key] = (r[0], {c: v[0] for c, v in pred.items()})
+        return last[key]
 
     def fun(x: np.ndarray) -> np.ndarray:
-        key = x.tobytes()
-        if key not in cache:
-            cache.clear()
-            cache[key] = batch(x[None, :])[0]
-        return cache[key]
+        return fun_pred(x)[0]
 
     def jac(x: np.ndarray, central: bool = False) -> np.ndarray:
         """Forward differences (p machines in one batch; the base run is cached) or central (2p machines)."""
@@ -458,11 +466,11 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
         return ((r[:p] - r[p:]) / step[:, None]).T
 
     x0 = p0 / scale
-    r0 = fun(x0)
+    r0, pred_before = fun_pred(x0)
     lb = lower / scale
     sol = least_squares(fun, x0, jac=jac, bounds=(lb, np.full(x0.size, np.inf)), method="trf", x_scale=1.0,
                         max_nfev=max_nfev)
-    r1 = fun(sol.x)
+    r1, pred_after = fun_pred(sol.x)
     J = jac(sol.x, central=True)
     dof = max(r1.size - x0.size, 1)
     s2 = float(r1 @ r1) / dof
@@ -470,17 +478,12 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
     stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * scale
     values = sol.x * scale
     fitted = machine.with_values(dict(zip(keys, values.tolist(), strict=True)))
-    pred_before = simulate_log(inputs, base[None, :], surfaces)
-    P1 = base.copy()
-    P1[idx] = values
-    pred_after = simulate_log(inputs, P1[None, :], surfaces)
     return Calibration(
         names=keys, initial=p0, values=values, stderr=stderr, machine=fitted,
         cost_before=float(np.sqrt(np.mean(r0 * r0))), cost_after=float(np.sqrt(np.mean(r1 * r1))),
         nfev=int(sol.nfev), status=int(sol.status), message=str(sol.message),
-        metrics_before=compare(inputs, {c: v[0] for c, v in pred_before.items()}),
-        metrics_after=compare(inputs, {c: v[0] for c, v in pred_after.items()}),
-        predicted={c: v[0] for c, v in pred_after.items()})
+        metrics_before=compare(inputs, pred_before), metrics_after=compare(inputs, pred_after),
+        predicted=pred_after)
 
 
 # ------------------------------------------------------------------------------------------ the command

@@ -259,6 +259,8 @@ def test_sample_log_fit_and_wrong_mass(sample_signals):
         fit_bad = channel_metrics(t, y, bad[c][0]).fit_pct
         assert fit_good >= 90.0, c
         assert fit_good - fit_bad >= 10.0, c  # 25 % too heavy: the fit drops by ~33 points
+    brakes = calibrate(inp, M.with_values({"torque_per_pressure": 3.5e-4}), SURF, ["torque_per_pressure"])
+    assert brakes.values[0] == pytest.approx(2.5e-4, rel=0.02)  # the stops in the log set the brake gain
     cal = calibrate(inp, heavy, SURF, ["mass"])
     assert cal.values[0] == pytest.approx(3600.0, rel=0.05)
     assert cal.metrics_before["vehicle_speed"].fit_pct < 80.0 < 90.0 <= cal.metrics_after["vehicle_speed"].fit_pct
