@@ -326,18 +326,16 @@ def test_chunks_concatenate_to_the_whole():
     np.testing.assert_array_equal(np.concatenate([c.time for c in parts]), whole.time)
 
 
-def test_blf_python_fallback_equals_compiled(monkeypatch):
-    """Without numba the same object walk runs as plain Python and gives the same frames."""
+def test_blf_object_by_object_walk_equals_vectorised(monkeypatch):
+    """The per-object fallback walk (used where the vectorised chain check fails) finds the same objects."""
     from tcal.toolkit.io import _blf
 
-    if not hasattr(_blf._scan, "py_func"):
-        pytest.skip("numba not installed: the plain-Python walk is already what every test runs")
-    path = CAN / "python-can" / "issue_1905.blf"
-    fast = read_log(path)
-    monkeypatch.setattr(_blf, "_scan", _blf._scan.py_func)
-    monkeypatch.setattr(_blf, "_u16", _blf._u16.py_func)
-    monkeypatch.setattr(_blf, "_u32", _blf._u32.py_func)
-    slow = read_log(path)
-    for name in ("time", "channel", "arbitration_id", "is_extended", "dlc", "data", "is_fd"):
-        np.testing.assert_array_equal(getattr(slow, name), getattr(fast, name))
-    assert slow.notes == fast.notes
+    for name in ("issue_1905.blf", "test_CanFdMessage.blf", "test_CanMessage2.blf", "test_CanErrorFrameExt.blf"):
+        path = CAN / "python-can" / name
+        fast = read_log(path)
+        with monkeypatch.context() as m:
+            m.setattr(_blf, "_walk", _blf._walk_slow)
+            slow = read_log(path)
+        for col in ("time", "channel", "arbitration_id", "is_extended", "dlc", "data", "is_fd"):
+            np.testing.assert_array_equal(getattr(slow, col), getattr(fast, col))
+        assert (slow.notes, slow.n_error, slow.n_remote) == (fast.notes, fast.n_error, fast.n_remote)

@@ -198,8 +198,9 @@ def test_candump_line_variants_match_python_can(tmp_path: Path, compiled: bool, 
     from tcal.toolkit.io import _text
 
     if not compiled:
-        if not hasattr(_text._scan_candump, "py_func"):
+        if not _text.compile_scanners():
             pytest.skip("numba absent: the plain-Python scanner is what every test runs")
+        monkeypatch.setattr(_text, "compile_scanners", lambda: True)
         for name in ("_scan_candump", "_hexval", "_is_ws"):
             monkeypatch.setattr(_text, name, getattr(_text, name).py_func)
     p = tmp_path / "v.log"
@@ -244,8 +245,9 @@ def test_asc_line_variants_match_python_can(tmp_path: Path, compiled: bool, monk
     from tcal.toolkit.io import _text
 
     if not compiled:
-        if not hasattr(_text._scan_asc, "py_func"):
+        if not _text.compile_scanners():
             pytest.skip("numba absent: the plain-Python scanner is what every test runs")
+        monkeypatch.setattr(_text, "compile_scanners", lambda: True)
         for name in ("_scan_asc", "_hexval", "_is_ws"):
             monkeypatch.setattr(_text, name, getattr(_text, name).py_func)
     p = tmp_path / "v.asc"
@@ -263,3 +265,21 @@ def test_asc_short_data_is_an_error_naming_the_line(tmp_path: Path):
     p.write_text(ASC_VARIANTS.replace("d 3 aa bb cc", "d 3 aa bb  Length = 5"))
     with pytest.raises(TcalError, match="line 7: DLC 3 needs 3 data bytes"):
         read_log(p)
+
+
+def test_blf_signature_inside_payloads(tmp_path: Path):
+    """Payloads that contain b"LOBJ" (false signature hits) still parse exactly like python-can."""
+    rng = np.random.default_rng(5)
+    msgs = []
+    for i in range(3000):
+        data = bytes(rng.integers(0, 256, 8, dtype=np.uint8))
+        if i % 7 == 0:
+            k = int(rng.integers(0, 5))
+            data = data[:k] + b"LOBJ" + data[k + 4:]
+        if i % 11 == 0:
+            data = b"LOBJ" + bytes([0x30, 0, 0, 0])[: int(rng.integers(0, 5))]
+        msgs.append(can.Message(timestamp=T0 + i * 1e-3, arbitration_id=i % 0x7FF, data=data, channel=i % 2,
+                                is_fd=(i % 5 == 0), dlc=len(data)))
+    p = tmp_path / "lobj.blf"
+    write(msgs, p)
+    check(msgs, read_log(p), relative=False)

@@ -1,12 +1,15 @@
-"""Vector BLF reader straight into numpy columns (no python-can Message objects).
+"""Vector BLF reader straight into numpy columns (no python-can Message objects, no per-object Python).
 
 Layout (after python-can's can/io/blf.py, itself after Toby Lorenz' vector_blf):
 file header "LOGG" (header_size bytes, usually 144) → top-level "LOBJ" objects; LOG_CONTAINER (type 10) objects
 hold zlib-deflated (method 2) or stored (method 0) bytes which, joined, form a stream of inner "LOBJ" objects
 (an object may straddle two containers). Each inner object has a 16-byte base header, then a v1 (16 bytes) or
-v2 (24 bytes) header with the timestamp (flags 1 → 10 µs units, 2 → 1 ns units), then the payload.
+v2 (24 bytes) header with the timestamp (flags 1 → 10 µs units, else 1 ns units), then the payload.
 
-The inner stream is walked by one compiled loop (numba, if importable; the same Python code otherwise).
+The inner stream is parsed a block (a few MB) at a time with numpy only: every "LOBJ" signature is found with
+four aligned uint32 comparisons, the chain start + size → next start is checked for all of them at once, and
+the fields are gathered as uint32 words. Only a block where the chain does not line up (a "LOBJ" inside a
+payload, or corruption) is walked object by object in Python to find the true starts.
 """
 
 from __future__ import annotations
@@ -26,169 +29,18 @@ FILE_HEADER = struct.Struct("<4sLBBBBBBBBQQLL8H8H")
 OBJ_BASE = struct.Struct("<4sHHLL")
 CONTAINER = struct.Struct("<H6xL4x")
 LOG_CONTAINER = 10
+CAN_MESSAGE, CAN_ERROR, CAN_ERROR_EXT, CAN_MESSAGE2, CAN_FD_MESSAGE, CAN_FD_MESSAGE_64, CAN_FD_ERROR_64 = (
+    1, 2, 73, 86, 100, 101, 104)
+_SIG = 0x4A424F4C  # b"LOBJ" read as little-endian uint32
+_PAD = 256  # zero bytes appended to a block so that fixed-size gathers never leave it
 
-# counters filled by the scanner
+# counters
 C_ERROR, C_REMOTE, C_SHORT, C_OTHER, C_BADVER, C_DLC_CLIP = range(6)
 N_COUNTERS = 6
-# scanner status
-ST_NEED_MORE, ST_FULL, ST_BAD_SIGNATURE, ST_NEED_WIDE = 0, 1, 2, 3
-
-_DLC2LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int64)
 
 
-def _u16(b, p):
-    return np.int64(b[p]) | (np.int64(b[p + 1]) << 8)
-
-
-def _u32(b, p):
-    return (np.int64(b[p]) | (np.int64(b[p + 1]) << 8) | (np.int64(b[p + 2]) << 16)
-            | (np.int64(b[p + 3]) << 24))
-
-
-def _scan(buf, pos, end, n, t_out, ch_out, id_out, ext_out, dlc_out, data_out, fd_out, cnt, dlc2len):
-    """Walk inner objects of buf[pos:end]; write data frames from row n on.
-
-    Returns (status, pos, n): status 0 → the object at pos is incomplete (needs more bytes), 1 → the output
-    arrays are full, 2 → no "LOBJ" signature found at pos (corrupt), 3 → a CAN FD frame at pos needs
-    64-byte data rows (data_out is 8 wide).
-    """
-    cap = t_out.shape[0]
-    while True:
-        # objects are padded to 4 bytes: find the signature within the next 4 positions (as python-can does)
-        found = -1
-        for k in range(4):
-            q = pos + k
-            if q + 4 > end:
-                break
-            if buf[q] == 76 and buf[q + 1] == 79 and buf[q + 2] == 66 and buf[q + 3] == 74:  # "LOBJ"
-                found = q
-                break
-        if found < 0:
-            if pos + 8 > end:
-                return 0, pos, n
-            return 2, pos, n
-        if found + 16 > end:
-            return 0, pos, n
-        p = found
-        header_size = _u16(buf, p + 4)
-        header_version = _u16(buf, p + 6)
-        obj_size = _u32(buf, p + 8)
-        obj_type = _u32(buf, p + 12)
-        if obj_size < 16:
-            return 2, p, n
-        nxt = p + obj_size
-        if nxt > end:
-            return 0, pos, n
-        if obj_type == 1 or obj_type == 86 or obj_type == 100 or obj_type == 101 or obj_type == 73:
-            if header_version == 1:
-                hs = 32
-            elif header_version == 2:
-                hs = 40
-            else:
-                cnt[4] += 1
-                pos = nxt
-                continue
-            if n >= cap:
-                return 1, p, n
-            tflags = _u32(buf, p + 16)
-            ts = np.uint64(0)
-            for k in range(8):
-                ts |= np.uint64(buf[p + 24 + k]) << np.uint64(8 * k)
-            if tflags == 1:
-                t = np.float64(ts) / 1e5
-            else:
-                t = np.float64(ts) / 1e9
-            q = p + hs
-            if obj_type == 1 or obj_type == 86:
-                if q + 16 > nxt:
-                    return 2, p, n
-                flags = buf[q + 2]
-                if flags & 0x80:
-                    cnt[1] += 1
-                    pos = nxt
-                    continue
-                dlc = np.int64(buf[q + 3])
-                if dlc > 8:
-                    cnt[5] += 1
-                    dlc = 8
-                for k in range(8):
-                    data_out[n, k] = buf[q + 8 + k]
-                ch = _u16(buf, q)
-                fd = False
-            elif obj_type == 100:
-                if q + 84 > nxt:
-                    return 2, p, n
-                flags = buf[q + 2]
-                fd_flags = buf[q + 13]
-                if flags & 0x80:
-                    cnt[1] += 1
-                    pos = nxt
-                    continue
-                if data_out.shape[1] < 64:
-                    return 3, p, n
-                dlc = np.int64(buf[q + 14])
-                if dlc > 64:
-                    cnt[5] += 1
-                    dlc = 64
-                for k in range(64):
-                    data_out[n, k] = buf[q + 20 + k]
-                ch = _u16(buf, q)
-                fd = (fd_flags & 1) != 0
-            elif obj_type == 101:
-                if q + 40 > nxt:
-                    return 2, p, n
-                fd_flags = _u32(buf, q + 12)
-                if fd_flags & 0x10:
-                    cnt[1] += 1
-                    pos = nxt
-                    continue
-                if data_out.shape[1] < 64:
-                    return 3, p, n
-                valid = np.int64(buf[q + 2])
-                ext_off = np.int64(buf[q + 35])
-                lim = ext_off if ext_off != 0 else obj_size
-                stored = lim - header_size - 40
-                if stored < 0:
-                    stored = 0
-                dlc = valid
-                if dlc > stored:
-                    dlc = stored
-                    cnt[2] += 1
-                if dlc > 64:
-                    cnt[5] += 1
-                    dlc = 64
-                for k in range(dlc):
-                    data_out[n, k] = buf[q + 40 + k]
-                ch = np.int64(buf[q])
-                fd = (fd_flags & 0x1000) != 0
-            else:  # 73 CAN_ERROR_EXT
-                cnt[0] += 1
-                pos = nxt
-                continue
-            can_id = _u32(buf, q + 4)
-            t_out[n] = t
-            ch_out[n] = ch - 1
-            id_out[n] = can_id & 0x1FFFFFFF
-            ext_out[n] = (can_id & 0x80000000) != 0
-            dlc_out[n] = dlc
-            fd_out[n] = fd
-            n += 1
-        elif obj_type == 2 or obj_type == 104:  # CAN_ERROR, CAN_FD_ERROR_64
-            cnt[0] += 1
-        else:
-            cnt[3] += 1
-        pos = nxt
-
-
-try:  # pragma: no cover - exercised implicitly
-    import numba as _nb
-
-    _u16 = _nb.njit(cache=True, inline="always")(_u16)
-    _u32 = _nb.njit(cache=True, inline="always")(_u32)
-    _scan = _nb.njit(cache=True, nogil=True)(_scan)
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover
-    HAVE_NUMBA = False
+class _Fault(Exception):
+    """A problem in the file; the message names the byte offset."""
 
 
 def systemtime_to_epoch(st: tuple[int, ...], tz: str | None) -> float | None:
@@ -209,45 +61,6 @@ def systemtime_to_epoch(st: tuple[int, ...], tz: str | None) -> float | None:
         return None
 
 
-class _Out:
-    """Growable output columns of one chunk; data rows are 8 wide until a CAN FD frame asks for 64."""
-
-    def __init__(self, cap: int, width: int = 8) -> None:
-        self.cap = cap
-        self.n = 0
-        self.t = np.empty(cap)
-        self.ch = np.empty(cap, np.int16)
-        self.id = np.empty(cap, np.uint32)
-        self.ext = np.empty(cap, np.bool_)
-        self.dlc = np.empty(cap, np.uint8)
-        self.data = np.zeros((cap, width), np.uint8)  # rows are written once; unwritten bytes stay 0
-        self.fd = np.empty(cap, np.bool_)
-        self.cnt = np.zeros(N_COUNTERS, np.int64)
-
-    def grow(self, cap: int, width: int | None = None) -> None:
-        for name in ("t", "ch", "id", "ext", "dlc", "fd", "data"):
-            old = getattr(self, name)
-            shape = (cap,) + old.shape[1:]
-            if name == "data" and width is not None:
-                shape = (cap, width)
-            new = np.zeros(shape, old.dtype)
-            if name == "data":
-                new[: self.n, : old.shape[1]] = old[: self.n]
-            else:
-                new[: self.n] = old[: self.n]
-            setattr(self, name, new)
-        self.cap = cap
-
-    def frames(self, source: str, start: float | None, notes: list[str]) -> Frames:
-        k = self.n
-        cols = [self.t, self.ch, self.id, self.ext, self.dlc, self.data, self.fd]
-        cols = [c if k == self.cap else c[:k].copy() for c in cols]
-        if start is not None:
-            cols[0] += start
-        c = self.cnt
-        return Frames(*cols, int(c[C_ERROR]), int(c[C_REMOTE]), start, source, notes)
-
-
 def _counter_notes(cnt: np.ndarray) -> list[str]:
     notes = []
     if cnt[C_SHORT]:
@@ -258,10 +71,6 @@ def _counter_notes(cnt: np.ndarray) -> list[str]:
     if cnt[C_BADVER]:
         notes.append(f"{int(cnt[C_BADVER])} CAN object(s) with an unknown object-header version skipped")
     return notes
-
-
-class _Fault(Exception):
-    """A problem in the file; the message names the byte offset."""
 
 
 def _inflate(method: int, payload: bytes, offset: int, complete: bool) -> tuple[bytes, str | None]:
@@ -316,6 +125,264 @@ def _containers(fh, size: int, offset: int) -> Iterator[tuple[int, int, bytes, b
             fh.read(obj_size % 4)
 
 
+def find_signatures(data: bytes, n: int) -> np.ndarray:
+    """Sorted byte positions p < n - 3 where data[p:p+4] == b"LOBJ"."""
+    out = []
+    for k in range(4):
+        cnt = (n - k) // 4
+        if cnt <= 0:
+            continue
+        idx = np.flatnonzero(np.frombuffer(data, "<u4", count=cnt, offset=k) == _SIG)
+        if idx.size:
+            out.append(idx * 4 + k)
+    if not out:
+        return np.zeros(0, np.int64)
+    return out[0] if len(out) == 1 else np.sort(np.concatenate(out))
+
+
+class _Words:
+    """uint32 gathers at byte positions of a padded block (one view per 4-byte alignment)."""
+
+    def __init__(self, data: bytes) -> None:
+        n = len(data)
+        self.views = [np.frombuffer(data, "<u4", count=(n - k) // 4, offset=k) for k in range(4)]
+
+    def at(self, pos: np.ndarray, align: np.ndarray | int) -> np.ndarray:
+        """Little-endian uint32 at each byte position (`align` = pos & 3, an int when all agree)."""
+        if isinstance(align, int):
+            return self.views[align][pos >> 2]
+        out = np.empty(pos.shape, np.uint32)
+        for k in range(4):
+            m = align == k
+            if m.any():
+                out[m] = self.views[k][pos[m] >> 2]
+        return out
+
+
+def _walk(data: bytes, start: int, n: int) -> tuple[np.ndarray, int, str | None]:
+    """Object start positions of the complete objects in data[start:n].
+
+    Returns (starts, stop, problem): `stop` is where the unparsed rest begins (an incomplete object or the
+    fault); `problem` is None, or a message for a missing signature / impossible size at `stop`.
+    """
+    c = find_signatures(data, n)
+    c = c[c >= start]
+    if c.size and c[0] - start <= 3:
+        w = _Words(data)
+        size = w.at(c + 8, c & 3).astype(np.int64)
+        nxt = c + size
+        gap = c[1:] - nxt[:-1]
+        if (size >= 16).all() and ((gap >= 0) & (gap <= 3)).all():
+            complete = nxt <= n
+            k = int(np.argmin(complete)) if not complete.all() else c.size
+            if k == c.size:  # every object complete: what follows the last one?
+                last = int(nxt[-1])
+                if n - last >= 8 and data.find(b"LOBJ", last, last + 8) < 0 and data[last:n].strip(b"\0"):
+                    return c, last, f"no LOBJ object signature at byte {last}"
+                return c, last, None
+            return c[:k], int(c[k]), None
+    return _walk_slow(data, start, n)
+
+
+def _walk_slow(data: bytes, start: int, n: int) -> tuple[np.ndarray, int, str | None]:
+    """Object by object (used only where the vectorised chain check fails)."""
+    out = []
+    pos = start
+    find = data.find
+    unpack = struct.Struct("<L").unpack_from
+    while True:
+        q = find(b"LOBJ", pos, min(pos + 7, n))
+        if q < 0:
+            if pos + 8 > n or not data[pos:n].strip(b"\0"):
+                return np.array(out, np.int64), pos, None
+            return np.array(out, np.int64), pos, f"no LOBJ object signature at byte {pos}"
+        if q + 16 > n:
+            return np.array(out, np.int64), q, None
+        size = unpack(data, q + 8)[0]
+        if size < 16:
+            return np.array(out, np.int64), q, f"object at byte {q} declares size {size}"
+        if q + size > n:
+            return np.array(out, np.int64), q, None
+        out.append(q)
+        pos = q + size
+
+
+def parse_block(data: bytes, n: int, starts: np.ndarray, cnt: np.ndarray) -> tuple[dict[str, np.ndarray], str | None]:
+    """Data-frame columns of the objects at `starts` (all complete, inside data[:n]; data is padded).
+
+    Error / remote / unknown objects update `cnt`. Returns (columns, problem) where problem names an object
+    too short for its type (the columns then hold the frames before it).
+    """
+    w = _Words(data)
+    al = starts & 3
+    align = int(al[0]) if al.size and (al == al[0]).all() else al
+    u = lambda off: w.at(starts + off, align)  # noqa: E731
+    hv = u(4)
+    header_size = (hv & 0xFFFF).astype(np.int64)
+    version = hv >> 16
+    size = u(8).astype(np.int64)
+    typ = u(12)
+    is_can = np.isin(typ, (CAN_MESSAGE, CAN_MESSAGE2, CAN_FD_MESSAGE, CAN_FD_MESSAGE_64))
+    is_err = np.isin(typ, (CAN_ERROR, CAN_ERROR_EXT, CAN_FD_ERROR_64))
+    good_ver = (version == 1) | (version == 2)
+    cnt[C_BADVER] += int(((is_can | is_err) & ~good_ver).sum())
+    cnt[C_ERROR] += int((is_err & good_ver).sum())
+    cnt[C_OTHER] += int((~is_can & ~is_err).sum())
+    sel = np.flatnonzero(is_can & good_ver)
+    pos = starts[sel]
+    a = al[sel] if not isinstance(align, int) else align
+    g = lambda off: w.at(pos + off, a)  # noqa: E731
+    t = sel.size
+    q = pos + np.where(version[sel] == 1, 32, 40)
+    qoff = q - pos  # 32 or 40: fields below are read at pos + qoff + k
+    ty = typ[sel]
+    end = pos + size[sel]
+    need = np.select([ty == CAN_FD_MESSAGE, ty == CAN_FD_MESSAGE_64], [84, 40], 16)
+    short = np.flatnonzero(q + need > end)
+    problem = None
+    if short.size:
+        i = int(short[0])
+        problem = f"object at byte {int(pos[i])} (type {int(ty[i])}, size {int(size[sel][i])}) is too short"
+        keep = slice(0, i)
+        sel, pos, q, qoff, ty, end = sel[keep], pos[keep], q[keep], qoff[keep], ty[keep], end[keep]
+        a = a if isinstance(a, int) else a[keep]
+        t = sel.size
+
+    def f(k: int) -> np.ndarray:  # uint32 at payload offset k
+        return w.at(q + k, a) if t else np.zeros(0, np.uint32)
+
+    ts_lo = g(24).astype(np.uint64) if t else np.zeros(0, np.uint64)
+    ts = ts_lo | (g(28).astype(np.uint64) << np.uint64(32)) if t else ts_lo
+    tflag = g(16) if t else np.zeros(0, np.uint32)
+    time = np.where(tflag == 1, ts / 1e5, ts / 1e9)
+    w0 = f(0)
+    can_id = f(4)
+    classic = (ty == CAN_MESSAGE) | (ty == CAN_MESSAGE2)
+    if t and classic.all():  # the common case, without masks
+        return _classic_columns(time, w0, can_id, f(8), f(12), cnt), problem
+    fd100 = ty == CAN_FD_MESSAGE
+    fd101 = ty == CAN_FD_MESSAGE_64
+    # channel: u16 for CAN_MESSAGE(2) / CAN_FD_MESSAGE, u8 for CAN_FD_MESSAGE_64
+    channel = np.where(fd101, w0 & 0xFF, w0 & 0xFFFF).astype(np.int32) - 1
+    remote = np.zeros(t, bool)
+    dlc = np.zeros(t, np.int64)
+    is_fd = np.zeros(t, bool)
+    flags8 = (w0 >> 16) & 0xFF
+    remote[classic | fd100] = (flags8[classic | fd100] & 0x80) != 0
+    dlc[classic] = (w0[classic] >> 24).astype(np.int64)
+    clip = classic & (dlc > 8)
+    if fd100.any():
+        w3 = f(12)
+        dlc[fd100] = ((w3[fd100] >> 16) & 0xFF).astype(np.int64)
+        is_fd[fd100] = ((w3[fd100] >> 8) & 1) != 0
+        clip |= fd100 & (dlc > 64)
+    if fd101.any():
+        i101 = np.flatnonzero(fd101)
+        fl = f(12)[i101]
+        remote[i101] = (fl & 0x10) != 0
+        is_fd[i101] = (fl & 0x1000) != 0
+        valid = ((w0[i101] >> 16) & 0xFF).astype(np.int64)
+        ext_off = (f(32)[i101] >> 24).astype(np.int64)
+        hs = header_size[sel][i101]
+        stored = np.maximum(np.where(ext_off != 0, ext_off, (end - pos)[i101]) - hs - 40, 0)
+        short_fd = valid > stored
+        cnt[C_SHORT] += int((short_fd & ~remote[i101]).sum())
+        dlc[i101] = np.minimum(valid, stored)
+        clip[i101] = dlc[i101] > 64
+    cnt[C_DLC_CLIP] += int((clip & ~remote).sum())
+    dlc = np.minimum(dlc, np.where(classic, 8, 64))
+    cnt[C_REMOTE] += int(remote.sum())
+    keep = ~remote
+    wide = bool((is_fd & keep).any() or (dlc[keep] > 8).any())
+    width = 64 if wide else 8
+    nk = int(keep.sum())
+    data_out = np.zeros((t, width // 4), np.uint32)
+    data_out[classic, 0] = f(8)[classic]
+    data_out[classic, 1] = f(12)[classic]
+    if wide:
+        for j in range(16):
+            if fd100.any():
+                data_out[fd100, j] = f(20 + 4 * j)[fd100]
+            if fd101.any():
+                data_out[fd101, j] = f(40 + 4 * j)[fd101]
+    data_bytes = data_out.view(np.uint8)
+    if fd100.any() or fd101.any():
+        data_bytes[np.arange(width)[None, :] >= dlc[:, None]] = 0  # bytes past the valid length are not data
+    cols = {
+        "time": time[keep], "channel": channel[keep].astype(np.int16), "id": (can_id[keep] & 0x1FFFFFFF),
+        "ext": (can_id[keep] & 0x80000000) != 0, "dlc": dlc[keep].astype(np.uint8),
+        "data": np.ascontiguousarray(data_bytes[keep]) if nk != t else data_bytes, "fd": is_fd[keep],
+    }
+    return cols, problem
+
+
+def _classic_columns(time: np.ndarray, w0: np.ndarray, can_id: np.ndarray, d0: np.ndarray, d1: np.ndarray,
+                     cnt: np.ndarray) -> dict[str, np.ndarray]:
+    """Columns when every object is a CAN_MESSAGE / CAN_MESSAGE2: u16 channel, u8 flags, u8 dlc, u32 id, 8 bytes."""
+    remote = (w0 & 0x800000) != 0
+    dlc = (w0 >> 24).astype(np.uint8)
+    clip = dlc > 8
+    data = np.empty((len(time), 2), np.uint32)
+    data[:, 0] = d0
+    data[:, 1] = d1
+    cols = {"time": time, "channel": (w0 & 0xFFFF).astype(np.int16) - np.int16(1), "id": can_id & 0x1FFFFFFF,
+            "ext": (can_id & 0x80000000) != 0, "dlc": np.minimum(dlc, 8), "data": data.view(np.uint8),
+            "fd": np.zeros(len(time), bool)}
+    if remote.any():
+        keep = ~remote
+        cnt[C_REMOTE] += int(remote.sum())
+        clip &= keep
+        cols = {k: v[keep] for k, v in cols.items()}
+    cnt[C_DLC_CLIP] += int(clip.sum())
+    return cols
+
+
+class _Assembler:
+    """Collects block columns and cuts chunks of exactly `chunk_frames` rows."""
+
+    KEYS = ("time", "channel", "id", "ext", "dlc", "data", "fd")
+
+    def __init__(self, chunk_frames: int) -> None:
+        self.chunk_frames = chunk_frames
+        self.parts: list[dict[str, np.ndarray]] = []
+        self.n = 0
+
+    def add(self, cols: dict[str, np.ndarray]) -> None:
+        if len(cols["time"]):
+            self.parts.append(cols)
+            self.n += len(cols["time"])
+
+    def take(self, k: int) -> dict[str, np.ndarray]:
+        """The first k rows (k <= self.n) as one set of columns."""
+        got: list[dict[str, np.ndarray]] = []
+        left = k
+        while left:
+            p = self.parts[0]
+            m = len(p["time"])
+            if m <= left:
+                got.append(self.parts.pop(0))
+                left -= m
+            else:
+                got.append({key: v[:left] for key, v in p.items()})
+                self.parts[0] = {key: v[left:] for key, v in p.items()}
+                left = 0
+        self.n -= k
+        if not got:
+            return {"time": np.zeros(0), "channel": np.zeros(0, np.int16), "id": np.zeros(0, np.uint32),
+                    "ext": np.zeros(0, bool), "dlc": np.zeros(0, np.uint8), "data": np.zeros((0, 8), np.uint8),
+                    "fd": np.zeros(0, bool)}
+        wide = max(g["data"].shape[1] for g in got)
+        out = {key: np.concatenate([g[key] for g in got]) for key in self.KEYS if key != "data"}
+        out["data"] = np.concatenate([np.pad(g["data"], ((0, 0), (0, wide - g["data"].shape[1]))) for g in got])
+        return out
+
+
+def _frames(cols: dict[str, np.ndarray], start: float | None, src: str, cnt: np.ndarray, notes: list[str]) -> Frames:
+    t = cols["time"] + start if start is not None else cols["time"]
+    return Frames(t, cols["channel"], cols["id"], cols["ext"], cols["dlc"], cols["data"], cols["fd"],
+                  int(cnt[C_ERROR]), int(cnt[C_REMOTE]), start, src, notes + _counter_notes(cnt))
+
+
 def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
     """Yield `Frames` chunks of a BLF file (see readers.iter_log_chunks for the contract)."""
     from collections import deque
@@ -343,43 +410,43 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
             notes.append("BLF start time read as UTC (pass tz= the logger clock's IANA zone if it was local)")
         fh.seek(header_size)
 
-        out = _Out(min(chunk_frames, 65536))
+        asm = _Assembler(chunk_frames)
+        cnt = np.zeros(N_COUNTERS, np.int64)
         yielded = 0
         fault: str | None = None
         tail = b""
+        pending_raw: list[bytes] = []
+        pending_len = 0
         container_at = header_size
 
-        def scan(data: bytes) -> Iterator[Frames]:
-            """Parse the complete objects of `data`; keep the incomplete rest in `tail`."""
-            nonlocal out, tail, yielded, notes
-            buf = np.frombuffer(data, np.uint8)
-            pos = 0
-            while True:
-                status, pos, out.n = _scan(buf, pos, buf.shape[0], out.n, out.t, out.ch, out.id, out.ext, out.dlc,
-                                           out.data, out.fd, out.cnt, _DLC2LEN)
-                if status == ST_NEED_WIDE:
-                    out.grow(out.cap, 64)
-                elif status == ST_FULL:
-                    if out.cap < chunk_frames:
-                        out.grow(min(chunk_frames, out.cap * 4))
-                        continue
-                    yield out.frames(src, start, notes + _counter_notes(out.cnt))
-                    notes = []
-                    yielded += out.n
-                    out = _Out(chunk_frames, out.data.shape[1])
-                elif status == ST_BAD_SIGNATURE:
-                    raise _Fault(f"no LOBJ object signature at byte {pos} of the uncompressed stream of the log "
-                                 f"container at file byte {container_at} (after {yielded + out.n} frames)")
-                else:
-                    break
-            tail = data[pos:]
+        def parse(final: bool) -> Iterator[Frames]:
+            """Parse tail + pending containers; keep the incomplete rest in `tail`; yield full chunks."""
+            nonlocal tail, pending_raw, pending_len, yielded, notes, cnt
+            data = b"".join([tail, *pending_raw])
+            n = len(data)
+            pending_raw, pending_len = [], 0
+            padded = data + bytes(_PAD)
+            starts, stop, problem = _walk(padded, 0, n)
+            if starts.size:
+                cols, short = parse_block(padded, n, starts, cnt)
+                asm.add(cols)
+                problem = problem if short is None else short
+            tail = data[stop:]
+            while asm.n >= chunk_frames:
+                yield _frames(asm.take(chunk_frames), start, src, cnt, notes)
+                notes = []
+                cnt = np.zeros(N_COUNTERS, np.int64)
+                yielded += chunk_frames
+            if problem is not None:
+                raise _Fault(f"{problem} of the uncompressed stream (log container at file byte {container_at}, "
+                             f"after {yielded + asm.n} frames)")
 
         try:
             pending: deque = deque()
             items = _containers(fh, size, header_size)
             exhausted = False
             while True:
-                # keep a few containers inflating in the pool while the scanner works on the current one
+                # keep a few containers inflating in the pool while the current block is parsed
                 while not exhausted and len(pending) < 6:
                     item = next(items, None)
                     if item is None:
@@ -395,13 +462,20 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
                 if isinstance(item, str):
                     fault = item
                     break
-                container_at = item[0]
                 raw, problem = item[1].result()
-                yield from scan(tail + raw if tail else raw)
+                if not pending_raw:
+                    container_at = item[0]
+                pending_raw.append(raw)
+                pending_len += len(raw)
                 if problem:
+                    yield from parse(True)
                     fault = problem
                     break
-            if fault is None and tail.strip(b"\x00"):
+                if pending_len >= 4 << 20:
+                    yield from parse(False)
+            if pending_raw or tail:
+                yield from parse(True)
+            if fault is None and tail.strip(b"\0"):
                 fault = f"truncated: the last object of the log-container stream is incomplete ({len(tail)} bytes)"
             if fault is None and file_size and size < file_size:
                 fault = f"truncated at file byte {size}: the header says the file has {file_size} bytes"
@@ -409,7 +483,7 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
             fault = str(exc)
         if fault is not None and not keep_going:
             raise TcalError(fault, path=path)
-        if out.n or yielded == 0 or out.cnt.any():
-            yield out.frames(src, start, notes + _counter_notes(out.cnt))
+        if asm.n or yielded == 0 or cnt.any():
+            yield _frames(asm.take(asm.n), start, src, cnt, notes)
         if fault is not None:
             raise PartialDataError(fault, path=path)

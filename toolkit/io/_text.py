@@ -332,6 +332,7 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
     delta from the previous event) are accumulated. Plain classic data lines go through a compiled scanner,
     every other line through the Python parser (which names the line of any fault).
     """
+    compile_scanners()
     src = str(path)
     st = _AscState(tz)
     out = _Cols(min(chunk_frames, 65536))
@@ -656,14 +657,6 @@ def _scan_candump(buf, pos, end, n, t_out, h_out, hpos_out, id_out, ext_out, dlc
     return 0, pos, n, lines
 
 
-try:  # pragma: no cover - exercised implicitly
-    import numba as _nb
-
-    _hexval = _nb.njit(cache=True, inline="always")(_hexval)
-    _is_ws = _nb.njit(cache=True, inline="always")(_is_ws)
-    _scan_candump = _nb.njit(cache=True, nogil=True)(_scan_candump)
-except ImportError:  # pragma: no cover
-    pass
 
 
 class _CandumpOut:
@@ -759,6 +752,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     which either reads it (e.g. data bytes separated by dots) or raises an error naming the line.
     """
     del tz
+    compile_scanners()
     src = str(path)
     names = ChannelNames()
     hash_names: dict[int, str] = {}
@@ -835,9 +829,23 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
         raise PartialDataError(fault, path=path)
 
 
-try:  # pragma: no cover - exercised implicitly
-    import numba as _nb2
+_COMPILED = False
 
-    _scan_asc = _nb2.njit(cache=True, nogil=True)(_scan_asc)
-except ImportError:  # pragma: no cover
-    pass
+
+def compile_scanners() -> bool:
+    """Replace the scanners by numba-compiled versions (once; numba is imported only when a text log is read,
+    which keeps `import tcal...readers` and BLF reading free of numba's start-up). False if numba is absent:
+    the same functions then run as plain Python."""
+    global _COMPILED, _hexval, _is_ws, _scan_candump, _scan_asc
+    if _COMPILED:
+        return True
+    try:
+        import numba
+    except ImportError:  # pragma: no cover
+        return False
+    _hexval = numba.njit(cache=True, inline="always")(_hexval)
+    _is_ws = numba.njit(cache=True, inline="always")(_is_ws)
+    _scan_candump = numba.njit(cache=True, nogil=True)(_scan_candump)
+    _scan_asc = numba.njit(cache=True, nogil=True)(_scan_asc)
+    _COMPILED = True
+    return True
