@@ -19,6 +19,7 @@ from tcal.toolkit.scenarios import get_scenario, run_scenarios, with_duration
 from tcal.toolkit.simulate import SimConfig, controller_vector
 from tcal.toolkit.tire import MagicFormula
 
+LOG_START_EPOCH = 1_767_225_600.0  # 2026-01-01T00:00:00Z, fixed so the logs are reproducible
 SAMPLE_RATE_HZ = 200.0  # simulator output rate fed to the DBC scheduler (faster than any message)
 
 # Sensor noise (1σ, SI) of the vehicle channels; the implement's are in estimators.linkage.SensorNoise.
@@ -74,14 +75,15 @@ def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | 
     def col(values: np.ndarray, initial: float = 0.0) -> np.ndarray:
         return np.concatenate([[initial], values])
 
-    cols: dict[str, np.ndarray] = {"time": t, "drive_torque": col(r["t_e"][0], torque[0])}
+    grid = np.arange(len(torque)) * cfg.dt  # the inputs as applied, on their own step times
+    cols: dict[str, np.ndarray] = {"time": t, "drive_torque": np.interp(t, grid, torque)}
     cols["engine_speed"] = _engine_speed(cols["drive_torque"], machine.drive.stall_torque)
     cols["vehicle_speed"] = col(r["v"][0])
     cols["accel_x"] = col(r["a_x"][0])
     for i, w in enumerate(("fl", "fr", "rl", "rr")):
         cols[f"wheel_speed_{w}"] = col(r.wheels("omega")[0, :, i])
-        cols[f"brake_pressure_{w}"] = col(r.wheels("p_brake")[0, :, i], foot[0])
-    cols["foot_brake_pressure"] = col(np.interp(r.time, np.arange(len(foot)) * cfg.dt, foot), foot[0])
+        cols[f"brake_pressure_{w}"] = np.interp(t, grid, foot)  # no TC: the caliper sees the foot valve
+    cols["foot_brake_pressure"] = np.interp(t, grid, foot)
     return pd.DataFrame(cols), {"max_speed_m_s": float(r["v"][0].max())}, [HIGH_MU] * 4, duration
 
 
@@ -128,7 +130,8 @@ def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, durat
 
     v0 = scenario.v0
     cols: dict[str, np.ndarray] = {"time": t}
-    cols["drive_torque"] = col(first["t_e"], first["t_e"][0])
+    # T_E recorded at the end of step k was applied during step k: stamp it at the step's start.
+    cols["drive_torque"] = np.interp(t, r.time - cfg.dt, first["t_e"])
     cols["engine_speed"] = _engine_speed(cols["drive_torque"], machine.drive.stall_torque)
     cols["vehicle_speed"] = col(first["v"], v0)
     cols["accel_x"] = col(first["a_x"], 0.0)
@@ -185,16 +188,21 @@ def calibration_signals(machine: MachineParams, *, seed: int, duration: float | 
     return pd.DataFrame(cols), {"push_force_true_peak_N": float(traj["push_force"].max())}, None, duration
 
 
-def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, duration: float | None = None,
-              machine: MachineParams | None = None) -> SynthResult:
-    """Simulate run `name` (see SYNTH_RUNS) and write it as a BLF or ASC log through the reference DBC."""
-    from tcal.toolkit.io.writer import write_log
+def add_sensor_noise(table, seed: int):
+    """Gaussian sensor noise (VEHICLE_NOISE, 1σ SI) added to the vehicle channels, seeded, in a fixed order."""
+    rng = np.random.default_rng(seed)
+    out = table.copy()
+    for name, sigma in VEHICLE_NOISE.items():
+        if name in out.columns:
+            out[name] = out[name].to_numpy(float) + rng.normal(0.0, sigma, len(out))
+    return out
 
+
+def synth_table(name: str, *, seed: int = 0, duration: float | None = None, machine: MachineParams | None = None):
+    """The table that `synth_log` encodes (time + canonical SI channels, sensor noise included), its truth
+    (dict), the surfaces (or None) and the duration."""
     if name not in SYNTH_RUNS:
         raise TcalError(f"unknown synth run {name!r} (known: {', '.join(SYNTH_RUNS)})")
-    suffix = os.fspath(out_path).lower().rsplit(".", 1)[-1]
-    if suffix not in ("blf", "asc"):
-        raise TcalError("output must end in .blf or .asc", path=out_path)
     machine = machine or MachineParams()
     scenario_name, _ = SYNTH_RUNS[name]
     if name == "drive-cycle":
@@ -203,7 +211,18 @@ def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, dur
         table, truth, surfaces, dur = calibration_signals(machine, seed=seed, duration=duration)
     else:
         table, truth, surfaces, dur = push_signals(scenario_name, machine, seed=seed, duration=duration)
-    noise = {k: v for k, v in VEHICLE_NOISE.items() if k in table.columns}
-    frames = write_log(table, out_path, seed=seed + 1, noise=noise, start_time=1_767_225_600.0)
+    return add_sensor_noise(table, seed + 1), truth, surfaces, dur
+
+
+def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, duration: float | None = None,
+              machine: MachineParams | None = None) -> SynthResult:
+    """Simulate run `name` (see SYNTH_RUNS) and write it as a BLF or ASC log through the reference DBC."""
+    from tcal.toolkit.io.writer import write_log
+
+    suffix = os.fspath(out_path).lower().rsplit(".", 1)[-1]
+    if suffix not in ("blf", "asc"):
+        raise TcalError("output must end in .blf or .asc", path=out_path)
+    table, truth, surfaces, dur = synth_table(name, seed=seed, duration=duration, machine=machine)
+    frames = write_log(table, out_path, seed=seed + 1, start_time=LOG_START_EPOCH)
     return SynthResult(name=name, path=os.fspath(out_path), frames=frames, duration_s=float(dur),
                        surfaces=surfaces, truth=truth)
