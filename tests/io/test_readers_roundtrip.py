@@ -283,3 +283,83 @@ def test_blf_signature_inside_payloads(tmp_path: Path):
     p = tmp_path / "lobj.blf"
     write(msgs, p)
     check(msgs, read_log(p), relative=False)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_blf_long_classic_runs(tmp_path: Path, seed: int, monkeypatch):
+    """Long runs of classic frames (the strided fast path), broken by remote, error and FD frames; the result
+    equals python-can's and the general walk's."""
+    from tcal.toolkit.io import _blf
+
+    rng = np.random.default_rng(seed)
+    msgs = []
+    t = T0
+    for i in range(6000):
+        t += float(rng.integers(1, 3000)) * 1e-6
+        r = rng.random()
+        ext = bool(rng.integers(0, 2))
+        cid = int(rng.integers(0, 0x1FFFFFFF if ext else 0x7FF))
+        if seed == 2 and r < 0.002:
+            msgs.append(can.Message(timestamp=t, is_error_frame=True, channel=1))
+        elif seed == 3 and r < 0.001:
+            msgs.append(can.Message(timestamp=t, arbitration_id=cid, data=bytes(range(12)), is_fd=True, channel=0))
+        elif r > 0.995:
+            msgs.append(can.Message(timestamp=t, arbitration_id=cid, is_extended_id=ext, is_remote_frame=True,
+                                    channel=int(rng.integers(0, 3))))
+        else:
+            k = int(rng.integers(0, 9))
+            data = bytes(rng.integers(0, 256, k, dtype=np.uint8))
+            if i % 97 == 0 and k >= 4:
+                data = b"LOBJ" + data[4:]
+            msgs.append(can.Message(timestamp=t, arbitration_id=cid, is_extended_id=ext, data=data, dlc=k,
+                                    channel=int(rng.integers(0, 3))))
+    p = tmp_path / "runs.blf"
+    w = can.BLFWriter(str(p))  # default 128 kB containers: runs of ~2700 objects per container
+    for m in msgs:
+        w.on_message_received(m)
+    w.stop()
+    taken = []
+    real_run = _blf.regular_run
+
+    def spy(*args):
+        cols, at = real_run(*args)
+        taken.append(0 if cols is None else len(cols["time"]))
+        return cols, at
+
+    monkeypatch.setattr(_blf, "regular_run", spy)
+    fast = read_log(p)
+    assert sum(taken) > len(fast) // 2  # the strided path really read most frames
+    check(msgs, fast, relative=False)
+    monkeypatch.setattr(_blf, "regular_run", lambda data, start, n, cnt: (None, start))
+    general = read_log(p)
+    for col in ("time", "channel", "arbitration_id", "is_extended", "dlc", "data", "is_fd"):
+        np.testing.assert_array_equal(getattr(general, col), getattr(fast, col))
+    assert (general.n_error, general.n_remote) == (fast.n_error, fast.n_remote)
+
+
+@pytest.fixture(scope="module")
+def long_blf(tmp_path_factory) -> Path:
+    rng = np.random.default_rng(9)
+    p = tmp_path_factory.mktemp("blf") / "long.blf"
+    w = can.BLFWriter(str(p), max_container_size=16 * 1024)
+    for i in range(8000):
+        w.on_message_received(can.Message(timestamp=T0 + i * 1e-3, arbitration_id=int(rng.integers(0, 0x7FF)),
+                                          data=bytes(rng.integers(0, 256, 8, dtype=np.uint8)), channel=i % 2))
+    w.stop()
+    return p
+
+
+@pytest.mark.parametrize("frac", [0.05, 0.31, 0.5, 0.77, 0.999])
+def test_long_blf_truncation(long_blf: Path, tmp_path: Path, frac: float):
+    full = read_log(long_blf)
+    raw = long_blf.read_bytes()
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(raw[: int(frac * len(raw))])
+    with pytest.raises(TcalError, match=r"byte \d+"):
+        read_log(cut)
+    with pytest.raises(PartialDataError) as exc:
+        read_log(cut, keep_going=True)
+    got = exc.value.partial
+    assert 0 < len(got) < len(full)
+    np.testing.assert_array_equal(got.time, full.time[: len(got)])
+    np.testing.assert_array_equal(got.data, full.data[: len(got)])

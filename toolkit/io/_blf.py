@@ -337,6 +337,68 @@ def _classic_columns(time: np.ndarray, w0: np.ndarray, can_id: np.ndarray, d0: n
     return cols
 
 
+_MIN_RUN = 256
+
+
+def _run_dtype(version: int) -> np.dtype:
+    q = 32 if version == 1 else 40
+    return np.dtype({"names": ["sig", "hv", "size", "type", "tflags", "ts", "ch", "fl", "dlc", "id", "data"],
+                     "formats": ["<u4", "<u4", "<u4", "<u4", "<u4", "<u8", "<u2", "u1", "u1", "<u4", ("u1", 8)],
+                     "offsets": [0, 4, 8, 12, 16, 24, q, q + 2, q + 3, q + 4, q + 8], "itemsize": q + 16})
+
+
+_RUN_DTYPES = {1: _run_dtype(1), 2: _run_dtype(2)}
+
+
+def regular_run(data: bytes, start: int, n: int, cnt: np.ndarray) -> tuple[dict[str, np.ndarray] | None, int]:
+    """Fast path: the CAN_MESSAGE / CAN_MESSAGE2 objects of equal size and header version that follow each
+    other at a fixed stride from `start`, read through one strided structured view (no gathers).
+
+    Returns (columns, next position) — (None, start) when no run of at least _MIN_RUN objects starts there.
+    """
+    c0 = data.find(b"LOBJ", start, start + 4)
+    if c0 < 0 or c0 + 16 > n:
+        return None, start
+    hv, size, typ = struct.unpack_from("<LLL", data, c0 + 4)
+    version = hv >> 16
+    if typ not in (CAN_MESSAGE, CAN_MESSAGE2) or version not in (1, 2) or size < _RUN_DTYPES[version].itemsize:
+        return None, start
+    c1 = data.find(b"LOBJ", c0 + size, c0 + size + 4)
+    if c1 < 0:
+        return None, start
+    stride = c1 - c0
+    count = (n - c0 - size) // stride + 1  # objects that end inside the block
+    if count < _MIN_RUN:
+        return None, start
+    rec = np.ndarray((count,), _RUN_DTYPES[version], buffer=data, offset=c0, strides=(stride,))
+    ok = (rec["sig"] == _SIG) & (rec["size"] == size) & (rec["hv"] == hv)
+    ok &= (rec["type"] == CAN_MESSAGE) | (rec["type"] == CAN_MESSAGE2)
+    k = count if ok.all() else int(np.argmin(ok))
+    if k < _MIN_RUN:
+        return None, start
+    rec = rec[:k]
+    ts = rec["ts"]
+    tflags = rec["tflags"]
+    if (tflags == tflags[0]).all():
+        time = ts / (1e5 if tflags[0] == 1 else 1e9)
+    else:
+        time = np.where(tflags == 1, ts / 1e5, ts / 1e9)
+    dlc = rec["dlc"]
+    clip = dlc > 8
+    can_id = rec["id"]
+    cols = {"time": time, "channel": rec["ch"].astype(np.int16) - np.int16(1), "id": can_id & 0x1FFFFFFF,
+            "ext": (can_id & 0x80000000) != 0, "dlc": np.minimum(dlc, 8), "data": np.ascontiguousarray(rec["data"]),
+            "fd": np.zeros(k, bool)}
+    remote = (rec["fl"] & 0x80) != 0
+    if remote.any():
+        keep = ~remote
+        cnt[C_REMOTE] += int(remote.sum())
+        clip &= keep
+        cols = {key: v[keep] for key, v in cols.items()}
+    cnt[C_DLC_CLIP] += int(clip.sum())
+    return cols, c0 + k * stride
+
+
 class _Assembler:
     """Collects block columns and cuts chunks of exactly `chunk_frames` rows."""
 
@@ -426,12 +488,31 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
             n = len(data)
             pending_raw, pending_len = [], 0
             padded = data + bytes(_PAD)
-            starts, stop, problem = _walk(padded, 0, n)
-            if starts.size:
-                cols, short = parse_block(padded, n, starts, cnt)
-                asm.add(cols)
-                problem = problem if short is None else short
-            tail = data[stop:]
+            at = 0
+            window = 4096
+            problem = None
+            # strided runs of classic frames where they exist; the general walk over a window (doubling while
+            # no run starts) for whatever breaks a run
+            while True:
+                cols, at2 = regular_run(padded, at, n, cnt)
+                if cols is not None:
+                    asm.add(cols)
+                    at, window = at2, 4096
+                    continue
+                end = min(n, at + window)
+                starts, stop, problem = _walk(padded, at, end)
+                if stop == at and end < n and problem is None:  # an object larger than the window
+                    end = n
+                    starts, stop, problem = _walk(padded, at, end)
+                if starts.size:
+                    cols, short = parse_block(padded, end, starts, cnt)
+                    asm.add(cols)
+                    problem = problem if short is None else short
+                at = stop
+                if problem is not None or end == n:
+                    break
+                window *= 2
+            tail = data[at:]
             while asm.n >= chunk_frames:
                 yield _frames(asm.take(chunk_frames), start, src, cnt, notes)
                 notes = []
