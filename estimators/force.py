@@ -19,7 +19,7 @@ from tcal.toolkit.errors import TcalError
 from tcal.toolkit.implement_params import ImplementParams
 
 from . import linkage
-from .force_cal import REQUIRED, ForceCalibration, fit_force_map, load_calibration, machine_identity
+from .force_cal import REQUIRED, ForceCalibration, fit_force_map, load_calibration_for
 from .kalman import PushForceFilter
 
 if TYPE_CHECKING:
@@ -230,11 +230,7 @@ def run_estimate_force(log_path: str | os.PathLike[str], cal_path: str | os.Path
     from tcal.toolkit.params import load_machine
 
     machine = load_machine(machine_path)
-    cal = load_calibration(cal_path)
-    mid = machine_identity(machine.name, machine.implement)
-    if cal.machine_id != mid:
-        raise TcalError(f"calibrated for machine {cal.machine_name!r} (id {cal.machine_id}), but this machine is "
-                        f"{machine.name!r} (id {mid}); recalibrate or pass the right --machine", path=cal_path)
+    cal = load_calibration_for(cal_path, machine.name, machine.implement)
     signals = load_signals(log_path, dbc_path, map_path)
     est = estimate_force(signals, cal, smooth=smooth, source=str(log_path))
     with atomic_path(out_path) as tmp:

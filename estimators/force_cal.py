@@ -184,6 +184,17 @@ def calibration_from_dict(d: dict[str, Any], source: str = "<calibration>") -> F
         raise TcalError(f"malformed force calibration ({type(exc).__name__}: {exc})", path=source) from None
 
 
+def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implement: ImplementParams
+                         ) -> ForceCalibration:
+    """`load_calibration`, refusing a calibration made for another machine (name + implement geometry)."""
+    cal = load_calibration(path)
+    mid = machine_identity(machine_name, implement)
+    if cal.machine_id != mid:
+        raise TcalError(f"calibrated for machine {cal.machine_name!r} (id {cal.machine_id}), but this machine is "
+                        f"{machine_name!r} (id {mid}); recalibrate or pass the right --machine", path=path)
+    return cal
+
+
 def load_calibration(path: str | os.PathLike[str]) -> ForceCalibration:
     """Read CAL.json written by `tcal calibrate-force`."""
     p = Path(path)

@@ -230,7 +230,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
                es_params: ESParams | None = None, progress: Any = None) -> ReplayReport:
     """Run the whole replay pipeline on one log (see the module docstring)."""
     from tcal.estimators.force import estimate_force
-    from tcal.estimators.force_cal import load_calibration, machine_identity
+    from tcal.estimators.force_cal import load_calibration_for
     from tcal.estimators.traction import measure_traction
     from tcal.toolkit.simulate import SimConfig, SimInputs, controller_vector, machine_vector, run_batch, surfaces_array
 
@@ -245,11 +245,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     machine_p = reference_file("machine", log_path, machine_path)
     cal_p = reference_file("cal", log_path, cal_path)
     machine = load_machine(machine_p)
-    cal = load_calibration(cal_p)
-    mid = machine_identity(machine.name, machine.implement)
-    if cal.machine_id != mid:
-        raise TcalError(f"force calibration is for machine {cal.machine_name!r} (id {cal.machine_id}), not "
-                        f"{machine.name!r} (id {mid}); recalibrate or pass the right --machine", path=cal_p)
+    cal = load_calibration_for(cal_p, machine.name, machine.implement)
     sig = crop_to_push(load_log_signals(log_path, dbc_p, map_p), cal, source=src)
     step(1)
     t = sig["time"].to_numpy(float)
