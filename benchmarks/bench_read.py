@@ -54,6 +54,15 @@ def bench_text(folder: Path, n: int) -> None:
     payload = rng.integers(0, 256, (1024, 8), dtype=np.uint8)
     writers = {"asc": can.ASCWriter, "log": can.CanutilsLogWriter, "trc": can.TRCWriter}
     readers = {"asc": can.ASCReader, "log": can.CanutilsLogReader, "trc": can.TRCReader}
+    tiny = folder / "tcal_bench_read_tiny.log"
+    tiny.write_text("(1.000000) can0 123#01\n")
+    t0 = time.perf_counter()
+    read_log(tiny)
+    print(f"text scanners' start-up (numba import + compile or cache load), once per process: "
+          f"{time.perf_counter() - t0:.2f} s (excluded below)")
+    tiny_asc = folder / "tcal_bench_read_tiny.asc"
+    tiny_asc.write_text("   1.000000 1  123  Rx d 1 01\n")
+    read_log(tiny_asc)
     for suffix, writer in writers.items():
         path = folder / f"tcal_bench_read_{n}.{suffix}"
         if not path.exists():

@@ -241,6 +241,9 @@ def test_unknown_suffix(tmp_path: Path):
     assert read_log(CAN / "python-can" / "test_CanMessage.asc", fmt="asc").n_error == 0
     with pytest.raises(TcalError, match="unknown CAN log format"):
         read_log(CAN / "python-can" / "test_CanMessage.asc", fmt="pcap")
+    with pytest.raises(TcalError, match="no such file"):
+        iter_log_chunks(tmp_path / "missing.blf")  # raised at the call, not at the first next()
+    assert read_log(CAN / "python-can" / "test_CanMessage.trc", fmt=".trc").channel.tolist() == [1, 0]  # buses 2, 1
 
 
 def test_blf_read_as_asc_fails_clearly(tmp_path: Path):

@@ -53,10 +53,12 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
                     chunk_frames: int = 1_000_000) -> Iterator[Frames]:
     """Yield the data frames of a CAN log in chunks of at most `chunk_frames` rows.
 
-    Error and remote frames are counted (`n_error`, `n_remote` of the chunk they fall in), not stored.
+    Error and remote frames are counted in `n_error` / `n_remote`, not stored (the sums over the chunks are
+    exact; a count may land in the chunk next to the frame's own).
     A fault raises TcalError naming the byte offset or frame/line; with `keep_going` the frames read before
     the fault are yielded, and then PartialDataError is raised (its `partial` is None for iteration;
-    `read_log` fills it with everything read before the fault).
+    `read_log` fills it with everything read before the fault). Bad arguments (unknown suffix or zone, missing
+    file) raise at the call, before iteration.
     """
     path = Path(path)
     fmt = _check_fmt(path, fmt)
@@ -78,7 +80,7 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
         from ._text import zone
 
         zone(tz)  # fail early on an unknown zone name
-    yield from it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
+    return it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
 
 
 def read_log(path: str | Path, fmt: str | None = None, *, tz: str | None = None, keep_going: bool = False,
