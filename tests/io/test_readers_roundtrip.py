@@ -363,3 +363,26 @@ def test_long_blf_truncation(long_blf: Path, tmp_path: Path, frac: float):
     assert 0 < len(got) < len(full)
     np.testing.assert_array_equal(got.time, full.time[: len(got)])
     np.testing.assert_array_equal(got.data, full.data[: len(got)])
+
+
+def test_blf_markers_are_skipped_with_a_note(tmp_path: Path):
+    p = tmp_path / "m.blf"
+    w = can.BLFWriter(str(p))
+    w.on_message_received(can.Message(timestamp=T0, arbitration_id=1, data=b"\x01"))
+    w.log_event("start of push", T0 + 0.5)  # a GLOBAL_MARKER object
+    w.on_message_received(can.Message(timestamp=T0 + 1, arbitration_id=2, data=b"\x02"))
+    w.stop()
+    fr = read_log(p)
+    assert fr.arbitration_id.tolist() == [1, 2]
+    assert any(n.startswith("1 non-CAN object(s) skipped") for n in fr.notes)
+
+
+def test_asc_decimal_base_matches_python_can(tmp_path: Path):
+    p = tmp_path / "dec.asc"
+    p.write_text("date Mon Jan 01 00:00:00.000 2024\nbase dec  timestamps absolute\nno internal events logged\n"
+                 "   0.100000 1  291             Rx   d 3 1 2 255\n   0.200000 2  1000x           Tx   d 2 16 17\n")
+    fr = read_log(p)
+    ref = list(can.ASCReader(str(p)))
+    fr.time = fr.time - fr.start_time
+    check(ref, fr, relative=False)
+    assert fr.arbitration_id.tolist() == [291, 1000]

@@ -68,6 +68,8 @@ def _counter_notes(cnt: np.ndarray) -> list[str]:
                      "(TSMaster BLF); kept the stored bytes and set dlc to that count")
     if cnt[C_DLC_CLIP]:
         notes.append(f"{int(cnt[C_DLC_CLIP])} frame(s) with a DLC above the frame's maximum; dlc clipped")
+    if cnt[C_OTHER]:
+        notes.append(f"{int(cnt[C_OTHER])} non-CAN object(s) skipped (markers, LIN, Ethernet, statistics …)")
     if cnt[C_BADVER]:
         notes.append(f"{int(cnt[C_BADVER])} CAN object(s) with an unknown object-header version skipped")
     return notes

@@ -433,7 +433,7 @@ def _asc_classic(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) 
         raise _LineError(lineno, f"bad DLC {tok[5]!r}") from None
     n = min(8, _DLC2LEN[dlc] if dlc < 16 else 8)
     data_tok = tok[6:6 + n]
-    if len(data_tok) < n or any(len(x) > 2 for x in data_tok):
+    if len(data_tok) < n or any(len(x) > (2 if base == 16 else 3) for x in data_tok):
         raise _LineError(lineno, f"DLC {tok[5]} needs {n} data bytes, the line has fewer (truncated?)")
     rows.add(t, ch, can_id, ext, False, _hex_bytes(data_tok, base, lineno))
 
@@ -469,7 +469,7 @@ def _asc_fd(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) -> No
         if remote:
             rows.n_remote += 1
             return
-    if len(data_tok) < dlen or dlen > 64 or any(len(x) > 2 for x in data_tok):
+    if len(data_tok) < dlen or dlen > 64 or any(len(x) > (2 if base == 16 else 3) for x in data_tok):
         raise _LineError(lineno, f"data length {dlen} but fewer data bytes on the line (truncated?)")
     rows.add(t, ch, can_id, ext, True, _hex_bytes(data_tok, base, lineno))
 
