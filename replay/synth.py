@@ -104,7 +104,7 @@ class SynthResult:
                                 "duration_s": self.duration_s}
         if self.surfaces:
             d["surface"] = self.surfaces[0].as_dict()
-        d.update(self.truth)
+        d.update({k: v for k, v in self.truth.items() if not isinstance(v, tuple)})
         return d
 
 
@@ -151,6 +151,7 @@ def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, durat
     fx = r.total_fx()[0]
     last = r.time >= r.time[-1] - 1.0
     truth = {
+        "push_force_series_N": (t, f_pile),  # the simulated pile force (not in the log: no load cell on a push)
         "t_contact_s": t_contact,
         "baseline_force_true_N": float(fx[last].mean()),
         "push_force_true_peak_N": float(f_pile.max()),
