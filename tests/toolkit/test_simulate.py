@@ -133,3 +133,20 @@ def test_step_size_convergence():
     fine = _batch(ctl, inputs, 5.0, SimConfig(dt=2.5e-4))
     assert np.abs(coarse["v"] - fine["v"]).max() < 0.01
     assert coarse.total_fx()[0, -1] == pytest.approx(fine.total_fx()[0, -1], rel=0.005)
+
+
+def test_per_wheel_es_has_distinct_dithers_and_estimates():
+    from tcal.toolkit.control import WHEEL_FREQ_FACTORS
+    from tcal.toolkit.scenarios import run_scenarios
+
+    es = ESParams(per_wheel=True)
+    r = run_scenarios(M, get_scenario("split-mu"), [controller_vector(True, 0.4, PIDParams(), es)], duration=40.0)
+    dither = r.wheels("kappa_ref")[0] - r.wheels("kappa_hat")[0]
+    sel = r.time > 2.0
+    freqs = np.fft.rfftfreq(sel.sum(), r.time[1] - r.time[0])
+    peaks = [freqs[np.argmax(np.abs(np.fft.rfft(dither[sel, i])))] for i in range(4)]
+    expected = es.frequency * WHEEL_FREQ_FACTORS
+    assert np.allclose(peaks, expected, atol=1.0 / 38.0)  # FFT bin width over 38 s
+    assert np.allclose(np.abs(dither[sel]).max(axis=0), es.amplitude, rtol=1e-6)
+    k_hat = r.wheels("kappa_hat")[0, -1]
+    assert len(set(np.round(k_hat, 6))) == 4  # four independent estimates
