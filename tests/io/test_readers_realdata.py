@@ -342,3 +342,25 @@ def test_blf_object_by_object_walk_equals_vectorised(monkeypatch):
         for col in ("time", "channel", "arbitration_id", "is_extended", "dlc", "data", "is_fd"):
             np.testing.assert_array_equal(getattr(slow, col), getattr(fast, col))
         assert (slow.notes, slow.n_error, slow.n_remote) == (fast.notes, fast.n_error, fast.n_remote)
+
+
+def test_truncated_real_mf4(tmp_path: Path):
+    """The CANedge files are unfinalized MF4 (record counts from the data present): a cut file reads as the
+    exact prefix with a note saying so; a cut inside a compressed block or the header is a TcalError."""
+    src = CAN / "css-electronics" / "FCBF0606_00003482_00000001-60B621D9.MF4"
+    assert src.read_bytes()[:8] == b"UnFinMF "
+    full = read_log(src)
+    assert any(n.startswith("unfinalized MF4") for n in full.notes)
+    raw = src.read_bytes()
+    p = tmp_path / "cut.MF4"
+    p.write_bytes(raw[: len(raw) // 2])
+    got = read_log(p)
+    assert 0 < len(got) < len(full) and any(n.startswith("unfinalized MF4") for n in got.notes)
+    np.testing.assert_array_equal(got.data, full.data[: len(got)])
+    np.testing.assert_array_equal(got.time, full.time[: len(got)])
+    p.write_bytes(raw[: int(len(raw) * 0.9)])
+    with pytest.raises(TcalError, match="cannot read CAN_DataFrame group 0"):
+        read_log(p)
+    p.write_bytes(raw[:1000])
+    with pytest.raises(TcalError, match="cannot open MF4 file"):
+        read_log(p)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import TcalError
+from ..errors import PartialDataError, TcalError
 from .frames import Frames
 
 
@@ -43,6 +43,10 @@ def _columns(sig, path: Path, gi: int) -> dict[str, np.ndarray]:
     }
 
 
+UNFINISHED_NOTE = ("unfinalized MF4 ('UnFinMF', as loggers write while recording): record counts come from the "
+                   "data present, so a file cut at a record boundary reads as a shorter log")
+
+
 def _frames(cols: dict[str, np.ndarray], start: float | None, src: str, n_error: int, n_remote: int) -> Frames:
     width = 64 if cols["fd"].any() or cols["dlc"].max(initial=0) > 8 else 8
     n = len(cols["time"])
@@ -56,24 +60,50 @@ def _frames(cols: dict[str, np.ndarray], start: float | None, src: str, n_error:
                   cols["fd"], n_error, n_remote, start, src, notes)
 
 
+def _open(mdf_class, src: str):
+    """(MDF, None) or (None, message). asammdf's half-built MDF4 raises in __del__ when opening fails; that
+    noise is swallowed here (it would otherwise reach sys.unraisablehook)."""
+    import gc
+    import sys
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda _unraisable: None
+    try:
+        try:
+            return mdf_class(src), None
+        except Exception as exc:  # noqa: BLE001 - asammdf raises many types on bad files
+            problem = str(exc) or type(exc).__name__
+        gc.collect()
+        return None, problem
+    finally:
+        sys.unraisablehook = hook
+
+
+def _short(gi: int, total: int, got: int) -> str:
+    return f"truncated: CAN_DataFrame group {gi} declares {total} records, only {got} are readable (frame {got + 1})"
+
+
 def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
     """Data frames of every CAN_DataFrame channel group; CAN_ErrorFrame / CAN_RemoteFrame groups are counted.
 
     BusChannel is 1-based in MDF bus logging and is shifted to 0-based. Times: the MDF header start time (a
     zone-aware instant, so `tz` is not needed) plus the group's time stamps. One data group (the usual case)
-    is read `chunk_frames` records at a time; several groups are read whole and merged by time.
+    is read `chunk_frames` records at a time; several groups are read whole and merged by time. A file cut
+    short (fewer records than its channel group declares) is an error naming the first missing frame; with
+    `keep_going` (single group) the records before it are yielded, then PartialDataError.
     """
-    del tz, keep_going
+    del tz
     try:
         from asammdf import MDF
         from asammdf.blocks.v4_constants import FLAG_CG_BUS_EVENT
     except ImportError as exc:  # pragma: no cover
         raise TcalError(f"MF4 needs the asammdf package: {exc}", path=path) from None
     src = str(path)
-    try:
-        mdf = MDF(src)
-    except Exception as exc:  # asammdf raises many types on bad files
-        raise TcalError(f"cannot open MF4 file: {exc}", path=path) from None
+    with open(path, "rb") as fh:
+        unfinished = fh.read(8) == b"UnFinMF "
+    mdf, problem = _open(MDF, src)
+    if mdf is None:
+        raise TcalError(f"cannot open MF4 file: {problem}", path=path)
     try:
         try:
             start = mdf.header.start_time.timestamp()
@@ -108,10 +138,24 @@ def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
         if len(groups) == 1:
             gi, total = groups[0]
             for lo in range(0, total, chunk_frames):
-                cols = _columns(get(gi, lo, min(chunk_frames, total - lo)), path, gi)
-                yield _frames(cols, start, src, n_error if lo == 0 else 0, n_remote if lo == 0 else 0)
+                want = min(chunk_frames, total - lo)
+                cols = _columns(get(gi, lo, want), path, gi)
+                got = len(cols["time"])
+                if got < want:  # asammdf returns what the (cut) data blocks hold without complaint
+                    fault = _short(gi, total, lo + got)
+                    if not keep_going:
+                        raise TcalError(fault, path=path)
+                    yield _frames(cols, start, src, n_error if lo == 0 else 0, n_remote if lo == 0 else 0)
+                    raise PartialDataError(fault, path=path)
+                out = _frames(cols, start, src, n_error if lo == 0 else 0, n_remote if lo == 0 else 0)
+                if lo == 0 and unfinished:
+                    out.notes.append(UNFINISHED_NOTE)
+                yield out
             return
         parts = [_columns(get(gi), path, gi) for gi, _n in groups]
+        for (gi, total), p in zip(groups, parts, strict=True):
+            if len(p["time"]) < total:
+                raise TcalError(_short(gi, total, len(p["time"])), path=path)
     finally:
         mdf.close()
     width = max(p["data"].shape[1] for p in parts)
@@ -123,5 +167,8 @@ def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
     n = len(order)
     for lo in range(0, n, chunk_frames):
         sl = slice(lo, lo + chunk_frames)
-        yield _frames({k: v[sl] for k, v in cat.items()}, start, src, n_error if lo == 0 else 0,
+        out = _frames({k: v[sl] for k, v in cat.items()}, start, src, n_error if lo == 0 else 0,
                       n_remote if lo == 0 else 0)
+        if lo == 0 and unfinished:
+            out.notes.append(UNFINISHED_NOTE)
+        yield out
