@@ -386,3 +386,19 @@ def test_asc_decimal_base_matches_python_can(tmp_path: Path):
     fr.time = fr.time - fr.start_time
     check(ref, fr, relative=False)
     assert fr.arbitration_id.tolist() == [291, 1000]
+
+
+def test_truncated_csv_names_the_line(tmp_path: Path):
+    msgs = [can.Message(timestamp=T0 + i, arbitration_id=i, data=bytes(range(8))) for i in range(5)]
+    p = tmp_path / "x.csv"
+    write(msgs, p)
+    text = p.read_text()
+    p.write_text(text[: text.rindex(",") + 5])  # 4 of the 12 base64 characters of the last row (line 6)
+    with pytest.raises(TcalError, match="line 6: DLC 8 needs 8 data bytes"):
+        read_log(p)
+    p.write_text(text[: text.rindex(",") - 2])  # inside the dlc field: too few columns
+    with pytest.raises(TcalError, match="line 6: cannot parse"):
+        read_log(p)
+    with pytest.raises(PartialDataError) as exc:
+        read_log(p, keep_going=True)
+    assert len(exc.value.partial) == 4

@@ -196,11 +196,10 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
                 rows.n_remote += 1
                 continue
             d = bytes(msg.data)
-            if fmt == "trc":
-                need = dlc2len(msg.dlc) if msg.is_fd else min(msg.dlc, 8)
-                if len(d) < need:
-                    fault = f"{where(k - 1)}: DLC {msg.dlc} needs {need} data bytes, {len(d)} present (truncated?)"
-                    break
+            need = (dlc2len(msg.dlc) if msg.is_fd else min(msg.dlc, 8)) if fmt == "trc" else msg.dlc
+            if len(d) < need:
+                fault = f"{where(k - 1)}: DLC {msg.dlc} needs {need} data bytes, {len(d)} present (truncated?)"
+                break
             ch = int(msg.channel) - 1 if fmt == "trc" and msg.channel is not None else 0
             rows.add(msg.timestamp + shift, ch, msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_fd), d)
             if len(rows) >= chunk_frames:
