@@ -6,7 +6,8 @@ Measured in one run:
   1. one 10 s closed-loop scenario (paper-high-mu, PID + augmented ES) on ONE numba thread, in multiples of
      real time (best and median of --repeat runs; JIT compile / first call timed separately);
   2. a batch of --batch scenarios (paper-high-mu, augmented ES, a different ES gain each) on all cores:
-     aggregate speed = Σ simulated seconds / wall seconds (also on one thread, for the scaling);
+     aggregate speed = Σ simulated seconds / wall seconds (also on one thread, for the scaling, and with
+     recording every 100 ms instead of 10 ms, to show what the 96 MB of records cost);
   3. the peer: the same model's continuous right-hand side (written below from tcal.toolkit.vehicle) for the
      open-loop no-TC push (converter drive curve, no brakes, pile contact), integrated by scipy.integrate.solve_ivp
      (RK45, DOP853, LSODA, Radau), once with the numpy right-hand side (the ordinary peer) and once with the same
@@ -244,18 +245,22 @@ def run(args: argparse.Namespace) -> dict:
     batch = [controller_vector(True, 0.4, pid, ESParams(mode="augmented", gain=float(k))) for k in gains]
     sim_s = args.batch * DURATION
     res = {}
-    for nt in (1, n_all):
+    for nt, rec_dt in ((1, 0.01), (n_all, 0.01), (n_all, 0.1)):
         numba.set_num_threads(nt)
         reps = max(3, args.repeat // 4)
         c0 = time.process_time()
-        best, med, r = timed(lambda b=batch: run_scenarios(machine, scenario, b, duration=DURATION), reps)
+        rec_cfg = SimConfig(record_dt=rec_dt)
+        best, med, r = timed(lambda b=batch, c=rec_cfg: run_scenarios(machine, scenario, b, c, duration=DURATION),
+                             reps)
         cpu = (time.process_time() - c0) / reps
-        res[nt] = {"threads": nt, "scenarios": args.batch, "wall_best_s": best, "wall_median_s": med,
-                   "cpu_per_run_s": cpu, "aggregate_best": sim_s / best, "aggregate_median": sim_s / med,
-                   "per_cpu_s": sim_s / cpu}
+        res[nt, rec_dt] = {"threads": nt, "scenarios": args.batch, "record_dt_s": rec_dt, "wall_best_s": best,
+                           "wall_median_s": med, "cpu_per_run_s": cpu, "aggregate_best": sim_s / best,
+                           "aggregate_median": sim_s / med, "per_cpu_s": sim_s / cpu}
         assert np.isfinite(r.rec).all()
-    out["batch"] = res[n_all] | {"goal": 10000.0, "one_thread_aggregate_best": res[1]["aggregate_best"],
-                                 "scaling": res[1]["wall_best_s"] / res[n_all]["wall_best_s"]}
+    full = res[n_all, 0.01]
+    out["batch"] = full | {"goal": 10000.0, "one_thread_aggregate_best": res[1, 0.01]["aggregate_best"],
+                           "scaling": res[1, 0.01]["wall_best_s"] / full["wall_best_s"],
+                           "coarse_record": res[n_all, 0.1]}
     numba.set_num_threads(1)
 
     # ---- 3. peer: open-loop push, tcal vs solve_ivp -----------------------------------------------------
@@ -342,6 +347,7 @@ def human(o: dict) -> str:
     s, b, p, a, mc = o["single"], o["batch"], o["peer"], o["accuracy"], o["machine"]
     lab1 = f"batch {b['scenarios']} × 10 s, 1 thread"
     lab2 = f"batch {b['scenarios']} × 10 s, {b['threads']} threads"
+    lab3 = f"  same, recording every {b['coarse_record']['record_dt_s'] * 1e3:g} ms (not 10 ms)"
     lines = [
         f"tcal simulator benchmark  {o['date']}  ({mc['cpus']} CPUs, load {mc['load_avg_1min']:.2f}; python "
         f"{mc['python']}, numba {mc['numba']} [{mc['threading_layer']}], numpy {mc['numpy']}, scipy {mc['scipy']})",
@@ -358,6 +364,8 @@ def human(o: dict) -> str:
         f"{b['one_thread_aggregate_best']:12,.0f}",
         f"{lab2:44s} {b['wall_best_s']:9.3f}s "
         f"{b['wall_median_s']:9.3f}s {b['aggregate_best']:12,.0f} {b['goal']:8,.0f}",
+        f"{lab3:44s} {b['coarse_record']['wall_best_s']:9.3f}s {b['coarse_record']['wall_median_s']:9.3f}s "
+        f"{b['coarse_record']['aggregate_best']:12,.0f}",
         f"  (scaling 1 → {b['threads']} threads: {b['scaling']:.2f}×; CPU {b['cpu_per_run_s']:.3f} s per batch = "
         f"{b['per_cpu_s']:,.0f} simulated s per CPU-second; single scenario {s['realtime_per_cpu_s']:,.0f} per "
         "CPU-second)",
