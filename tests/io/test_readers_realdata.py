@@ -318,6 +318,9 @@ def test_chunks_concatenate_to_the_whole():
     assert [len(c) for c in chunks] == [500, 500, 500, 315]
     np.testing.assert_array_equal(np.concatenate([c.data for c in chunks]), whole.data)
     blf = CAN / "python-can" / "issue_1905.blf"
+    small = read_log(blf, chunk_frames=5)  # joined into arrays preallocated from the header's object count
+    np.testing.assert_array_equal(small.data, read_log(blf).data)
+    assert small.notes == read_log(blf).notes
     parts = list(iter_log_chunks(blf, chunk_frames=5))
     assert [len(c) for c in parts] == [5, 5, 5, 5, 2]
     np.testing.assert_array_equal(np.concatenate([c.time for c in parts]), read_log(blf).time)

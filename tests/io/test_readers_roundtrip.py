@@ -402,3 +402,28 @@ def test_truncated_csv_names_the_line(tmp_path: Path):
     with pytest.raises(PartialDataError) as exc:
         read_log(p, keep_going=True)
     assert len(exc.value.partial) == 4
+
+
+@pytest.mark.parametrize("hint", ["header", "too small", "too large"])
+def test_read_log_preallocated_join_equals_single_chunk(long_blf: Path, monkeypatch, hint: str):
+    from tcal.toolkit.io import _blf
+
+    whole = read_log(long_blf)  # one chunk: no joining
+    true_hint = _blf.frame_count_hint(long_blf)
+    assert true_hint == len(whole)  # python-can's writer counts its objects in the header
+    if hint != "header":
+        wrong = true_hint // 3 if hint == "too small" else 3 * true_hint
+        monkeypatch.setattr(_blf, "frame_count_hint", lambda p: wrong)
+    joined = read_log(long_blf, chunk_frames=700)
+    for col in ("time", "channel", "arbitration_id", "is_extended", "dlc", "data", "is_fd"):
+        np.testing.assert_array_equal(getattr(joined, col), getattr(whole, col))
+        assert getattr(joined, col).base is None or hint != "too large"  # no big buffer kept behind a view
+
+
+def test_merge_notes_sums_per_chunk_counts():
+    from tcal.toolkit.io.readers import merge_notes
+
+    notes = ["BLF start time read as UTC", "3 frame(s) with a DLC above 8", "2 frame(s) with a DLC above 8",
+             "BLF start time read as UTC", "1 non-CAN object(s) skipped"]
+    assert merge_notes(notes) == ["BLF start time read as UTC", "5 frame(s) with a DLC above 8",
+                                  "1 non-CAN object(s) skipped"]

@@ -61,6 +61,23 @@ def systemtime_to_epoch(st: tuple[int, ...], tz: str | None) -> float | None:
         return None
 
 
+def frame_count_hint(path: Path) -> int | None:
+    """Object count from the BLF file header, if it is plausible (used to preallocate `read_log`'s result)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(FILE_HEADER.size)
+        h = FILE_HEADER.unpack(head)
+    except (OSError, struct.error):
+        return None
+    if h[0] != b"LOGG":
+        return None
+    uncompressed, count = h[11], h[12]
+    size = path.stat().st_size
+    if count <= 0 or count * 32 > uncompressed + 4096 or uncompressed > size * 1100:
+        return None
+    return int(count)
+
+
 def _counter_notes(cnt: np.ndarray) -> list[str]:
     notes = []
     if cnt[C_SHORT]:

@@ -90,17 +90,98 @@ def read_log(path: str | Path, fmt: str | None = None, *, tz: str | None = None,
     With `keep_going=True` a fault part-way raises PartialDataError whose `partial` is a `Frames` holding
     every frame read before the fault (and a note naming it).
     """
-    parts: list[Frames] = []
+    chunks = iter_log_chunks(path, fmt, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
+    hint = None
+    if _check_fmt(Path(path), fmt) == "blf":
+        from ._blf import frame_count_hint
+
+        hint = frame_count_hint(Path(path))
+    acc = _Accumulator(hint if hint is not None and hint > chunk_frames else None)
     try:
-        for chunk in iter_log_chunks(path, fmt, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames):
-            parts.append(chunk)
+        for chunk in chunks:
+            acc.add(chunk)
     except PartialDataError as exc:
-        got = Frames.concat(parts) if parts else Frames.empty(source=str(path))
-        got.notes.append(str(exc))
+        got = acc.result() if acc.n or acc.parts else Frames.empty(source=str(path))
+        got.notes = merge_notes(got.notes) + [str(exc)]
         raise PartialDataError(str(exc), partial=got) from None
-    if not parts:
+    if not acc.n and not acc.parts:
         return Frames.empty(source=str(path))
-    return parts[0] if len(parts) == 1 else _concat_consuming(parts)
+    out = acc.result()
+    out.notes = merge_notes(out.notes)
+    return out
+
+
+def merge_notes(notes: list[str]) -> list[str]:
+    """Per-chunk notes "N thing(s) ..." with the same text after the count summed into one; order kept."""
+    import re
+
+    out: list[str] = []
+    counts: dict[str, int] = {}
+    for note in notes:
+        m = re.match(r"(\d+) (.*)$", note)
+        if m is None:
+            if note not in out:
+                out.append(note)
+            continue
+        key = m.group(2)
+        if key not in counts:
+            out.append(key)
+        counts[key] = counts.get(key, 0) + int(m.group(1))
+    return [f"{counts[n]} {n}" if n in counts else n for n in out]
+
+
+_COLS = ("time", "channel", "arbitration_id", "is_extended", "dlc", "data", "is_fd")
+
+
+class _Accumulator:
+    """Joins chunks. With a frame-count hint (BLF header) the chunks are copied into arrays of that size as
+    they arrive, so the peak is the result plus one chunk instead of twice the log."""
+
+    def __init__(self, hint: int | None) -> None:
+        self.hint = hint
+        self.buf: Frames | None = None
+        self.n = 0
+        self.parts: list[Frames] = []
+
+    def add(self, chunk: Frames) -> None:
+        k = len(chunk)
+        if self.hint is None or self.parts or self.n + k > self.hint:
+            self.parts.append(chunk)
+            return
+        if self.buf is None:
+            h = self.hint
+            self.buf = Frames(np.empty(h), np.empty(h, np.int16), np.empty(h, np.uint32), np.empty(h, bool),
+                              np.empty(h, np.uint8), np.zeros((h, chunk.data.shape[1]), np.uint8),
+                              np.empty(h, bool), 0, 0, chunk.start_time, chunk.source, [])
+        b = self.buf
+        if chunk.data.shape[1] > b.data.shape[1]:
+            wide = np.zeros((self.hint, chunk.data.shape[1]), np.uint8)
+            wide[: self.n, : b.data.shape[1]] = b.data[: self.n]
+            b.data = wide
+        for name in _COLS:
+            col = getattr(b, name)
+            if name == "data":
+                col[self.n:self.n + k, : chunk.data.shape[1]] = chunk.data
+            else:
+                col[self.n:self.n + k] = getattr(chunk, name)
+        self.n += k
+        b.n_error += chunk.n_error
+        b.n_remote += chunk.n_remote
+        b.notes.extend(chunk.notes)
+
+    def result(self) -> Frames:
+        parts = self.parts
+        if self.buf is not None:
+            b = self.buf
+            self.buf = None
+            cut = self.n < 0.9 * self.hint  # do not keep a much larger buffer alive behind views
+            for name in _COLS:
+                col = getattr(b, name)[: self.n]
+                setattr(b, name, col.copy() if cut else col)
+            parts = [b, *parts]
+        if not parts:
+            return Frames.empty()
+        return parts[0] if len(parts) == 1 else _concat_consuming(parts)
 
 
 def _concat_consuming(parts: list[Frames]) -> Frames:
