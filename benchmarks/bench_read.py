@@ -45,6 +45,34 @@ def ensure(path: Path, n: int) -> None:
         print(f"wrote {path} ({n} frames) in {time.perf_counter() - t0:.1f} s")
 
 
+def bench_fd(folder: Path, n: int) -> None:
+    """A CAN FD BLF (CAN_FD_MESSAGE objects, 8–64 data bytes, 1 in 10 classic): the general numpy walk."""
+    import can
+    from tcal.toolkit.io.readers import read_log
+
+    path = folder / f"tcal_bench_read_fd_{n}.blf"
+    if not path.exists():
+        rng = np.random.default_rng(3)
+        lengths = [8, 12, 16, 20, 24, 32, 48, 64]
+        payload = rng.integers(0, 256, (512, 64), dtype=np.uint8)
+        with can.BLFWriter(str(path)) as w:
+            for i in range(n):
+                fd = i % 10 != 0
+                k = lengths[i % 8] if fd else 8
+                w.on_message_received(can.Message(timestamp=1.7e9 + i * 1e-4, arbitration_id=0x100 + i % 30,
+                                                  is_fd=fd, data=payload[i % 512, :k].tobytes(), channel=i % 2))
+    t0 = time.perf_counter()
+    fr = read_log(path)
+    t_ours = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    m = sum(1 for _ in can.BLFReader(str(path)))
+    t_pc = time.perf_counter() - t0
+    assert m == len(fr)
+    print(f"BLF CAN FD {n} frames ({path.stat().st_size / 1e6:.1f} MB): tcal {t_ours:.2f} s "
+          f"({n / t_ours / 1e6:.2f} M frames/s), python-can {t_pc:.2f} s ({n / t_pc / 1e6:.2f} M frames/s), "
+          f"ratio {t_pc / t_ours:.1f}")
+
+
 def bench_text(folder: Path, n: int) -> None:
     """ASC, candump -L and TRC: our reader vs python-can's on the same file written by python-can."""
     import can
@@ -89,6 +117,7 @@ def main() -> None:
     ap.add_argument("--file", type=Path, default=Path("/tmp/tcal_bench_read.blf"))
     ap.add_argument("--big", type=int, default=0, help="also stream a file of this many frames")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    ap.add_argument("--fd", type=int, default=500_000, help="frames for the CAN FD BLF case (0: skip)")
     ap.add_argument("--text", type=int, default=200_000, help="frames for the ASC / candump / TRC comparison (0: skip)")
     args = ap.parse_args()
 
@@ -137,6 +166,8 @@ def main() -> None:
           f"{sum(a.nbytes for a in cols) / 1e6:.0f} MB)")
     del fr
 
+    if args.fd:
+        bench_fd(args.file.parent, args.fd)
     if args.text:
         bench_text(args.file.parent, args.text)
 

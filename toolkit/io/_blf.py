@@ -171,6 +171,8 @@ class _Words:
         if isinstance(align, int):
             return self.views[align][pos >> 2]
         out = np.empty(pos.shape, np.uint32)
+        if align.ndim < pos.ndim:  # one alignment per row of a 2-D gather
+            align = np.broadcast_to(align.reshape(align.shape + (1,) * (pos.ndim - align.ndim)), pos.shape)
         for k in range(4):
             m = align == k
             if m.any():
@@ -319,11 +321,11 @@ def parse_block(data: bytes, n: int, starts: np.ndarray, cnt: np.ndarray) -> tup
     data_out[classic, 0] = f(8)[classic]
     data_out[classic, 1] = f(12)[classic]
     if wide:
-        for j in range(16):
-            if fd100.any():
-                data_out[fd100, j] = f(20 + 4 * j)[fd100]
-            if fd101.any():
-                data_out[fd101, j] = f(40 + 4 * j)[fd101]
+        words = 4 * np.arange(16)
+        for mask, off in ((fd100, 20), (fd101, 40)):
+            if mask.any():
+                i = np.flatnonzero(mask)
+                data_out[i] = w.at((q[i] + off)[:, None] + words, a if isinstance(a, int) else a[i])
     data_bytes = data_out.view(np.uint8)
     if fd100.any() or fd101.any():
         data_bytes[np.arange(width)[None, :] >= dlc[:, None]] = 0  # bytes past the valid length are not data
@@ -489,6 +491,8 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
         notes: list[str] = []
         if start is not None and tz is None:
             notes.append("BLF start time read as UTC (pass tz= the logger clock's IANA zone if it was local)")
+        elif start is None:
+            notes.append("BLF header has no start date: times are seconds from the logger's start")
         fh.seek(header_size)
 
         asm = _Assembler(chunk_frames)
