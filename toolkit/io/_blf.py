@@ -255,7 +255,6 @@ def parse_block(data: bytes, n: int, starts: np.ndarray, cnt: np.ndarray) -> tup
     g = lambda off: w.at(pos + off, a)  # noqa: E731
     t = sel.size
     q = pos + np.where(version[sel] == 1, 32, 40)
-    qoff = q - pos  # 32 or 40: fields below are read at pos + qoff + k
     ty = typ[sel]
     end = pos + size[sel]
     need = np.select([ty == CAN_FD_MESSAGE, ty == CAN_FD_MESSAGE_64], [84, 40], 16)
@@ -265,7 +264,7 @@ def parse_block(data: bytes, n: int, starts: np.ndarray, cnt: np.ndarray) -> tup
         i = int(short[0])
         problem = f"object at byte {int(pos[i])} (type {int(ty[i])}, size {int(size[sel][i])}) is too short"
         keep = slice(0, i)
-        sel, pos, q, qoff, ty, end = sel[keep], pos[keep], q[keep], qoff[keep], ty[keep], end[keep]
+        sel, pos, q, ty, end = sel[keep], pos[keep], q[keep], ty[keep], end[keep]
         a = a if isinstance(a, int) else a[keep]
         t = sel.size
 
