@@ -60,10 +60,12 @@ from .simulate_layout import (
     TORQUE_SERIES,
 )
 
-mf = njit(_v.magic_formula, inline="always")
-slip_step = njit(_v.slip_step, inline="always")
+mf = njit(_v.magic_formula_scalar, inline="always")
+slip_speed = njit(_v.slip_speed, inline="always")
+slip_step_at = njit(_v.slip_step_at, inline="always")
 brake = njit(_v.brake_torque, inline="always")
-valve = njit(_v.valve_step, inline="always")
+valve_gain = njit(_v.valve_gain, inline="always")
+valve = njit(_v.valve_step_gain, inline="always")
 rolling = njit(_v.rolling_resistance, inline="always")
 conv = njit(_v.converter_torque, inline="always")
 pid = njit(_pid_step_py, inline="always")
@@ -80,6 +82,7 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
         rd, kds, cds = P[s, P_RDIFF], P[s, P_KDS], P[s, P_CDS]
         tstall, wfree = P[s, P_TSTALL], P[s, P_WFREE]
         kb, taub, pmax = P[s, P_KB], P[s, P_TAUB], P[s, P_PMAX]
+        g_valve = valve_gain(taub, dt)
         kp_, cp_, hp, xpile = P[s, P_KP], P[s, P_CP], P[s, P_HP], P[s, P_XPILE]
         L = l1 + l2
         cfz = 0.5 * m * h / L
@@ -240,14 +243,15 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
                 tb = brake(w[i], t_other, kb * pb, iw, dt)
                 w[i] = w[i] + dt * (t_other - tb) / iw
                 theta[i] += dt * w[i]
-                ptc[i] = valve(ptc[i], pcmd[i], taub, dt)
+                ptc[i] = valve(ptc[i], pcmd[i], g_valve)
             # ---------------- chassis (eq. 1) ----------------
             v = v + dt * ax
             x = x + dt * v
             twist = twist + dt * (0.5 * rd * (w[0] + w[1]) - 0.5 * rd * (w[2] + w[3]))
             # ---------------- slip (eq. 13) ----------------
+            speed = slip_speed(v, v_floor)
             for i in range(4):
-                kap[i] = slip_step(kap[i], w[i], v, r, brel, v_floor, dt)
+                kap[i] = slip_step_at(kap[i], w[i], v, speed, r, brel, dt)
             # ---------------- record ----------------
             if (k + 1) % rec_every == 0 and rec_i < out.shape[1]:
                 o = out[s, rec_i]

@@ -99,10 +99,19 @@ def slip_rate(kappa, omega, v, r_d, relax_len, v_floor):
     return (r_d * omega - v) / relax_len - speed / relax_len * kappa
 
 
+def slip_speed(v, v_floor):
+    """The speed |v| of eq. 13's decay term with its low-speed floor: sqrt(v² + v_floor²) (m/s)."""
+    return np.sqrt(v * v + v_floor * v_floor)
+
+
+def slip_step_at(kappa, omega, v, speed, r_d, relax_len, dt):
+    """One step of eq. 13 given the floored speed (`slip_speed`), implicit in the decay term."""
+    return (kappa + dt * (r_d * omega - v) / relax_len) / (1.0 + dt * speed / relax_len)
+
+
 def slip_step(kappa, omega, v, r_d, relax_len, v_floor, dt):
     """One step of eq. 13, implicit in the decay term (unconditionally stable at any speed)."""
-    speed = np.sqrt(v * v + v_floor * v_floor)
-    return (kappa + dt * (r_d * omega - v) / relax_len) / (1.0 + dt * speed / relax_len)
+    return slip_step_at(kappa, omega, v, slip_speed(v, v_floor), r_d, relax_len, dt)
 
 
 def brake_torque(omega, t_other, capacity, inertia, dt):
@@ -121,12 +130,29 @@ def caliper_pressure(p_foot, p_tc):
     return np.maximum(p_foot, p_tc)
 
 
+def valve_gain(tau, dt):
+    """Section 3.4: the exact discrete gain 1 − e^{−dt/τ} of the first-order valve + line lag."""
+    return 1.0 - np.exp(-dt / tau)
+
+
+def valve_step_gain(p_actual, p_command, gain):
+    """One step of the valve lag with a precomputed `valve_gain`."""
+    return p_actual + gain * (p_command - p_actual)
+
+
 def valve_step(p_actual, p_command, tau, dt):
     """Section 3.4: first-order valve + line lag, discretised exactly: p ← p + (1 − e^{−dt/τ})(p_cmd − p)."""
-    return p_actual + (1.0 - np.exp(-dt / tau)) * (p_command - p_actual)
+    return valve_step_gain(p_actual, p_command, valve_gain(tau, dt))
 
 
 def magic_formula(kappa, b, c, d, e):
     """Eq. 10 (scalar/array form used by the step loop; identical to tcal.toolkit.tire.mf_mu)."""
     bk = b * kappa
     return d * np.sin(c * np.arctan(bk - e * (bk - np.arctan(bk))))
+
+
+def magic_formula_scalar(kappa, b, c, d, e):
+    """Eq. 10 for scalars, skipping the curvature term's arctan when E = 0 (the step loop's hot path)."""
+    bk = b * kappa
+    phi = bk if e == 0.0 else bk - e * (bk - np.arctan(bk))
+    return d * np.sin(c * np.arctan(phi))
