@@ -285,10 +285,10 @@ def test_blf_signature_inside_payloads(tmp_path: Path):
     check(msgs, read_log(p), relative=False)
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
 def test_blf_long_classic_runs(tmp_path: Path, seed: int, monkeypatch):
-    """Long runs of classic frames (the strided fast path), broken by remote, error and FD frames; the result
-    equals python-can's and the general walk's."""
+    """Long runs of classic frames (the strided fast path), broken by remote, error and FD frames; seed 4: long
+    runs of CAN FD frames. The result equals python-can's and the general walk's."""
     from tcal.toolkit.io import _blf
 
     rng = np.random.default_rng(seed)
@@ -299,7 +299,12 @@ def test_blf_long_classic_runs(tmp_path: Path, seed: int, monkeypatch):
         r = rng.random()
         ext = bool(rng.integers(0, 2))
         cid = int(rng.integers(0, 0x1FFFFFFF if ext else 0x7FF))
-        if seed == 2 and r < 0.002:
+        if seed == 4 and r < 0.9995:
+            k = FD_LENGTHS[int(rng.integers(0, 16))]
+            data = bytes(rng.integers(0, 256, k, dtype=np.uint8))
+            msgs.append(can.Message(timestamp=t, arbitration_id=cid, is_extended_id=ext, data=data, is_fd=True,
+                                    bitrate_switch=bool(r < 0.5), channel=int(rng.integers(0, 3))))
+        elif seed == 2 and r < 0.002:
             msgs.append(can.Message(timestamp=t, is_error_frame=True, channel=1))
         elif seed == 3 and r < 0.001:
             msgs.append(can.Message(timestamp=t, arbitration_id=cid, data=bytes(range(12)), is_fd=True, channel=0))

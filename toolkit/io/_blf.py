@@ -360,19 +360,29 @@ def _classic_columns(time: np.ndarray, w0: np.ndarray, can_id: np.ndarray, d0: n
 _MIN_RUN = 256
 
 
-def _run_dtype(version: int) -> np.dtype:
+def _run_dtype(kind: str, version: int) -> np.dtype:
+    """Record layout of one CAN_MESSAGE(2) ("classic") or CAN_FD_MESSAGE ("fd") object with header v1/v2."""
     q = 32 if version == 1 else 40
-    return np.dtype({"names": ["sig", "hv", "size", "type", "tflags", "ts", "ch", "fl", "dlc", "id", "data"],
-                     "formats": ["<u4", "<u4", "<u4", "<u4", "<u4", "<u8", "<u2", "u1", "u1", "<u4", ("u1", 8)],
-                     "offsets": [0, 4, 8, 12, 16, 24, q, q + 2, q + 3, q + 4, q + 8], "itemsize": q + 16})
+    names = ["sig", "hv", "size", "type", "tflags", "ts", "ch", "fl", "dlc", "id"]
+    formats = ["<u4", "<u4", "<u4", "<u4", "<u4", "<u8", "<u2", "u1", "u1", "<u4"]
+    offsets = [0, 4, 8, 12, 16, 24, q, q + 2, q + 3, q + 4]
+    if kind == "classic":
+        names, formats, offsets = names + ["data"], formats + [("u1", 8)], offsets + [q + 8]
+        itemsize = q + 16
+    else:
+        names += ["fdfl", "valid", "data"]
+        formats += ["u1", "u1", ("u1", 64)]
+        offsets += [q + 13, q + 14, q + 20]
+        itemsize = q + 84
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": itemsize})
 
 
-_RUN_DTYPES = {1: _run_dtype(1), 2: _run_dtype(2)}
+_RUN_DTYPES = {(k, v): _run_dtype(k, v) for k in ("classic", "fd") for v in (1, 2)}
 
 
 def regular_run(data: bytes, start: int, n: int, cnt: np.ndarray) -> tuple[dict[str, np.ndarray] | None, int]:
-    """Fast path: the CAN_MESSAGE / CAN_MESSAGE2 objects of equal size and header version that follow each
-    other at a fixed stride from `start`, read through one strided structured view (no gathers).
+    """Fast path: CAN_MESSAGE / CAN_MESSAGE2 (or CAN_FD_MESSAGE) objects of equal size and header version that
+    follow each other at a fixed stride from `start`, read through one strided structured view (no gathers).
 
     Returns (columns, next position) — (None, start) when no run of at least _MIN_RUN objects starts there.
     """
@@ -381,7 +391,8 @@ def regular_run(data: bytes, start: int, n: int, cnt: np.ndarray) -> tuple[dict[
         return None, start
     hv, size, typ = struct.unpack_from("<LLL", data, c0 + 4)
     version = hv >> 16
-    if typ not in (CAN_MESSAGE, CAN_MESSAGE2) or version not in (1, 2) or size < _RUN_DTYPES[version].itemsize:
+    kind = "classic" if typ in (CAN_MESSAGE, CAN_MESSAGE2) else "fd" if typ == CAN_FD_MESSAGE else None
+    if kind is None or version not in (1, 2) or size < _RUN_DTYPES[kind, version].itemsize:
         return None, start
     c1 = data.find(b"LOBJ", c0 + size, c0 + size + 4)
     if c1 < 0:
@@ -390,12 +401,17 @@ def regular_run(data: bytes, start: int, n: int, cnt: np.ndarray) -> tuple[dict[
     count = (n - c0 - size) // stride + 1  # objects that end inside the block
     if count < _MIN_RUN:
         return None, start
-    rec = np.ndarray((count,), _RUN_DTYPES[version], buffer=data, offset=c0, strides=(stride,))
-    ok = (rec["sig"] == _SIG) & (rec["size"] == size) & (rec["hv"] == hv)
-    ok &= (rec["type"] == CAN_MESSAGE) | (rec["type"] == CAN_MESSAGE2)
-    k = count if ok.all() else int(np.argmin(ok))
-    if k < _MIN_RUN:
+    rec = np.ndarray((count,), _RUN_DTYPES[kind, version], buffer=data, offset=c0, strides=(stride,))
+
+    def run_length(r: np.ndarray) -> int:
+        ok = (r["sig"] == _SIG) & (r["size"] == size) & (r["hv"] == hv)
+        ok &= ((r["type"] == CAN_MESSAGE) | (r["type"] == CAN_MESSAGE2)) if kind == "classic" else (
+            r["type"] == CAN_FD_MESSAGE)
+        return len(r) if ok.all() else int(np.argmin(ok))
+
+    if run_length(rec[:_MIN_RUN]) < _MIN_RUN:  # cheap refusal before checking the whole block
         return None, start
+    k = run_length(rec)
     rec = rec[:k]
     ts = rec["ts"]
     tflags = rec["tflags"]
@@ -403,13 +419,25 @@ def regular_run(data: bytes, start: int, n: int, cnt: np.ndarray) -> tuple[dict[
         time = ts / (1e5 if tflags[0] == 1 else 1e9)
     else:
         time = np.where(tflags == 1, ts / 1e5, ts / 1e9)
-    dlc = rec["dlc"]
-    clip = dlc > 8
     can_id = rec["id"]
-    cols = {"time": time, "channel": rec["ch"].astype(np.int16) - np.int16(1), "id": can_id & 0x1FFFFFFF,
-            "ext": (can_id & 0x80000000) != 0, "dlc": np.minimum(dlc, 8), "data": np.ascontiguousarray(rec["data"]),
-            "fd": np.zeros(k, bool)}
     remote = (rec["fl"] & 0x80) != 0
+    if kind == "classic":
+        dlc = rec["dlc"]
+        clip = dlc > 8
+        dlc = np.minimum(dlc, 8)
+        frame_data = np.ascontiguousarray(rec["data"])
+        is_fd = np.zeros(k, bool)
+    else:
+        dlc = rec["valid"]
+        clip = dlc > 64
+        dlc = np.minimum(dlc, 64)
+        is_fd = (rec["fdfl"] & 1) != 0
+        frame_data = np.array(rec["data"])
+        frame_data[np.arange(64)[None, :] >= dlc[:, None]] = 0  # bytes past the valid length are not data
+        if not (is_fd & ~remote).any() and not (dlc[~remote] > 8).any():
+            frame_data = np.ascontiguousarray(frame_data[:, :8])  # classic frames in FD objects
+    cols = {"time": time, "channel": rec["ch"].astype(np.int16) - np.int16(1), "id": can_id & 0x1FFFFFFF,
+            "ext": (can_id & 0x80000000) != 0, "dlc": dlc, "data": frame_data, "fd": is_fd}
     if remote.any():
         keep = ~remote
         cnt[C_REMOTE] += int(remote.sum())
