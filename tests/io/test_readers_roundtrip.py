@@ -432,3 +432,71 @@ def test_merge_notes_sums_per_chunk_counts():
              "BLF start time read as UTC", "1 non-CAN object(s) skipped"]
     assert merge_notes(notes) == ["BLF start time read as UTC", "5 frame(s) with a DLC above 8",
                                   "1 non-CAN object(s) skipped"]
+
+
+def _to_header_v2(src: Path, dst: Path) -> None:
+    """Rewrite a python-can BLF with v2 object headers (+8-byte original time stamp), one container per 64 kB."""
+    import struct
+    import zlib
+
+    raw = src.read_bytes()
+    pos = struct.unpack_from("<L", raw, 4)[0]
+    stream = b""
+    while pos + 16 <= len(raw):
+        size, typ = struct.unpack_from("<LL", raw, pos + 8)
+        if typ == 10:
+            method = struct.unpack_from("<H", raw, pos + 16)[0]
+            body = raw[pos + 32:pos + size]
+            stream += zlib.decompress(body) if method == 2 else body
+        pos += size + size % 4
+    out = bytearray()
+    p = 0
+    while p + 16 <= len(stream):
+        _sig, hs, _hv, size, typ = struct.unpack_from("<4sHHLL", stream, p)
+        flags, _client, objver, ts = struct.unpack_from("<LHHQ", stream, p + 16)
+        payload = stream[p + hs:p + size]
+        out += struct.pack("<4sHHLL", b"LOBJ", 40, 2, size + 8, typ)
+        out += struct.pack("<LBxHQQ", flags, 0, objver, ts, 0) + payload + bytes(len(payload) % 4)
+        p += size + len(payload) % 4
+    body = bytearray(raw[:144])
+    for i in range(0, len(out), 65536):
+        part = bytes(out[i:i + 65536])
+        comp = zlib.compress(part)
+        size = 32 + len(comp)
+        body += struct.pack("<4sHHLL", b"LOBJ", 16, 1, size, 10) + struct.pack("<H6xL4x", 2, len(part)) + comp
+        body += bytes(size % 4)
+    struct.pack_into("<Q", body, 16, len(body))
+    dst.write_bytes(bytes(body))
+
+
+@pytest.mark.parametrize("fd", [False, True])
+def test_blf_object_header_v2(tmp_path: Path, fd: bool, monkeypatch):
+    from tcal.toolkit.io import _blf
+
+    rng = np.random.default_rng(11)
+    msgs = [can.Message(timestamp=T0 + i * 1e-3, arbitration_id=int(rng.integers(0, 0x7FF)), channel=i % 2,
+                        is_fd=fd, data=bytes(rng.integers(0, 256, 12 if fd else 8, dtype=np.uint8)))
+            for i in range(2000)]
+    msgs[700] = can.Message(timestamp=msgs[700].timestamp, is_error_frame=True)  # breaks the run once
+    v1 = tmp_path / "v1.blf"
+    write(msgs, v1)
+    v2 = tmp_path / "v2.blf"
+    _to_header_v2(v1, v2)
+    ref = list(can.BLFReader(str(v2)))  # python-can reads v2 headers: the independent reference
+    assert len(ref) == len(msgs)
+    taken = []
+    real_run = _blf.regular_run
+
+    def spy(*args):
+        cols, at = real_run(*args)
+        taken.append(0 if cols is None else len(cols["time"]))
+        return cols, at
+
+    monkeypatch.setattr(_blf, "regular_run", spy)
+    fr = read_log(v2)
+    assert sum(taken) > 1000  # the strided v2 layout was used
+    check(ref, fr, relative=False)
+    monkeypatch.setattr(_blf, "regular_run", lambda data, start, n, cnt: (None, start))
+    general = read_log(v2)
+    np.testing.assert_array_equal(general.data, fr.data)
+    np.testing.assert_array_equal(general.time, fr.time)
