@@ -434,8 +434,9 @@ def test_merge_notes_sums_per_chunk_counts():
                                   "1 non-CAN object(s) skipped"]
 
 
-def _to_header_v2(src: Path, dst: Path) -> None:
-    """Rewrite a python-can BLF with v2 object headers (+8-byte original time stamp), one container per 64 kB."""
+def _to_header_v2(src: Path, dst: Path, ten_us: bool = False) -> None:
+    """Rewrite a python-can BLF with v2 object headers (+8-byte original time stamp), one container per 64 kB;
+    `ten_us`: time stamps in 10 µs units (flag 1) instead of ns."""
     import struct
     import zlib
 
@@ -455,6 +456,8 @@ def _to_header_v2(src: Path, dst: Path) -> None:
         _sig, hs, _hv, size, typ = struct.unpack_from("<4sHHLL", stream, p)
         flags, _client, objver, ts = struct.unpack_from("<LHHQ", stream, p + 16)
         payload = stream[p + hs:p + size]
+        if ten_us:
+            flags, ts = 1, ts // 10_000
         out += struct.pack("<4sHHLL", b"LOBJ", 40, 2, size + 8, typ)
         out += struct.pack("<LBxHQQ", flags, 0, objver, ts, 0) + payload + bytes(len(payload) % 4)
         p += size + len(payload) % 4
@@ -469,8 +472,8 @@ def _to_header_v2(src: Path, dst: Path) -> None:
     dst.write_bytes(bytes(body))
 
 
-@pytest.mark.parametrize("fd", [False, True])
-def test_blf_object_header_v2(tmp_path: Path, fd: bool, monkeypatch):
+@pytest.mark.parametrize("fd, ten_us", [(False, False), (True, False), (False, True)])
+def test_blf_object_header_v2(tmp_path: Path, fd: bool, ten_us: bool, monkeypatch):
     from tcal.toolkit.io import _blf
 
     rng = np.random.default_rng(11)
@@ -481,7 +484,7 @@ def test_blf_object_header_v2(tmp_path: Path, fd: bool, monkeypatch):
     v1 = tmp_path / "v1.blf"
     write(msgs, v1)
     v2 = tmp_path / "v2.blf"
-    _to_header_v2(v1, v2)
+    _to_header_v2(v1, v2, ten_us)
     ref = list(can.BLFReader(str(v2)))  # python-can reads v2 headers: the independent reference
     assert len(ref) == len(msgs)
     taken = []
