@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
 from tcal.toolkit.io.dbc import load_plan
 from tcal.toolkit.io.decode import reference_dbc, reference_map
 from tcal.toolkit.io.mapping import CANONICAL, load_mapping

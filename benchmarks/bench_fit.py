@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 from scipy.optimize import curve_fit
+
 from tcal.fit.magic_formula import fit_mu
 from tcal.toolkit.tire import kappa_peak, mf_mu
 

@@ -48,6 +48,7 @@ def ensure(path: Path, n: int) -> None:
 def bench_fd(folder: Path, n: int) -> None:
     """A CAN FD BLF (CAN_FD_MESSAGE objects, 8–64 data bytes, 1 in 10 classic): the general numpy walk."""
     import can
+
     from tcal.toolkit.io.readers import read_log
 
     path = folder / f"tcal_bench_read_fd_{n}.blf"
@@ -76,6 +77,7 @@ def bench_fd(folder: Path, n: int) -> None:
 def bench_text(folder: Path, n: int) -> None:
     """ASC, candump -L and TRC: our reader vs python-can's on the same file written by python-can."""
     import can
+
     from tcal.toolkit.io.readers import read_log
 
     rng = np.random.default_rng(2)
@@ -122,6 +124,7 @@ def main() -> None:
     args = ap.parse_args()
 
     import can
+
     from tcal.toolkit.io.readers import iter_log_chunks, read_log
 
     ensure(args.file, args.frames)

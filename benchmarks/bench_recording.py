@@ -34,6 +34,7 @@ def make_data(n: int, rate: float):  # noqa: ANN201
 
 def per_row(path: Path, data) -> None:  # noqa: ANN001
     import rerun as rr
+
     from tcal.replay.recording import SERIES
 
     rec = rr.RecordingStream("tcal-bench", recording_id="peer", send_properties=False)

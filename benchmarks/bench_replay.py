@@ -25,6 +25,7 @@ import numpy as np
 def _hour_table():
     """Signals table of an hour of driving ending in a push (time + canonical SI channels)."""
     import pandas as pd
+
     from tcal.replay.synth import drive_cycle_signals, push_signals
     from tcal.toolkit.params import MachineParams
 

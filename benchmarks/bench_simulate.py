@@ -211,6 +211,7 @@ def compare(v_a, f_a, v_b, f_b, t, window: float = 1.0) -> dict[str, float]:
 def run(args: argparse.Namespace) -> dict:
     import numba
     import scipy
+
     from tcal.toolkit._kernel import kernel
     from tcal.toolkit.control import ESParams, PIDParams
     from tcal.toolkit.params import load_machine

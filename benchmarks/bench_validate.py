@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from tcal.fit.validate import calibrate, fit_keys, prepare_log, simulate_log, speed_residuals, tire_surfaces
 from tcal.toolkit.io.decode import decode_log
 from tcal.toolkit.params import MachineParams
@@ -27,6 +28,7 @@ LOG = Path(__file__).resolve().parents[1] / "sample_logs" / "drive_cycle.blf"
 def peer(inputs, machine, surfaces, names):  # noqa: ANN001, ANN201
     """scipy's 2-point Jacobian: one simulated machine per residual evaluation."""
     from scipy.optimize import least_squares
+
     from tcal.fit.validate import FITTABLE
 
     keys = fit_keys(names)

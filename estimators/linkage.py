@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from tcal.toolkit.implement_params import ImplementParams
 from tcal.toolkit.params import G
 

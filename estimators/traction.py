@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from tcal.toolkit import vehicle as v
 from tcal.toolkit.params import G, MachineParams
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.tire import kappa_peak, mf_mu, mu_peak
 

@@ -17,6 +17,7 @@ def plot_fits(path: str | os.PathLike[str], data: Any, results: dict[str | None,
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
+
     from tcal.toolkit.atomic import atomic_path
 
     ncol = len(results)

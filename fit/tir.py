@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+
 from tcal.toolkit.errors import TcalError
 
 # ---------------------------------------------------------------------------------------------- parsing

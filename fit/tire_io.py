@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.tire import MagicFormula, kappa_peak, mf_mu
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import G, MachineParams, resolve_key
 from tcal.toolkit.simulate_layout import (
@@ -416,6 +417,7 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
     `callback(n_calls)` is called after each simulator call (for a progress bar).
     """
     from scipy.optimize import least_squares
+
     from tcal.toolkit.simulate import machine_vector
 
     keys = fit_keys(names)

@@ -17,6 +17,7 @@ def plot_validation(path: str | os.PathLike[str], result: Any) -> None:
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
+
     from tcal.toolkit.atomic import atomic_path
 
     inp = result.inputs

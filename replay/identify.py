@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from tcal.toolkit.errors import TcalError
 
 PUSH_MIN_FORCE_N = 2000.0

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from tcal.toolkit.control import ESParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import MachineParams, load_machine
@@ -75,6 +76,7 @@ def crop_to_push(sig, cal, *, source: str, before_s: float = CROP_BEFORE_S, afte
     the log's: an hour of driving with one push is as quick to replay as the push.
     """
     from scipy.signal import butter, sosfiltfilt
+
     from tcal.estimators.force import static_estimate
 
     t, z = static_estimate(sig, cal, source=source)

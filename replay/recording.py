@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import MachineParams
 
@@ -410,6 +411,7 @@ def write_recording(path: str | os.PathLike[str], data: RecordingData, *, record
     hold the same entities and values (rerun's row and chunk ids still differ, so bytes are not equal).
     """
     import rerun as rr
+
     from tcal.toolkit.atomic import atomic_path
 
     arrays = validate_data(data)

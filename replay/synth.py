@@ -12,6 +12,7 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from tcal.toolkit.control import ESParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import MachineParams
@@ -58,6 +59,7 @@ def drive_cycle_inputs(duration: float, dt: float) -> tuple[np.ndarray, np.ndarr
 def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
     """Truth table of a drive cycle on the high-μ surface (no pile, no TC): logged torque and foot brake."""
     import pandas as pd
+
     from tcal.toolkit.simulate import SimInputs, machine_vector, run_batch, surfaces_array
     from tcal.toolkit.tire import HIGH_MU
 
@@ -116,6 +118,7 @@ def _engine_speed(t_e: np.ndarray, stall_torque: float) -> np.ndarray:
 def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, duration: float | None = None):
     """Truth table (pandas, `time` + canonical SI channels) of a simulated push without TC, and its facts."""
     import pandas as pd
+
     from tcal.estimators.linkage import push_trajectory, synthesize_implement
 
     scenario = with_duration(get_scenario(scenario_name), duration)
@@ -168,6 +171,7 @@ def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, durat
 def calibration_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
     """Truth table of a load-cell calibration run: machine at rest against a load cell, implement working."""
     import pandas as pd
+
     from tcal.estimators.linkage import calibration_trajectory, synthesize_implement
 
     duration = 60.0 if duration is None else duration

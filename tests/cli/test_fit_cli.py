@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+
 from tcal.cli.main import cli
 
 REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "tir"

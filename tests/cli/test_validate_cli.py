@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+
 from tcal.cli.main import cli
 from tcal.toolkit.params import MachineParams, load_machine, machine_to_toml
 

@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from tcal.estimators import linkage as L
 from tcal.estimators.force import calibrate_force, estimate_force
 from tcal.estimators.force_cal import (

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from tcal.estimators.kalman import (
     ForceFilterParams,
     PushForceFilter,

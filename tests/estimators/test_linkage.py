@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from tcal.estimators import linkage as L
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.implement_params import ImplementParams

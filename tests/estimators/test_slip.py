@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from tcal.estimators.slip import estimate_slip, wheel_slip
 from tcal.toolkit.errors import TcalError
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+
 from tcal.fit.magic_formula import CONSTANT, MF61, fit_mu, fit_to_dict, jacobian, predict, starting_values
 from tcal.toolkit.errors import TcalError
 

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
+
 from tcal.fit.tir import LongitudinalMF, at_load, format_tir, fx0, load_tir, parse_tir, read_tir
 from tcal.fit.tire_io import curve_from_tir_params, load_tire
 from tcal.toolkit.errors import TcalError

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+
 from tcal.fit.tire_io import fit_tire_file, load_tire, read_tire_data, tire_info
 from tcal.toolkit.errors import TcalError
 

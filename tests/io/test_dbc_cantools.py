@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from tcal.toolkit.io.dbc import compile_plan, decode_rows, load_plan
 
 REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata" / "can"

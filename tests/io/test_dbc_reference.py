@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.io.dbc import load_plan
 from tcal.toolkit.io.decode import _resample, decode_log, reference_dbc, reference_map

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from tcal.toolkit.io import j1939
 from tcal.toolkit.io.dbc import decode_rows, load_plan
 from tcal.toolkit.io.decode import decode_frames, decode_log

@@ -8,6 +8,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
+
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.io.dbc import compile_plan
 from tcal.toolkit.io.decode import reference_dbc, reference_map

@@ -11,6 +11,7 @@ from zoneinfo import ZoneInfo
 
 import numpy as np
 import pytest
+
 from tcal.toolkit.errors import PartialDataError, TcalError
 from tcal.toolkit.io.readers import SUPPORTED_FORMATS, detect_format, iter_log_chunks, read_log
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from tcal.toolkit.errors import PartialDataError, TcalError
 from tcal.toolkit.io.readers import iter_log_chunks, read_log
 

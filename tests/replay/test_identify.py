@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from tcal.replay.identify import PushPhase, find_push, fit_drive_curve, fit_pile
 from tcal.toolkit.errors import TcalError
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from tcal.replay import recording as recmod
 from tcal.replay.recording import RecordingData, SceneGeometry, inspect_rrd, read_scalars, write_recording
 from tcal.toolkit.errors import TcalError

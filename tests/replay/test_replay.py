@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+
 from tcal.replay.pipeline import replay_log
 from tcal.replay.synth import push_signals
 from tcal.toolkit.params import MachineParams

@@ -6,6 +6,7 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
+
 from tcal.replay.synth import LOG_START_EPOCH, SYNTH_RUNS, synth_log, synth_table
 from tcal.toolkit.io.decode import decode_log
 from tcal.toolkit.units import si_factor

@@ -6,8 +6,10 @@ import pytest
 from tcal.toolkit.control import ESParams, PIDParams, es_filter_step, es_update, pid_step
 from tcal.toolkit.errors import TcalError
 
+DEFAULT_PID = PIDParams()
 
-def _pid(kappa, kprev, kref, integ, dterm, p=PIDParams(), p_max=1.2e7):
+
+def _pid(kappa, kprev, kref, integ, dterm, p=DEFAULT_PID, p_max=1.2e7):
     return pid_step(kappa, kprev, kref, integ, dterm, p.kp, p.ki, p.kd, p.d_filter_tau, p.tracking_tau,
                     p.setpoint_weight, p_max, p.dt)
 
