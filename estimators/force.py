@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.implement_params import ImplementParams
 

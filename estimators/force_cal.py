@@ -8,7 +8,7 @@ cylinder-friction terms c·tanh(v/ε) and c·v on each cylinder's rod speed (pri
 λ·n·Σ s_j²(w_j − w_j⁰)² (s_j = RMS of feature j) is chosen by blocked cross-validation inside the
 training part; the last `holdout` fraction of the run (in time) is the validation set.
 
-Also fitted: the delay τ_m of the static estimate behind the load cell (sensor lag), the Kalman noise
+Also fitted: the first-order time constant τ_m of the sensor chain (`estimate_sensor_lag`), the Kalman noise
 levels (`kalman.estimate_noise`), and the range of angles and cylinder forces seen in calibration.
 The machine identity (`machine_identity`) is a hash of the machine name and the implement geometry.
 """
@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.implement_params import ImplementParams
 
@@ -130,6 +131,27 @@ def estimate_lag(time: np.ndarray, est: np.ndarray, ref: np.ndarray, max_lag_s: 
     return float(max(0.0, lag))
 
 
+def estimate_sensor_lag(time: np.ndarray, est: np.ndarray, ref: np.ndarray, max_lag_s: float = 0.2) -> float:
+    """Time constant τ (s) of a first-order lag τ·ẏ + y = ref that best explains `est` (least squares).
+
+    The pressure and angle sensors are first-order lags and the map is linear in the pressures, so the
+    static estimate is ≈ a first-order lag of the true force; the filter models exactly that.
+    """
+    from scipy.optimize import minimize_scalar
+
+    t = np.asarray(time, dtype=float)
+    ok = np.isfinite(est) & np.isfinite(ref)
+    t, est, ref = t[ok], np.asarray(est, float)[ok], np.asarray(ref, float)[ok]
+    skip = min(len(t) // 10, 50)
+
+    def mse(tau: float) -> float:
+        return float(np.mean((est - linkage.first_order_lag(t, ref, tau))[skip:] ** 2))
+
+    res = minimize_scalar(mse, bounds=(0.0, max_lag_s), method="bounded", options={"xatol": 1e-4})
+    tau = float(res.x)
+    return tau if mse(tau) < mse(0.0) else 0.0
+
+
 @dataclass
 class ForceCalibration:
     """Result of `calibrate_force`; JSON round-trips through `to_json` / `load_calibration`."""
@@ -177,7 +199,7 @@ def calibration_from_dict(d: dict[str, Any], source: str = "<calibration>") -> F
             machine_name=str(d["machine_name"]), machine_id=str(d["machine_id"]), implement=impl,
             weights=np.asarray(d["weights"], dtype=float), lam=float(d["lambda"]),
             center=(float(d["center"][0]), float(d["center"][1])),
-            filter=ForceFilterParams(**{k: float(v) for k, v in d["filter"].items()}),
+            filter=ForceFilterParams.from_dict(d["filter"]),
             ranges={k: (float(v[0]), float(v[1])) for k, v in d["ranges"].items()},
             validation=dict(d["validation"]))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
@@ -226,9 +248,8 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     center = (float(np.mean(sig["boom_angle"][tr])), float(np.mean(sig["bucket_angle"][tr])))
     X = features(implement, t, sig, center)
     phys = X @ PRIOR
-    lag = estimate_lag(t[tr], phys[tr], ref[tr])
-    y = np.interp(t - lag, t, ref)  # the reference as the (lagged) sensors see it
-    y[t - lag < t[0]] = ref[0]
+    lag = estimate_sensor_lag(t[tr], phys[tr], ref[tr])
+    y = linkage.first_order_lag(t, ref, lag)  # the reference as the (first-order lag) sensors see it
     # fit on zero-phase low-passed copies: the map is linear in the pressures, so smoothing both sides
     # removes the sensor noise from the regressors (no errors-in-variables bias) without biasing the fit
     Xs = features(implement, t, {k: zero_phase_lowpass(t, v) for k, v in sig.items()}, center)

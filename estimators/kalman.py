@@ -1,11 +1,28 @@
-"""Kalman filter / RTS smoother for the pushing force (filterpy behind a typed class).
+"""Kalman filter / RTS smoother for the pushing force, adaptive to steps (pile contact) and noise level.
 
-State x = [F_p, Ḟ_p, b]: F_p follows a white-acceleration (constant-velocity) model with spectral
-density q (N²/s³); b is a slowly varying calibration bias, a first-order Gauss–Markov process with
-stationary variance σ_b² and correlation time τ_b. The measurement is the calibrated static estimate,
-which the sensor chain delays by τ_m: z_k = F_p(t_k − τ_m) + b + v ≈ F_p − τ_m·Ḟ_p + b + v,
-v ~ N(0, R). b cannot be told apart from F_p, so it mainly puts the calibration's model error into
-the reported 1σ; the delay term lets the causal filter undo the sensor lag.
+State x = [F_p, Ḟ_p, m, b]: F_p follows a white-acceleration (constant-velocity) model with spectral
+density q (N²/s³); m is the sensor chain's output, a first-order lag of F_p with time constant τ_m
+(τ_m·ṁ + m = F_p: the pressure sensors are first-order lags and the map is linear in the pressures);
+b is a slowly varying calibration bias, a first-order Gauss–Markov process (σ_b², τ_b). The measurement
+is the calibrated static estimate z_k = m_k + b_k + v_k, v ~ N(0, R). Discretised exactly per step
+(Van Loan), so variable time steps are handled.
+
+Adaptation (causal; what a controller could run):
+
+* Step detection (pile contact: F_p jumps by c_p·v within a sample, paper eq. 5): a generalised
+  likelihood-ratio test (Willsky & Jones 1976) for a jump of F_p at the start of step j = k − w + 1,
+  from the innovations e_j..e_k. A unit jump leaves the signature γ_i in the innovations (propagated
+  through Φ and the gains K); Ĵ = Σγe/S / Σγ²/S, and λ_k = (Σγe/S)² / Σγ²/S is χ²(1) without a jump.
+  The window w = ⌈τ_m/dt⌉ + 1 covers the sensor lag, so the jump has shown ≥ 63 % before it is judged.
+  If λ_k exceeds the threshold, the maximum-likelihood jump variance σ_J² = Ĵ² − var Ĵ is added to
+  Q_j along Φ_j·e_F and the updates j..k are re-run (the outputs before k stay what they were: causal).
+  Threshold: the (1 − α) quantile of λ on the calibration run (which has no steps), at least the
+  χ²(1) quantile; the static map's short excursions give λ a heavier tail than χ²(1).
+* Measurement noise: R is re-estimated by innovation covariance matching, R ← R + (e² − H P⁻ Hᵀ − R)/N_R,
+  on the samples not inside a detected step, starting from the calibration run's R (which it also stays
+  at when the input is decoded like the calibration run; a log resampled onto a grid by interpolation
+  has less high-frequency noise). N_R = 2/ε² gives the R estimate a relative standard error ε = 10 %.
+* RTS (`smooth=True`) runs over the forward pass's final Φ_k, Q_k (with the jump variances) and priors.
 
 Noise levels come from the calibration run (`estimate_noise`): R from the residual's high-frequency
 part, q by maximising the innovation likelihood, σ_b², τ_b from the filtered error on held-out data.
@@ -13,9 +30,12 @@ part, q by maximising the innovation likelihood, σ_b², τ_b from the filtered 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
+
+STEP_ALPHA = 1e-3  # false-alarm probability per sample of the step test (one per 10 s at 100 Hz)
+R_REL_ERROR = 0.10  # relative standard error of the adapted R: window N_R = 2/ε² = 200 samples
 
 
 @dataclass(frozen=True)
@@ -26,20 +46,51 @@ class ForceFilterParams:
     accel_psd: float  # q, N²/s³, spectral density of F̈_p
     bias_var: float = 0.0  # σ_b², N², stationary variance of the calibration bias
     bias_tau: float = 5.0  # τ_b, s
-    meas_lag: float = 0.0  # τ_m, s, delay of the measurement behind the true force
+    meas_lag: float = 0.0  # τ_m, s, first-order time constant of the sensor chain
+    step_alpha: float = STEP_ALPHA  # α, false-alarm probability per sample of the step test (0: no step test)
+    step_threshold: float = 0.0  # GLR threshold; 0: the χ²(1) quantile 1 − α (calibration sets the empirical one)
+    adapt_r: bool = True  # re-estimate R from the innovations (covariance matching)
 
     def to_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
 
+    @classmethod
+    def from_dict(cls, d: dict[str, float]) -> ForceFilterParams:
+        kw: dict = {k: float(v) for k, v in d.items() if k != "adapt_r"}
+        if "adapt_r" in d:
+            kw["adapt_r"] = bool(d["adapt_r"])
+        return cls(**kw)
+
+
+def measurement_row(p: ForceFilterParams) -> np.ndarray:
+    """H of z = m + b; without a sensor lag (τ_m = 0) z = F_p + b and m is an unused auxiliary state."""
+    return np.array([0.0, 0.0, 1.0, 1.0]) if p.meas_lag > 0 else np.array([1.0, 0.0, 0.0, 1.0])
+
+
+def _continuous(p: ForceFilterParams) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time A and white-noise spectral density Qc of the state [F, Ḟ, m, b]."""
+    A = np.zeros((4, 4))
+    A[0, 1] = 1.0
+    tau = p.meas_lag if p.meas_lag > 0 else 1.0  # τ_m = 0: m is not observed (see `measurement_row`)
+    A[2, 0], A[2, 2] = 1.0 / tau, -1.0 / tau
+    A[3, 3] = -1.0 / p.bias_tau
+    Qc = np.zeros((4, 4))
+    Qc[1, 1] = p.accel_psd
+    Qc[3, 3] = 2.0 * p.bias_var / p.bias_tau
+    return A, Qc
+
 
 def _transition(dt: float, p: ForceFilterParams) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete F and Q for one step of length dt."""
-    F = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, np.exp(-dt / p.bias_tau)]])
-    q = p.accel_psd
-    Q = np.zeros((3, 3))
-    Q[:2, :2] = q * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
-    Q[2, 2] = p.bias_var * (1.0 - np.exp(-2.0 * dt / p.bias_tau))
-    return F, Q
+    """Discrete Φ and Q for one step of length dt (Van Loan: expm of the 8 × 8 block matrix)."""
+    from scipy.linalg import expm
+
+    A, Qc = _continuous(p)
+    M = np.zeros((8, 8))
+    M[:4, :4], M[:4, 4:], M[4:, 4:] = -A, Qc, A.T
+    E = expm(M * dt)
+    Phi = E[4:, 4:].T
+    Q = Phi @ E[:4, 4:]
+    return Phi, 0.5 * (Q + Q.T)
 
 
 @dataclass(frozen=True)
@@ -50,45 +101,142 @@ class FilterOutput:
     std: np.ndarray
     log_likelihood: float
     innovation: np.ndarray  # N, z_k − H x̂_k|k−1 (NaN where z is missing)
-    innovation_var: np.ndarray  # N², S_k
+    innovation_var: np.ndarray  # N², S_k (of the final pass, i.e. with any step inflation)
+    steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # indices of detected steps
+    meas_var: np.ndarray = field(default_factory=lambda: np.zeros(0))  # N², R used at each sample
+    step_statistic: np.ndarray = field(default_factory=lambda: np.zeros(0))  # λ_k, GLR of a jump at k − w + 1
 
 
 class PushForceFilter:
-    """Causal Kalman filter (and optional RTS smoother) of the static push-force estimate."""
+    """Causal adaptive Kalman filter (and optional RTS smoother) of the static push-force estimate."""
 
     def __init__(self, params: ForceFilterParams) -> None:
         self.params = params
 
     def run(self, time: np.ndarray, z: np.ndarray, *, smooth: bool = False) -> FilterOutput:
-        """Filter z (N) sampled at `time` (s, increasing); NaN samples are skipped (predict only)."""
-        from filterpy.kalman import KalmanFilter
+        """Filter z (N) sampled at `time` (s, increasing); NaN samples are skipped (predict only).
 
+        `mean`/`std` without `smooth` are what the filter output at each sample in real time. A step
+        detected at sample k (GLR over the window j..k, j = k − w + 1) re-runs the updates j..k with the
+        jump variance added to Q_j; the RTS pass (`smooth`) runs over these final Φ_k, Q_k and priors.
+        """
         p = self.params
+        H = measurement_row(p)
         t = np.asarray(time, dtype=float)
         z = np.asarray(z, dtype=float)
         n = len(t)
-        dts = np.diff(t, prepend=t[0] - (t[1] - t[0] if n > 1 else 0.01))
-        mats = [_transition(float(d), p) for d in dts]
-        Fs = [m[0] for m in mats]
-        Qs = [m[1] for m in mats]
-        kf = KalmanFilter(dim_x=3, dim_z=1)
-        kf.H = np.array([[1.0, -p.meas_lag, 1.0]])
-        kf.R = np.array([[p.meas_var]])
+        thr = step_threshold(p)
+        dt_med = float(np.median(np.diff(t))) if n > 1 else 0.01
+        w = step_window(p.meas_lag, dt_med)
+        n_r = 2.0 / R_REL_ERROR**2
+        R0 = float(p.meas_var)
         finite = np.isfinite(z)
         z0 = float(z[finite][0]) if finite.any() else 0.0
-        kf.x = np.array([[z0], [0.0], [0.0]])
-        scale = max(p.meas_var, 1.0)
-        kf.P = np.diag([scale + p.bias_var, 100.0 * scale, max(p.bias_var, 1e-9)])
-        zs = [np.array([[v]]) if np.isfinite(v) else None for v in z]
-        means, covs, means_p, covs_p = kf.batch_filter(zs, Fs=Fs, Qs=Qs)
-        H = kf.H[0]
-        innov = z - means_p[:, :, 0] @ H
-        s = np.einsum("i,nij,j->n", H, covs_p, H) + p.meas_var
-        ll = float(-0.5 * np.sum((np.log(2 * np.pi * s) + innov**2 / s)[finite]))
+        scale = max(R0, 1.0)
+        xp, Pp, Phis = np.zeros((n, 4)), np.zeros((n, 4, 4)), np.zeros((n, 4, 4))
+        xs, Ps, Ks = np.zeros((n, 4)), np.zeros((n, 4, 4)), np.zeros((n, 4))
+        innov, svar, rs = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n)
+        out_mean, out_var, glr = np.zeros(n), np.zeros(n), np.zeros(n)
+        steps: list[int] = []
+        cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        Qs = np.zeros((n, 4, 4))
+        Phis[0] = np.eye(4)
+        xp[0] = np.array([z0, 0.0, z0, 0.0])
+        Pp[0] = np.diag([scale + p.bias_var, 100.0 * scale, scale, max(p.bias_var, 1e-9)])
+
+        def update(k: int, R: float, adapt: bool) -> float:
+            x, P = xp[k], Pp[k]
+            if not finite[k]:
+                xs[k], Ps[k], Ks[k] = x, P, 0.0
+                innov[k], svar[k], rs[k] = np.nan, np.nan, R
+                return R
+            e = float(z[k] - H @ x)
+            hph = float(H @ P @ H)
+            s = hph + R
+            K = P @ H / s
+            xs[k], Ps[k], Ks[k] = x + K * e, 0.5 * ((P - np.outer(K, K) * s) + (P - np.outer(K, K) * s).T), K
+            innov[k], svar[k], rs[k] = e, s, R
+            if adapt and p.adapt_r and k > 0:
+                R = max(R + (e * e - hph - R) / n_r, 1e-3 * R0)
+            return R
+
+        def predict(k: int) -> None:
+            xp[k] = Phis[k] @ xs[k - 1]
+            Pp[k] = Phis[k] @ Ps[k - 1] @ Phis[k].T + Qs[k]
+
+        def jump_glr(j: int, k: int) -> tuple[float, float, float]:
+            """GLR of a jump of F_p at the start of step j from the innovations j..k: (stat, Ĵ, var Ĵ).
+
+            A unit jump propagates as δ⁻_j = Φ_j e_F; each innovation sees γ_i = H δ⁻_i and the
+            update removes K_i γ_i (δ⁺_i = δ⁻_i − K_i γ_i, δ⁻_{i+1} = Φ_{i+1} δ⁺_i). With white innovations
+            of variance S_i, stat = (Σ γ e/S)² / Σ γ²/S ~ χ²(1) when there is no jump.
+            """
+            d = Phis[j][:, 0].copy()
+            num = den = 0.0
+            for i in range(j, k + 1):
+                if finite[i]:
+                    gam = float(H @ d)
+                    num += gam * innov[i] / svar[i]
+                    den += gam * gam / svar[i]
+                    d = d - Ks[i] * gam
+                if i < k:
+                    d = Phis[i + 1] @ d
+            if den <= 0:
+                return 0.0, 0.0, np.inf
+            return num * num / den, num / den, 1.0 / den
+
+        last_step = 0
+        R = update(0, R0, True)
+        out_mean[0], out_var[0] = xs[0, 0], Ps[0, 0, 0]
+        for k in range(1, n):
+            dt = round(float(t[k] - t[k - 1]), 7)
+            if dt not in cache:
+                cache[dt] = _transition(dt, p)
+            Phis[k], Qs[k] = cache[dt]
+            predict(k)
+            R = update(k, R, True)
+            j = k - w + 1  # the jump time tested at k: the window j..k spans the sensor lag
+            best = (*jump_glr(j, k), j) if j > last_step and j >= 1 else (0.0, 0.0, np.inf, j)
+            glr[k] = best[0]
+            if best[0] > thr:
+                _, jhat, var_j, j = best
+                g = Phis[j][:, 0].copy()
+                Qs[j] = Qs[j] + (jhat * jhat - var_j) * np.outer(g, g)  # ML jump variance (> 0: stat > 1)
+                steps.append(j)
+                last_step = j
+                Rj = rs[j]
+                Pp[j] = Phis[j] @ Ps[j - 1] @ Phis[j].T + Qs[j]
+                update(j, Rj, False)
+                for i in range(j + 1, k + 1):
+                    predict(i)
+                    update(i, Rj, False)
+                R = Rj
+            out_mean[k], out_var[k] = xs[k, 0], Ps[k, 0, 0]
+        ok = finite & np.isfinite(svar)
+        ll = float(-0.5 * np.sum(np.log(2 * np.pi * svar[ok]) + innov[ok] ** 2 / svar[ok]))
         if smooth:
-            means, covs, _, _ = kf.rts_smoother(means, covs, Fs=Fs, Qs=Qs)
-        return FilterOutput(mean=means[:, 0, 0], std=np.sqrt(np.maximum(covs[:, 0, 0], 0.0)), log_likelihood=ll,
-                            innovation=innov, innovation_var=s)
+            for k in range(n - 2, -1, -1):
+                C = np.linalg.solve(Pp[k + 1].T, (Ps[k] @ Phis[k + 1].T).T).T
+                xs[k] = xs[k] + C @ (xs[k + 1] - xp[k + 1])
+                Ps[k] = Ps[k] + C @ (Ps[k + 1] - Pp[k + 1]) @ C.T
+            out_mean, out_var = xs[:, 0].copy(), Ps[:, 0, 0].copy()
+        return FilterOutput(mean=out_mean, std=np.sqrt(np.maximum(out_var, 0.0)), log_likelihood=ll,
+                            innovation=innov, innovation_var=svar, steps=np.asarray(steps, dtype=int), meas_var=rs,
+                            step_statistic=glr)
+
+
+def step_threshold(p: ForceFilterParams) -> float:
+    """Threshold of the GLR step statistic: `step_threshold`, or the χ²(1) (1 − α) quantile; ∞ if α = 0."""
+    from scipy.stats import chi2
+
+    if p.step_alpha <= 0:
+        return float("inf")
+    return float(p.step_threshold) if p.step_threshold > 0 else float(chi2.isf(p.step_alpha, 1))
+
+
+def step_window(meas_lag: float, dt: float) -> int:
+    """Samples w of the step test's window: the step's signature through the sensor lag, ≥ 2 (one τ_m + 1)."""
+    return int(max(2, np.ceil(meas_lag / dt) + 1)) if dt > 0 else 2
 
 
 def _steady_prior_covariance(F: np.ndarray, Q: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -124,15 +272,15 @@ def steady_state_log_likelihood(time: np.ndarray, z: np.ndarray, params: ForceFi
     z = np.asarray(z, dtype=float)
     dt = float(np.median(np.diff(t)))
     F, Q = _transition(dt, params)
-    H = np.array([[1.0, -params.meas_lag, 1.0]])
+    Hm = measurement_row(params)[None, :]
     R = np.array([[params.meas_var]])
-    P = _steady_prior_covariance(F, Q, H, R)
-    S = float((H @ P @ H.T + R)[0, 0])
-    K = P @ H.T / S
-    A = (np.eye(3) - K @ H) @ F
+    P = _steady_prior_covariance(F, Q, Hm, R)
+    S = float((Hm @ P @ Hm.T + R)[0, 0])
+    K = P @ Hm.T / S
+    A = (np.eye(4) - K @ Hm) @ F
     # with s_k = x̂_{k−1}: s_{k+1} = A s_k + K z_k and the prediction of z_k is H F s_k, so the
     # predictions are the output of the state-space system (A, K, H F, 0) driven by z
-    num, den = ss2tf(A, K, H @ F, np.zeros((1, 1)))
+    num, den = ss2tf(A, K, Hm @ F, np.zeros((1, 1)))
     e = z - (lfilter(num[0], den, z - z[0]) + z[0])  # DC gain of the predictor is 1
     burn = min(len(z) // 10, int(5.0 / dt))
     e = e[burn:]
@@ -175,12 +323,36 @@ def correlation_time(x: np.ndarray, dt: float, lo: float = 0.5, hi: float = 30.0
     return float(np.clip(tau, lo, hi))
 
 
+def empirical_step_threshold(time: np.ndarray, z: np.ndarray, params: ForceFilterParams) -> float:
+    """GLR step threshold from a run without steps (the calibration run: the load-cell force is smooth).
+
+    The (1 − α) quantile of the step statistic over the run (after a 1 s burn-in), at least the χ²(1)
+    quantile: the static map's own short excursions (friction switching, heavy-tailed noise) make the
+    statistic's tail heavier than χ²(1), and this keeps the false-alarm rate at α on real data.
+    """
+    from dataclasses import replace
+
+    from scipy.stats import chi2
+
+    if params.step_alpha <= 0:
+        return 0.0
+    t = np.asarray(time, dtype=float)
+    off = replace(params, step_alpha=0.0)
+    stat = PushForceFilter(off).run(t, np.asarray(z, dtype=float)).step_statistic
+    stat = stat[t >= t[0] + 1.0]
+    base = float(chi2.isf(params.step_alpha, 1))
+    if stat.size == 0:
+        return base
+    return max(base, float(np.quantile(stat, 1.0 - params.step_alpha)))
+
+
 def estimate_noise(time: np.ndarray, z: np.ndarray, reference: np.ndarray, *, meas_lag: float,
                    validation: slice | None = None) -> ForceFilterParams:
     """Filter noise levels from a calibration run (no hand tuning).
 
     R: white part of z − reference (`hf_variance`). q: maximum innovation likelihood of z, searched
-    around the reference's own second-difference statistics. σ_b², τ_b: on the held-out `validation`
+    around the reference's own second-difference statistics. Step threshold: `empirical_step_threshold`
+    (the run has no steps). σ_b², τ_b: on the held-out `validation`
     part, run the filter (without bias) and take the mean square of its error in excess of its own
     variance P_FF, and the correlation time of that error: the slow model error the filter cannot see.
     """
@@ -196,6 +368,7 @@ def estimate_noise(time: np.ndarray, z: np.ndarray, reference: np.ndarray, *, me
     base = ForceFilterParams(meas_var=R, accel_psd=q_guess, bias_var=0.0, bias_tau=5.0, meas_lag=meas_lag)
     q = fit_accel_psd(t, z, base, q_guess=q_guess)
     base = replace(base, accel_psd=q)
+    base = replace(base, step_threshold=empirical_step_threshold(t, z, base))
     val = validation if validation is not None else slice(0, len(t))
     out = PushForceFilter(base).run(t[val], z[val])
     err = out.mean - ref[val]
