@@ -248,14 +248,21 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     center = (float(np.mean(sig["boom_angle"][tr])), float(np.mean(sig["bucket_angle"][tr])))
     X = features(implement, t, sig, center)
     phys = X @ PRIOR
-    lag = estimate_sensor_lag(t[tr], phys[tr], ref[tr])
-    y = linkage.first_order_lag(t, ref, lag)  # the reference as the (first-order lag) sensors see it
     # fit on zero-phase low-passed copies: the map is linear in the pressures, so smoothing both sides
     # removes the sensor noise from the regressors (no errors-in-variables bias) without biasing the fit
     Xs = features(implement, t, {k: zero_phase_lowpass(t, v) for k, v in sig.items()}, center)
-    ys = zero_phase_lowpass(t, y)
-    lam = choose_lambda(Xs[tr], ys[tr])
-    w = ridge_to_prior(Xs[tr], ys[tr], lam)
+
+    def fit(lag: float, lam: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+        y = linkage.first_order_lag(t, ref, lag)  # the reference as the (first-order lag) sensors see it
+        ys = zero_phase_lowpass(t, y)
+        lam = choose_lambda(Xs[tr], ys[tr]) if lam is None else lam
+        return y, ridge_to_prior(Xs[tr], ys[tr], lam), lam
+
+    # the lag from the uncalibrated statics is confounded by their geometry error (which scales with the
+    # force): estimate it again on the calibrated map and refit with the same λ
+    _, w, lam = fit(estimate_sensor_lag(t[tr], phys[tr], ref[tr]), None)
+    lag = estimate_sensor_lag(t[tr], (X @ w)[tr], ref[tr])
+    y, w, lam = fit(lag, lam)
     est = X @ w
     val = slice(n_train, n)
     rmse = float(np.sqrt(np.mean((est[val] - ref[val]) ** 2)))
