@@ -264,7 +264,8 @@ def steady_state_log_likelihood(time: np.ndarray, z: np.ndarray, params: ForceFi
 
     The steady-state prior covariance P solves the discrete Riccati equation; the innovation sequence
     e_k = z_k − H·F·x̂_{k−1} is then a fixed linear filter of z (run with `scipy.signal.lfilter`), and
-    ℓ = −½ Σ (log 2πS + e²/S) with S = H P Hᵀ + R. Equals the time-varying filter's ℓ once converged.
+    ℓ = −½ Σ (log 2πS + e²/S) with S = H P Hᵀ + R. Equals the time-varying filter's ℓ once converged
+    (without R adaptation and step detection, which this fixed model leaves out: it is for fitting q).
     """
     from scipy.signal import lfilter, ss2tf
 
