@@ -168,7 +168,7 @@ def run_batch(machines: np.ndarray, controllers: np.ndarray, inputs: SimInputs, 
             raise TcalError("foot-brake series shorter than the simulation")
     else:
         foot = np.zeros((S, 1))
-    out = np.full((S, n_rec, NREC), np.nan)
+    out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
     _kernel()(P, controllers, surf, np.ascontiguousarray(omega0, dtype=float),
               np.ascontiguousarray(kappa0, dtype=float), torque, foot, mode, n_steps, config.dt, rec_every,
               config.v_floor, config.v_stick, G, WHEEL_FREQ_FACTORS.copy(), out)
