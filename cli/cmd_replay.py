@@ -25,6 +25,7 @@ def _human(d: dict) -> str:
         f"final slip setpoint     {d['kappa_setpoint_final']:.3f}   (from κ0 = {d['setpoint0']:g})",
         f"open-loop fit           vehicle speed {ol['vehicle_speed']:.1f} %",
     ]
+    rows += [f"note: {n}" for n in d["notes"]]
     rows += [f"warning: {w}" for w in d["warnings"]]
     return "\n".join(rows)
 

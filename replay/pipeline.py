@@ -176,6 +176,7 @@ class ReplayReport:
     setpoint0: float
     baseline_std_N: float
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # expected behaviour worth knowing, not a problem
     recording: Any = None  # RecordingData for rerun
 
     def to_dict(self) -> dict[str, Any]:
@@ -203,6 +204,7 @@ class ReplayReport:
                      "r2": self.pile.r2, "identified": self.pile.identified},
             "setpoint_path": self.setpoint_path,
             "warnings": self.warnings,
+            "notes": self.notes,
         }
 
 
@@ -263,6 +265,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     if len(est.time) != len(t):  # the grid is filled, so the estimator runs on every row
         raise TcalError("push-force estimate is not on the log's time grid", path=src)
     warnings = list(est.warnings)
+    notes: list[str] = []
     meas = measure_traction(t, omega, v_x, torque, est.push_force, machine, accel=accel, brake_pressure=brake)
     # The pile sees what the tyres push minus inertia and rolling resistance: the fused ΣF_x follows the
     # contact step that the filtered F_p smears over ±0.2 s, so the push phase and eq. 5 use ΣF_x − m a − F_roll.
@@ -367,8 +370,9 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
                 "wheel under a prescribed torque has no restoring force, so the open-loop check speaks for the "
                 f"vehicle speed; the logged torque and the chassis-side force agree to {gap:+.1%}")
         if abs(gap) > 0.03:
-            note += " — check the drive-torque signal or the force calibration"
-        warnings.append(note)
+            warnings.append(note + " — check the drive-torque signal or the force calibration")
+        else:
+            notes.append(note)
     k_hat = closed["kappa_hat_fl"][0]
     dec = max(1, int(round(0.1 / (closed.time[1] - closed.time[0]))))
     path = {"time_s": [float(x) for x in sim_t[::dec]], "kappa_hat": [float(x) for x in k_hat[::dec]]}
@@ -376,7 +380,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         log=src, baseline_force_N=baseline, predicted_force_N=predicted, traction_gain=gain,
         traction_gain_ci95=ci, kappa_setpoint_final=float(k_hat[-1]), surface=surface, push=push,
         open_loop=ol, drive=drive, pile=pile, setpoint_path=path, es_mode=es_mode, setpoint0=setpoint0,
-        baseline_std_N=baseline_std, warnings=warnings)
+        baseline_std_N=baseline_std, warnings=warnings, notes=notes)
     report.recording = _recording(t, omega, v_x, meas, brake, est.push_force, sim_t, closed, m_sim)
     return report
 

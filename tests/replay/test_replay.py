@@ -64,6 +64,7 @@ def test_contract_keys(case):
                 "tire_source"):
         assert key in d
     assert d["tire_source"] == "log"
+    assert d["warnings"] == []  # a clean synthetic log: nothing is wrong with it
     assert d["traction_gain"] == pytest.approx(d["predicted_force_N"] / d["baseline_force_N"] - 1)
     json.dumps(d, allow_nan=False)
 
