@@ -1,5 +1,8 @@
 """Kalman filter / RTS smoother for the pushing force, adaptive to steps (pile contact) and noise level.
 
+filterpy (`KalmanFilter.predict/update`, `rts_smoother`) does the filtering; tcal wraps it in the typed
+`PushForceFilter` and adds the step test, the re-run after a detected step and the R adaptation below.
+
 State x = [F_p, Ḟ_p, m, b]: F_p follows a white-acceleration (constant-velocity) model with spectral
 density q (N²/s³); m is the sensor chain's output, a first-order lag of F_p with time constant τ_m
 (τ_m·ṁ + m = F_p: the pressure sensors are first-order lags and the map is linear in the pressures);
@@ -33,6 +36,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from filterpy.kalman import KalmanFilter
 
 STEP_ALPHA = 1e-3  # false-alarm probability per sample of the step test (one per 10 s at 100 Hz)
 R_REL_ERROR = 0.10  # relative standard error of the adapted R: window N_R = 2/ε² = 200 samples
@@ -144,25 +148,28 @@ class PushForceFilter:
         xp[0] = np.array([z0, 0.0, z0, 0.0])
         Pp[0] = np.diag([scale + p.bias_var, 100.0 * scale, scale, max(p.bias_var, 1e-9)])
 
+        kf = KalmanFilter(dim_x=4, dim_z=1)  # filterpy does every predict/update; tcal adds GLR and R adaptation
+        kf.H = H[None, :]
+
         def update(k: int, R: float, adapt: bool) -> float:
             x, P = xp[k], Pp[k]
             if not finite[k]:
                 xs[k], Ps[k], Ks[k] = x, P, 0.0
                 innov[k], svar[k], rs[k] = np.nan, np.nan, R
                 return R
-            e = float(z[k] - H @ x)
-            hph = float(H @ P @ H)
-            s = hph + R
-            K = P @ H / s
-            xs[k], Ps[k], Ks[k] = x + K * e, 0.5 * ((P - np.outer(K, K) * s) + (P - np.outer(K, K) * s).T), K
+            kf.x, kf.P = x.copy(), P.copy()
+            kf.update(np.array([z[k]]), R=np.array([[R]]))
+            e, s = float(kf.y[0]), float(kf.S[0, 0])
+            xs[k], Ps[k], Ks[k] = kf.x, 0.5 * (kf.P + kf.P.T), kf.K[:, 0]
             innov[k], svar[k], rs[k] = e, s, R
             if adapt and p.adapt_r and k > 0:
-                R = max(R + (e * e - hph - R) / n_r, 1e-3 * R0)
+                R = max(R + (e * e - (s - R) - R) / n_r, 1e-3 * R0)
             return R
 
         def predict(k: int) -> None:
-            xp[k] = Phis[k] @ xs[k - 1]
-            Pp[k] = Phis[k] @ Ps[k - 1] @ Phis[k].T + Qs[k]
+            kf.x, kf.P = xs[k - 1].copy(), Ps[k - 1].copy()
+            kf.predict(F=Phis[k], Q=Qs[k])
+            xp[k], Pp[k] = kf.x, kf.P
 
         def jump_glr(j: int, k: int) -> tuple[float, float, float]:
             """GLR of a jump of F_p at the start of step j from the innovations j..k: (stat, Ĵ, var Ĵ).
@@ -214,12 +221,10 @@ class PushForceFilter:
             out_mean[k], out_var[k] = xs[k, 0], Ps[k, 0, 0]
         ok = finite & np.isfinite(svar)
         ll = float(-0.5 * np.sum(np.log(2 * np.pi * svar[ok]) + innov[ok] ** 2 / svar[ok]))
-        if smooth:
-            for k in range(n - 2, -1, -1):
-                C = np.linalg.solve(Pp[k + 1].T, (Ps[k] @ Phis[k + 1].T).T).T
-                xs[k] = xs[k] + C @ (xs[k + 1] - xp[k + 1])
-                Ps[k] = Ps[k] + C @ (Ps[k + 1] - Pp[k + 1]) @ C.T
-            out_mean, out_var = xs[:, 0].copy(), Ps[:, 0, 0].copy()
+        if smooth and n > 1:
+            # filterpy's RTS over the forward pass's final Φ_k, Q_k (its Fs[k], Qs[k] lead into step k).
+            xsm, Psm, _, _ = kf.rts_smoother(xs.copy(), Ps.copy(), Fs=Phis, Qs=Qs)
+            out_mean, out_var = xsm[:, 0].copy(), Psm[:, 0, 0].copy()
         return FilterOutput(mean=out_mean, std=np.sqrt(np.maximum(out_var, 0.0)), log_likelihood=ll,
                             innovation=innov, innovation_var=svar, steps=np.asarray(steps, dtype=int), meas_var=rs,
                             step_statistic=glr)
