@@ -18,7 +18,7 @@ import numpy as np
 from tcal.toolkit.control import ESParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import MachineParams, load_machine
-from tcal.toolkit.tire import MagicFormula, kappa_peak, mu_peak
+from tcal.toolkit.tire import MagicFormula
 from tcal.toolkit.vehicle import WHEELS
 
 from .identify import DriveCurve, PileFit, PushPhase, find_push, fit_drive_curve, fit_pile
@@ -409,6 +409,3 @@ def _recording(t, omega, v_x, meas, brake, push_force, sim_t, closed, machine):
         push_force_replay=on_log(closed["f_pile"][0]), position_x=x_meas, position_x_replay=x_rep,
         wheel_angle_replay=wheels("theta"), geometry=SceneGeometry.from_machine(machine))
 
-
-# kappa_peak / mu_peak re-exported for report consumers that want the exact peak of a surface
-__all__ = ["ReplayReport", "replay_log", "kappa_peak", "mu_peak"]
