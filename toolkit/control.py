@@ -24,6 +24,10 @@ class PIDParams:
     `tracking_tau`: back-calculation anti-windup time constant (s); `setpoint_weight` b: P acts on
     κ − b·κ_ref (b < 1 softens setpoint steps; the integrator still removes the offset).
     `dt`: the controller's sample period (s), explicit.
+    Bumpless: under ES the setpoint is continuous (integrator + sine dither) and the derivative acts on the
+    measurement, so the command has no jumps; for stepwise setpoint changes set `setpoint_weight` = 0 (I-PD
+    form: a step moves the command only through the integrator). b = 0 is not the default: it slows the
+    slip loop enough that the ES replay of the sample logs no longer converges (κ̂ 0.59 / 0.80).
     """
 
     kp: float = 6.0e7

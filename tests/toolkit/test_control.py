@@ -81,3 +81,11 @@ def test_es_bounds_and_bad_params():
         ESParams(lower=0.5, upper=0.4)
     with pytest.raises(TcalError):
         PIDParams(kp=-1)
+
+
+def test_setpoint_weight_zero_is_bumpless():
+    p = PIDParams(setpoint_weight=0.0)
+    cmd1, i1, d1 = _pid(0.6, 0.6, 0.5, 2e6, 0.0, p)
+    cmd2, i2, d2 = _pid(0.6, 0.6, 0.3, 2e6, 0.0, p)  # setpoint steps down by 0.2: no jump in the command
+    assert cmd1 == cmd2
+    assert i2 - i1 == pytest.approx(p.dt * p.ki * 0.2)  # the change enters through the integrator only
