@@ -155,7 +155,7 @@ def estimate_force(signals: pd.DataFrame, cal: ForceCalibration, smooth: bool = 
     """Push force F_p from pressures + angles: calibrated static map, then Kalman filter (RTS if `smooth`)."""
     t, sig = _arrays(signals, source)
     z = cal.predict(t, sig)
-    out = PushForceFilter(cal.filter).run(t, z, smooth=smooth)
+    out = PushForceFilter(cal.filter).run(t, z, smooth=smooth, meas_scale=cal.meas_scale(t, sig))
     ref = sig.get("push_force_ref")
     if ref is not None and not np.isfinite(ref).any():
         ref = None

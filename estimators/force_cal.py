@@ -80,6 +80,24 @@ def features(p: ImplementParams, time: np.ndarray, sig: dict[str, np.ndarray], c
     return np.column_stack(cols)
 
 
+def pressure_noise_gain(p: ImplementParams, time: np.ndarray, sig: dict[str, np.ndarray],
+                        center: tuple[float, float], weights: np.ndarray) -> np.ndarray:
+    """Σ_j (∂F̂_p/∂p_j)² over the four pressure sensors (N²/Pa²) at each sample.
+
+    The map is linear in the pressures (the cylinder forces enter linearly, times functions of the angles;
+    the friction terms depend on the angles only), so one unit step per sensor gives the exact derivative.
+    Times the pressure sensors' noise variance it is the static estimate's white-noise variance R_k: with
+    the implement's moment arms changing with posture, R_k is not constant (±50 % in σ over a push).
+    """
+    base = features(p, time, sig, center) @ weights
+    g2 = np.zeros_like(base)
+    for c in PRESSURES:
+        bumped = dict(sig)
+        bumped[c] = np.asarray(sig[c], dtype=float) + 1.0e5
+        g2 += ((features(p, time, bumped, center) @ weights - base) / 1.0e5) ** 2
+    return g2
+
+
 def zero_phase_lowpass(time: np.ndarray, x: np.ndarray, cutoff_hz: float = FIT_CUTOFF_HZ) -> np.ndarray:
     """Offline zero-phase 2nd-order Butterworth low-pass (filtfilt); used only for fitting."""
     from scipy.signal import butter, sosfiltfilt
@@ -166,11 +184,18 @@ class ForceCalibration:
     ranges: dict[str, tuple[float, float]]  # calibrated range: angles (rad), cylinder forces (N), push_force (N)
     validation: dict[str, float]  # held out: rmse_N (static map), rmse_filtered_N, rmse_physics_N; peak_N, …
     feature_names: tuple[str, ...] = FEATURES
+    noise_gain_ref: float = 0.0  # N²/Pa², mean Σ(∂F̂_p/∂p_j)² of the calibration run's training part (0: none)
     extra: dict[str, Any] = field(default_factory=dict)
 
     def predict(self, time: np.ndarray, sig: dict[str, np.ndarray]) -> np.ndarray:
         """Static (unfiltered) F_p estimate (N)."""
         return features(self.implement, time, sig, self.center) @ self.weights
+
+    def meas_scale(self, time: np.ndarray, sig: dict[str, np.ndarray]) -> np.ndarray | None:
+        """R_k / R of the filter: the pressure noise's gain into F̂_p at each posture, relative to calibration."""
+        if self.noise_gain_ref <= 0:
+            return None  # a calibration written before the posture-dependent noise model: constant R
+        return pressure_noise_gain(self.implement, time, sig, self.center, self.weights) / self.noise_gain_ref
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -178,7 +203,7 @@ class ForceCalibration:
             "implement": asdict(self.implement), "features": list(self.feature_names),
             "weights": [float(w) for w in self.weights], "lambda": self.lam, "center": list(self.center),
             "filter": self.filter.to_dict(), "ranges": {k: list(v) for k, v in self.ranges.items()},
-            "validation": self.validation, **self.extra,
+            "validation": self.validation, "noise_gain_ref": self.noise_gain_ref, **self.extra,
         }
 
     def to_json(self) -> str:
@@ -201,7 +226,7 @@ def calibration_from_dict(d: dict[str, Any], source: str = "<calibration>") -> F
             center=(float(d["center"][0]), float(d["center"][1])),
             filter=ForceFilterParams.from_dict(d["filter"]),
             ranges={k: (float(v[0]), float(v[1])) for k, v in d["ranges"].items()},
-            validation=dict(d["validation"]))
+            validation=dict(d["validation"]), noise_gain_ref=float(d.get("noise_gain_ref", 0.0)))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise TcalError(f"malformed force calibration ({type(exc).__name__}: {exc})", path=source) from None
 
@@ -268,8 +293,11 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     rmse = float(np.sqrt(np.mean((est[val] - ref[val]) ** 2)))
     rmse_phys = float(np.sqrt(np.mean((phys[val] - ref[val]) ** 2)))
     peak = float(np.max(np.abs(ref)))
-    filt = estimate_noise(t, est, y, meas_lag=lag, validation=val)
-    filtered = PushForceFilter(filt).run(t[val], est[val]).mean
+    g2 = pressure_noise_gain(implement, t, sig, center, w)
+    g2_ref = float(np.mean(g2[tr]))
+    scale = g2 / g2_ref
+    filt = estimate_noise(t, est, y, meas_lag=lag, validation=val, meas_scale=scale)
+    filtered = PushForceFilter(filt).run(t[val], est[val], meas_scale=scale[val]).mean
     rmse_filt = float(np.sqrt(np.mean((filtered - ref[val]) ** 2)))
     fl, ft = linkage.cylinder_forces(implement, sig["boom_head_pressure"], sig["boom_rod_pressure"],
                                      sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
@@ -277,7 +305,7 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
               "lift_force": _range(fl, 0.10), "tilt_force": _range(ft, 0.10), "push_force": _range(ref, 0.10)}
     return ForceCalibration(
         machine_name=machine_name, machine_id=machine_identity(machine_name, implement), implement=implement,
-        weights=w, lam=lam, center=center, filter=filt, ranges=ranges,
+        weights=w, lam=lam, center=center, filter=filt, ranges=ranges, noise_gain_ref=g2_ref,
         validation={"rmse_N": rmse, "rmse_filtered_N": rmse_filt, "rmse_physics_N": rmse_phys, "peak_N": peak,
                     "rel_rmse": rmse / peak if peak > 0 else float("nan"), "n_train": n_train, "n_val": n_val,
                     "lag_s": lag})

@@ -107,6 +107,7 @@ class FilterOutput:
     innovation: np.ndarray  # N, z_k − H x̂_k|k−1 (NaN where z is missing)
     innovation_var: np.ndarray  # N², S_k (of the final pass, i.e. with any step inflation)
     steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # indices of detected steps
+    detected_at: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # sample k each was found at
     meas_var: np.ndarray = field(default_factory=lambda: np.zeros(0))  # N², R used at each sample
     step_statistic: np.ndarray = field(default_factory=lambda: np.zeros(0))  # λ_k, GLR of a jump at k − w + 1
 
@@ -117,7 +118,8 @@ class PushForceFilter:
     def __init__(self, params: ForceFilterParams) -> None:
         self.params = params
 
-    def run(self, time: np.ndarray, z: np.ndarray, *, smooth: bool = False) -> FilterOutput:
+    def run(self, time: np.ndarray, z: np.ndarray, *, smooth: bool = False,
+            meas_scale: np.ndarray | None = None) -> FilterOutput:
         """Filter z (N) sampled at `time` (s, increasing); NaN samples are skipped (predict only).
 
         `mean`/`std` without `smooth` are what the filter output at each sample in real time. A step
@@ -134,14 +136,16 @@ class PushForceFilter:
         w = step_window(p.meas_lag, dt_med)
         n_r = 2.0 / R_REL_ERROR**2
         R0 = float(p.meas_var)
+        scl = np.ones(n) if meas_scale is None else np.asarray(meas_scale, dtype=float)
         finite = np.isfinite(z)
         z0 = float(z[finite][0]) if finite.any() else 0.0
         scale = max(R0, 1.0)
         xp, Pp, Phis = np.zeros((n, 4)), np.zeros((n, 4, 4)), np.zeros((n, 4, 4))
         xs, Ps, Ks = np.zeros((n, 4)), np.zeros((n, 4, 4)), np.zeros((n, 4))
-        innov, svar, rs = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n)
+        innov, svar, rs, rb = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n), np.zeros(n)
         out_mean, out_var, glr = np.zeros(n), np.zeros(n), np.zeros(n)
         steps: list[int] = []
+        found: list[int] = []
         cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         Qs = np.zeros((n, 4, 4))
         Phis[0] = np.eye(4)
@@ -155,15 +159,15 @@ class PushForceFilter:
             x, P = xp[k], Pp[k]
             if not finite[k]:
                 xs[k], Ps[k], Ks[k] = x, P, 0.0
-                innov[k], svar[k], rs[k] = np.nan, np.nan, R
+                innov[k], svar[k], rs[k], rb[k] = np.nan, np.nan, R * scl[k], R
                 return R
             kf.x, kf.P = x.copy(), P.copy()
-            kf.update(np.array([z[k]]), R=np.array([[R]]))
+            kf.update(np.array([z[k]]), R=np.array([[R * scl[k]]]))
             e, s = float(kf.y[0]), float(kf.S[0, 0])
             xs[k], Ps[k], Ks[k] = kf.x, 0.5 * (kf.P + kf.P.T), kf.K[:, 0]
-            innov[k], svar[k], rs[k] = e, s, R
+            innov[k], svar[k], rs[k], rb[k] = e, s, R * scl[k], R
             if adapt and p.adapt_r and k > 0:
-                R = max(R + (e * e - (s - R) - R) / n_r, 1e-3 * R0)
+                R = max(R + (e * e - s) / (n_r * scl[k]), 1e-3 * R0)
             return R
 
         def predict(k: int) -> None:
@@ -206,12 +210,16 @@ class PushForceFilter:
             best = (*jump_glr(j, k), j) if j > last_step and j >= 1 else (0.0, 0.0, np.inf, j)
             glr[k] = best[0]
             if best[0] > thr:
+                # the jump time: maximum likelihood over the window (a step detected through the lag may
+                # fit a start one sample early about as well as the true one; the ML time is sharper)
+                best = max(((*jump_glr(i, k), i) for i in range(j, k)), key=lambda b: b[0])
                 _, jhat, var_j, j = best
                 g = Phis[j][:, 0].copy()
                 Qs[j] = Qs[j] + (jhat * jhat - var_j) * np.outer(g, g)  # ML jump variance (> 0: stat > 1)
                 steps.append(j)
+                found.append(k)
                 last_step = j
-                Rj = rs[j]
+                Rj = rb[j]
                 Pp[j] = Phis[j] @ Ps[j - 1] @ Phis[j].T + Qs[j]
                 update(j, Rj, False)
                 for i in range(j + 1, k + 1):
@@ -227,6 +235,7 @@ class PushForceFilter:
             out_mean, out_var = xsm[:, 0].copy(), Psm[:, 0, 0].copy()
         return FilterOutput(mean=out_mean, std=np.sqrt(np.maximum(out_var, 0.0)), log_likelihood=ll,
                             innovation=innov, innovation_var=svar, steps=np.asarray(steps, dtype=int), meas_var=rs,
+                            detected_at=np.asarray(found, dtype=int),
                             step_statistic=glr)
 
 
@@ -329,7 +338,8 @@ def correlation_time(x: np.ndarray, dt: float, lo: float = 0.5, hi: float = 30.0
     return float(np.clip(tau, lo, hi))
 
 
-def empirical_step_threshold(time: np.ndarray, z: np.ndarray, params: ForceFilterParams) -> float:
+def empirical_step_threshold(time: np.ndarray, z: np.ndarray, params: ForceFilterParams,
+                             meas_scale: np.ndarray | None = None) -> float:
     """GLR step threshold from a run without steps (the calibration run: the load-cell force is smooth).
 
     The (1 − α) quantile of the step statistic over the run (after a 1 s burn-in), at least the χ²(1)
@@ -344,7 +354,7 @@ def empirical_step_threshold(time: np.ndarray, z: np.ndarray, params: ForceFilte
         return 0.0
     t = np.asarray(time, dtype=float)
     off = replace(params, step_alpha=0.0)
-    stat = PushForceFilter(off).run(t, np.asarray(z, dtype=float)).step_statistic
+    stat = PushForceFilter(off).run(t, np.asarray(z, dtype=float), meas_scale=meas_scale).step_statistic
     stat = stat[t >= t[0] + 1.0]
     base = float(chi2.isf(params.step_alpha, 1))
     if stat.size == 0:
@@ -352,15 +362,41 @@ def empirical_step_threshold(time: np.ndarray, z: np.ndarray, params: ForceFilte
     return max(base, float(np.quantile(stat, 1.0 - params.step_alpha)))
 
 
+BIAS_CUTOFF_HZ = 0.5  # Hz, the calibration bias b is the static map's error below this frequency
+
+
+def slow_error_variance(residual: np.ndarray, dt: float, white_var: np.ndarray | float,
+                        cutoff_hz: float = BIAS_CUTOFF_HZ) -> tuple[float, np.ndarray]:
+    """(σ_b², slow part) of a static-map residual: its variance below `cutoff_hz` beyond the white noise's share.
+
+    Zero-phase 2nd-order Butterworth low-pass (offline); the white noise (variance `white_var`, N², per
+    sample or constant) leaks Σh² of itself through it (h the low-pass's impulse response), which is
+    subtracted. This is the slow model error that no filter of z can tell from F_p (geometry, payload).
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    r = np.asarray(residual, dtype=float)
+    fs = 1.0 / dt
+    if r.size < 30 or cutoff_hz >= 0.45 * fs:
+        return 0.0, np.zeros_like(r)
+    sos = butter(2, cutoff_hz, fs=fs, output="sos")
+    slow = sosfiltfilt(sos, r)
+    m = min(len(r), int(20 * fs / cutoff_hz)) | 1  # long enough for the impulse response to decay
+    imp = np.zeros(m)
+    imp[m // 2] = 1.0
+    leak = float(np.sum(sosfiltfilt(sos, imp) ** 2)) * float(np.mean(white_var))
+    return max(float(np.mean(slow**2)) - leak, 0.0), slow
+
+
 def estimate_noise(time: np.ndarray, z: np.ndarray, reference: np.ndarray, *, meas_lag: float,
-                   validation: slice | None = None) -> ForceFilterParams:
+                   validation: slice | None = None, meas_scale: np.ndarray | None = None) -> ForceFilterParams:
     """Filter noise levels from a calibration run (no hand tuning).
 
     R: white part of z − reference (`hf_variance`). q: maximum innovation likelihood of z, searched
     around the reference's own second-difference statistics. Step threshold: `empirical_step_threshold`
-    (the run has no steps). σ_b², τ_b: on the held-out `validation`
-    part, run the filter (without bias) and take the mean square of its error in excess of its own
-    variance P_FF, and the correlation time of that error: the slow model error the filter cannot see.
+    (the run has no steps). σ_b², τ_b: on the held-out `validation` part, the variance of the static
+    error below `BIAS_CUTOFF_HZ` in excess of the white noise's share, and its correlation time
+    (`slow_error_variance`): the slow model error the filter cannot see.
     """
     from dataclasses import replace
 
@@ -368,18 +404,14 @@ def estimate_noise(time: np.ndarray, z: np.ndarray, reference: np.ndarray, *, me
     z = np.asarray(z, dtype=float)
     ref = np.asarray(reference, dtype=float)
     dt = float(np.median(np.diff(t)))
-    R = max(hf_variance(z - ref), 1e-6)
+    scale = np.ones(len(t)) if meas_scale is None else np.asarray(meas_scale, dtype=float)
+    R = max(hf_variance((z - ref) / np.sqrt(scale)), 1e-6)
     acc = np.diff(ref, 2) / dt**2
     q_guess = max(float(np.var(acc)) * dt, 1e-3)
     base = ForceFilterParams(meas_var=R, accel_psd=q_guess, bias_var=0.0, bias_tau=5.0, meas_lag=meas_lag)
     q = fit_accel_psd(t, z, base, q_guess=q_guess)
     base = replace(base, accel_psd=q)
-    base = replace(base, step_threshold=empirical_step_threshold(t, z, base))
+    base = replace(base, step_threshold=empirical_step_threshold(t, z, base, scale))
     val = validation if validation is not None else slice(0, len(t))
-    out = PushForceFilter(base).run(t[val], z[val])
-    err = out.mean - ref[val]
-    skip = min(len(err) // 10, int(1.0 / dt))  # initial transient of the filter
-    err, var = err[skip:], out.std[skip:] ** 2
-    # robust (median-based) mean square: a few badly fitted stretches should not inflate every 1σ
-    bias_var = max(float(np.median(err**2) / 0.4549 - np.mean(var)), 0.0)
-    return replace(base, bias_var=bias_var, bias_tau=correlation_time(err, dt))
+    bias_var, slow = slow_error_variance(z[val] - ref[val], dt, R * scale[val])
+    return replace(base, bias_var=bias_var, bias_tau=correlation_time(slow, dt))

@@ -18,12 +18,14 @@ from tcal.estimators import linkage as L
 from tcal.estimators.force import calibrate_force, estimate_force
 from tcal.estimators.force_cal import (
     PRIOR,
+    REQUIRED,
     calibration_from_dict,
     causal_rate,
     estimate_lag,
     machine_identity,
     ridge_to_prior,
 )
+from tcal.estimators.kalman import hf_variance
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.implement_params import ImplementParams
 
@@ -131,12 +133,38 @@ def test_reference_in_the_log_gives_rmse(cal):
     assert s["rmse_N"] == pytest.approx(np.sqrt(np.mean((est.push_force - est.reference) ** 2)))
 
 
+def test_calibration_recovers_the_pressure_sensor_noise(cal):
+    """R / Σ(∂F̂_p/∂p_j)² is the pressure transducers' noise variance: the synthetic sensors' 0.7 bar."""
+    sigma_p = np.sqrt(cal.filter.meas_var / cal.noise_gain_ref)
+    assert sigma_p == pytest.approx(L.SensorNoise().pressure, rel=0.1)
+
+
+def test_measurement_noise_follows_the_posture(cal):
+    """At a held load the static estimate's noise is the filter's R_k = R·scale_k, in two postures."""
+    rng = np.random.default_rng(35)
+    t = np.arange(0, 20, DT)
+    half = t < 10
+    truth = {"push_force": np.full_like(t, 15e3), "vertical_load": np.full_like(t, 3e3),
+             "boom_angle": np.where(half, -0.64, -0.42), "bucket_angle": np.where(half, 0.5, 0.95)}
+    log = _log(t, truth, rng, ref=False)
+    est = estimate_force(log, cal)
+    sig = {c: log[c].to_numpy() for c in REQUIRED}  # every channel sampled at every row
+    r_k = cal.filter.meas_var * cal.meas_scale(t, sig)
+    quiet = [(t > 1) & half, (t > 11)]  # away from the posture change
+    var = [hf_variance(est.static[m]) for m in quiet]
+    model = [float(np.mean(r_k[m])) for m in quiet]
+    assert max(model) > 4 * min(model)  # the two postures differ (σ 1.8 kN vs 0.6 kN)
+    for v, m in zip(var, model, strict=True):
+        assert v == pytest.approx(m, rel=0.15), (var, model)
+
+
 def test_calibration_json_round_trip(cal):
     import json
 
     back = calibration_from_dict(json.loads(cal.to_json()))
     assert back.machine_id == cal.machine_id == machine_identity("reference", NOMINAL)
     assert np.array_equal(back.weights, cal.weights) and back.filter == cal.filter and back.implement == NOMINAL
+    assert back.noise_gain_ref == cal.noise_gain_ref > 0
     assert back.ranges == cal.ranges
 
 

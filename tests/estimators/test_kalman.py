@@ -12,6 +12,7 @@ from tcal.estimators.kalman import (
     estimate_noise,
     fit_accel_psd,
     hf_variance,
+    slow_error_variance,
     steady_state_log_likelihood,
 )
 
@@ -35,6 +36,37 @@ def test_filter_is_consistent_on_its_own_model():
     cover = np.mean(np.abs(err) <= out.std[300:])
     assert 0.62 <= cover <= 0.74  # 1σ of a Gaussian: 68 %
     assert np.sqrt(np.mean(err**2)) < 0.6 * np.sqrt(1e6)  # well below the measurement noise
+
+
+def test_posture_dependent_noise_keeps_the_band_honest_in_both_regimes():
+    """R_k = R·scale_k (the pressure noise's gain into F̂_p changes with posture): with the scale given,
+    the 1σ band holds ~68 % in the quiet and in the noisy half; with one R for both it cannot."""
+    rng = np.random.default_rng(5)
+    t, f, _ = _model_data(4, n=8000)
+    scale = np.where(t < t[len(t) // 2], 0.3, 3.0)
+    z = f + rng.normal(0.0, 1.0, len(t)) * np.sqrt(1e6 * scale)
+    p = ForceFilterParams(meas_var=1e6, accel_psd=4e8, adapt_r=False)
+    halves = (slice(300, len(t) // 2), slice(len(t) // 2 + 300, len(t)))
+    out = PushForceFilter(p).run(t, z, meas_scale=scale)
+    for h in halves:
+        assert 0.62 <= np.mean(np.abs(out.mean[h] - f[h]) <= out.std[h]) <= 0.74
+        assert np.mean(out.innovation[h] ** 2 / out.innovation_var[h]) == pytest.approx(1.0, abs=0.1)
+    blind = PushForceFilter(p).run(t, z)
+    cover = [np.mean(np.abs(blind.mean[h] - f[h]) <= blind.std[h]) for h in halves]
+    assert cover[0] > 0.85 and cover[1] < 0.5
+
+
+def test_slow_error_variance_separates_slow_error_from_white_noise():
+    rng = np.random.default_rng(6)
+    t = np.arange(0, 60, DT)
+    white_var = np.where(t < 30, 0.5e6, 2e6)  # per-sample white variance, as the posture model gives it
+    noise = rng.normal(0.0, 1.0, len(t)) * np.sqrt(white_var)
+    v0, _ = slow_error_variance(noise, DT, white_var)
+    assert v0 < 0.01 * np.mean(white_var)  # white noise alone: (almost) no slow error
+    slow = 400.0 * np.sin(2 * np.pi * 0.05 * t) + 150.0
+    v1, part = slow_error_variance(slow + noise, DT, white_var)
+    assert v1 == pytest.approx(np.mean(slow**2), rel=0.15)
+    assert np.sqrt(np.mean((part - slow)[500:-500] ** 2)) < 100.0  # the slow part itself is recovered
 
 
 def test_smoother_beats_filter_and_is_not_causal():

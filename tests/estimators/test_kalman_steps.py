@@ -39,14 +39,26 @@ def test_step_is_detected_at_its_time_and_followed():
     out = PushForceFilter(P).run(t, z)
     plain = PushForceFilter(replace(P, step_alpha=0.0)).run(t, z)
     w = step_window(TAU, DT)
-    assert len(out.steps) >= 1 and 500 - w + 1 <= out.steps[0] <= 500  # placed at (or just before) the step
-    k_det = int(out.steps[0]) + w - 1  # the sample at which it was detected
-    assert k_det <= 500 + w - 1
+    assert len(out.steps) >= 1 and out.steps[0] == 500  # the ML jump time is the step's sample
+    k_det = int(out.detected_at[0])  # the sample at which it was detected: within the window after it
+    assert out.steps[0] < k_det <= 500 + w - 1
     after = slice(500 + w - 1, 500 + w + 30)
     assert np.sqrt(np.mean((out.mean - f)[after] ** 2)) < 0.35 * np.sqrt(np.mean((plain.mean - f)[after] ** 2))
     # causal: the detection does not change what was output before it
     assert np.array_equal(out.mean[:k_det], plain.mean[:k_det])
     assert not np.array_equal(out.mean[k_det:], plain.mean[k_det:])
+
+
+def test_jump_time_is_the_maximum_likelihood_one():
+    """Through the lag a step fits a start a sample early nearly as well; the ML time is the right one."""
+    placed = []
+    for seed in range(1, 21):
+        t, _, z = _step_data(seed)
+        steps = PushForceFilter(P).run(t, z).steps
+        placed.append(int(steps[np.argmin(np.abs(steps - 500))]))
+    placed = np.array(placed)
+    assert np.all(np.abs(placed - 500) <= 2)
+    assert np.mean(placed == 500) >= 0.8
 
 
 def test_false_alarm_rate_matches_alpha_on_gaussian_data():
