@@ -9,7 +9,9 @@ cylinder-friction terms c·tanh(v/ε) and c·v on each cylinder's rod speed (pri
 training part; the last `holdout` fraction of the run (in time) is the validation set.
 
 Also fitted: the first-order time constant τ_m of the sensor chain (`estimate_sensor_lag`), the Kalman noise
-levels (`kalman.estimate_noise`), and the range of angles and cylinder forces seen in calibration.
+levels (`kalman.estimate_noise`) with the measurement noise scaled per sample by the pressure sensors' gain into
+the estimate (`pressure_noise_gain`, relative to its calibration mean `noise_gain_ref`), and the range of angles
+and cylinder forces seen in calibration.
 The machine identity (`machine_identity`) is a hash of the machine name and the implement geometry.
 """
 

@@ -7,8 +7,9 @@ State x = [F_p, Ḟ_p, m, b]: F_p follows a white-acceleration (constant-velocit
 density q (N²/s³); m is the sensor chain's output, a first-order lag of F_p with time constant τ_m
 (τ_m·ṁ + m = F_p: the pressure sensors are first-order lags and the map is linear in the pressures);
 b is a slowly varying calibration bias, a first-order Gauss–Markov process (σ_b², τ_b). The measurement
-is the calibrated static estimate z_k = m_k + b_k + v_k, v ~ N(0, R). Discretised exactly per step
-(Van Loan), so variable time steps are handled.
+is the calibrated static estimate z_k = m_k + b_k + v_k, v ~ N(0, R_k), R_k = R·s_k with s_k the optional
+`meas_scale` (the pressure noise's gain into the estimate changes with the implement's posture). Discretised
+exactly per step (Van Loan), so variable time steps are handled.
 
 Adaptation (causal; what a controller could run):
 
@@ -17,18 +18,19 @@ Adaptation (causal; what a controller could run):
   from the innovations e_j..e_k. A unit jump leaves the signature γ_i in the innovations (propagated
   through Φ and the gains K); Ĵ = Σγe/S / Σγ²/S, and λ_k = (Σγe/S)² / Σγ²/S is χ²(1) without a jump.
   The window w = ⌈τ_m/dt⌉ + 1 covers the sensor lag, so the jump has shown ≥ 63 % before it is judged.
-  If λ_k exceeds the threshold, the maximum-likelihood jump variance σ_J² = Ĵ² − var Ĵ is added to
-  Q_j along Φ_j·e_F and the updates j..k are re-run (the outputs before k stay what they were: causal).
+  If λ_k exceeds the threshold, the jump time becomes the one of largest λ in the window (ML time), the
+  maximum-likelihood jump variance σ_J² = Ĵ² − var Ĵ is added to Q_j along Φ_j·e_F and the updates j..k
+  are re-run (the outputs before k stay what they were: causal).
   Threshold: the (1 − α) quantile of λ on the calibration run (which has no steps), at least the
   χ²(1) quantile; the static map's short excursions give λ a heavier tail than χ²(1).
-* Measurement noise: R is re-estimated by innovation covariance matching, R ← R + (e² − H P⁻ Hᵀ − R)/N_R,
+* Measurement noise: R is re-estimated by innovation covariance matching, R ← R + (e² − S)/(N_R·s_k),
   on the samples not inside a detected step, starting from the calibration run's R (which it also stays
   at when the input is decoded like the calibration run; a log resampled onto a grid by interpolation
   has less high-frequency noise). N_R = 2/ε² gives the R estimate a relative standard error ε = 10 %.
 * RTS (`smooth=True`) runs over the forward pass's final Φ_k, Q_k (with the jump variances) and priors.
 
 Noise levels come from the calibration run (`estimate_noise`): R from the residual's high-frequency
-part, q by maximising the innovation likelihood, σ_b², τ_b from the filtered error on held-out data.
+part, q by maximising the innovation likelihood, σ_b², τ_b from the slow band of the held-out error.
 """
 
 from __future__ import annotations
@@ -392,7 +394,8 @@ def estimate_noise(time: np.ndarray, z: np.ndarray, reference: np.ndarray, *, me
                    validation: slice | None = None, meas_scale: np.ndarray | None = None) -> ForceFilterParams:
     """Filter noise levels from a calibration run (no hand tuning).
 
-    R: white part of z − reference (`hf_variance`). q: maximum innovation likelihood of z, searched
+    R: white part of z − reference (`hf_variance`), of (z − reference)/√s_k with `meas_scale` s_k (then R
+    is the level at s = 1, and R_k = R·s_k). q: maximum innovation likelihood of z, searched
     around the reference's own second-difference statistics. Step threshold: `empirical_step_threshold`
     (the run has no steps). σ_b², τ_b: on the held-out `validation` part, the variance of the static
     error below `BIAS_CUTOFF_HZ` in excess of the white noise's share, and its correlation time
