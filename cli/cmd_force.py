@@ -34,7 +34,9 @@ def _human_est(r: dict[str, Any]) -> str:
     lines = [f"wrote {r['output']}: {r['n']} samples, peak push force {r['push_force_max_N']:.0f} N"
              + (" (RTS-smoothed)" if r["smooth"] else "")]
     if r.get("rmse_N") is not None:
-        lines.append(f"RMSE against push_force_ref: {r['rmse_N']:.0f} N (static estimate {r['rmse_static_N']:.0f} N)")
+        lines.append(f"RMSE against push_force_ref: {r['rmse_N']:.0f} N (static estimate {r['rmse_static_N']:.0f} N); "
+                     f"1σ band holds it in {100 * r['sigma_coverage']:.0f} % of samples"
+                     + (f", delay {1000 * r['lag_s']:.0f} ms" if r.get("lag_s") is not None else ""))
     return "\n".join(lines)
 
 

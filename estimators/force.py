@@ -57,9 +57,15 @@ class ForceEstimate:
         out: dict[str, Any] = {"n": int(len(self.time)), "smooth": self.smoothed,
                                "push_force_max_N": float(np.nanmax(self.push_force)) if len(self.time) else None}
         if self.reference is not None:
+            from .force_cal import estimate_lag
+
             ok = np.isfinite(self.reference)
+            ref, est = self.reference[ok], self.push_force[ok]
             out["rmse_N"] = self.rmse_N
-            out["rmse_static_N"] = float(np.sqrt(np.mean((self.static[ok] - self.reference[ok]) ** 2)))
+            out["rmse_static_N"] = float(np.sqrt(np.mean((self.static[ok] - ref) ** 2)))
+            # issue 5's checks of the band and the delay, for a log with a load cell
+            out["sigma_coverage"] = float(np.mean(np.abs(est - ref) <= self.push_force_std[ok]))
+            out["lag_s"] = estimate_lag(self.time[ok], est, ref) if ok.sum() > 30 else None
         out["warnings"] = list(self.warnings)
         return out
 

@@ -131,6 +131,8 @@ def test_reference_in_the_log_gives_rmse(cal):
     s = est.summary()
     assert s["n"] == len(t)
     assert s["rmse_N"] == pytest.approx(np.sqrt(np.mean((est.push_force - est.reference) ** 2)))
+    assert s["sigma_coverage"] == pytest.approx(np.mean(np.abs(est.push_force - est.reference) <= est.push_force_std))
+    assert s["rmse_N"] < s["rmse_static_N"] and 0.0 <= s["lag_s"] <= 0.05
 
 
 def test_calibration_recovers_the_pressure_sensor_noise(cal):
