@@ -197,7 +197,8 @@ class ForceCalibration:
         """R_k / R of the filter: the pressure noise's gain into F̂_p at each posture, relative to calibration."""
         if self.noise_gain_ref <= 0:
             return None  # a calibration written before the posture-dependent noise model: constant R
-        return pressure_noise_gain(self.implement, time, sig, self.center, self.weights) / self.noise_gain_ref
+        g2 = pressure_noise_gain(self.implement, time, sig, self.center, self.weights) / self.noise_gain_ref
+        return np.maximum(g2, 1e-3)  # a posture where the map hardly sees the pressures keeps a finite R
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -297,7 +298,7 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     peak = float(np.max(np.abs(ref)))
     g2 = pressure_noise_gain(implement, t, sig, center, w)
     g2_ref = float(np.mean(g2[tr]))
-    scale = g2 / g2_ref
+    scale = np.maximum(g2 / g2_ref, 1e-3) if g2_ref > 0 else np.ones_like(g2)
     filt = estimate_noise(t, est, y, meas_lag=lag, validation=val, meas_scale=scale)
     filtered = PushForceFilter(filt).run(t[val], est[val], meas_scale=scale[val]).mean
     rmse_filt = float(np.sqrt(np.mean((filtered - ref[val]) ** 2)))
@@ -307,7 +308,7 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
               "lift_force": _range(fl, 0.10), "tilt_force": _range(ft, 0.10), "push_force": _range(ref, 0.10)}
     return ForceCalibration(
         machine_name=machine_name, machine_id=machine_identity(machine_name, implement), implement=implement,
-        weights=w, lam=lam, center=center, filter=filt, ranges=ranges, noise_gain_ref=g2_ref,
+        weights=w, lam=lam, center=center, filter=filt, ranges=ranges, noise_gain_ref=max(g2_ref, 0.0),
         validation={"rmse_N": rmse, "rmse_filtered_N": rmse_filt, "rmse_physics_N": rmse_phys, "peak_N": peak,
                     "rel_rmse": rmse / peak if peak > 0 else float("nan"), "n_train": n_train, "n_val": n_val,
                     "lag_s": lag})

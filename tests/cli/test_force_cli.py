@@ -147,3 +147,22 @@ def test_sample_logs_end_to_end(tmp_path):
     before = df[df["time"] < 0.8]  # contact at t ≈ 0.94 s
     assert np.all(np.abs(before["push_force"]) < 3 * before["push_force_std"] + 500.0)
     assert 10e3 < df["push_force"].max() < 40e3
+
+
+@pytest.mark.skipif(not (SAMPLES / "force_calibration.blf").is_file(), reason="sample logs not present")
+def test_shipped_calibration_is_what_calibrate_force_writes(tmp_path):
+    """sample_logs/reference_force_cal.json (and the packaged copy replay defaults to) is not stale."""
+    from tcal.estimators.force_cal import load_calibration
+
+    cal = tmp_path / "cal.json"
+    r = CliRunner().invoke(cli, ["calibrate-force", str(SAMPLES / "force_calibration.blf"), "-o", str(cal)])
+    assert r.exit_code == 0, r.output
+    fresh = load_calibration(cal)
+    packaged = Path(__file__).resolve().parents[2] / "toolkit" / "data" / "reference_force_cal.json"
+    assert packaged.read_bytes() == (SAMPLES / "reference_force_cal.json").read_bytes()
+    shipped = load_calibration(SAMPLES / "reference_force_cal.json")
+    assert shipped.machine_id == fresh.machine_id
+    assert np.allclose(shipped.weights, fresh.weights, rtol=1e-6, atol=1e-9)
+    assert shipped.noise_gain_ref == pytest.approx(fresh.noise_gain_ref, rel=1e-6)
+    for k, v in fresh.filter.to_dict().items():
+        assert shipped.filter.to_dict()[k] == pytest.approx(v, rel=1e-5), k
