@@ -139,6 +139,8 @@ class PushForceFilter:
         n_r = 2.0 / R_REL_ERROR**2
         R0 = float(p.meas_var)
         scl = np.ones(n) if meas_scale is None else np.asarray(meas_scale, dtype=float)
+        if scl.shape != (n,) or not np.all(np.isfinite(scl) & (scl > 0)):
+            raise ValueError(f"meas_scale must be {n} finite positive values")
         finite = np.isfinite(z)
         z0 = float(z[finite][0]) if finite.any() else 0.0
         scale = max(R0, 1.0)
