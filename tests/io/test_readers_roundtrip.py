@@ -202,7 +202,7 @@ def test_candump_line_variants_match_python_can(tmp_path: Path, compiled: bool, 
         if not _text.compile_scanners():
             pytest.skip("numba absent: the plain-Python scanner is what every test runs")
         monkeypatch.setattr(_text, "compile_scanners", lambda: True)
-        for name in ("_scan_candump", "_hexval", "_is_ws"):
+        for name in _text.JIT_HELPERS + _text.JIT_SCANNERS:
             monkeypatch.setattr(_text, name, getattr(_text, name).py_func)
     p = tmp_path / "v.log"
     p.write_bytes(CANDUMP_VARIANTS.encode())
@@ -249,7 +249,7 @@ def test_asc_line_variants_match_python_can(tmp_path: Path, compiled: bool, monk
         if not _text.compile_scanners():
             pytest.skip("numba absent: the plain-Python scanner is what every test runs")
         monkeypatch.setattr(_text, "compile_scanners", lambda: True)
-        for name in ("_scan_asc", "_hexval", "_is_ws"):
+        for name in _text.JIT_HELPERS + _text.JIT_SCANNERS:
             monkeypatch.setattr(_text, name, getattr(_text, name).py_func)
     p = tmp_path / "v.asc"
     p.write_bytes(ASC_VARIANTS.encode())

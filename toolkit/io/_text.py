@@ -172,34 +172,13 @@ def _scan_asc(buf, pos, end, n, t_out, ch_out, id_out, ext_out, dlc_out, data_ou
     cap = t_out.shape[0]
     lines = 0
     while pos < end:
-        e = pos
-        while e < end and buf[e] != 10:
-            e += 1
+        e, le, p = _line(buf, pos, end)
         if e >= end:
             return 0, pos, n, lines
-        le = e
-        if le > pos and buf[le - 1] == 13:
-            le -= 1
-        p = pos
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        mant = np.int64(0)
-        nd = 0
-        k = 0
-        while p < le and 48 <= buf[p] <= 57:
-            if nd < 18:
-                mant = mant * 10 + (buf[p] - 48)
-            nd += 1
-            p += 1
+        mant, nd, p, _ = _digits(buf, p, le, np.int64(0), 0)
         if nd == 0 or p >= le or buf[p] != 46:
             return 2, pos, n, lines
-        p += 1
-        while p < le and 48 <= buf[p] <= 57:
-            if nd < 18:
-                mant = mant * 10 + (buf[p] - 48)
-            nd += 1
-            k += 1
-            p += 1
+        mant, nd, p, k = _digits(buf, p + 1, le, mant, nd)
         if k == 0 or nd > 18 or mant > 9007199254740992 or p >= le or not _is_ws(buf[p]):
             return 2, pos, n, lines
         while p < le and _is_ws(buf[p]):
@@ -214,12 +193,7 @@ def _scan_asc(buf, pos, end, n, t_out, ch_out, id_out, ext_out, dlc_out, data_ou
             return 2, pos, n, lines
         while p < le and _is_ws(buf[p]):
             p += 1
-        cid = np.int64(0)
-        idn = 0
-        while p < le and _hexval(buf[p]) >= 0:
-            cid = cid * 16 + _hexval(buf[p])
-            idn += 1
-            p += 1
+        cid, idn, p = _hex_int(buf, p, le)
         if idn == 0 or idn > 8:
             return 2, pos, n, lines
         ext = False
@@ -529,6 +503,43 @@ def _is_ws(c):
     return c == 32 or c == 9
 
 
+def _line(buf, pos, end):
+    """(e, le, p) of the line at pos: its newline (end if none yet), its end without a CR, its first non-blank."""
+    e = pos
+    while e < end and buf[e] != 10:
+        e += 1
+    le = e
+    if le > pos and buf[le - 1] == 13:
+        le -= 1
+    p = pos
+    while p < le and _is_ws(buf[p]):
+        p += 1
+    return e, le, p
+
+
+def _digits(buf, p, le, mant, nd):
+    """Decimal digits at p appended to mant (the first 18 significant kept): (mant, nd, p, digits read)."""
+    c = 0
+    while p < le and 48 <= buf[p] <= 57:
+        if nd < 18:
+            mant = mant * 10 + (buf[p] - 48)
+        nd += 1
+        c += 1
+        p += 1
+    return mant, nd, p, c
+
+
+def _hex_int(buf, p, le):
+    """Hex digits at p as an integer: (value, digits read, p)."""
+    v = np.int64(0)
+    c = 0
+    while p < le and _hexval(buf[p]) >= 0:
+        v = v * 16 + _hexval(buf[p])
+        c += 1
+        p += 1
+    return v, c, p
+
+
 def _scan_candump(buf, pos, end, n, t_out, h_out, hpos_out, id_out, ext_out, dlc_out, data_out, fd_out, cnt):
     """Parse strict candump -L lines of buf[pos:end] into rows n...
 
@@ -539,17 +550,9 @@ def _scan_candump(buf, pos, end, n, t_out, h_out, hpos_out, id_out, ext_out, dlc
     cap = t_out.shape[0]
     lines = 0
     while pos < end:
-        e = pos
-        while e < end and buf[e] != 10:
-            e += 1
+        e, le, p = _line(buf, pos, end)
         if e >= end:
             return 0, pos, n, lines
-        le = e
-        if le > pos and buf[le - 1] == 13:
-            le -= 1
-        p = pos
-        while p < le and _is_ws(buf[p]):
-            p += 1
         if p == le:
             pos = e + 1
             lines += 1
@@ -557,24 +560,12 @@ def _scan_candump(buf, pos, end, n, t_out, h_out, hpos_out, id_out, ext_out, dlc
         if buf[p] != 40:  # "("
             return 2, pos, n, lines
         p += 1
-        mant = np.int64(0)
-        nd = 0
-        k = 0
-        while p < le and 48 <= buf[p] <= 57:
-            if nd < 18:
-                mant = mant * 10 + (buf[p] - 48)
-            nd += 1
-            p += 1
+        mant, nd, p, _ = _digits(buf, p, le, np.int64(0), 0)
         if nd == 0:
             return 2, pos, n, lines
+        k = 0
         if p < le and buf[p] == 46:  # "."
-            p += 1
-            while p < le and 48 <= buf[p] <= 57:
-                if nd < 18:
-                    mant = mant * 10 + (buf[p] - 48)
-                nd += 1
-                k += 1
-                p += 1
+            mant, nd, p, k = _digits(buf, p + 1, le, mant, nd)
         # exact integer mantissa (< 2**53) / 10**k is the correctly rounded value, as float() gives
         if nd > 18 or mant > 9007199254740992 or p >= le or buf[p] != 41:  # ")"
             return 2, pos, n, lines
@@ -594,12 +585,7 @@ def _scan_candump(buf, pos, end, n, t_out, h_out, hpos_out, id_out, ext_out, dlc
             p += 1
         if p == s1:
             return 2, pos, n, lines
-        cid = np.int64(0)
-        idn = 0
-        while p < le and _hexval(buf[p]) >= 0:
-            cid = cid * 16 + _hexval(buf[p])
-            idn += 1
-            p += 1
+        cid, idn, p = _hex_int(buf, p, le)
         if idn == 0 or idn > 8 or p >= le or buf[p] != 35:  # "#"
             return 2, pos, n, lines
         p += 1
@@ -832,20 +818,25 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
 _COMPILED = False
 
 
+JIT_HELPERS = ("_hexval", "_is_ws", "_line", "_digits", "_hex_int")  # inlined into the scanners
+JIT_SCANNERS = ("_scan_candump", "_scan_asc")
+
+
 def compile_scanners() -> bool:
     """Replace the scanners by numba-compiled versions (once; numba is imported only when a text log is read,
     which keeps `import tcal...readers` and BLF reading free of numba's start-up). False if numba is absent:
     the same functions then run as plain Python."""
-    global _COMPILED, _hexval, _is_ws, _scan_candump, _scan_asc
+    global _COMPILED
     if _COMPILED:
         return True
     try:
         import numba
     except ImportError:  # pragma: no cover
         return False
-    _hexval = numba.njit(cache=True, inline="always")(_hexval)
-    _is_ws = numba.njit(cache=True, inline="always")(_is_ws)
-    _scan_candump = numba.njit(cache=True, nogil=True)(_scan_candump)
-    _scan_asc = numba.njit(cache=True, nogil=True)(_scan_asc)
+    g = globals()
+    for name in JIT_HELPERS:
+        g[name] = numba.njit(cache=True, inline="always")(g[name])
+    for name in JIT_SCANNERS:
+        g[name] = numba.njit(cache=True, nogil=True)(g[name])
     _COMPILED = True
     return True
