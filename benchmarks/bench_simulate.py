@@ -63,16 +63,14 @@ def timed(fn, repeat: int) -> tuple[float, float, object]:
 
 
 def cold_compile_seconds() -> float | None:
-    """First run_batch call in a fresh interpreter with an empty numba cache (import + JIT compile + 1 run)."""
+    """First simulator call in a fresh interpreter with an empty numba cache (import + JIT compile + 1 run)."""
     code = textwrap.dedent("""
         import time
         t0 = time.perf_counter()
-        from tcal.toolkit.control import ESParams, PIDParams
+        from tcal.toolkit.control import Controller, ESParams
         from tcal.toolkit.params import load_machine
         from tcal.toolkit.scenarios import get_scenario, run_scenarios
-        from tcal.toolkit.simulate import controller_vector
-        run_scenarios(load_machine(None), get_scenario("paper-high-mu"),
-                      [controller_vector(True, 0.4, PIDParams(), ESParams())], duration=2.0)
+        run_scenarios(load_machine(None), get_scenario("paper-high-mu"), [Controller(es=ESParams())], duration=2.0)
         print(time.perf_counter() - t0)
     """)
     with tempfile.TemporaryDirectory() as cache:
@@ -112,9 +110,10 @@ def build_model(jit: bool):
     rhs(t, y, q, surf, contact) → dy/dt: eqs. 1–9 and 13, converter drive curve, no brake torque.
     """
     from tcal.toolkit import vehicle as V
+    from tcal.toolkit.tire import mf_mu
 
     wrap = _njit if jit else (lambda f: f)
-    mf, slip_rate, conv = wrap(V.magic_formula), wrap(V.slip_rate), wrap(V.converter_torque)
+    mf, slip_rate, conv = wrap(mf_mu), wrap(V.slip_rate), wrap(V.converter_torque)
     rolling, static, transfer = wrap(V.rolling_resistance), wrap(V.static_axle_loads), wrap(V.load_transfer_gain)
     shaft_speed, ds_torques, wheel_torque = (wrap(V.axle_shaft_speed), wrap(V.driveshaft_torques),
                                              wrap(V.wheel_drive_torque))
@@ -213,15 +212,15 @@ def run(args: argparse.Namespace) -> dict:
     import scipy
 
     from tcal.toolkit._kernel import kernel
-    from tcal.toolkit.control import ESParams, PIDParams
+    from tcal.toolkit.control import NO_TC, Controller, ESParams, PIDParams
     from tcal.toolkit.params import load_machine
     from tcal.toolkit.scenarios import get_scenario, run_scenarios
-    from tcal.toolkit.simulate import SimConfig, controller_vector
+    from tcal.toolkit.simulate import SimConfig
 
     n_all = numba.config.NUMBA_NUM_THREADS
     machine, scenario = load_machine(None), get_scenario(SCENARIO)
-    pid, es, off = PIDParams(), ESParams(mode="augmented"), ESParams(mode="off")
-    closed = [controller_vector(True, 0.4, pid, es)]
+    pid, es = PIDParams(), ESParams(mode="augmented")
+    closed = [Controller(True, 0.4, pid, es)]
     out: dict = {"scenario": SCENARIO, "duration_s": DURATION, "integrator": "semi-implicit Euler",
                  "dt_s": SimConfig().dt, "controller_dt_s": pid.dt}
 
@@ -243,7 +242,7 @@ def run(args: argparse.Namespace) -> dict:
 
     # ---- 2. batch, all cores (and one thread for the scaling) -------------------------------------------
     gains = np.geomspace(10.0, 300.0, args.batch)
-    batch = [controller_vector(True, 0.4, pid, ESParams(mode="augmented", gain=float(k))) for k in gains]
+    batch = [Controller(True, 0.4, pid, ESParams(mode="augmented", gain=float(k))) for k in gains]
     sim_s = args.batch * DURATION
     res = {}
     for nt, rec_dt in ((1, 0.01), (n_all, 0.01), (n_all, 0.1)):
@@ -266,7 +265,7 @@ def run(args: argparse.Namespace) -> dict:
 
     # ---- 3. peer: open-loop push, tcal vs solve_ivp -----------------------------------------------------
     cfg = SimConfig()
-    notc = [controller_vector(False, 0.4, pid, off)]
+    notc = [NO_TC]
     best_t, med_t, r1 = timed(lambda: run_scenarios(machine, scenario, notc, cfg, duration=DURATION), args.repeat)
     t = r1.time
     v_t, f_t = r1["v"][0], r1.total_fx()[0]

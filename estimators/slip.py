@@ -1,7 +1,8 @@
 """Longitudinal wheel slip from wheel and vehicle speed (paper eq. 12), with a low-speed guard.
 
 Eq. 12, κ = (r_d·ω − v_x) / v_x, is undefined at standstill and varies wildly at the low speeds
-where a wheel loader pushes (paper §4). `wheel_slip` therefore divides by max(|v_x|, v_min): for
+where a wheel loader pushes (paper §4). `wheel_slip` (= tcal.toolkit.vehicle.slip_algebraic)
+therefore divides by max(|v_x|, v_min): for
 v_x ≥ v_min it is exactly eq. 12; for |v_x| < v_min it is the slip velocity r_d·ω − v_x divided by
 v_min, so it stays finite and continuous through standstill. (Dividing by |v_x| keeps the sign of
 the slip velocity: in reverse, a spinning wheel gives κ < 0.) Eq. 13's relaxation is the simulator's.
@@ -15,12 +16,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tcal.toolkit.errors import TcalError
+from tcal.toolkit.vehicle import WHEELS, slip_algebraic
 
 if TYPE_CHECKING:
     import pandas as pd
-
-WHEELS = ("fl", "fr", "rl", "rr")
-
 
 def wheel_slip(wheel_speed: np.ndarray | float, vehicle_speed: np.ndarray | float, r_d: float,
                v_min: float = 0.1) -> np.ndarray:
@@ -33,9 +32,7 @@ def wheel_slip(wheel_speed: np.ndarray | float, vehicle_speed: np.ndarray | floa
         raise TcalError(f"dynamic radius r_d must be > 0, got {r_d}")
     if not v_min > 0:
         raise TcalError(f"v_min must be > 0, got {v_min}")
-    w = np.asarray(wheel_speed, dtype=float)
-    v = np.asarray(vehicle_speed, dtype=float)
-    return (r_d * w - v) / np.maximum(np.abs(v), v_min)
+    return slip_algebraic(np.asarray(wheel_speed, dtype=float), np.asarray(vehicle_speed, dtype=float), r_d, v_min)
 
 
 @dataclass

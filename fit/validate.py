@@ -19,22 +19,8 @@ import numpy as np
 
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import G, MachineParams, resolve_key
-from tcal.toolkit.simulate_layout import (
-    P_BRELAX,
-    P_CDS,
-    P_FRR,
-    P_H,
-    P_IW,
-    P_KB,
-    P_KDS,
-    P_L1,
-    P_L2,
-    P_M,
-    P_R,
-    P_RDIFF,
-)
+from tcal.toolkit.vehicle import WHEELS
 
-WHEELS = ("fl", "fr", "rl", "rr")
 SPEED_CHANNELS = ("vehicle_speed",) + tuple(f"wheel_speed_{w}" for w in WHEELS)
 UNITS = {"vehicle_speed": "m/s", **{f"wheel_speed_{w}": "rad/s" for w in WHEELS}}
 CALIPERS = tuple(f"brake_pressure_{w}" for w in WHEELS)
@@ -46,13 +32,12 @@ INTERPOLATIONS = ("linear", "zoh")
 MAX_RECORD_BYTES = 2.5e8  # cap on the simulator's recorded arrays per run_batch call
 INPUT_GAP_NOTE_S = 0.25  # an input channel with a longer gap between samples gets a note
 
-# Machine parameters that act on the open-loop drive model (dotted key → simulator parameter index).
-FITTABLE: dict[str, int] = {
-    "chassis.mass": P_M, "chassis.cg_to_front": P_L1, "chassis.cg_to_rear": P_L2, "chassis.cg_height": P_H,
-    "chassis.rolling_resistance": P_FRR, "wheel.dynamic_radius": P_R, "wheel.inertia": P_IW,
-    "wheel.relaxation_length": P_BRELAX, "driveline.diff_ratio": P_RDIFF, "driveline.shaft_stiffness": P_KDS,
-    "driveline.shaft_damping": P_CDS, "brake.torque_per_pressure": P_KB,
-}
+# Machine parameters that act on the open-loop drive model (dotted keys).
+FITTABLE = (
+    "chassis.mass", "chassis.cg_to_front", "chassis.cg_to_rear", "chassis.cg_height", "chassis.rolling_resistance",
+    "wheel.dynamic_radius", "wheel.inertia", "wheel.relaxation_length", "driveline.diff_ratio",
+    "driveline.shaft_stiffness", "driveline.shaft_damping", "brake.torque_per_pressure",
+)
 _NONNEG = {"chassis.cg_to_front", "chassis.cg_to_rear", "chassis.cg_height", "chassis.rolling_resistance",
            "driveline.shaft_damping"}
 
@@ -241,42 +226,39 @@ def tire_surfaces(tire_path: str | os.PathLike[str] | None, machine: MachinePara
 def record_every(n_steps: int, max_bytes: float | None = None) -> int:
     """Simulator steps per recorded sample: every step unless two scenarios' records would exceed `max_bytes`
     (default MAX_RECORD_BYTES: a 1 ms record up to about 5 min of log)."""
-    from tcal.toolkit.simulate_layout import NREC
+    from tcal.toolkit.simulate import NREC
 
     return max(1, int(np.ceil(2 * n_steps * NREC * 8 / (max_bytes or MAX_RECORD_BYTES))))
 
 
-def simulate_log(inputs: LogInputs, machines: np.ndarray, surfaces: np.ndarray) -> dict[str, np.ndarray]:
-    """Open-loop run of every machine row (S, NPAR): channel → (S, m) simulated at the measurement times.
+def simulate_log(inputs: LogInputs, machines: MachineParams | Sequence[MachineParams],
+                 surfaces: np.ndarray) -> dict[str, np.ndarray]:
+    """Open-loop run of every machine (S of them): channel → (S, m) simulated at the measurement times.
 
     Traction control off, no pile; the brake input acts as the foot-valve pressure, i.e. directly at every
     caliper (the kernel's shuttle valve max(p_foot, p_TC) with p_TC = 0). Recorded every step (coarser only for
     logs of hours, see `record_every`), then linearly interpolated onto the measurement times. Rows are run in
     chunks that keep the recorded arrays below MAX_RECORD_BYTES.
     """
-    from tcal.toolkit.control import ESParams, PIDParams
-    from tcal.toolkit.simulate import SimConfig, SimInputs, controller_vector, run_batch
-    from tcal.toolkit.simulate_layout import NREC
+    from tcal.toolkit.control import NO_TC
+    from tcal.toolkit.simulate import NREC, SimConfig, SimInputs, simulate
 
-    machines = np.atleast_2d(np.asarray(machines, dtype=float))
-    S = machines.shape[0]
+    machines = [machines] if isinstance(machines, MachineParams) else list(machines)
+    S = len(machines)
     every = record_every(inputs.n_steps)
     n_rec = inputs.n_steps // every
     chunk = max(2, int(MAX_RECORD_BYTES // max(n_rec * NREC * 8, 1)))
     cfg = SimConfig(dt=inputs.dt, record_dt=every * inputs.dt)
-    ctl = controller_vector(False, 0.4, PIDParams(), ESParams(mode="off"))
     pad = lambda a: np.concatenate([a, a[-1:]])[None, :]  # noqa: E731  (one spare step for rounding)
     rec_name = {"vehicle_speed": "v", **{f"wheel_speed_{w}": f"omega_{w}" for w in WHEELS}}
     initial = {"vehicle_speed": inputs.v0, **{f"wheel_speed_{w}": inputs.omega0[i] for i, w in enumerate(WHEELS)}}
     out = {c: np.empty((S, inputs.measured[c][0].size)) for c in SPEED_CHANNELS}
     for lo in range(0, S, chunk):
         rows = machines[lo:lo + chunk]
-        n = rows.shape[0]
-        sim_in = SimInputs(surfaces=surfaces, v0=np.full(n, inputs.v0), pile_x=np.full(n, np.inf),
-                           torque=pad(inputs.torque), foot=pad(inputs.brake),
-                           omega0=np.broadcast_to(inputs.omega0, (n, 4)),
-                           kappa0=np.broadcast_to(inputs.kappa0, (n, 4)))
-        res = run_batch(rows, np.repeat(ctl[None, :], n, axis=0), sim_in, inputs.duration, cfg)
+        n = len(rows)
+        sim_in = SimInputs(surfaces=surfaces, v0=inputs.v0, torque=pad(inputs.torque), foot=pad(inputs.brake),
+                           omega0=inputs.omega0, kappa0=inputs.kappa0)
+        res = simulate(rows, NO_TC, sim_in, inputs.duration, cfg)
         t_sim = inputs.t0 + np.concatenate([[0.0], res.time])
         for c in SPEED_CHANNELS:
             rec = res[rec_name[c]]
@@ -413,25 +395,20 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
 
     Parameters are scaled by their starting values (a zero start is scaled by 1). The Jacobian is by forward
     differences (relative step `rel_step`) during the iterations — the p perturbed machines simulated as one
-    run_batch call — and by central differences (2p machines, one call) at the optimum for the standard errors.
+    simulator call — and by central differences (2p machines, one call) at the optimum for the standard errors.
     `callback(n_calls)` is called after each simulator call (for a progress bar).
     """
     from scipy.optimize import least_squares
 
-    from tcal.toolkit.simulate import machine_vector
-
     keys = fit_keys(names)
-    idx = np.array([FITTABLE[k] for k in keys])
     p0 = np.array([machine.get(k) for k in keys])
     scale = np.where(p0 != 0, np.abs(p0), 1.0)
-    base = machine_vector(machine)
     r_d = machine.wheel.dynamic_radius
     lower = np.array([0.0 if k in _NONNEG else 1e-3 * abs(v) for k, v in zip(keys, p0, strict=True)])
     calls = [0]
 
     def run(xs: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        P = np.repeat(base[None, :], xs.shape[0], axis=0)
-        P[:, idx] = xs * scale
+        P = [machine.with_values(dict(zip(keys, row.tolist(), strict=True))) for row in xs * scale]
         calls[0] += 1
         if callback:
             callback(calls[0])
@@ -532,7 +509,6 @@ def validate_log(log_path: str | os.PathLike[str], *, machine_path: str | os.Pat
     from tcal.toolkit.atomic import write_text_atomic
     from tcal.toolkit.io.decode import decode_log
     from tcal.toolkit.params import load_machine, machine_to_toml
-    from tcal.toolkit.simulate import machine_vector
 
     if output is not None and not fit_params:
         raise TcalError("-o writes the calibrated machine: give --fit-params too")
@@ -544,7 +520,7 @@ def validate_log(log_path: str | os.PathLike[str], *, machine_path: str | os.Pat
     surfaces, tire_source, coeffs = tire_surfaces(tire_path, machine)
     signals = decode_log(log_path, dbc_path, map_path).signals
     inputs = prepare_log(signals, machine, interp=interp, source=os.fspath(log_path))
-    pred = simulate_log(inputs, machine_vector(machine)[None, :], surfaces)
+    pred = simulate_log(inputs, machine, surfaces)
     predicted = {c: v[0] for c, v in pred.items()}
     result = ValidationResult(log=os.fspath(log_path),
                               machine_source=os.fspath(machine_path) if machine_path else "reference (built-in)",

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from tcal.toolkit.control import ESParams, PIDParams
+from tcal.toolkit.control import Controller, ESParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import MachineParams, load_machine
 from tcal.toolkit.tire import MagicFormula
@@ -236,7 +236,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     from tcal.estimators.force import estimate_force
     from tcal.estimators.force_cal import load_calibration_for
     from tcal.estimators.traction import measure_traction
-    from tcal.toolkit.simulate import SimConfig, SimInputs, controller_vector, machine_vector, run_batch, surfaces_array
+    from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
 
     step = progress or (lambda _x: None)
     if es_mode not in ("augmented", "standard"):
@@ -303,9 +303,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     n_steps = int(round(duration / cfg.dt)) + 2
     grid = t0 + np.arange(n_steps) * cfg.dt
     m_sim = _sim_machine(machine, drive, pile)
-    mv = machine_vector(m_sim)
     pid = PIDParams()
-    off = ESParams(mode="off")
     es = replace(es_params, mode=es_mode) if es_params is not None else ESParams(mode=es_mode)
 
     # Each axle starts with both wheels at their mean speed: past the friction peak the left–right mode of an
@@ -319,20 +317,15 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     kappa0[2:] = kappa0[2:].mean()
 
     def inputs(surfs: list[MagicFormula], with_series: bool) -> SimInputs:
-        S = len(surfs)
-        return SimInputs(
-            surfaces=np.stack([surfaces_array(s) for s in surfs]), v0=np.full(S, v_x[i_s]),
-            pile_x=np.full(S, max(pile_x, 0.0)), omega0=np.repeat(omega0[None], S, axis=0),
-            kappa0=np.repeat(kappa0[None], S, axis=0),
-            torque=np.interp(grid, t, torque)[None] if with_series else None,
-            foot=np.interp(grid, t, foot)[None])
+        return SimInputs(surfaces=np.stack([surfaces_array(s) for s in surfs]), v0=v_x[i_s],
+                         pile_x=max(pile_x, 0.0), omega0=omega0, kappa0=kappa0,
+                         torque=np.interp(grid, t, torque) if with_series else None, foot=np.interp(grid, t, foot))
 
-    open_loop = run_batch(mv[None], controller_vector(False, setpoint0, pid, off)[None],
-                          inputs([surface.nominal], True), duration, cfg)
+    open_loop = simulate(m_sim, Controller(False, setpoint0, pid), inputs([surface.nominal], True), duration, cfg)
     step(1)
     surfs = [surface.nominal, *surface.draws]
-    ctl = np.stack([controller_vector(True, setpoint0, pid, es)] * len(surfs))
-    closed = run_batch(np.tile(mv, (len(surfs), 1)), ctl, inputs(surfs, not drive.identified), duration, cfg)
+    closed = simulate(m_sim, Controller(True, setpoint0, pid, es), inputs(surfs, not drive.identified), duration,
+                      cfg)
     step(1)
 
     # --- compare and report ---------------------------------------------------------------------------------

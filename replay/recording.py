@@ -21,8 +21,7 @@ import numpy as np
 
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import MachineParams
-
-WHEELS = ("fl", "fr", "rl", "rr")
+from tcal.toolkit.vehicle import WHEELS
 
 # Entity paths of the time series, per blueprint view (origin = the first path component).
 VIEW_ORIGINS = ("speeds", "slips", "forces", "brakes")

@@ -13,12 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tcal.toolkit.control import ESParams, PIDParams
+from tcal.toolkit.control import NO_TC
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import MachineParams
 from tcal.toolkit.scenarios import get_scenario, run_scenarios, with_duration
-from tcal.toolkit.simulate import SimConfig, controller_vector
-from tcal.toolkit.tire import MagicFormula
+from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
+from tcal.toolkit.tire import HIGH_MU, MagicFormula
+from tcal.toolkit.vehicle import WHEELS
 
 LOG_START_EPOCH = 1_767_225_600.0  # 2026-01-01T00:00:00Z, fixed so the logs are reproducible
 SAMPLE_RATE_HZ = 200.0  # simulator output rate fed to the DBC scheduler (faster than any message)
@@ -60,18 +61,12 @@ def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | 
     """Truth table of a drive cycle on the high-μ surface (no pile, no TC): logged torque and foot brake."""
     import pandas as pd
 
-    from tcal.toolkit.simulate import SimInputs, machine_vector, run_batch, surfaces_array
-    from tcal.toolkit.tire import HIGH_MU
-
     duration = 30.0 if duration is None else duration
     if duration < 5.0:
         raise TcalError(f"a drive cycle needs at least 5 s, got --duration {duration}")
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
     torque, foot = drive_cycle_inputs(duration + 0.1, cfg.dt)
-    inputs = SimInputs(surfaces=surfaces_array(HIGH_MU), v0=np.zeros(1), pile_x=np.full(1, np.inf),
-                       torque=torque[None, :], foot=foot[None, :])
-    ctl = controller_vector(False, 0.4, PIDParams(), ESParams(mode="off"))[None, :]
-    r = run_batch(machine_vector(machine)[None, :], ctl, inputs, duration, cfg)
+    r = simulate(machine, NO_TC, SimInputs(surfaces=surfaces_array(HIGH_MU), torque=torque, foot=foot), duration, cfg)
     t = np.concatenate([[0.0], r.time])
 
     def col(values: np.ndarray, initial: float = 0.0) -> np.ndarray:
@@ -82,7 +77,7 @@ def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | 
     cols["engine_speed"] = _engine_speed(cols["drive_torque"], machine.drive.stall_torque)
     cols["vehicle_speed"] = col(r["v"][0])
     cols["accel_x"] = col(r["a_x"][0])
-    for i, w in enumerate(("fl", "fr", "rl", "rr")):
+    for i, w in enumerate(WHEELS):
         cols[f"wheel_speed_{w}"] = col(r.wheels("omega")[0, :, i])
         cols[f"brake_pressure_{w}"] = np.interp(t, grid, foot)  # no TC: the caliper sees the foot valve
     cols["foot_brake_pressure"] = np.interp(t, grid, foot)
@@ -122,9 +117,8 @@ def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, durat
     from tcal.estimators.linkage import push_trajectory, synthesize_implement
 
     scenario = with_duration(get_scenario(scenario_name), duration)
-    pid, off = PIDParams(), ESParams(mode="off")
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
-    r = run_scenarios(machine, scenario, [controller_vector(False, 0.4, pid, off)], cfg)
+    r = run_scenarios(machine, scenario, [NO_TC], cfg)
     t = np.concatenate([[0.0], r.time])
     first = {name: r[name][0] for name in ("t_e", "v", "a_x", "f_pile")}
 
@@ -138,7 +132,7 @@ def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, durat
     cols["engine_speed"] = _engine_speed(cols["drive_torque"], machine.drive.stall_torque)
     cols["vehicle_speed"] = col(first["v"], v0)
     cols["accel_x"] = col(first["a_x"], 0.0)
-    for i, w in enumerate(("fl", "fr", "rl", "rr")):
+    for i, w in enumerate(WHEELS):
         cols[f"wheel_speed_{w}"] = col(r.wheels("omega")[0, :, i], v0 / machine.wheel.dynamic_radius)
         cols[f"brake_pressure_{w}"] = col(r.wheels("p_brake")[0, :, i], 0.0)
         cols[f"tc_valve_command_{w}"] = col(r.wheels("p_cmd")[0, :, i], 0.0)
@@ -185,7 +179,7 @@ def calibration_signals(machine: MachineParams, *, seed: int, duration: float | 
     zeros = np.zeros_like(t)
     cols: dict[str, np.ndarray] = {"time": t, "push_force_ref": traj["push_force"],
                                    "drive_torque": zeros + 0.0, "vehicle_speed": zeros, "accel_x": zeros}
-    for w in ("fl", "fr", "rl", "rr"):
+    for w in WHEELS:
         cols[f"wheel_speed_{w}"] = zeros
         cols[f"brake_pressure_{w}"] = zeros
     cols["foot_brake_pressure"] = zeros

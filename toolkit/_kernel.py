@@ -1,7 +1,8 @@
-"""The simulator's compiled step loop (numba). Imported lazily by tcal.toolkit.simulate.run_batch.
+"""The simulator's compiled step loop (numba). Imported lazily by tcal.toolkit.simulate.
 
-The physics lives in tcal.toolkit.vehicle and tcal.toolkit.control; this module only compiles those same
-functions and strings them together in the fixed-step loop described in tcal.toolkit.simulate.
+The physics lives in tcal.toolkit.vehicle, tcal.toolkit.tire and tcal.toolkit.control; this module compiles
+those very functions (njit, inlined) and strings them together in the fixed-step loop described in
+tcal.toolkit.simulate. No equation is written here.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from . import tire as _tire
 from . import vehicle as _v
 from .control import es_filter_step as _es_filter_py
 from .control import es_update as _es_update_py
@@ -60,7 +62,14 @@ from .simulate_layout import (
     TORQUE_SERIES,
 )
 
-mf = njit(_v.magic_formula_scalar, inline="always")
+mf = njit(_tire.mf_mu, inline="always")
+static_loads = njit(_v.static_axle_loads, inline="always")
+load_gain = njit(_v.load_transfer_gain, inline="always")
+pile = njit(_v.pile_force, inline="always")
+shaft_speed = njit(_v.axle_shaft_speed, inline="always")
+ds_torques = njit(_v.driveshaft_torques, inline="always")
+wheel_torque = njit(_v.wheel_drive_torque, inline="always")
+caliper = njit(_v.caliper_pressure, inline="always")
 slip_speed = njit(_v.slip_speed, inline="always")
 slip_step_at = njit(_v.slip_step_at, inline="always")
 brake = njit(_v.brake_torque, inline="always")
@@ -84,8 +93,7 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
         kb, taub, pmax = P[s, P_KB], P[s, P_TAUB], P[s, P_PMAX]
         g_valve = valve_gain(taub, dt)
         kp_, cp_, hp, xpile = P[s, P_KP], P[s, P_CP], P[s, P_HP], P[s, P_XPILE]
-        L = l1 + l2
-        cfz = 0.5 * m * h / L
+        cf, cr = load_gain(m, h, l1, l2)
         tc_on = CTL[s, C_TCMODE] > 0.5
         es_mode = int(CTL[s, C_ESMODE] + 0.5)
         per_wheel = CTL[s, C_PERWHEEL] > 0.5
@@ -122,7 +130,7 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
             kprev[i] = kap[i]
             khat[i] = CTL[s, C_K0]
             kref[i] = khat[i]
-            cz[i] = -cfz if i < 2 else cfz
+            cz[i] = cf if i < 2 else cr
         eta = 0.0
         eta_init = False
         twist = 0.0
@@ -197,16 +205,11 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
                 te = conv(shaft, tstall, wfree)
             pfoot = foot[s, k] if foot.shape[1] > 1 else 0.0
             # ---------------- pile (eq. 5), rolling resistance ----------------
-            xp = x - xpile
-            fp = 0.0
-            if xp > 0.0:
-                fp = kp_ * xp + cp_ * v
-                if fp < 0.0:
-                    fp = 0.0
+            fp = pile(x - xpile, v, kp_, cp_)
             froll = rolling(frr, m, g, v, v_stick)
             # ---------------- tyre forces with exact a_x (eqs. 3-4, 10-11) ----------------
-            f0 = 0.5 * (m * g * l2 - fp * hp) / L
-            r0 = 0.5 * (m * g * l1 + fp * hp) / L
+            # F_z = static + gain·a_x (wheel_loads) and F_x = μ F_z make eq. 1 linear in a_x: solved exactly
+            f0, r0 = static_loads(m, g, l1, l2, hp, fp)
             num = -fp - froll
             den = m
             for i in range(4):
@@ -230,15 +233,13 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
             for i in range(4):
                 fx[i] = mu[i] * fz[i]
             # ---------------- driveline (eqs. 6-9) ----------------
-            twist_rate = 0.5 * rd * (w[0] + w[1]) - 0.5 * rd * (w[2] + w[3])
-            spring = 0.5 * kds * twist + 0.5 * cds * twist_rate
-            tdsf = 0.5 * te - spring
-            tdsr = 0.5 * te + spring
+            twist_rate = shaft_speed(rd, w[0], w[1]) - shaft_speed(rd, w[2], w[3])
+            tdsf, tdsr = ds_torques(te, twist, twist_rate, kds, cds)
             for i in range(4):
-                tdrv[i] = 0.5 * rd * (tdsf if i < 2 else tdsr)
+                tdrv[i] = wheel_torque(rd, tdsf if i < 2 else tdsr)
             # ---------------- wheels (eq. 2) with brakes (3.4) ----------------
             for i in range(4):
-                pb = max(pfoot, ptc[i])
+                pb = caliper(pfoot, ptc[i])
                 t_other = tdrv[i] - r * fx[i]
                 tb = brake(w[i], t_other, kb * pb, iw, dt)
                 w[i] = w[i] + dt * (t_other - tb) / iw
@@ -247,7 +248,7 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
             # ---------------- chassis (eq. 1) ----------------
             v = v + dt * ax
             x = x + dt * v
-            twist = twist + dt * (0.5 * rd * (w[0] + w[1]) - 0.5 * rd * (w[2] + w[3]))
+            twist = twist + dt * (shaft_speed(rd, w[0], w[1]) - shaft_speed(rd, w[2], w[3]))
             # ---------------- slip (eq. 13) ----------------
             speed = slip_speed(v, v_floor)
             for i in range(4):
@@ -261,7 +262,7 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
                     o[10 + i] = kap[i]
                     o[14 + i] = fx[i]
                     o[18 + i] = fz[i]
-                    o[22 + i] = max(pfoot, ptc[i])
+                    o[22 + i] = caliper(pfoot, ptc[i])
                     o[26 + i] = pcmd[i]
                     o[30 + i] = kref[i]
                     o[34 + i] = khat[i]

@@ -92,6 +92,20 @@ class ESParams:
 WHEEL_FREQ_FACTORS = np.array([1.0, 1.13, 1.27, 1.41])
 
 
+@dataclass(frozen=True)
+class Controller:
+    """One run's traction control, as tcal.toolkit.simulate.simulate takes it: TC on or off (off: the brakes
+    see only the foot valve), the slip setpoint κ_ref (with ES: its starting value κ̂(0)), PID and ES settings."""
+
+    tc_on: bool = True
+    setpoint: float = 0.4
+    pid: PIDParams = PIDParams()
+    es: ESParams = ESParams(mode="off")
+
+
+NO_TC = Controller(tc_on=False)
+
+
 def pid_step(kappa, kappa_prev, kappa_ref, integ, dterm, kp, ki, kd, tau_d, tau_t, b, p_max, dt):
     """One PID sample per wheel. Returns (command Pa in [0, p_max], new integrator, new derivative term).
 

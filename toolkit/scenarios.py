@@ -6,10 +6,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .control import ESParams, PIDParams
+from .control import Controller, ESParams, PIDParams
 from .errors import TcalError
 from .params import MachineParams
-from .simulate import SimConfig, SimInputs, SimResult, controller_vector, machine_vector, run_batch, surfaces_array
+from .simulate import SimConfig, SimInputs, SimResult, simulate, surfaces_array
 from .tire import HIGH_MU, LOW_MU, MagicFormula
 
 
@@ -47,15 +47,11 @@ def get_scenario(name: str) -> Scenario:
         raise TcalError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})") from None
 
 
-def run_scenarios(machine: MachineParams, scenario: Scenario, controllers: list[np.ndarray],
+def run_scenarios(machine: MachineParams, scenario: Scenario, controllers: list[Controller],
                   config: SimConfig | None = None, duration: float | None = None) -> SimResult:
-    """Run one scenario under several controller vectors in one batch call."""
-    config = config or SimConfig()
-    S = len(controllers)
-    mv = np.tile(machine_vector(machine), (S, 1))
-    inputs = SimInputs(surfaces=surfaces_array(list(scenario.surfaces)), v0=np.full(S, scenario.v0),
-                       pile_x=np.full(S, scenario.pile_x))
-    return run_batch(mv, np.stack(controllers), inputs, duration or scenario.duration, config)
+    """Run one scenario under several controllers in one batch call."""
+    inputs = SimInputs(surfaces=surfaces_array(list(scenario.surfaces)), v0=scenario.v0, pile_x=scenario.pile_x)
+    return simulate(machine, controllers, inputs, duration or scenario.duration, config)
 
 
 def with_duration(scenario: Scenario, duration: float | None) -> Scenario:
@@ -121,8 +117,7 @@ def sweep_setpoints(machine: MachineParams, scenario: Scenario, pid: PIDParams, 
                     setpoints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Final ΣF_x (mean over the last second) for each fixed setpoint, in one batch call."""
     ks = np.round(np.linspace(0.10, 0.90, 161), 6) if setpoints is None else np.asarray(setpoints, dtype=float)
-    off = ESParams(mode="off")
-    r = run_scenarios(machine, scenario, [controller_vector(True, k, pid, off) for k in ks], config)
+    r = run_scenarios(machine, scenario, [Controller(True, float(k), pid) for k in ks], config)
     return ks, r.window_mean(r.total_fx(), scenario.duration - 1.0, scenario.duration)
 
 
@@ -133,9 +128,8 @@ def summarize_scenario(machine: MachineParams, scenario: Scenario, *, setpoint: 
     config = config or SimConfig()
     if not 0.0 < setpoint < 1.5:
         raise TcalError(f"--setpoint must be in (0, 1.5), got {setpoint}")
-    off = ESParams(mode="off")
-    ctls = [controller_vector(False, setpoint, pid, off), controller_vector(True, setpoint, pid, off),
-            controller_vector(es.mode != "off", setpoint, pid, es)]
+    ctls = [Controller(False, setpoint, pid), Controller(True, setpoint, pid),
+            Controller(es.mode != "off", setpoint, pid, es)]
     r = run_scenarios(machine, scenario, ctls, config)
     t1 = scenario.duration
     f = r.window_mean(r.total_fx(), t1 - 1.0, t1)

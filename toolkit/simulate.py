@@ -12,17 +12,55 @@ dimension of every input/output array is the scenario.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import vehicle as _v
-from .control import WHEEL_FREQ_FACTORS, ESParams, PIDParams
+from .control import WHEEL_FREQ_FACTORS, Controller
 from .errors import TcalError
 from .params import G, MachineParams
-from .simulate_layout import *  # noqa: F403,E402
-from .simulate_layout import NCTL, NPAR, NREC, REC, REC_NAMES  # noqa: E402,F401
+from .simulate_layout import (
+    C_A,
+    C_B,
+    C_BTHR,
+    C_DTC,
+    C_ESMODE,
+    C_GAIN,
+    C_HI,
+    C_HOLD,
+    C_HPF,
+    C_K0,
+    C_KD,
+    C_KI,
+    C_KP,
+    C_LO,
+    C_LPF,
+    C_PERWHEEL,
+    C_PHASE,
+    C_TAUD,
+    C_TAUT,
+    C_TCMODE,
+    C_TRACK,
+    C_W,
+    MACHINE_KEYS,
+    NCTL,
+    NPAR,
+    NREC,
+    P_R,
+    P_V0,
+    P_XPILE,
+    REC,
+    REC_NAMES,
+    TC_OFF,
+    TC_ON,
+    TORQUE_CURVE,
+    TORQUE_SERIES,
+)
 from .tire import MagicFormula
+from .vehicle import WHEELS
+
+__all__ = ["NREC", "REC", "REC_NAMES", "SimConfig", "SimInputs", "SimResult", "simulate", "surfaces_array"]
 
 
 @dataclass(frozen=True)
@@ -43,18 +81,18 @@ class SimConfig:
 
 @dataclass
 class SimInputs:
-    """Per-scenario inputs of one batch (leading dimension S).
+    """Per-scenario inputs of one batch; each has a leading scenario dimension S or is shared by all scenarios.
 
-    surfaces: (S, 4, 4) Magic Formula B, C, D, E per wheel. v0: (S,) initial speed (m/s).
-    pile_x: (S,) position (m) where pile contact starts (inf = no pile).
-    torque: (S, n) drive torque T_E (N·m) per step when `torque_mode` is TORQUE_SERIES, else None.
-    foot: (S, n) foot-valve pressure (Pa) per step, or None (0).
-    omega0: (S, 4) initial wheel speeds (rad/s) or None (rolling at v0).
+    surfaces: (S, 4, 4) or (4, 4) Magic Formula B, C, D, E per wheel (`surfaces_array`).
+    v0: (S,) or scalar initial speed (m/s). pile_x: (S,) or scalar position (m) where pile contact starts
+    (inf = no pile). torque: (S, n) or (n,) drive torque T_E (N·m) per step, or None (the machine's converter
+    curve). foot: (S, n) or (n,) foot-valve pressure (Pa) per step, or None (0).
+    omega0: (S, 4) or (4,) initial wheel speeds (rad/s), or None (rolling at v0). kappa0: initial slip, or None (0).
     """
 
     surfaces: np.ndarray
-    v0: np.ndarray
-    pile_x: np.ndarray
+    v0: np.ndarray | float = 0.0
+    pile_x: np.ndarray | float = np.inf
     torque: np.ndarray | None = None
     foot: np.ndarray | None = None
     omega0: np.ndarray | None = None
@@ -77,7 +115,7 @@ class SimResult:
 
     def wheels(self, prefix: str) -> np.ndarray:
         """(S, n, 4) of a per-wheel channel, e.g. ``"kappa"``."""
-        return self.rec[:, :, [REC[f"{prefix}_{w}"] for w in _v.WHEELS]]
+        return self.rec[:, :, [REC[f"{prefix}_{w}"] for w in WHEELS]]
 
     def total_fx(self) -> np.ndarray:
         """ΣF_x (eq. 14), (S, n)."""
@@ -89,35 +127,6 @@ class SimResult:
         return values[:, sel].mean(axis=1)
 
 
-def machine_vector(m: MachineParams) -> np.ndarray:
-    """Pack MachineParams into the simulator's parameter vector (pile position and v0 are set per scenario)."""
-    p = np.zeros(NPAR)
-    p[P_M], p[P_L1], p[P_L2], p[P_H], p[P_FRR] = (m.chassis.mass, m.chassis.cg_to_front, m.chassis.cg_to_rear,
-                                                  m.chassis.cg_height, m.chassis.rolling_resistance)
-    p[P_R], p[P_IW], p[P_BRELAX] = m.wheel.dynamic_radius, m.wheel.inertia, m.wheel.relaxation_length
-    p[P_RDIFF], p[P_KDS], p[P_CDS] = m.driveline.diff_ratio, m.driveline.shaft_stiffness, m.driveline.shaft_damping
-    p[P_TSTALL], p[P_WFREE] = m.drive.stall_torque, m.drive.free_speed
-    p[P_KB], p[P_TAUB], p[P_PMAX] = m.brake.torque_per_pressure, m.brake.time_constant, m.brake.max_pressure
-    p[P_KP], p[P_CP], p[P_HP] = m.pile.stiffness, m.pile.damping, m.pile.force_height
-    return p
-
-
-def controller_vector(tc_on: bool, setpoint: float, pid: PIDParams, es: ESParams) -> np.ndarray:
-    """Pack controller settings into the simulator's controller vector."""
-    c = np.zeros(NCTL)
-    c[C_TCMODE] = TC_ON if tc_on else TC_OFF
-    c[C_K0] = setpoint
-    c[C_KP], c[C_KI], c[C_KD], c[C_TAUD], c[C_TAUT], c[C_B], c[C_DTC] = (
-        pid.kp, pid.ki, pid.kd, pid.d_filter_tau, pid.tracking_tau, pid.setpoint_weight, pid.dt)
-    c[C_ESMODE] = es.mode_code if tc_on else 0
-    c[C_A], c[C_W], c[C_HPF], c[C_GAIN], c[C_LPF], c[C_PHASE] = (
-        es.amplitude, 2 * np.pi * es.frequency, es.hpf, es.gain, es.lpf, es.phase)
-    c[C_LO], c[C_HI], c[C_PERWHEEL], c[C_BTHR] = es.lower, es.upper, float(es.per_wheel), es.brake_threshold
-    c[C_HOLD] = es.hold_after_contact
-    c[C_TRACK] = es.tracking_tolerance
-    return c
-
-
 def surfaces_array(surfaces: list[MagicFormula] | MagicFormula) -> np.ndarray:
     """(4, 4) array of B, C, D, E per wheel from one surface (all wheels) or four."""
     if isinstance(surfaces, MagicFormula):
@@ -127,50 +136,84 @@ def surfaces_array(surfaces: list[MagicFormula] | MagicFormula) -> np.ndarray:
     return np.array([[s.B, s.C, s.D, s.E] for s in surfaces], dtype=float)
 
 
-# --------------------------------------------------------------------------------------------------------
-# The compiled step loop
-# --------------------------------------------------------------------------------------------------------
+def _machine_vector(m: MachineParams) -> np.ndarray:
+    """MachineParams packed into the kernel's parameter vector (pile position and v0 are set per scenario)."""
+    p = np.zeros(NPAR)
+    p[:len(MACHINE_KEYS)] = [m.get(k) for k in MACHINE_KEYS]
+    return p
+
+
+def _controller_vector(c: Controller) -> np.ndarray:
+    """Controller packed into the kernel's controller vector."""
+    pid, es = c.pid, c.es
+    v = np.zeros(NCTL)
+    v[C_TCMODE] = TC_ON if c.tc_on else TC_OFF
+    v[C_K0] = c.setpoint
+    v[C_KP], v[C_KI], v[C_KD], v[C_TAUD], v[C_TAUT], v[C_B], v[C_DTC] = (
+        pid.kp, pid.ki, pid.kd, pid.d_filter_tau, pid.tracking_tau, pid.setpoint_weight, pid.dt)
+    v[C_ESMODE] = es.mode_code if c.tc_on else 0
+    v[C_A], v[C_W], v[C_HPF], v[C_GAIN], v[C_LPF], v[C_PHASE] = (
+        es.amplitude, 2 * np.pi * es.frequency, es.hpf, es.gain, es.lpf, es.phase)
+    v[C_LO], v[C_HI], v[C_PERWHEEL], v[C_BTHR] = es.lower, es.upper, float(es.per_wheel), es.brake_threshold
+    v[C_HOLD] = es.hold_after_contact
+    v[C_TRACK] = es.tracking_tolerance
+    return v
+
+
+def _rows(a: np.ndarray | float | None, ndim: int) -> int:
+    """Scenarios given by an input whose per-scenario value has `ndim` dimensions (1 if shared or None)."""
+    return 1 if a is None or np.ndim(a) <= ndim else int(np.shape(a)[0])
+
+
+def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray | None:
+    """(S, n) contiguous copy of a per-step input series, checked to cover the simulation."""
+    if a is None:
+        return None
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    if a.shape[1] < n_steps:
+        raise TcalError(f"{what} series shorter than the simulation")
+    return np.broadcast_to(a, (S, a.shape[1])).copy()
+
+
 def _kernel():
     from ._kernel import kernel
 
     return kernel
 
 
-def run_batch(machines: np.ndarray, controllers: np.ndarray, inputs: SimInputs, duration: float,
-              config: SimConfig | None = None) -> SimResult:
-    """Integrate a batch: machines (S, NPAR), controllers (S, NCTL), inputs with leading dimension S."""
+def simulate(machine: MachineParams | Sequence[MachineParams], controller: Controller | Sequence[Controller],
+             inputs: SimInputs, duration: float, config: SimConfig | None = None) -> SimResult:
+    """Integrate a batch of S scenarios for `duration` s in one compiled call (parallel over scenarios).
+
+    `machine` and `controller` are one (shared by every scenario) or one per scenario; so is each input of
+    `inputs`. S is the largest of these counts; every other count must be 1 or S.
+    """
     config = config or SimConfig()
-    machines = np.ascontiguousarray(machines, dtype=float)
-    controllers = np.ascontiguousarray(controllers, dtype=float)
-    S = machines.shape[0]
-    if controllers.shape[0] != S:
-        raise TcalError("machines and controllers must have the same batch size")
+    machines = [machine] if isinstance(machine, MachineParams) else list(machine)
+    controllers = [controller] if isinstance(controller, Controller) else list(controller)
+    counts = [len(machines), len(controllers), _rows(inputs.surfaces, 2), _rows(inputs.v0, 0),
+              _rows(inputs.pile_x, 0), _rows(inputs.torque, 1), _rows(inputs.foot, 1), _rows(inputs.omega0, 1),
+              _rows(inputs.kappa0, 1)]
+    S = max(counts)
+    if any(n not in (1, S) for n in counts):
+        raise TcalError(f"batch sizes differ: machines, controllers and inputs give {counts} scenarios")
     n_steps = int(round(duration / config.dt))
     rec_every = max(1, int(round(config.record_dt / config.dt)))
     n_rec = n_steps // rec_every
-    P = machines.copy()
+    P = np.broadcast_to(np.stack([_machine_vector(m) for m in machines]), (S, NPAR)).copy()
+    CTL = np.broadcast_to(np.stack([_controller_vector(c) for c in controllers]), (S, NCTL)).copy()
     P[:, P_XPILE] = np.broadcast_to(inputs.pile_x, (S,))
     P[:, P_V0] = np.broadcast_to(inputs.v0, (S,))
     surf = np.ascontiguousarray(np.broadcast_to(inputs.surfaces, (S, 4, 4)), dtype=float)
     omega0 = (np.broadcast_to(inputs.omega0, (S, 4)) if inputs.omega0 is not None
               else np.repeat((P[:, P_V0] / P[:, P_R])[:, None], 4, axis=1))
     kappa0 = (np.broadcast_to(inputs.kappa0, (S, 4)) if inputs.kappa0 is not None else np.zeros((S, 4)))
-    if inputs.torque is not None:
-        torque = np.ascontiguousarray(np.broadcast_to(inputs.torque, (S, inputs.torque.shape[-1])), dtype=float)
-        if torque.shape[1] < n_steps:
-            raise TcalError("torque series shorter than the simulation")
-        mode = TORQUE_SERIES
-    else:
-        torque, mode = np.zeros((S, 1)), TORQUE_CURVE
-    if inputs.foot is not None:
-        foot = np.ascontiguousarray(np.broadcast_to(inputs.foot, (S, inputs.foot.shape[-1])), dtype=float)
-        if foot.shape[1] < n_steps:
-            raise TcalError("foot-brake series shorter than the simulation")
-    else:
-        foot = np.zeros((S, 1))
+    torque = _series(inputs.torque, S, n_steps, "torque")
+    foot = _series(inputs.foot, S, n_steps, "foot-brake")
     out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
-    _kernel()(P, controllers, surf, np.ascontiguousarray(omega0, dtype=float),
-              np.ascontiguousarray(kappa0, dtype=float), torque, foot, mode, n_steps, config.dt, rec_every,
-              config.v_floor, config.v_stick, G, WHEEL_FREQ_FACTORS.copy(), out)
+    _kernel()(P, CTL, surf, np.ascontiguousarray(omega0, dtype=float), np.ascontiguousarray(kappa0, dtype=float),
+              np.zeros((S, 1)) if torque is None else torque, np.zeros((S, 1)) if foot is None else foot,
+              TORQUE_CURVE if torque is None else TORQUE_SERIES, n_steps, config.dt, rec_every, config.v_floor,
+              config.v_stick, G, WHEEL_FREQ_FACTORS.copy(), out)
     time = (np.arange(n_rec) + 1) * rec_every * config.dt
     return SimResult(time=time, rec=out, dt=config.dt, meta={"record_dt": rec_every * config.dt})

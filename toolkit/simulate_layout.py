@@ -8,6 +8,14 @@ from .vehicle import WHEELS as _WHEELS
 (P_M, P_L1, P_L2, P_H, P_FRR, P_R, P_IW, P_BRELAX, P_RDIFF, P_KDS, P_CDS, P_TSTALL, P_WFREE, P_KB, P_TAUB,
  P_PMAX, P_KP, P_CP, P_HP, P_XPILE, P_V0) = range(21)
 NPAR = 21
+# MachineParams keys of P_M … P_HP, in layout order (P_XPILE and P_V0 come from SimInputs)
+MACHINE_KEYS = (
+    "chassis.mass", "chassis.cg_to_front", "chassis.cg_to_rear", "chassis.cg_height", "chassis.rolling_resistance",
+    "wheel.dynamic_radius", "wheel.inertia", "wheel.relaxation_length", "driveline.diff_ratio",
+    "driveline.shaft_stiffness", "driveline.shaft_damping", "drive.stall_torque", "drive.free_speed",
+    "brake.torque_per_pressure", "brake.time_constant", "brake.max_pressure", "pile.stiffness", "pile.damping",
+    "pile.force_height",
+)
 # controller vector layout (per scenario)
 (C_TCMODE, C_K0, C_KP, C_KI, C_KD, C_TAUD, C_TAUT, C_B, C_DTC, C_ESMODE, C_A, C_W, C_HPF, C_GAIN, C_LPF,
  C_PHASE, C_LO, C_HI, C_PERWHEEL, C_BTHR, C_HOLD, C_TRACK) = range(22)

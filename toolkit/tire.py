@@ -1,6 +1,7 @@
 """Magic Formula tyre model (paper eqs. 10–11) and its exact peak.
 
-All functions broadcast over numpy arrays, so one call serves every wheel and every scenario.
+All functions broadcast over numpy arrays, so one call serves every wheel and every scenario; `mf_mu` (eq. 10,
+written only here) also compiles with numba and is what the simulator's step loop runs.
 """
 
 from __future__ import annotations
@@ -43,16 +44,10 @@ class MagicFormula:
 
 
 def mf_mu(kappa: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, E: ArrayLike = 0.0) -> np.ndarray:
-    """Eq. 10: μ(κ) = D·sin(C·atan(Bκ − E(Bκ − atan Bκ))). Odd in κ; broadcasts."""
+    """Eq. 10: μ(κ) = D·sin(C·atan(Bκ − E(Bκ − atan Bκ))). Odd in κ; broadcasts; F_x = μ·F_z is eq. 11."""
     bk = np.multiply(B, kappa)
     phi = bk - np.multiply(E, bk - np.arctan(bk))
     return np.multiply(D, np.sin(np.multiply(C, np.arctan(phi))))
-
-
-def mf_force(kappa: ArrayLike, fz: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike,
-             E: ArrayLike = 0.0) -> np.ndarray:
-    """Eq. 11: F_x = μ(κ)·F_N (N)."""
-    return mf_mu(kappa, B, C, D, E) * np.asarray(fz, dtype=float)
 
 
 def mf_dmu_dkappa(kappa: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike,

@@ -1,7 +1,8 @@
 """Longitudinal wheel-loader model: paper eqs. 1–9 and 12–13, written once for numpy and numba.
 
-Every function uses only arithmetic and numpy ufuncs, so it broadcasts over numpy arrays (wheels, scenarios)
-and also compiles unchanged with numba for the simulator's step loop (tcal.toolkit.simulate).
+Every function uses only arithmetic and numpy ufuncs (no np.where, no Python branches on values), so it
+broadcasts over numpy arrays (wheels, scenarios) and also compiles unchanged with numba: the simulator's step
+loop (tcal.toolkit._kernel) runs these very functions. Eq. 10 is tcal.toolkit.tire.mf_mu.
 Wheel order everywhere: 0 = front-left, 1 = front-right, 2 = rear-left, 3 = rear-right.
 """
 
@@ -48,8 +49,7 @@ def pile_force(x_into_pile, v, k_p, c_p):
     when ẋ_p < 0; that makes F_p jump at every tiny rebound (chatter at standstill). The max(0, ·) form is the
     same while pushing, continuous at ẋ_p = 0, and never pulls the machine.
     """
-    raw = k_p * x_into_pile + c_p * v
-    return np.where(x_into_pile > 0.0, np.maximum(raw, 0.0), 0.0)
+    return np.maximum(k_p * x_into_pile + c_p * v, 0.0) * (x_into_pile > 0.0)
 
 
 def rolling_resistance(f_rr, mass, g, v, v_stick):
@@ -144,15 +144,3 @@ def valve_step(p_actual, p_command, tau, dt):
     """Section 3.4: first-order valve + line lag, discretised exactly: p ← p + (1 − e^{−dt/τ})(p_cmd − p)."""
     return valve_step_gain(p_actual, p_command, valve_gain(tau, dt))
 
-
-def magic_formula(kappa, b, c, d, e):
-    """Eq. 10 (scalar/array form used by the step loop; identical to tcal.toolkit.tire.mf_mu)."""
-    bk = b * kappa
-    return d * np.sin(c * np.arctan(bk - e * (bk - np.arctan(bk))))
-
-
-def magic_formula_scalar(kappa, b, c, d, e):
-    """Eq. 10 for scalars, skipping the curvature term's arctan when E = 0 (the step loop's hot path)."""
-    bk = b * kappa
-    phi = bk if e == 0.0 else bk - e * (bk - np.arctan(bk))
-    return d * np.sin(c * np.arctan(phi))

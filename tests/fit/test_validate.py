@@ -21,14 +21,13 @@ from tcal.fit.validate import (
 )
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import G, MachineParams
-from tcal.toolkit.simulate import machine_vector
+from tcal.toolkit.vehicle import WHEELS
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "sample_logs" / "drive_cycle.blf"
 REALDATA = REPO / ".." / "shared" / "realdata"
 M = MachineParams()
 SURF = tire_surfaces(None, M)[0]
-WHEELS = ("fl", "fr", "rl", "rr")
 
 
 def table(duration=4.0, rate=100.0, torque=0.0, v0=0.0, calipers=None, foot=None, drop=()):
@@ -149,7 +148,7 @@ def test_initial_slip_guarded_at_standstill():
 def test_constant_torque_accelerates_as_newton_says():
     """R T_E / r_d − f_rr m g = (m + 4 I_w / r_d²) a (slip ≈ constant, its few-% effect on the inertia ignored)."""
     inp = prepare_log(table(torque=110.0), M)
-    pred = simulate_log(inp, machine_vector(M)[None, :], SURF)
+    pred = simulate_log(inp, M, SURF)
     r, m = M.wheel.dynamic_radius, M.chassis.mass
     a = (M.driveline.diff_ratio * 110.0 / r - M.chassis.rolling_resistance * m * G) / (m + 4 * M.wheel.inertia / r**2)
     assert slope(inp, pred, 1.5, 4.0) == pytest.approx(a, rel=5e-3)
@@ -159,7 +158,7 @@ def test_constant_torque_accelerates_as_newton_says():
 def test_caliper_pressure_brakes_as_newton_says(calipers, foot):
     """−(4 k_b p / r_d + f_rr m g) = (m + 4 I_w / r_d²) a with p the mean caliper (or the foot) pressure."""
     inp = prepare_log(table(duration=2.0, v0=4.0, calipers=calipers, foot=foot), M)
-    pred = simulate_log(inp, machine_vector(M)[None, :], SURF)
+    pred = simulate_log(inp, M, SURF)
     r, m = M.wheel.dynamic_radius, M.chassis.mass
     a = -(4 * M.brake.torque_per_pressure * 2e6 / r + M.chassis.rolling_resistance * m * G) / (
         m + 4 * M.wheel.inertia / r**2)
@@ -168,8 +167,7 @@ def test_caliper_pressure_brakes_as_newton_says(calipers, foot):
 
 def test_batch_rows_are_independent_machines():
     inp = prepare_log(table(torque=110.0, duration=2.0), M)
-    P = np.repeat(machine_vector(M)[None, :], 3, axis=0)
-    P[1, 0], P[2, 0] = 3000.0, 4500.0
+    P = [M.with_values({"mass": m}) for m in (M.chassis.mass, 3000.0, 4500.0)]
     pred = simulate_log(inp, P, SURF)["vehicle_speed"]
     single = simulate_log(inp, P[2:3], SURF)["vehicle_speed"]
     assert np.array_equal(pred[2], single[0])
@@ -180,8 +178,7 @@ def test_coarse_record_and_chunks_match_the_fine_record(monkeypatch):
     import tcal.fit.validate as val
 
     inp = prepare_log(table(torque=110.0, duration=4.0), M)
-    P = np.repeat(machine_vector(M)[None, :], 3, axis=0)
-    P[:, 0] = [3000.0, 3600.0, 4500.0]
+    P = [M.with_values({"mass": m}) for m in (3000.0, 3600.0, 4500.0)]
     fine = simulate_log(inp, P, SURF)
     assert val.record_every(inp.n_steps) == 1 and val.record_every(4 * 3600 * 1000) > 1
     monkeypatch.setattr(val, "MAX_RECORD_BYTES", 1.0e6)  # → every 4th step, chunks of 2 scenarios
@@ -251,9 +248,9 @@ def sample_signals():
 def test_sample_log_fit_and_wrong_mass(sample_signals):
     inp = prepare_log(sample_signals, M)
     assert "calipers" in inp.brake_source
-    good = simulate_log(inp, machine_vector(M)[None, :], SURF)
+    good = simulate_log(inp, M, SURF)
     heavy = M.with_values({"mass": 4500.0})
-    bad = simulate_log(inp, machine_vector(heavy)[None, :], SURF)
+    bad = simulate_log(inp, heavy, SURF)
     for c in SPEED_CHANNELS:
         t, y = inp.measured[c]
         fit_good = channel_metrics(t, y, good[c][0]).fit_pct

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from tcal.toolkit.control import ESParams, PIDParams
+from tcal.toolkit.control import Controller, ESParams, PIDParams
 from tcal.toolkit.params import G, MachineParams
 from tcal.toolkit.scenarios import get_scenario, summarize_scenario
-from tcal.toolkit.simulate import SimConfig, SimInputs, controller_vector, machine_vector, run_batch, surfaces_array
+from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
 from tcal.toolkit.tire import HIGH_MU
 
 M = MachineParams()
@@ -79,15 +79,10 @@ def test_eq7_twist_kinematics(high):
     assert np.allclose(r["twist"], twist_from_wheels, atol=1e-9)
 
 
-def _batch(ctl, inputs, duration, config=None):
-    S = len(ctl)
-    return run_batch(np.tile(machine_vector(M), (S, 1)), np.stack(ctl), inputs, duration, config)
-
-
 def test_rolling_at_constant_speed_balances_resistance():
     pid = PIDParams()
     inputs = SimInputs(surfaces=surfaces_array(HIGH_MU), v0=np.array([1.0]), pile_x=np.array([np.inf]))
-    r = _batch([controller_vector(False, 0.4, pid, OFF)], inputs, 20.0)
+    r = simulate(M, [Controller(False, 0.4, pid, OFF)], inputs, 20.0)
     fx = r.total_fx()[0, -1]
     f_roll = M.chassis.rolling_resistance * M.chassis.mass * G
     assert fx == pytest.approx(f_roll, rel=1e-3)
@@ -103,7 +98,7 @@ def test_standstill_60s_brakes_holding():
     n = 60_000
     inputs = SimInputs(surfaces=surfaces_array(HIGH_MU), v0=np.array([0.0]), pile_x=np.array([np.inf]),
                        torque=np.full((1, n), 150.0), foot=np.full((1, n), 6e6))
-    r = _batch([controller_vector(False, 0.4, PIDParams(), OFF)], inputs, 60.0)
+    r = simulate(M, [Controller(False, 0.4, PIDParams(), OFF)], inputs, 60.0)
     assert np.isfinite(r.rec).all()
     omega = r.wheels("omega")[0]
     assert np.all(omega == 0.0)  # held exactly: no chatter
@@ -116,11 +111,11 @@ def test_deterministic_and_batch_consistent():
     sc = get_scenario("paper-high-mu")
     pid, es = PIDParams(), ESParams()
     inputs = SimInputs(surfaces=surfaces_array(list(sc.surfaces)), v0=np.array([1.0]), pile_x=np.array([0.95]))
-    ctl = [controller_vector(True, 0.4, pid, es), controller_vector(True, 0.5, pid, OFF),
-           controller_vector(False, 0.4, pid, OFF)]
-    batch = _batch(ctl, inputs, 4.0)
-    again = _batch(ctl, inputs, 4.0)
-    single = _batch([ctl[1]], inputs, 4.0)
+    ctl = [Controller(True, 0.4, pid, es), Controller(True, 0.5, pid, OFF),
+           Controller(False, 0.4, pid, OFF)]
+    batch = simulate(M, ctl, inputs, 4.0)
+    again = simulate(M, ctl, inputs, 4.0)
+    single = simulate(M, [ctl[1]], inputs, 4.0)
     assert np.array_equal(batch.rec, again.rec)
     assert np.array_equal(batch.rec[1], single.rec[0])
 
@@ -128,9 +123,9 @@ def test_deterministic_and_batch_consistent():
 def test_step_size_convergence():
     sc = get_scenario("paper-high-mu")
     inputs = SimInputs(surfaces=surfaces_array(list(sc.surfaces)), v0=np.array([1.0]), pile_x=np.array([0.95]))
-    ctl = [controller_vector(True, 0.5, PIDParams(), OFF)]
-    coarse = _batch(ctl, inputs, 5.0, SimConfig(dt=1e-3))
-    fine = _batch(ctl, inputs, 5.0, SimConfig(dt=2.5e-4))
+    ctl = [Controller(True, 0.5, PIDParams(), OFF)]
+    coarse = simulate(M, ctl, inputs, 5.0, SimConfig(dt=1e-3))
+    fine = simulate(M, ctl, inputs, 5.0, SimConfig(dt=2.5e-4))
     assert np.abs(coarse["v"] - fine["v"]).max() < 0.01
     assert coarse.total_fx()[0, -1] == pytest.approx(fine.total_fx()[0, -1], rel=0.005)
 
@@ -140,7 +135,7 @@ def test_per_wheel_es_has_distinct_dithers_and_estimates():
     from tcal.toolkit.scenarios import run_scenarios
 
     es = ESParams(per_wheel=True)
-    r = run_scenarios(M, get_scenario("split-mu"), [controller_vector(True, 0.4, PIDParams(), es)], duration=40.0)
+    r = run_scenarios(M, get_scenario("split-mu"), [Controller(True, 0.4, PIDParams(), es)], duration=40.0)
     dither = r.wheels("kappa_ref")[0] - r.wheels("kappa_hat")[0]
     sel = r.time > 2.0
     freqs = np.fft.rfftfreq(sel.sum(), r.time[1] - r.time[0])

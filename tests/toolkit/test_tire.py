@@ -45,13 +45,3 @@ def test_paper_surfaces():
         assert s.mu(1e9) / s.mu_peak == pytest.approx(14.1 / 21.9, abs=0.002)
     # Peak force of the 3.6 t reference machine on high μ: the paper's 21.9 kN.
     assert HIGH_MU.mu_peak * 3600 * 9.81 == pytest.approx(21.9e3, rel=0.005)
-
-
-@given(st.floats(-3, 3), st.floats(1.0, 15.0), st.floats(1.05, 1.9), st.floats(0.1, 1.2),
-       st.sampled_from([0.0, -1.0, 0.5]))
-def test_step_loop_formula_equals_mf_mu(kappa, B, C, D, E):
-    from tcal.toolkit.vehicle import magic_formula, magic_formula_scalar
-
-    ref = mf_mu(kappa, B, C, D, E)
-    assert magic_formula_scalar(kappa, B, C, D, E) == pytest.approx(ref, rel=1e-14, abs=1e-15)
-    assert magic_formula(kappa, B, C, D, E) == pytest.approx(ref, rel=1e-14, abs=1e-15)

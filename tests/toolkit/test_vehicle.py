@@ -1,4 +1,8 @@
-"""Physics checks of the model equations (paper eqs. 1–13) that fail on a wrong sign or factor."""
+"""Physics checks of the model equations (paper eqs. 1–13) that fail on a wrong sign or factor.
+
+The simulator's compiled step loop (tcal.toolkit._kernel) runs these very functions, compiled by numba;
+`test_kernel_runs_these_functions` checks that the compiled forms it calls give the same numbers.
+"""
 
 import numpy as np
 import pytest
@@ -7,6 +11,7 @@ from hypothesis import strategies as st
 
 from tcal.toolkit import vehicle as v
 from tcal.toolkit.params import G, MachineParams
+from tcal.toolkit.tire import mf_mu
 
 M = MachineParams()
 c = M.chassis
@@ -93,3 +98,29 @@ def test_valve_lag_exact_first_order():
         p = v.valve_step(p, 1e6, 0.04, 1e-3)
     assert p == pytest.approx(1e6 * (1 - np.exp(-1.0)), rel=1e-12)
     assert v.caliper_pressure(2e6, 1e6) == 2e6 and v.caliper_pressure(1e6, 3e6) == 3e6
+
+
+KERNEL_CASES = [  # (name in tcal.toolkit._kernel, the numpy function, scalar arguments)
+    ("pile", v.pile_force, [(-0.1, 1.0, 1e5, 1e4), (0.1, -0.5, 1e5, 1e4), (0.01, -1.0, 1e5, 1e4)]),
+    ("static_loads", v.static_axle_loads, [(3600.0, G, 1.1, 0.9, 0.5, 12e3)]),
+    ("load_gain", v.load_transfer_gain, [(3600.0, 1.0, 1.1, 0.9)]),
+    ("shaft_speed", v.axle_shaft_speed, [(15.0, 2.0, 3.0)]),
+    ("ds_torques", v.driveshaft_torques, [(300.0, 0.01, -2.0, 1e4, 100.0)]),
+    ("wheel_torque", v.wheel_drive_torque, [(15.0, 150.0)]),
+    ("caliper", v.caliper_pressure, [(2e6, 1e6), (1e6, 3e6)]),
+    ("rolling", v.rolling_resistance, [(0.02, 3600.0, G, 0.004, 0.01), (0.02, 3600.0, G, -2.0, 0.01)]),
+    ("brake", v.brake_torque, [(0.5, 100.0, 1e5, 8.0, 1e-3), (5.0, 0.0, 200.0, 8.0, 1e-3)]),
+    ("conv", v.converter_torque, [(20.0, 400.0, 60.0), (90.0, 400.0, 60.0)]),
+    ("slip_step_at", v.slip_step_at, [(0.3, 3.0, 1.0, 1.0002, 0.394, 0.25, 1e-3)]),
+    ("mf", mf_mu, [(0.3, 3.18, 1.5546, 0.62, 0.0), (-0.7, 4.0, 1.6, 0.8, 0.3)]),
+]
+
+
+@pytest.mark.parametrize("name, fn, cases", KERNEL_CASES, ids=[c[0] for c in KERNEL_CASES])
+def test_kernel_runs_these_functions(name, fn, cases):
+    from tcal.toolkit import _kernel
+
+    compiled = getattr(_kernel, name)
+    assert compiled.py_func is fn  # the kernel compiles this very function, no copy of its equation
+    for args in cases:
+        assert np.allclose(compiled(*args), fn(*args), rtol=1e-14, atol=0.0)
