@@ -165,14 +165,23 @@ def _rows(a: np.ndarray | float | None, ndim: int) -> int:
     return 1 if a is None or np.ndim(a) <= ndim else int(np.shape(a)[0])
 
 
-def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray | None:
-    """(S, n) contiguous copy of a per-step input series, checked to cover the simulation."""
+def _own(a: np.ndarray | float, shape: tuple[int, ...]) -> np.ndarray:
+    """A fresh writeable C-contiguous float copy of `a` broadcast to `shape`.
+
+    Every kernel argument is one: numba compiles a separate specialisation (≈ 80 s CPU) for each combination of
+    read-only flags, and a broadcast view is read-only, so views would multiply the compile time.
+    """
+    return np.array(np.broadcast_to(np.asarray(a, dtype=float), shape), dtype=float, order="C")
+
+
+def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray:
+    """(S, n) per-step input series, checked to cover the simulation ((S, 1) zeros when None)."""
     if a is None:
-        return None
+        return np.zeros((S, 1))
     a = np.atleast_2d(np.asarray(a, dtype=float))
     if a.shape[1] < n_steps:
         raise TcalError(f"{what} series shorter than the simulation")
-    return np.broadcast_to(a, (S, a.shape[1])).copy()
+    return _own(a, (S, a.shape[1]))
 
 
 def _kernel():
@@ -200,20 +209,16 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     n_steps = int(round(duration / config.dt))
     rec_every = max(1, int(round(config.record_dt / config.dt)))
     n_rec = n_steps // rec_every
-    P = np.broadcast_to(np.stack([_machine_vector(m) for m in machines]), (S, NPAR)).copy()
-    CTL = np.broadcast_to(np.stack([_controller_vector(c) for c in controllers]), (S, NCTL)).copy()
+    P = _own(np.stack([_machine_vector(m) for m in machines]), (S, NPAR))
+    CTL = _own(np.stack([_controller_vector(c) for c in controllers]), (S, NCTL))
     P[:, P_XPILE] = np.broadcast_to(inputs.pile_x, (S,))
     P[:, P_V0] = np.broadcast_to(inputs.v0, (S,))
-    surf = np.ascontiguousarray(np.broadcast_to(inputs.surfaces, (S, 4, 4)), dtype=float)
-    omega0 = (np.broadcast_to(inputs.omega0, (S, 4)) if inputs.omega0 is not None
-              else np.repeat((P[:, P_V0] / P[:, P_R])[:, None], 4, axis=1))
-    kappa0 = (np.broadcast_to(inputs.kappa0, (S, 4)) if inputs.kappa0 is not None else np.zeros((S, 4)))
-    torque = _series(inputs.torque, S, n_steps, "torque")
-    foot = _series(inputs.foot, S, n_steps, "foot-brake")
+    omega0 = (P[:, P_V0] / P[:, P_R])[:, None] if inputs.omega0 is None else inputs.omega0
+    kappa0 = 0.0 if inputs.kappa0 is None else inputs.kappa0
     out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
-    _kernel()(P, CTL, surf, np.ascontiguousarray(omega0, dtype=float), np.ascontiguousarray(kappa0, dtype=float),
-              np.zeros((S, 1)) if torque is None else torque, np.zeros((S, 1)) if foot is None else foot,
-              TORQUE_CURVE if torque is None else TORQUE_SERIES, n_steps, config.dt, rec_every, config.v_floor,
-              config.v_stick, G, WHEEL_FREQ_FACTORS.copy(), out)
+    _kernel()(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
+              _series(inputs.torque, S, n_steps, "torque"), _series(inputs.foot, S, n_steps, "foot-brake"),
+              TORQUE_CURVE if inputs.torque is None else TORQUE_SERIES, n_steps, config.dt, rec_every,
+              config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
     time = (np.arange(n_rec) + 1) * rec_every * config.dt
     return SimResult(time=time, rec=out, dt=config.dt, meta={"record_dt": rec_every * config.dt})
