@@ -26,17 +26,17 @@ import numpy as np
 import pandas as pd
 
 from tcal.toolkit.io.dbc import load_plan
-from tcal.toolkit.io.decode import reference_dbc, reference_map
 from tcal.toolkit.io.mapping import CANONICAL, load_mapping
+from tcal.toolkit.io.reference import reference_dbc, reference_map
 from tcal.toolkit.io.writer import write_log
 
 _CHILD = r"""
 import json, resource, sys, time
 t0 = time.perf_counter()
-from tcal.toolkit.io.decode import _resolve_inputs, decode_frames, decode_log
+from tcal.toolkit.io.decode import resolve_inputs, decode_frames, decode_log
 from tcal.toolkit.io.readers import read_log
 t1 = time.perf_counter()
-plan, mapping = _resolve_inputs(None, None)      # DBC → plan, mapping → SI factors (cantools, pint or cache)
+plan, mapping = resolve_inputs(None, None)      # DBC → plan, mapping → SI factors (cantools, pint or cache)
 t2 = time.perf_counter()
 frames = read_log(sys.argv[1])                   # the readers' BLF parser (numba)
 t3 = time.perf_counter()

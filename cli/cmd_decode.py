@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import emit, json_option, progress
+from .common import dbc_option, emit, json_option, map_option, progress
 
 
 def _human_list(result: dict[str, Any]) -> str:
@@ -42,8 +42,8 @@ def _human(result: dict[str, Any]) -> str:
 
 @click.command("decode")
 @click.argument("log", required=False, type=click.Path(dir_okay=False))
-@click.option("--dbc", "dbc", type=click.Path(dir_okay=False), help="DBC file (default: the reference machine).")
-@click.option("--map", "map_path", type=click.Path(dir_okay=False), help="Signal mapping TOML (contract §2).")
+@dbc_option
+@map_option
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Output table: OUT.parquet or OUT.csv.")
 @click.option("--rate", type=float, help="Resample every channel to this rate (Hz).")
 @click.option("--start", type=float, help="Start of the window (s from the first frame).")
@@ -53,7 +53,7 @@ def _human(result: dict[str, Any]) -> str:
 @click.option("--keep-going", is_flag=True, help="On a damaged log, keep what was decoded before the fault.")
 @click.option("--list", "list_only", is_flag=True, help="Only list the DBC's messages and signals.")
 @json_option
-def decode(log: str | None, dbc: str | None, map_path: str | None, output: str | None, rate: float | None,
+def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | None, rate: float | None,
            start: float | None, stop: float | None, tz: str | None, fmt: str | None, keep_going: bool,
            list_only: bool, as_json: bool) -> None:
     """Decode a CAN log with a DBC into canonical SI channels.
@@ -80,6 +80,6 @@ def decode(log: str | None, dbc: str | None, map_path: str | None, output: str |
     from tcal.toolkit.io.decode import decode_to_file
 
     with progress("decoding", None, enabled=not as_json):
-        result = decode_to_file(log, output, dbc, map_path, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
+        result = decode_to_file(log, output, dbc, mapping, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
                                 keep_going=keep_going)
     emit(result, as_json, _human)

@@ -6,20 +6,7 @@ from typing import Any
 
 import click
 
-from .common import emit, info, json_option, progress
-
-_log_options = [
-    click.option("--dbc", "dbc", type=click.Path(dir_okay=False), help="DBC file (default: the reference machine)."),
-    click.option("--map", "map_path", type=click.Path(dir_okay=False), help="Signal mapping TOML (contract §2)."),
-    click.option("--machine", "machine", type=click.Path(dir_okay=False),
-                 help="Machine TOML with the [implement] geometry (default: the reference machine)."),
-]
-
-
-def log_options(f: Any) -> Any:
-    for opt in reversed(_log_options):
-        f = opt(f)
-    return f
+from .common import emit, info, json_option, log_options, progress
 
 
 def _human_cal(r: dict[str, Any]) -> str:
@@ -45,7 +32,7 @@ def _human_est(r: dict[str, Any]) -> str:
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Calibration file CAL.json.")
 @log_options
 @json_option
-def calibrate_force(cal_log: str, output: str, dbc: str | None, map_path: str | None, machine: str | None,
+def calibrate_force(cal_log: str, output: str, dbc: str | None, mapping: str | None, machine: str | None,
                     as_json: bool) -> None:
     """Calibrate the pushing-force map on a load-cell run.
 
@@ -61,7 +48,7 @@ def calibrate_force(cal_log: str, output: str, dbc: str | None, map_path: str | 
     from tcal.estimators.force import run_calibrate_force
 
     with progress("calibrating push force", None, enabled=not as_json):
-        result = run_calibrate_force(cal_log, output, dbc_path=dbc, map_path=map_path, machine_path=machine)
+        result = run_calibrate_force(cal_log, output, dbc=dbc, mapping=mapping, machine=machine)
     emit(result, as_json, _human_cal)
 
 
@@ -73,7 +60,7 @@ def calibrate_force(cal_log: str, output: str, dbc: str | None, map_path: str | 
 @click.option("--smooth", is_flag=True, help="Offline: Rauch–Tung–Striebel smoothing instead of the causal filter.")
 @log_options
 @json_option
-def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | None, map_path: str | None,
+def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | None, mapping: str | None,
                    machine: str | None, as_json: bool) -> None:
     """Estimate pushing force from cylinder pressures.
 
@@ -89,8 +76,7 @@ def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | Non
     from tcal.estimators.force import run_estimate_force
 
     with progress("estimating push force", None, enabled=not as_json):
-        result = run_estimate_force(log, cal, output, smooth=smooth, dbc_path=dbc, map_path=map_path,
-                                    machine_path=machine)
+        result = run_estimate_force(log, cal, output, smooth=smooth, dbc=dbc, mapping=mapping, machine=machine)
     for w in result.get("warnings", []):
         info(f"warning: {w}")
     emit(result, as_json, _human_est)

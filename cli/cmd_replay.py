@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .common import emit, info, json_option, progress
+from .common import emit, file_option, info, json_option, log_options, progress
 
 
 def _human(d: dict) -> str:
@@ -32,14 +32,10 @@ def _human(d: dict) -> str:
 
 @click.command("replay")
 @click.argument("log", type=click.Path(dir_okay=False))
-@click.option("--dbc", type=click.Path(dir_okay=False), default=None,
-              help="DBC (default: the reference DBC next to LOG, else built in).")
-@click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None, help="Signal mapping TOML.")
-@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None, help="Machine TOML.")
-@click.option("--cal", "cal_path", type=click.Path(dir_okay=False), default=None,
-              help="Force calibration CAL.json (tcal calibrate-force).")
-@click.option("--tire", type=click.Path(dir_okay=False), default=None,
-              help="FIT.json or .tir to use instead of identifying the surface from the log.")
+@log_options
+@file_option("--cal", "cal", "Force calibration CAL.json from tcal calibrate-force (default: the reference file "
+             "next to LOG, else the built-in one).")
+@file_option("--tire", "tire", "FIT.json or .tir to use instead of identifying the surface from the log.")
 @click.option("--setpoint0", type=float, default=0.4, show_default=True, help="Initial slip setpoint κ0 of the ES.")
 @click.option("--es", "es_mode", type=click.Choice(["augmented", "standard"]), default="augmented",
               show_default=True, help="Extremum-seeking variant.")
@@ -49,7 +45,7 @@ def _human(d: dict) -> str:
               help="Rerun recording (.rrd); default replay.rrd next to the report (or the log without -o).")
 @click.option("--no-rerun", is_flag=True, help="Do not write a rerun recording.")
 @json_option
-def replay(log: str, dbc: str | None, map_path: str | None, machine_path: str | None, cal_path: str | None,
+def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, cal: str | None,
            tire: str | None, setpoint0: float, es_mode: str, out_path: str | None, rrd_path: str | None,
            no_rerun: bool, as_json: bool) -> None:
     """Replay a field log through PID + augmented ES and predict the traction gain.
@@ -71,8 +67,8 @@ def replay(log: str, dbc: str | None, map_path: str | None, machine_path: str | 
     from .common import to_json
 
     with progress("replay", total=6) as advance:
-        report = replay_log(log, dbc=dbc, mapping=map_path, machine_path=machine_path, cal_path=cal_path,
-                            tire=tire, setpoint0=setpoint0, es_mode=es_mode, progress=advance)
+        report = replay_log(log, dbc=dbc, mapping=mapping, machine=machine, cal=cal, tire=tire, setpoint0=setpoint0,
+                            es_mode=es_mode, progress=advance)
         result = report.to_dict()
         if not no_rerun:
             from tcal.replay.recording import write_recording

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import emit, info, json_option
+from .common import emit, info, json_option, machine_option
 
 
 def _human(d: dict) -> str:
@@ -27,14 +27,13 @@ def _human(d: dict) -> str:
 @click.option("--setpoint", type=float, default=0.4, show_default=True,
               help="Fixed slip setpoint, and the ES starting value κ0.")
 @click.option("--duration", type=float, default=None, help="Simulated time in s (default 10).")
-@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
-              help="Machine TOML (contract §3); default: the reference machine.")
+@machine_option
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="Write the three runs' time series (SI units) to this CSV.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write speeds, ΣF_x and the setpoint to this PNG.")
 @json_option
-def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float | None, machine_path: str | None,
+def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float | None, machine: str | None,
              csv_path: str | None, plot_path: str | None, as_json: bool) -> None:
     """Run a built-in scenario three ways: no TC, fixed setpoint, and ES.
 
@@ -53,8 +52,7 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float 
     from tcal.toolkit.scenarios import get_scenario, plot_summary, summarize_scenario, summary_frame, with_duration
 
     scenario = with_duration(get_scenario(scenario_name), duration)
-    machine = load_machine(machine_path)
-    summary = summarize_scenario(machine, scenario, setpoint=setpoint, es=ESParams(mode=es_mode))
+    summary = summarize_scenario(load_machine(machine), scenario, setpoint=setpoint, es=ESParams(mode=es_mode))
     result = summary.to_dict()
     if csv_path:
         with atomic_path(csv_path, suffix=".csv") as tmp:

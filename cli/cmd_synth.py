@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import emit, info, json_option
+from .common import emit, info, json_option, machine_option
 
 
 @click.command("synth")
@@ -13,10 +13,9 @@ from .common import emit, info, json_option
               help="Log to write: .blf or .asc.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
 @click.option("--duration", type=float, default=None, help="Length in s (push runs default 10, calibration 60).")
-@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
-              help="Machine TOML; default: the reference machine.")
+@machine_option
 @json_option
-def synth(run_name: str, out_path: str, seed: int, duration: float | None, machine_path: str | None,
+def synth(run_name: str, out_path: str, seed: int, duration: float | None, machine: str | None,
           as_json: bool) -> None:
     """Simulate a run and write it as a CAN log (BLF or ASC) through the reference DBC.
 
@@ -33,6 +32,6 @@ def synth(run_name: str, out_path: str, seed: int, duration: float | None, machi
     from tcal.replay.synth import synth_log
     from tcal.toolkit.params import load_machine
 
-    res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine_path))
+    res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine))
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
     emit(res.to_dict(), as_json)

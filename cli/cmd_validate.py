@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import emit, info, json_option, progress
+from .common import emit, file_option, info, json_option, log_options, progress
 
 
 def _fmt(v: Any, spec: str) -> str:
@@ -52,14 +52,8 @@ def _human(d: dict[str, Any]) -> str:
 
 @click.command("validate")
 @click.argument("log", type=click.Path(dir_okay=False))
-@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
-              help="Machine TOML (contract §3); default: the reference machine.")
-@click.option("--tire", "tire_path", type=click.Path(dir_okay=False), default=None,
-              help="Tyre .tir or FIT.json; default: the high-μ reference surface.")
-@click.option("--dbc", "dbc_path", type=click.Path(dir_okay=False), default=None,
-              help="DBC of the log; default: the reference machine DBC.")
-@click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None,
-              help="Signal mapping TOML (contract §2).")
+@log_options
+@file_option("--tire", "tire", "Tyre .tir or FIT.json; default: the high-μ reference surface.")
 @click.option("--fit-params", "fit_params", default=None, metavar="P1,P2,…",
               help="Calibrate these machine parameters (e.g. mass,rolling_resistance) by least squares.")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
@@ -69,7 +63,7 @@ def _human(d: dict[str, Any]) -> str:
 @click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
               help="How the logged inputs are put onto the 1 ms simulator grid.")
 @json_option
-def validate(log: str, machine_path: str | None, tire_path: str | None, dbc_path: str | None, map_path: str | None,
+def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None, tire: str | None,
              fit_params: str | None, output: str | None, plot_path: str | None, interp: str, as_json: bool) -> None:
     """Drive the vehicle model open loop with a log's torque and brake pressure and compare speeds.
 
@@ -88,11 +82,10 @@ def validate(log: str, machine_path: str | None, tire_path: str | None, dbc_path
 
     names = [p for p in fit_params.split(",")] if fit_params is not None else None
     with progress("calibrating", None, enabled=bool(names)) as advance:
-        result = validate_log(log, machine_path=machine_path, tire_path=tire_path, dbc_path=dbc_path,
-                              map_path=map_path, fit_params=names, output=output, plot_path=plot_path,
-                              interp=interp, callback=lambda _n: advance(1))
+        result = validate_log(log, machine=machine, tire=tire, dbc=dbc, mapping=mapping, fit_params=names,
+                              output=output, plot_path=plot_path, interp=interp, callback=lambda _n: advance(1))
     d = result.to_dict()
-    if tire_path is None:
+    if tire is None:
         info("no --tire: using the high-μ reference surface HIGH_MU")
     for w in d["written"]:
         info(f"wrote {w}")

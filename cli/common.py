@@ -13,6 +13,25 @@ import click
 
 json_option = click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
 
+_NEAR = "default: the reference file next to LOG, else the built-in reference machine"
+
+
+def file_option(flag: str, dest: str, help: str, **kw: Any) -> Callable[[Any], Any]:
+    """A `--flag FILE` option stored as `dest` (a file, not a folder; None when not given)."""
+    return click.option(flag, dest, type=click.Path(dir_okay=False), default=None, help=help, **kw)
+
+
+dbc_option = file_option("--dbc", "dbc", f"DBC of the log ({_NEAR}).")
+map_option = file_option("--map", "mapping", f"Signal mapping TOML, contract §2 ({_NEAR}; with --dbc alone: the "
+                         "DBC's signals named like canonical channels).")
+machine_option = file_option("--machine", "machine", "Machine TOML (contract §3); default: the reference machine.")
+log_machine_option = file_option("--machine", "machine", f"Machine TOML, contract §3 ({_NEAR}).")
+
+
+def log_options(f: Any) -> Any:
+    """--dbc, --map, --machine: the options of every command that reads a log (contract §5)."""
+    return dbc_option(map_option(log_machine_option(f)))
+
 
 def _clean(obj: Any) -> Any:
     """Make an object JSON-safe: numpy scalars → float, NaN/inf → None."""

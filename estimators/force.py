@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tcal.toolkit.errors import TcalError
+from tcal.toolkit.filters import hold_last
 from tcal.toolkit.implement_params import ImplementParams
 
 from . import linkage
@@ -70,16 +70,6 @@ class ForceEstimate:
         return out
 
 
-def _hold(t_all: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Sample-and-hold of the last finite value (causal); leading NaNs take the first finite value."""
-    ok = np.isfinite(x)
-    idx = np.where(ok, np.arange(len(x)), 0)
-    np.maximum.accumulate(idx, out=idx)
-    out = x[idx]
-    out[: int(np.argmax(ok))] = x[int(np.argmax(ok))]
-    return out
-
-
 def _arrays(signals: pd.DataFrame, source: str, need_ref: bool = False) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Time base + required channels as float arrays (missing channels / bad time are TcalErrors naming them).
 
@@ -111,7 +101,7 @@ def _arrays(signals: pd.DataFrame, source: str, need_ref: bool = False) -> tuple
     t = t[keep]
     if len(t) < 2:
         raise TcalError(f"only {len(t)} pressure samples", path=source)
-    sig = {c: _hold(t_all, x)[base][keep] for c, x in raw.items()}
+    sig = {c: hold_last(x)[base][keep] for c, x in raw.items()}
     if has_ref:
         r = signals["push_force_ref"].to_numpy(dtype=float)
         ok = np.isfinite(r)
@@ -172,54 +162,22 @@ def estimate_force(signals: pd.DataFrame, cal: ForceCalibration, smooth: bool = 
 # ------------------------------------------------------------------------------------------- file level
 
 
-def load_signals(log_path: str | os.PathLike[str], dbc_path: str | os.PathLike[str] | None = None,
-                 map_path: str | os.PathLike[str] | None = None) -> pd.DataFrame:
-    """Signals table of a log: a decoded table (.parquet/.csv from `tcal decode`) or a CAN log (`decode_log`)."""
-    import pandas as pd
-
-    p = Path(log_path)
-    if not p.is_file():
-        raise TcalError("log file not found", path=p)
-    suffix = p.suffix.lower()
-    if suffix == ".parquet":
-        try:
-            return pd.read_parquet(p)
-        except Exception as exc:  # pyarrow raises several types for a corrupt file
-            raise TcalError(f"cannot read parquet ({type(exc).__name__}: {exc})", path=p) from None
-    if suffix == ".csv" and _is_signals_csv(p):
-        try:
-            return pd.read_csv(p)
-        except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-            raise TcalError(f"cannot read CSV ({exc})", path=p) from None
-    from tcal.toolkit.io.decode import decode_log
-
-    return decode_log(p, dbc_path, map_path).signals
-
-
-def _is_signals_csv(path: Path) -> bool:
-    """A decoded signals table (header `time` + canonical channels), not a CAN-frame CSV log."""
-    try:
-        with path.open(encoding="utf-8", errors="replace") as fh:
-            header = [h.strip() for h in fh.readline().split(",")]
-    except OSError:
-        return False
-    return "time" in header and any(c in header for c in REQUIRED + ("push_force_ref",))
-
-
 def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.PathLike[str], *,
-                        dbc_path: str | None = None, map_path: str | None = None,
-                        machine_path: str | None = None) -> dict[str, Any]:
+                        dbc: str | None = None, mapping: str | None = None, machine: str | None = None
+                        ) -> dict[str, Any]:
     """`tcal calibrate-force`: fit on a load-cell log, write CAL.json atomically, return the summary.
 
     `rmse_N` (contract §5) is the held-out RMSE of what `estimate-force` outputs (causal filter);
     `rmse_val_N` that of the static map alone, `rmse_physics_val_N` that of the uncalibrated statics.
     """
     from tcal.toolkit.atomic import write_text_atomic
+    from tcal.toolkit.io.load import load_log
+    from tcal.toolkit.io.reference import reference_file
     from tcal.toolkit.params import load_machine
 
-    machine = load_machine(machine_path)
-    signals = load_signals(log_path, dbc_path, map_path)
-    cal = calibrate_force(signals, machine.implement, machine_name=machine.name, source=str(log_path))
+    m = load_machine(reference_file("machine", log_path, machine))
+    signals = load_log(log_path, dbc, mapping).signals
+    cal = calibrate_force(signals, m.implement, machine_name=m.name, source=str(log_path))
     write_text_atomic(out_path, cal.to_json())
     v = cal.validation
     return {"n": int(v["n_train"] + v["n_val"]), "rmse_N": v["rmse_filtered_N"],
@@ -230,15 +188,17 @@ def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.Pat
 
 
 def run_estimate_force(log_path: str | os.PathLike[str], cal_path: str | os.PathLike[str],
-                       out_path: str | os.PathLike[str], *, smooth: bool = False, dbc_path: str | None = None,
-                       map_path: str | None = None, machine_path: str | None = None) -> dict[str, Any]:
+                       out_path: str | os.PathLike[str], *, smooth: bool = False, dbc: str | None = None,
+                       mapping: str | None = None, machine: str | None = None) -> dict[str, Any]:
     """`tcal estimate-force`: check the calibration is for this machine, estimate, write OUT.csv atomically."""
     from tcal.toolkit.atomic import atomic_path
+    from tcal.toolkit.io.load import load_log
+    from tcal.toolkit.io.reference import reference_file
     from tcal.toolkit.params import load_machine
 
-    machine = load_machine(machine_path)
-    cal = load_calibration_for(cal_path, machine.name, machine.implement)
-    signals = load_signals(log_path, dbc_path, map_path)
+    m = load_machine(reference_file("machine", log_path, machine))
+    cal = load_calibration_for(cal_path, m.name, m.implement)
+    signals = load_log(log_path, dbc, mapping).signals
     est = estimate_force(signals, cal, smooth=smooth, source=str(log_path))
     with atomic_path(out_path) as tmp:
         est.to_frame().to_csv(tmp, index=False)

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from tcal.toolkit.errors import TcalError
+from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.implement_params import ImplementParams
 
 from . import linkage
@@ -98,16 +99,6 @@ def pressure_noise_gain(p: ImplementParams, time: np.ndarray, sig: dict[str, np.
         bumped[c] = np.asarray(sig[c], dtype=float) + 1.0e5
         g2 += ((features(p, time, bumped, center) @ weights - base) / 1.0e5) ** 2
     return g2
-
-
-def zero_phase_lowpass(time: np.ndarray, x: np.ndarray, cutoff_hz: float = FIT_CUTOFF_HZ) -> np.ndarray:
-    """Offline zero-phase 2nd-order Butterworth low-pass (filtfilt); used only for fitting."""
-    from scipy.signal import butter, sosfiltfilt
-
-    fs = 1.0 / float(np.median(np.diff(time)))
-    if cutoff_hz >= 0.45 * fs:
-        return np.asarray(x, dtype=float)
-    return sosfiltfilt(butter(2, cutoff_hz, fs=fs, output="sos"), np.asarray(x, dtype=float))
 
 
 def ridge_to_prior(X: np.ndarray, y: np.ndarray, lam: float, prior: np.ndarray = PRIOR) -> np.ndarray:
@@ -278,11 +269,12 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     phys = X @ PRIOR
     # fit on zero-phase low-passed copies: the map is linear in the pressures, so smoothing both sides
     # removes the sensor noise from the regressors (no errors-in-variables bias) without biasing the fit
-    Xs = features(implement, t, {k: zero_phase_lowpass(t, v) for k, v in sig.items()}, center)
+    fs = 1.0 / float(np.median(np.diff(t)))
+    Xs = features(implement, t, {k: zero_phase_lowpass(v, fs, FIT_CUTOFF_HZ) for k, v in sig.items()}, center)
 
     def fit(lag: float, lam: float | None) -> tuple[np.ndarray, np.ndarray, float]:
         y = linkage.first_order_lag(t, ref, lag)  # the reference as the (first-order lag) sensors see it
-        ys = zero_phase_lowpass(t, y)
+        ys = zero_phase_lowpass(y, fs, FIT_CUTOFF_HZ)
         lam = choose_lambda(Xs[tr], ys[tr]) if lam is None else lam
         return y, ridge_to_prior(Xs[tr], ys[tr], lam), lam
 

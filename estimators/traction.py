@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tcal.toolkit import vehicle as v
+from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.params import G, MachineParams
 
 FUSION_CROSSOVER_HZ = 0.5
@@ -65,15 +66,6 @@ def relaxation_slip(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, r_d: f
     return out
 
 
-def _zero_phase_lowpass(x: np.ndarray, fs: float, fc: float) -> np.ndarray:
-    from scipy.signal import butter, sosfiltfilt
-
-    if fc >= 0.5 * fs or len(x) < 16:
-        return x.copy()
-    sos = butter(2, fc, fs=fs, output="sos")
-    return sosfiltfilt(sos, x)
-
-
 def measure_traction(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, drive_torque: np.ndarray,
                      push_force: np.ndarray, machine: MachineParams, *, accel: np.ndarray | None = None,
                      brake_pressure: np.ndarray | None = None) -> TractionMeasurement:
@@ -98,7 +90,7 @@ def measure_traction(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, drive
         valid = ~held.any(axis=1)
     fx_wheel = (dl.diff_ratio * drive_torque - wh.inertia * wdot.sum(axis=1) - t_brake.sum(axis=1)) / wh.dynamic_radius
     wheel_side = np.where(valid, fx_wheel, fx_chassis)
-    fused = wheel_side + _zero_phase_lowpass(fx_chassis - wheel_side, 1.0 / dt, FUSION_CROSSOVER_HZ)
+    fused = wheel_side + zero_phase_lowpass(fx_chassis - wheel_side, 1.0 / dt, FUSION_CROSSOVER_HZ)
     fzf, fzr = v.wheel_loads(ch.mass, G, ch.cg_to_front, ch.cg_to_rear, ch.cg_height, machine.pile.force_height,
                              a, push_force)
     fz = np.stack([fzf, fzf, fzr, fzr], axis=1)

@@ -195,7 +195,7 @@ def _static_load(machine: MachineParams, axle: str) -> float:
     return 0.5 * c.mass * G * arm / c.wheelbase
 
 
-def tire_surfaces(tire_path: str | os.PathLike[str] | None, machine: MachineParams) -> tuple[np.ndarray, str, dict]:
+def tire_surfaces(tire: str | os.PathLike[str] | None, machine: MachineParams) -> tuple[np.ndarray, str, dict]:
     """(4, 4) B, C, D, E per wheel, the tyre source text, and the coefficients (front/rear, `fz_N`) for the report.
 
     A --tire file is evaluated at each axle's static wheel load (m g l2 / 2l front, m g l1 / 2l rear); without
@@ -204,16 +204,16 @@ def tire_surfaces(tire_path: str | os.PathLike[str] | None, machine: MachinePara
     from tcal.toolkit.tire import HIGH_MU
 
     shifted = False
-    if tire_path is None:
+    if tire is None:
         front = rear = HIGH_MU
         source = "default: HIGH_MU (the high-μ reference surface; no --tire given)"
     else:
         from .tire_io import load_tire
 
-        curves = [load_tire(tire_path, fz=_static_load(machine, axle)) for axle in ("front", "rear")]
+        curves = [load_tire(tire, fz=_static_load(machine, axle)) for axle in ("front", "rear")]
         front, rear = (c.coefficients for c in curves)
         shifted = any("shifted" in c.peak_method for c in curves)
-        source = os.fspath(tire_path)
+        source = os.fspath(tire)
     loads = {axle: _static_load(machine, axle) for axle in ("front", "rear")}
     surf = np.array([[s.B, s.C, s.D, s.E] for s in (front, front, rear, rear)], dtype=float)
     coeffs = {axle: {**{k: float(getattr(s, k)) for k in "BCDE"}, "fz_N": loads[axle]}
@@ -497,17 +497,19 @@ class ValidationResult:
         }
 
 
-def validate_log(log_path: str | os.PathLike[str], *, machine_path: str | os.PathLike[str] | None = None,
-                 tire_path: str | os.PathLike[str] | None = None, dbc_path: str | os.PathLike[str] | None = None,
-                 map_path: str | os.PathLike[str] | None = None, fit_params: Sequence[str] | None = None,
+def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike[str] | None = None,
+                 tire: str | os.PathLike[str] | None = None, dbc: str | os.PathLike[str] | None = None,
+                 mapping: str | os.PathLike[str] | None = None, fit_params: Sequence[str] | None = None,
                  output: str | os.PathLike[str] | None = None, plot_path: str | os.PathLike[str] | None = None,
                  interp: str = "linear", callback: Callable[[int], None] | None = None) -> ValidationResult:
     """`tcal validate`: decode the log, run the model open loop on its inputs, compare; optionally calibrate.
 
+    `machine`, `dbc`, `mapping`: None → the reference file next to the log, else the built-in one.
     `output` (needs `fit_params`) receives the calibrated machine TOML; `plot_path` the fig. 9 style plot.
     """
     from tcal.toolkit.atomic import write_text_atomic
-    from tcal.toolkit.io.decode import decode_log
+    from tcal.toolkit.io.load import load_log
+    from tcal.toolkit.io.reference import builtin_file, reference_file
     from tcal.toolkit.params import load_machine, machine_to_toml
 
     if output is not None and not fit_params:
@@ -516,14 +518,17 @@ def validate_log(log_path: str | os.PathLike[str], *, machine_path: str | os.Pat
     for target in (output, plot_path):
         if target is not None and not Path(target).parent.is_dir():
             raise TcalError("output folder does not exist", path=Path(target).parent)
-    machine = load_machine(machine_path)
-    surfaces, tire_source, coeffs = tire_surfaces(tire_path, machine)
-    signals = decode_log(log_path, dbc_path, map_path).signals
+    machine_file = reference_file("machine", log_path, machine)
+    machine_source = (os.fspath(machine) if machine is not None else "reference (built-in)"
+                      if machine_file == builtin_file("machine") else f"{machine_file} (next to the log)")
+    machine = load_machine(machine_file)
+    surfaces, tire_source, coeffs = tire_surfaces(tire, machine)
+    signals = load_log(log_path, dbc, mapping).signals
     inputs = prepare_log(signals, machine, interp=interp, source=os.fspath(log_path))
     pred = simulate_log(inputs, machine, surfaces)
     predicted = {c: v[0] for c, v in pred.items()}
     result = ValidationResult(log=os.fspath(log_path),
-                              machine_source=os.fspath(machine_path) if machine_path else "reference (built-in)",
+                              machine_source=machine_source,
                               tire_source=tire_source, surface=coeffs, inputs=inputs, predicted=predicted,
                               metrics=compare(inputs, predicted))
     if "note" in coeffs:

@@ -17,6 +17,7 @@ import numpy as np
 
 from tcal.toolkit.control import Controller, ESParams, PIDParams
 from tcal.toolkit.errors import TcalError
+from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.params import MachineParams, load_machine
 from tcal.toolkit.tire import MagicFormula
 from tcal.toolkit.vehicle import WHEELS
@@ -30,36 +31,15 @@ DRIVE_FIT_LEAD_S = 0.5  # the torque–speed curve is fitted from this long befo
 CROP_BEFORE_S = 5.0  # rows kept before the coarse push start (lead-in, filter settling)
 CROP_AFTER_S = 2.0
 N_DRAWS = 48  # surfaces drawn from the fit's covariance for the gain interval
-REFERENCE_FILES = {"dbc": "reference_machine.dbc", "map": "reference_map.toml",
-                   "machine": "reference_machine.toml", "cal": "reference_force_cal.json"}
 REQUIRED = tuple(f"wheel_speed_{w}" for w in WHEELS) + ("vehicle_speed", "drive_torque")
 
 
-def reference_file(kind: str, log_path: str | os.PathLike[str] | None, given: str | os.PathLike[str] | None) -> Path:
-    """The file to use: `given`, else the reference file next to the log, else the built-in copy."""
-    if given is not None:
-        p = Path(given)
-        if not p.is_file():
-            raise TcalError(f"{kind} file not found", path=p)
-        return p
-    name = REFERENCE_FILES[kind]
-    if log_path is not None:
-        near = Path(log_path).resolve().parent / name
-        if near.is_file():
-            return near
-    from importlib.resources import files
+def replay_signals(log_path: str | os.PathLike[str], dbc: str | None, mapping: str | None) -> Any:
+    """The log on a uniform DECODE_RATE_HZ grid with sample gaps filled (linear inside, nearest at the ends)."""
+    from tcal.toolkit.io.load import load_log
 
-    return Path(str(files("tcal.toolkit") / "data" / name))
-
-
-def load_log_signals(log_path: str | os.PathLike[str], dbc: Path, mapping: Path, *, rate: float = DECODE_RATE_HZ):
-    """Decode a log onto a uniform grid and fill sample gaps (linear inside, nearest at the ends)."""
-    from tcal.toolkit.io.decode import decode_log
-
+    sig = load_log(log_path, dbc, mapping, rate=DECODE_RATE_HZ).signals
     p = Path(log_path)
-    if not p.is_file():
-        raise TcalError("log file not found", path=p)
-    sig = decode_log(p, dbc, mapping, rate=rate).signals
     if len(sig) < 2 or float(sig["time"].iloc[-1] - sig["time"].iloc[0]) < 1.0:
         dur = float(sig["time"].iloc[-1] - sig["time"].iloc[0]) if len(sig) else 0.0
         raise TcalError(f"log is only {dur:.2f} s long; replay needs at least 1 s", path=p)
@@ -75,14 +55,11 @@ def crop_to_push(sig, cal, *, source: str, before_s: float = CROP_BEFORE_S, afte
     Everything after this (Kalman smoothing, slip integration, the replay) then costs the push's length, not
     the log's: an hour of driving with one push is as quick to replay as the push.
     """
-    from scipy.signal import butter, sosfiltfilt
-
     from tcal.estimators.force import static_estimate
 
     t, z = static_estimate(sig, cal, source=source)
     fs = 1.0 / float(np.median(np.diff(t)))
-    if len(z) > 32:
-        z = sosfiltfilt(butter(2, min(2.0, 0.4 * fs), fs=fs, output="sos"), z)
+    z = zero_phase_lowpass(z, fs, min(2.0, 0.4 * fs))
     coarse = find_push(t, z, source=source)
     keep = (t >= coarse.t_start - before_s) & (t <= coarse.t_end + after_s)
     return sig.loc[keep].reset_index(drop=True)
@@ -209,16 +186,13 @@ class ReplayReport:
 
 
 def fit_metrics(y: np.ndarray, yhat: np.ndarray, t: np.ndarray) -> dict[str, float]:
-    """RMSE, NRMSE (by range), fit % = 100 (1 − ‖y − ŷ‖/‖y − ȳ‖), max error and its time."""
-    e = yhat - y
-    ok = np.isfinite(e)
-    y, e, t = y[ok], e[ok], t[ok]
-    rmse = float(np.sqrt(np.mean(e ** 2)))
-    spread = float(np.linalg.norm(y - y.mean()))
-    i = int(np.argmax(np.abs(e)))
-    return {"rmse": rmse, "nrmse": rmse / max(float(np.ptp(y)), 1e-12),
-            "fit_pct": 100.0 * (1.0 - float(np.linalg.norm(e)) / spread) if spread > 0 else float("nan"),
-            "max_error": float(abs(e[i])), "t_max_error_s": float(t[i])}
+    """`fit.validate.channel_metrics` on the finite samples, without the count (the report's keys)."""
+    from tcal.fit.validate import channel_metrics
+
+    ok = np.isfinite(yhat - y)
+    d = channel_metrics(t[ok], y[ok], yhat[ok]).to_dict()
+    del d["n"]
+    return d
 
 
 def _sim_machine(machine: MachineParams, drive: DriveCurve, pile: PileFit) -> MachineParams:
@@ -229,13 +203,17 @@ def _sim_machine(machine: MachineParams, drive: DriveCurve, pile: PileFit) -> Ma
 
 
 def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapping: str | None = None,
-               machine_path: str | None = None, cal_path: str | None = None, tire: str | None = None,
+               machine: str | None = None, cal: str | None = None, tire: str | None = None,
                setpoint0: float = 0.4, es_mode: str = "augmented", seed: int = 0,
                es_params: ESParams | None = None, progress: Any = None) -> ReplayReport:
-    """Run the whole replay pipeline on one log (see the module docstring)."""
+    """Run the whole replay pipeline on one log (see the module docstring).
+
+    `dbc`, `mapping`, `machine`, `cal`: files; None → the reference file next to the log, else the built-in one.
+    """
     from tcal.estimators.force import estimate_force
     from tcal.estimators.force_cal import load_calibration_for
     from tcal.estimators.traction import measure_traction
+    from tcal.toolkit.io.reference import reference_file
     from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
 
     step = progress or (lambda _x: None)
@@ -244,13 +222,9 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     if not 0.0 < setpoint0 < 1.5:
         raise TcalError(f"--setpoint0 must be in (0, 1.5), got {setpoint0}")
     src = str(log_path)
-    dbc_p = reference_file("dbc", log_path, dbc)
-    map_p = reference_file("map", log_path, mapping)
-    machine_p = reference_file("machine", log_path, machine_path)
-    cal_p = reference_file("cal", log_path, cal_path)
-    machine = load_machine(machine_p)
-    cal = load_calibration_for(cal_p, machine.name, machine.implement)
-    sig = crop_to_push(load_log_signals(log_path, dbc_p, map_p), cal, source=src)
+    machine = load_machine(reference_file("machine", log_path, machine))
+    cal = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement)
+    sig = crop_to_push(replay_signals(log_path, dbc, mapping), cal, source=src)
     step(1)
     t = sig["time"].to_numpy(float)
     omega = np.stack([sig[f"wheel_speed_{w}"].to_numpy(float) for w in WHEELS], axis=1)

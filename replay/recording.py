@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from tcal.toolkit.errors import TcalError
+from tcal.toolkit.filters import hold_last
 from tcal.toolkit.params import MachineParams
 from tcal.toolkit.vehicle import WHEELS
 
@@ -230,27 +231,6 @@ def _quat_about_y(angle: np.ndarray) -> np.ndarray:
     half = 0.5 * np.asarray(angle, dtype=np.float64)
     z = np.zeros_like(half)
     return np.column_stack([z, np.sin(half), z, np.cos(half)])
-
-
-def hold_last(values: np.ndarray, fill: float = 0.0) -> np.ndarray:
-    """Replace non-finite samples by the last finite one before them (leading gaps: the first finite, else `fill`).
-
-    For poses only: a dropped sample must not teleport the 3D machine to the origin. Works along axis 0.
-    """
-    v = np.array(values, dtype=np.float64, copy=True)
-    flat = v.reshape(v.shape[0], -1)
-    for j in range(flat.shape[1]):
-        col = flat[:, j]
-        ok = np.isfinite(col)
-        if not ok.any():
-            col[:] = fill
-            continue
-        idx = np.where(ok, np.arange(col.size), 0)
-        np.maximum.accumulate(idx, out=idx)
-        first = int(np.argmax(ok))
-        idx[:first] = first
-        col[:] = col[idx]
-    return v
 
 
 def integrate_angle(time: np.ndarray, speed: np.ndarray) -> np.ndarray:

@@ -77,6 +77,13 @@ def _parse(unit: str) -> Any:
         raise TcalError(f"unknown unit {unit!r}") from exc
 
 
+def is_angle(unit: str) -> bool:
+    """True if `unit` names an angle (deg, rad, rev, rpm...): pint treats angles as dimensionless, so a
+    plain number or a percentage would otherwise pass as radians."""
+    reg = ureg()
+    return any("radian" in str(reg.get_root_units(name)[1]) for name in _parse(unit)._units)
+
+
 @lru_cache(maxsize=256)
 def si_factor(unit: str, target: str | None = None) -> tuple[float, float, str]:
     """Return (scale, offset, si_unit) with value_si = value * scale + offset.

@@ -1,7 +1,7 @@
 """Issue 5 acceptance 1–2 on the shipped pile pushes, against the simulated pile force behind them.
 
 `tcal estimate-force sample_logs/push_*.blf --cal sample_logs/reference_force_cal.json` decodes the log
-itself and runs on the pressure messages' own time base; the tests below do exactly that (`load_signals`,
+itself and runs on the pressure messages' own time base; the tests below do exactly that (`load_log`,
 `load_calibration_for`, `estimate_force` are what `run_estimate_force` calls). The truth is the pile force
 of the simulation that wrote the log (`push_signals`, same seed), whose clock the decoded time is on (the
 first frame is at t = 0). A second fixture feeds the filter the replay's decoding (every channel resampled
@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tcal.estimators.force import estimate_force, load_signals
+from tcal.estimators.force import estimate_force
 from tcal.estimators.force_cal import estimate_lag, load_calibration_for
-from tcal.replay.pipeline import load_log_signals
+from tcal.replay.pipeline import replay_signals
 from tcal.replay.synth import push_signals
+from tcal.toolkit.io.load import load_log
 from tcal.toolkit.params import MachineParams, load_machine
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
@@ -38,14 +39,14 @@ def _cal():
 def push(request):
     """What `tcal estimate-force` computes on a shipped push (the log decoded natively, no resampling)."""
     log, scenario = request.param
-    est = estimate_force(load_signals(SAMPLES / f"{log}.blf"), _cal(), source=log)
+    est = estimate_force(load_log(SAMPLES / f"{log}.blf").signals, _cal(), source=log)
     return est, _truth(scenario, est.time)
 
 
 @pytest.fixture(scope="module", params=PUSHES, ids=[p[0] for p in PUSHES])
 def resampled_push(request):
     log, scenario = request.param
-    sig = load_log_signals(SAMPLES / f"{log}.blf", SAMPLES / "reference_machine.dbc", SAMPLES / "reference_map.toml")
+    sig = replay_signals(SAMPLES / f"{log}.blf", SAMPLES / "reference_machine.dbc", SAMPLES / "reference_map.toml")
     est = estimate_force(sig, _cal(), source=log)
     return est, _truth(scenario, est.time)
 

@@ -11,8 +11,9 @@ import pytest
 
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.io.dbc import load_plan
-from tcal.toolkit.io.decode import _resample, decode_log, reference_dbc, reference_map
+from tcal.toolkit.io.decode import _resample, decode_log
 from tcal.toolkit.io.mapping import CANONICAL, load_mapping
+from tcal.toolkit.io.reference import reference_dbc, reference_map
 from tcal.toolkit.io.writer import STAGGER_S, write_log
 
 BAR = 1e5
@@ -181,7 +182,7 @@ def test_plan_cache_gives_the_same_decode(tmp_path: Path, monkeypatch) -> None:
     first = decode_log(out)  # compiles and stores
     stored = list((tmp_path / "cache" / "decode-plans").glob("*.json"))
     assert len(stored) == 1
-    plan, mapping = dec._resolve_inputs(None, None)
+    plan, mapping = dec.resolve_inputs(None, None)
     assert plan._db is None  # came from the cache: cantools not needed
     assert plan.messages == load_plan(reference_dbc()).messages
     second = decode_log(out)

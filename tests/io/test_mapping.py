@@ -11,8 +11,8 @@ import pytest
 
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.io.dbc import compile_plan
-from tcal.toolkit.io.decode import reference_dbc, reference_map
 from tcal.toolkit.io.mapping import CANONICAL, load_mapping
+from tcal.toolkit.io.reference import reference_dbc, reference_map
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -371,14 +371,6 @@ def test_replayed_fields_maps_simulator_channels(tmp_path: Path) -> None:
     assert ref.shape == (N, 4) and ref[0].tolist() == [value[f"kappa_ref_{w}"] for w in wheels]
 
 
-def test_hold_last_fills_gaps_with_the_previous_sample() -> None:
-    x = np.array([np.nan, 1.0, np.nan, np.inf, 4.0, np.nan])
-    assert recmod.hold_last(x).tolist() == [1.0, 1.0, 1.0, 1.0, 4.0, 4.0]
-    assert recmod.hold_last(np.full(3, np.nan), fill=-0.5).tolist() == [-0.5] * 3
-    two = recmod.hold_last(np.array([[1.0, np.nan], [np.nan, 2.0]]))
-    assert two.tolist() == [[1.0, 2.0], [1.0, 2.0]]
-
-
 def test_position_gap_does_not_move_the_machine_to_the_origin(tmp_path: Path) -> None:
     x = 5.0 + 0.75 * T
     x[100:110] = np.nan

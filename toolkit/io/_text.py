@@ -34,43 +34,6 @@ def zone(tz: str | None):
         raise TcalError(f"unknown time zone {tz!r} (expected an IANA name such as 'Europe/Berlin')") from None
 
 
-class _Rows:
-    """Frames of one chunk collected row by row."""
-
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.ch: list[int] = []
-        self.id: list[int] = []
-        self.ext: list[bool] = []
-        self.fd: list[bool] = []
-        self.data: list[bytes] = []
-        self.n_error = 0
-        self.n_remote = 0
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-    def add(self, t: float, ch: int, can_id: int, ext: bool, fd: bool, data: bytes) -> None:
-        self.t.append(t)
-        self.ch.append(ch)
-        self.id.append(can_id)
-        self.ext.append(ext)
-        self.fd.append(fd)
-        self.data.append(data)
-
-    def frames(self, source: str, start: float | None, notes: list[str]) -> Frames:
-        n = len(self.t)
-        dlc = np.fromiter((len(d) for d in self.data), np.uint8, n)
-        fd = np.array(self.fd, bool)
-        width = 64 if n and (fd.any() or int(dlc.max()) > 8) else 8
-        data = np.frombuffer(b"".join(d.ljust(width, b"\0") for d in self.data), np.uint8).reshape(n, width)
-        t = np.array(self.t, np.float64)
-        if start is not None:
-            t = t + start
-        return Frames(t, np.array(self.ch, np.int16), np.array(self.id, np.uint32), np.array(self.ext, bool),
-                      dlc, data.copy(), fd, self.n_error, self.n_remote, start, source, notes)
-
-
 # ----------------------------------------------------------------------------------------------------- ASC
 
 
@@ -385,7 +348,7 @@ def _asc_id(text: str, base: int, lineno: int) -> tuple[int, bool]:
     return v & 0x1FFFFFFF, ext
 
 
-def _asc_classic(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) -> None:
+def _asc_classic(tok: list[str], t: float, base: int, rows: _Cols, lineno: int) -> None:
     # <time> <ch> <id> <Rx|Tx> d <dlc> <bytes...> [Length = ...]   |   <time> <ch> ErrorFrame ...
     if tok[2].lower() == "errorframe":
         rows.n_error += 1
@@ -412,7 +375,7 @@ def _asc_classic(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) 
     rows.add(t, ch, can_id, ext, False, _hex_bytes(data_tok, base, lineno))
 
 
-def _asc_fd(tok: list[str], t: float, base: int, rows: _Rows, lineno: int) -> None:
+def _asc_fd(tok: list[str], t: float, base: int, rows: _Cols, lineno: int) -> None:
     # <time> CANFD <ch> <Rx|Tx> <id> [name] <brs> <esi> <dlc> <data_length> <bytes...> <duration> ...
     if len(tok) < 5:
         raise _LineError(lineno, "CANFD line too short")

@@ -422,7 +422,7 @@ def describe(plan: DecodePlan) -> list[dict[str, Any]]:
 def describe_dbc(path: str | Path | None = None) -> list[dict[str, Any]]:
     """`describe` of a DBC file (None: the reference machine DBC)."""
     if path is None:
-        from .decode import reference_dbc
+        from .reference import reference_dbc
 
         path = reference_dbc()
     return describe(load_plan(path))

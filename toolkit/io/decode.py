@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -19,19 +18,10 @@ from . import j1939 as _j1939
 from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
 from .frames import Frames
 from .mapping import ChannelMap, load_mapping
+from .reference import decode_files, reference_dbc, reference_map
 
 OUTPUT_SUFFIXES = (".parquet", ".csv")
 _MAX_EXAMPLES = 5
-
-
-def reference_dbc() -> Path:
-    """Path of the reference machine DBC shipped with tcal."""
-    return Path(str(resources.files("tcal.toolkit") / "data" / "reference_machine.dbc"))
-
-
-def reference_map() -> Path:
-    """Path of the reference machine mapping shipped with tcal."""
-    return Path(str(resources.files("tcal.toolkit") / "data" / "reference_map.toml"))
 
 
 class DecodeResult:
@@ -121,31 +111,33 @@ def _store_cached(cache: Path | None, plan: DecodePlan, mapping: list[ChannelMap
         pass  # a read-only home is no reason to fail a decode
 
 
-def _resolve_inputs(dbc_path: str | Path | None, map_path: str | Path | None) -> tuple[DecodePlan, list[ChannelMap]]:
-    """Compiled plan + mapping; cached by file contents so a repeat run needs neither cantools nor pint."""
-    if dbc_path is None:
-        dbc_path = reference_dbc()
-        if map_path is None:
-            map_path = reference_map()
-    dbc_path = Path(dbc_path)
-    if dbc_path.is_file() and dbc_path.suffix.lower() == ".dbc" and (
-            map_path is None or (Path(map_path).is_file() and Path(map_path).suffix.lower() == ".toml")):
-        dbc_bytes = dbc_path.read_bytes()
-        if map_path is None and dbc_bytes == reference_dbc().read_bytes():
-            map_path = reference_map()
-        cache = _cache_file(dbc_bytes, None if map_path is None else Path(map_path).read_bytes())
-        hit = _load_cached(cache, dbc_path)
+def resolve_inputs(dbc: str | Path | None, mapping: str | Path | None) -> tuple[DecodePlan, list[ChannelMap]]:
+    """Compiled plan + channel mapping of a DBC and mapping file (None: see `decode_log`).
+
+    Cached by file contents, so a repeat run needs neither cantools nor pint.
+    """
+    if dbc is None:
+        dbc = reference_dbc()
+        if mapping is None:
+            mapping = reference_map()
+    dbc = Path(dbc)
+    if dbc.is_file() and dbc.suffix.lower() == ".dbc" and (
+            mapping is None or (Path(mapping).is_file() and Path(mapping).suffix.lower() == ".toml")):
+        dbc_bytes = dbc.read_bytes()
+        if mapping is None and dbc_bytes == reference_dbc().read_bytes():
+            mapping = reference_map()
+        cache = _cache_file(dbc_bytes, None if mapping is None else Path(mapping).read_bytes())
+        hit = _load_cached(cache, dbc)
         if hit is not None:
             return hit
     else:
         cache = None
-    plan = load_plan(dbc_path)
-    mapping = load_mapping(map_path, plan)
-    if not mapping:
-        raise TcalError("no DBC signal is named like a canonical channel; give a mapping file (--map)",
-                        path=dbc_path)
-    _store_cached(cache, plan, mapping)
-    return plan, mapping
+    plan = load_plan(dbc)
+    channels = load_mapping(mapping, plan)
+    if not channels:
+        raise TcalError("no DBC signal is named like a canonical channel; give a mapping file (--map)", path=dbc)
+    _store_cached(cache, plan, channels)
+    return plan, channels
 
 
 def _lookup(keys: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray:
@@ -443,26 +435,29 @@ def write_signals(signals: Any, path: str | Path) -> None:
             signals.to_csv(tmp, index=False, float_format="%.10g")
 
 
-def decode_log(log_path: str | Path, dbc_path: str | Path | None = None, map_path: str | Path | None = None, *,
+def decode_log(log_path: str | Path, dbc: str | Path | None = None, mapping: str | Path | None = None, *,
                rate: float | None = None, start: float | None = None, stop: float | None = None,
                tz: str | None = None, fmt: str | None = None, keep_going: bool = False) -> DecodeResult:
     """Read a CAN log and decode it into canonical SI channels.
 
-    dbc_path None → the reference machine DBC (and, with map_path None, its mapping); a DBC without a
+    dbc None → the reference machine DBC (and, with mapping None, its mapping); a DBC without a
     mapping maps the signals named like canonical channels (the reference DBC gets its own mapping).
     `rate` resamples every channel onto a common grid (linear; previous value for enums/choices);
     `start`/`stop` (s from the first frame) cut the log; `tz`, `fmt`, `keep_going` go to the reader — with
     `keep_going` the frames read before a fault are decoded and the fault is listed in `stats["notes"]`.
     """
-    plan, mapping = _resolve_inputs(dbc_path, map_path)
+    plan, channels = resolve_inputs(dbc, mapping)
     frames = _read(log_path, fmt, tz, keep_going)
-    return decode_frames(frames, plan, mapping, rate=rate, start=start, stop=stop)
+    return decode_frames(frames, plan, channels, rate=rate, start=start, stop=stop)
 
 
-def decode_to_file(log_path: str | Path, out_path: str | Path, dbc_path: str | Path | None = None,
-                   map_path: str | Path | None = None, **options: Any) -> dict[str, Any]:
-    """`decode_log` then write `.signals` atomically to `out_path` (.parquet or .csv); returns `.stats`."""
+def decode_to_file(log_path: str | Path, out_path: str | Path, dbc: str | Path | None = None,
+                   mapping: str | Path | None = None, **options: Any) -> dict[str, Any]:
+    """`decode_log` then write `.signals` atomically to `out_path` (.parquet or .csv); returns `.stats`.
+
+    dbc/mapping None → the reference files next to the log, else the built-in ones (`reference.decode_files`).
+    """
     check_output(out_path)
-    result = decode_log(log_path, dbc_path, map_path, **options)
+    result = decode_log(log_path, *decode_files(log_path, dbc, mapping), **options)
     write_signals(result.signals, out_path)
     return dict(result.stats, output=str(out_path), rows=int(len(result.signals)))

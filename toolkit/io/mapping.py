@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import TcalError
-from ..units import si_factor
+from ..units import is_angle, si_factor
 from .dbc import DecodePlan
 
 _P = "pascal"
@@ -56,19 +56,6 @@ class ChannelMap:
         return ((si - self.si_offset) / self.si_scale - self.offset) / self.scale
 
 
-def _has_angle(unit: str) -> bool:
-    """True if `unit` names an angle (deg, rad, rev, rpm...): pint treats angles as dimensionless, so a
-    plain number or a percentage would otherwise pass as radians."""
-    from ..units import _parse, ureg
-
-    reg = ureg()
-    for name in _parse(unit)._units:
-        root = reg.get_root_units(name)[1]
-        if "radian" in str(root):
-            return True
-    return False
-
-
 def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMap:
     if isinstance(spec, str):
         spec = {"signal": spec}
@@ -105,7 +92,7 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
         k, c, _ = si_factor(unit, CANONICAL[channel])
     except TcalError as exc:
         raise TcalError(f"channel {channel!r} ({dotted}): {exc}", path=where) from None
-    if "radian" in CANONICAL[channel] and not _has_angle(unit):
+    if "radian" in CANONICAL[channel] and not is_angle(unit):
         raise TcalError(f"channel {channel!r} ({dotted}): unit {unit!r} is not an angle or angular speed "
                         "(use e.g. 'deg', 'rad', 'rpm', 'rad/s')", path=where)
     return ChannelMap(channel, msg.name, sig.name, unit, scale, offset, sa, k, c,

@@ -220,6 +220,43 @@ def _utc_shift(start_read_as_utc: float | None, tz: str | None) -> float:
     return naive.replace(tzinfo=zone(tz)).timestamp() - start_read_as_utc
 
 
+class _Rows:
+    """Frames of one chunk collected row by row."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.ch: list[int] = []
+        self.id: list[int] = []
+        self.ext: list[bool] = []
+        self.fd: list[bool] = []
+        self.data: list[bytes] = []
+        self.n_error = 0
+        self.n_remote = 0
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def add(self, t: float, ch: int, can_id: int, ext: bool, fd: bool, data: bytes) -> None:
+        self.t.append(t)
+        self.ch.append(ch)
+        self.id.append(can_id)
+        self.ext.append(ext)
+        self.fd.append(fd)
+        self.data.append(data)
+
+    def frames(self, source: str, start: float | None, notes: list[str]) -> Frames:
+        n = len(self.t)
+        dlc = np.fromiter((len(d) for d in self.data), np.uint8, n)
+        fd = np.array(self.fd, bool)
+        width = 64 if n and (fd.any() or int(dlc.max()) > 8) else 8
+        data = np.frombuffer(b"".join(d.ljust(width, b"\0") for d in self.data), np.uint8).reshape(n, width)
+        t = np.array(self.t, np.float64)
+        if start is not None:
+            t = t + start
+        return Frames(t, np.array(self.ch, np.int16), np.array(self.id, np.uint32), np.array(self.ext, bool),
+                      dlc, data.copy(), fd, self.n_error, self.n_remote, start, source, notes)
+
+
 def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
                      chunk_frames: int) -> Iterator[Frames]:
     """TRC (PCAN-View, 1-based channels on disk → 0-based) and python-can CSV, through python-can readers.
@@ -230,8 +267,6 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
 
     import can
     from can.util import dlc2len
-
-    from ._text import _Rows
 
     src = str(path)
     warnings: list[str] = []

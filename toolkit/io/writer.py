@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import TcalError
 from .dbc import MessagePlan, SignalPlan
-from .decode import _resolve_inputs
+from .decode import resolve_inputs
 from .mapping import CANONICAL, ChannelMap
 
 STAGGER_S = 0.0005  # s between consecutive messages of one cycle (about one 29-bit frame at 250 kbit/s)
@@ -104,13 +104,13 @@ def _message_columns(m: MessagePlan, idx: np.ndarray, si: dict[str, np.ndarray],
     return cols
 
 
-def write_log(signals: Any, path: str | Path, *, dbc_path: str | Path | None = None,
-              map_path: str | Path | None = None, seed: int = 0, noise: dict[str, float] | None = None,
+def write_log(signals: Any, path: str | Path, *, dbc: str | Path | None = None,
+              mapping: str | Path | None = None, seed: int = 0, noise: dict[str, float] | None = None,
               start_time: float = 0.0) -> int:
     """Write `signals` (`time` s + canonical SI channels) as a BLF or ASC log through the DBC; returns frames.
 
     `noise`: channel → standard deviation (SI) of Gaussian noise added before encoding (generator seeded
-    with `seed`). dbc/map None → the reference machine's files. Written atomically.
+    with `seed`). dbc/mapping None → the reference machine's files. Written atomically.
     """
     import can
 
@@ -118,10 +118,10 @@ def write_log(signals: Any, path: str | Path, *, dbc_path: str | Path | None = N
 
     path = Path(path)
     t = _check(signals, path, noise)
-    plan, mapping = _resolve_inputs(dbc_path, map_path)
+    plan, channels = resolve_inputs(dbc, mapping)
     rng = np.random.default_rng(seed)
     si: dict[str, np.ndarray] = {}
-    for c in mapping:
+    for c in channels:
         if c.channel in signals.columns:
             v = np.asarray(signals[c.channel], dtype=float).copy()
             if noise and noise.get(c.channel):
@@ -129,8 +129,8 @@ def write_log(signals: Any, path: str | Path, *, dbc_path: str | Path | None = N
             si[c.channel] = v
     if not si:
         raise TcalError("signals table has none of the mapped channels "
-                        f"({', '.join(c.channel for c in mapping)})", path=path)
-    by_signal = {(c.message, c.signal): c for c in mapping}
+                        f"({', '.join(c.channel for c in channels)})", path=path)
+    by_signal = {(c.message, c.signal): c for c in channels}
     used = [(k, m) for k, m in enumerate(plan.messages)
             if any(by_signal.get((m.name, s.name)) is not None and by_signal[(m.name, s.name)].channel in si
                    for s in m.signals)]
