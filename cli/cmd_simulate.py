@@ -49,7 +49,7 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float 
     from tcal.toolkit.atomic import atomic_path
     from tcal.toolkit.control import ESParams
     from tcal.toolkit.params import load_machine
-    from tcal.toolkit.scenarios import get_scenario, plot_summary, summarize_scenario, summary_frame, with_duration
+    from tcal.toolkit.scenarios import get_scenario, summarize_scenario, summary_frame, with_duration
 
     scenario = with_duration(get_scenario(scenario_name), duration)
     summary = summarize_scenario(load_machine(machine), scenario, setpoint=setpoint, es=ESParams(mode=es_mode))
@@ -59,6 +59,6 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float 
             summary_frame(summary).to_csv(tmp, index=False)
         info(f"wrote {csv_path}")
     if plot_path:
-        plot_summary(summary, plot_path)
+        summary.plot(plot_path)
         info(f"wrote {plot_path}")
     emit(result, as_json, _human)

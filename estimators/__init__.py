@@ -1,0 +1,14 @@
+"""tcal.estimators: slip from wheel/vehicle speed, linkage statics, push-force calibration and Kalman filter,
+tractive force. Names load their module on first use."""
+
+from tcal.toolkit.lazy import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "force": ("calibrate_force", "estimate_force", "static_estimate", "ForceEstimate", "run_calibrate_force",
+              "run_estimate_force"),
+    "force_cal": ("ForceCalibration", "load_calibration", "load_calibration_for"),
+    "kalman": ("PushForceFilter", "ForceFilterParams"),
+    "slip": ("estimate_slip", "wheel_slip", "SlipEstimate"),
+    "traction": ("measure_traction", "TractionMeasurement"),
+    "linkage": ("loads_from_pressures", "static_coefficients"),
+})

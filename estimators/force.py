@@ -9,6 +9,7 @@ Library entry points (used by `tcal calibrate-force` / `tcal estimate-force` and
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -53,7 +54,8 @@ class ForceEstimate:
 
         return pd.DataFrame({"time": self.time, "push_force": self.push_force, "push_force_std": self.push_force_std})
 
-    def summary(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
+        """JSON summary: n, smooth, push_force_max_N, warnings; with a reference also the RMSEs, coverage, lag."""
         out: dict[str, Any] = {"n": int(len(self.time)), "smooth": self.smoothed,
                                "push_force_max_N": float(np.nanmax(self.push_force)) if len(self.time) else None}
         if self.reference is not None:
@@ -178,7 +180,7 @@ def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.Pat
     m = load_machine(reference_file("machine", log_path, machine))
     signals = load_log(log_path, dbc, mapping).signals
     cal = calibrate_force(signals, m.implement, machine_name=m.name, source=str(log_path))
-    write_text_atomic(out_path, cal.to_json())
+    write_text_atomic(out_path, json.dumps(cal.to_dict(), indent=2))
     v = cal.validation
     return {"n": int(v["n_train"] + v["n_val"]), "rmse_N": v["rmse_filtered_N"],
             "n_train": int(v["n_train"]), "n_val": int(v["n_val"]), "rmse_val_N": v["rmse_N"],
@@ -202,4 +204,4 @@ def run_estimate_force(log_path: str | os.PathLike[str], cal_path: str | os.Path
     est = estimate_force(signals, cal, smooth=smooth, source=str(log_path))
     with atomic_path(out_path) as tmp:
         est.to_frame().to_csv(tmp, index=False)
-    return {**est.summary(), "output": str(out_path)}
+    return {**est.to_dict(), "output": str(out_path)}

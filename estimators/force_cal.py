@@ -165,7 +165,7 @@ def estimate_sensor_lag(time: np.ndarray, est: np.ndarray, ref: np.ndarray, max_
 
 @dataclass
 class ForceCalibration:
-    """Result of `calibrate_force`; JSON round-trips through `to_json` / `load_calibration`."""
+    """Result of `calibrate_force`; JSON round-trips through `to_dict` / `calibration_from_dict`."""
 
     machine_name: str
     machine_id: str
@@ -192,6 +192,7 @@ class ForceCalibration:
         return np.maximum(g2, 1e-3)  # a posture where the map hardly sees the pressures keeps a finite R
 
     def to_dict(self) -> dict[str, Any]:
+        """The CAL.json content (`calibration_from_dict` reads it back)."""
         return {
             "format": FORMAT, "machine_name": self.machine_name, "machine_id": self.machine_id,
             "implement": asdict(self.implement), "features": list(self.feature_names),
@@ -199,9 +200,6 @@ class ForceCalibration:
             "filter": self.filter.to_dict(), "ranges": {k: list(v) for k, v in self.ranges.items()},
             "validation": self.validation, "noise_gain_ref": self.noise_gain_ref, **self.extra,
         }
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2)
 
 
 def calibration_from_dict(d: dict[str, Any], source: str = "<calibration>") -> ForceCalibration:

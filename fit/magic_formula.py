@@ -228,6 +228,30 @@ class FitResult:
         m = self.mu(kappa, fz)
         return m - half, m + half
 
+    def to_dict(self) -> dict[str, Any]:
+        """The contract §5 keys (B, C, D, E, kappa_peak, mu_peak, rmse, r2, n, ci95) plus provenance extras.
+
+        `load_coefficients` always holds the .tir names (PCX1, PDX1, PDX2, PEX1, PKX1–3) so the fit can be
+        written as a .tir or evaluated at any load by tcal.fit.tire_io.load_tire.
+        """
+        out: dict[str, Any] = {k: self.values[k] for k in DERIVED}
+        out.update(rmse=self.rmse, r2=self.r2, n=self.n, ci95=self.ci95)
+        if self.model is CONSTANT:
+            b, c, d, e = (float(v) for v in self.theta)
+            coeffs = {"PCX1": c, "PDX1": d, "PDX2": 0.0, "PEX1": e, "PKX1": b * c * d, "PKX2": 0.0, "PKX3": 0.0}
+        else:
+            coeffs = dict(zip(("PCX1", "PEX1", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3"),
+                              (float(v) for v in self.theta), strict=True))
+        out.update(
+            rmse_unit="friction coefficient (Fx/Fz)", loss=self.loss, f_scale=self.f_scale,
+            load_model=self.model.name, fnomin=self.fnomin, load_coefficients=coeffs,
+            parameters=dict(zip(self.model.names, map(float, self.theta), strict=True)),
+            parameters_ci95=self.theta_ci95, ci_method=self.ci_method, bootstrap=self.bootstrap, seed=self.seed,
+            bootstrap_failures=self.boot_failures, at_bound=self.at_bound,
+            kappa_peak_method="exact (tcal.toolkit.tire.kappa_peak of eq. 10 at FNOMIN)",
+        )
+        return out
+
 
 def _covariance(model: Model, theta: np.ndarray, kappa: np.ndarray, mu: np.ndarray, dfz: np.ndarray | float,
                 loss: str, f_scale: float) -> np.ndarray:
@@ -414,28 +438,3 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
                      ci_method=ci_method, at_bound=at_bound,
                      theta_ci95=_theta_intervals(model, theta, cov, n), bootstrap=int(bootstrap or 0),
                      seed=seed if bootstrap else None, boot_failures=failures)
-
-
-def fit_to_dict(res: FitResult) -> dict[str, Any]:
-    """The contract §5 keys (B, C, D, E, kappa_peak, mu_peak, rmse, r2, n, ci95) plus provenance extras.
-
-    `load_coefficients` always holds the .tir names (PCX1, PDX1, PDX2, PEX1, PKX1–3) so the fit can be
-    written as a .tir or evaluated at any load by tcal.fit.tire_io.load_tire.
-    """
-    out: dict[str, Any] = {k: res.values[k] for k in DERIVED}
-    out.update(rmse=res.rmse, r2=res.r2, n=res.n, ci95=res.ci95)
-    if res.model is CONSTANT:
-        b, c, d, e = (float(v) for v in res.theta)
-        coeffs = {"PCX1": c, "PDX1": d, "PDX2": 0.0, "PEX1": e, "PKX1": b * c * d, "PKX2": 0.0, "PKX3": 0.0}
-    else:
-        coeffs = dict(zip(("PCX1", "PEX1", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3"),
-                          (float(v) for v in res.theta), strict=True))
-    out.update(
-        rmse_unit="friction coefficient (Fx/Fz)", loss=res.loss, f_scale=res.f_scale,
-        load_model=res.model.name, fnomin=res.fnomin, load_coefficients=coeffs,
-        parameters=dict(zip(res.model.names, map(float, res.theta), strict=True)),
-        parameters_ci95=res.theta_ci95, ci_method=res.ci_method, bootstrap=res.bootstrap, seed=res.seed,
-        bootstrap_failures=res.boot_failures, at_bound=res.at_bound,
-        kappa_peak_method="exact (tcal.toolkit.tire.kappa_peak of eq. 10 at FNOMIN)",
-    )
-    return out

@@ -280,7 +280,7 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
 
     Returns the contract §5 result (top-level fit keys, or `fits` by surface) with `dropped` counts.
     """
-    from .magic_formula import fit_mu, fit_to_dict
+    from .magic_formula import fit_mu
     from .tir import write_tir
 
     for out in outputs:
@@ -303,7 +303,7 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
                      bootstrap=bootstrap, seed=seed, progress=progress, label=label)
         if res.fnomin is None:
             res.fnomin = _reference_wheel_load()
-        d = fit_to_dict(res)
+        d = res.to_dict()
         d["fnomin"] = res.fnomin
         d["fnomin_source"] = ("--fnomin" if fnomin is not None else "median fz" if fz is not None
                               else "reference machine mass·g/4 (no fz column; curve does not depend on it)")

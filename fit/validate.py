@@ -496,6 +496,12 @@ class ValidationResult:
             "written": list(self.written), "notes": list(i.notes) + list(self.notes),
         }
 
+    def plot(self, path: str | os.PathLike[str]) -> None:
+        """Measured vs simulated (and calibrated) speeds with the inputs below (fig. 9 style) to a PNG."""
+        from .validate_plot import plot_validation
+
+        plot_validation(path, self)
+
 
 def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike[str] | None = None,
                  tire: str | os.PathLike[str] | None = None, dbc: str | os.PathLike[str] | None = None,
@@ -542,8 +548,6 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
             write_text_atomic(output, header + machine_to_toml(result.calibration.machine))
             result.written.append(os.fspath(output))
     if plot_path is not None:
-        from .validate_plot import plot_validation
-
-        plot_validation(plot_path, result)
+        result.plot(plot_path)
         result.written.append(os.fspath(plot_path))
     return result

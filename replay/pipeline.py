@@ -79,7 +79,7 @@ class SurfaceEstimate:
     inflation: float = 1.0
 
     def to_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {**self.nominal.as_dict(), "kappa_peak": self.nominal.kappa_peak,
+        d: dict[str, Any] = {**self.nominal.to_dict(), "kappa_peak": self.nominal.kappa_peak,
                              "mu_peak": self.nominal.mu_peak}
         if self.ci95:
             d["ci95"] = self.ci95
@@ -183,6 +183,12 @@ class ReplayReport:
             "warnings": self.warnings,
             "notes": self.notes,
         }
+
+    def plot(self, path: str | os.PathLike[str]) -> None:
+        """Log vs replay (speed, ΣF_x, slips and κ̂) to a PNG, written atomically."""
+        from .plot import plot_replay
+
+        plot_replay(path, self)
 
 
 def fit_metrics(y: np.ndarray, yhat: np.ndarray, t: np.ndarray) -> dict[str, float]:

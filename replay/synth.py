@@ -100,7 +100,7 @@ class SynthResult:
         d: dict[str, object] = {"name": self.name, "path": self.path, "frames": self.frames,
                                 "duration_s": self.duration_s}
         if self.surfaces:
-            d["surface"] = self.surfaces[0].as_dict()
+            d["surface"] = self.surfaces[0].to_dict()
         d.update({k: v for k, v in self.truth.items() if not isinstance(v, tuple)})
         return d
 

@@ -1,0 +1,17 @@
+"""tcal.toolkit, the ground floor: machine parameters, tyre and vehicle model, controllers, simulator, units.
+
+Log I/O is in `tcal.toolkit.io`. Names load their module on first use (see `tcal.toolkit.lazy`).
+"""
+
+from .lazy import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "errors": ("TcalError",),
+    "params": ("MachineParams", "load_machine", "machine_to_toml"),
+    "tire": ("MagicFormula", "HIGH_MU", "LOW_MU", "kappa_peak", "mu_peak"),
+    "control": ("PIDParams", "ESParams"),
+    "simulate": ("SimConfig", "SimInputs", "SimResult", "run_batch"),
+    "scenarios": ("get_scenario", "summarize_scenario", "ScenarioSummary"),
+    "filters": ("zero_phase_lowpass", "hold_last"),
+    "units": ("to_si",),
+})

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -39,9 +39,3 @@ def write_text_atomic(target: str | os.PathLike[str], text: str) -> None:
     """Write text atomically."""
     with atomic_path(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
-
-
-def write_with(target: str | os.PathLike[str], writer: Callable[[Path], None]) -> None:
-    """Call `writer(tmp_path)` and atomically move the result onto `target`."""
-    with atomic_path(target) as tmp:
-        writer(tmp)

@@ -98,6 +98,10 @@ class ScenarioSummary:
             "force_window_s": 1.0,
         }
 
+    def plot(self, path: str) -> None:
+        """Speeds, ΣF_x and the setpoint of the three runs (paper figs. 10–12) to a PNG, written atomically."""
+        plot_summary(self, path)
+
 
 def convergence_time(time: np.ndarray, estimate: np.ndarray, target: float, t0: float,
                      tol: float = 0.03) -> float | None:

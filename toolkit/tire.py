@@ -38,7 +38,7 @@ class MagicFormula:
         """Peak friction μ* = μ(κ*) (the supremum D·sin(Cπ/2) when there is no interior peak)."""
         return float(mu_peak(self.B, self.C, self.D, self.E))
 
-    def as_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, float]:
         """B, C, D, E as plain floats."""
         return {"B": float(self.B), "C": float(self.C), "D": float(self.D), "E": float(self.E)}
 

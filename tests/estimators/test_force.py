@@ -128,7 +128,7 @@ def test_reference_in_the_log_gives_rmse(cal):
     t = np.arange(0, 8, DT)
     truth = L.push_trajectory(t, rng=rng)
     est = estimate_force(_log(t, truth, rng, ref=True), cal)
-    s = est.summary()
+    s = est.to_dict()
     assert s["n"] == len(t)
     assert s["rmse_N"] == pytest.approx(np.sqrt(np.mean((est.push_force - est.reference) ** 2)))
     assert s["sigma_coverage"] == pytest.approx(np.mean(np.abs(est.push_force - est.reference) <= est.push_force_std))
@@ -163,7 +163,7 @@ def test_measurement_noise_follows_the_posture(cal):
 def test_calibration_json_round_trip(cal):
     import json
 
-    back = calibration_from_dict(json.loads(cal.to_json()))
+    back = calibration_from_dict(json.loads(json.dumps(cal.to_dict())))
     assert back.machine_id == cal.machine_id == machine_identity("reference", NOMINAL)
     assert np.array_equal(back.weights, cal.weights) and back.filter == cal.filter and back.implement == NOMINAL
     assert back.noise_gain_ref == cal.noise_gain_ref > 0

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from tcal.fit.magic_formula import CONSTANT, MF61, fit_mu, fit_to_dict, jacobian, predict, starting_values
+from tcal.fit.magic_formula import CONSTANT, MF61, fit_mu, jacobian, predict, starting_values
 from tcal.toolkit.errors import TcalError
 
 
@@ -161,7 +161,7 @@ def test_mf61_load_model_recovers_load_coefficients():
         assert lo - 1e-9 <= truth[name] <= hi + 1e-9, (name, res.theta[j], lo, hi)
     assert abs(res.values["D"] - pd1) < 0.01
     assert abs(res.values["B"] - pk1 / (c * pd1)) < 0.3
-    d_out = fit_to_dict(res)
+    d_out = res.to_dict()
     assert d_out["load_model"] == "mf61" and d_out["fnomin"] == fnom
     assert set(d_out["load_coefficients"]) == {"PCX1", "PDX1", "PDX2", "PEX1", "PKX1", "PKX2", "PKX3"}
 

@@ -37,6 +37,15 @@ def test_gain_within_008_of_truth_and_interval_contains_it(case):
     assert lo < report.traction_gain < hi
 
 
+def test_report_plot_writes_a_png_and_to_dict_is_json(case, tmp_path):
+    _, _, _, report = case
+    png = tmp_path / "replay.png"
+    report.plot(png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    d = json.loads(json.dumps(report.to_dict()))
+    assert d["traction_gain"] == report.traction_gain and d["surface"]["B"] == report.surface.nominal.B
+
+
 def test_final_setpoint_near_surface_optimum(case):
     _, surface, _, report = case
     assert abs(report.kappa_setpoint_final - surface.kappa_peak) <= 0.05
@@ -71,7 +80,7 @@ def test_contract_keys(case):
 
 def test_true_tire_gives_gain_within_003(tmp_path):
     fit = tmp_path / "true_high.json"
-    fit.write_text(json.dumps(HIGH_MU.as_dict()))
+    fit.write_text(json.dumps(HIGH_MU.to_dict()))
     _, truth, _, _ = push_signals("paper-high-mu", MachineParams(), seed=0)
     report = replay_log(SAMPLES / "push_high_mu.blf", tire=str(fit))
     assert report.surface.source == str(fit)

@@ -1,0 +1,16 @@
+"""tcal.toolkit.io: CAN logs → Frames → Signals (DBC decode plan, J1939, mapping, reference files).
+
+`load_log(path, dbc=None, mapping=None, rate=None)` is the one way in for a log or a decoded signals table.
+"""
+
+from ..lazy import lazy_exports
+
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "load": ("load_log", "LoadedLog"),
+    "decode": ("decode_log", "decode_frames", "decode_to_file", "DecodeResult", "write_signals"),
+    "readers": ("read_log", "iter_log_chunks", "detect_format"),
+    "frames": ("Frames",),
+    "dbc": ("load_plan", "describe_dbc", "DecodePlan"),
+    "mapping": ("load_mapping", "CANONICAL", "ChannelMap"),
+    "reference": ("reference_file", "reference_dbc", "reference_map"),
+})

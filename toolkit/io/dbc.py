@@ -107,7 +107,7 @@ class DecodePlan:
             self._db = load_dbc(self.path)
         return self._db
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
         """Plain-data form (for the plan cache); ints and floats keep their type."""
         def sig(s: SignalPlan) -> dict[str, Any]:
             d = {f: getattr(s, f) for f in SignalPlan.__dataclass_fields__}
@@ -119,7 +119,7 @@ class DecodePlan:
              "signals": [sig(s) for s in m.signals]} for m in self.messages]}
 
     @classmethod
-    def from_json(cls, d: dict[str, Any], path: str) -> DecodePlan:
+    def from_dict(cls, d: dict[str, Any], path: str) -> DecodePlan:
         msgs = []
         for m in d["messages"]:
             sigs = []

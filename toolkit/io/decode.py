@@ -89,7 +89,7 @@ def _load_cached(cache: Path | None, dbc_path: Path) -> tuple[DecodePlan, list[C
         return None
     try:
         d = json.loads(cache.read_text(encoding="utf-8"))
-        plan = DecodePlan.from_json(d["plan"], str(dbc_path))
+        plan = DecodePlan.from_dict(d["plan"], str(dbc_path))
         return plan, [ChannelMap(**c) for c in d["mapping"]]
     except (OSError, ValueError, KeyError, TypeError):
         return None
@@ -105,7 +105,7 @@ def _store_cached(cache: Path | None, plan: DecodePlan, mapping: list[ChannelMap
         cache.parent.mkdir(parents=True, exist_ok=True)
         from ..atomic import write_text_atomic
 
-        write_text_atomic(cache, json.dumps({"plan": plan.to_json(),
+        write_text_atomic(cache, json.dumps({"plan": plan.to_dict(),
                                              "mapping": [dataclasses.asdict(c) for c in mapping]}))
     except (OSError, TcalError):
         pass  # a read-only home is no reason to fail a decode
