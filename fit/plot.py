@@ -18,7 +18,7 @@ def plot_fits(path: str | os.PathLike[str], data: Any, results: dict[str | None,
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from tcal.toolkit.atomic import atomic_path
+    from tcal.toolkit.atomic import save_figure
 
     ncol = len(results)
     fig, axes = plt.subplots(2, ncol, figsize=(5.5 * ncol, 6.5), sharex="col", squeeze=False,
@@ -56,8 +56,4 @@ def plot_fits(path: str | os.PathLike[str], data: Any, results: dict[str | None,
         bot.set_xlabel("slip ratio κ")
         bot.set_ylabel("residual")
         bot.grid(alpha=0.3)
-    fig.tight_layout()
-    fmt = os.path.splitext(str(path))[1].lstrip(".").lower() or "png"
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=fmt, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

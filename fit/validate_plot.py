@@ -18,7 +18,7 @@ def plot_validation(path: str | os.PathLike[str], result: Any) -> None:
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from tcal.toolkit.atomic import atomic_path
+    from tcal.toolkit.atomic import save_figure
 
     inp = result.inputs
     cal = result.calibration
@@ -53,7 +53,4 @@ def plot_validation(path: str | os.PathLike[str], result: Any) -> None:
     ax.legend(lines, [ln.get_label() for ln in lines], fontsize=7, loc="upper right")
     title = f"open-loop validation: {os.path.basename(result.log)} — tyre {result.tire_source}"
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path)

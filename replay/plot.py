@@ -18,7 +18,7 @@ def plot_replay(path: str | os.PathLike[str], report: Any) -> None:
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from tcal.toolkit.atomic import atomic_path
+    from tcal.toolkit.atomic import save_figure
 
     r = report.recording
     fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
@@ -35,13 +35,7 @@ def plot_replay(path: str | os.PathLike[str], report: Any) -> None:
     axes[2].set_ylim(0, 1.0)
     axes[2].set_ylabel("slip")
     axes[2].set_xlabel("time (s)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
     lo, hi = report.traction_gain_ci95
     fig.suptitle(f"{os.path.basename(report.log)}: traction gain {report.traction_gain:+.1%} "
                  f"(95 % {lo:+.1%} … {hi:+.1%})")
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path, grid_and_legend=True)

@@ -7,6 +7,7 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from .errors import TcalError
 
@@ -39,3 +40,21 @@ def write_text_atomic(target: str | os.PathLike[str], text: str) -> None:
     """Write text atomically."""
     with atomic_path(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def save_figure(fig: Any, path: str | os.PathLike[str], *, grid_and_legend: bool = False) -> None:
+    """Lay out a matplotlib figure, write it atomically (format from the suffix, default PNG) and close it.
+
+    `grid_and_legend`: a light grid and a legend on every axes first.
+    """
+    import matplotlib.pyplot as plt
+
+    if grid_and_legend:
+        for ax in fig.axes:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fmt = os.path.splitext(str(path))[1].lstrip(".").lower() or "png"
+    with atomic_path(path, suffix=f".{fmt}") as tmp:
+        fig.savefig(tmp, dpi=110, format=fmt)
+    plt.close(fig)

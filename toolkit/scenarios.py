@@ -173,7 +173,7 @@ def plot_summary(summary: ScenarioSummary, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .atomic import atomic_path
+    from .atomic import save_figure
 
     r = summary.result
     fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
@@ -190,11 +190,5 @@ def plot_summary(summary: ScenarioSummary, path: str) -> None:
     axes[2].set_ylim(0, 1.0)
     axes[2].set_ylabel("slip")
     axes[2].set_xlabel("time (s)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
     fig.suptitle(f"{summary.scenario}: gain {summary.gain_es:+.1%} (ES) vs no TC")
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    save_figure(fig, path, grid_and_legend=True)
