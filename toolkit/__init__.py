@@ -1,7 +1,4 @@
-"""tcal.toolkit, the ground floor: machine parameters, tyre and vehicle model, controllers, simulator, units.
-
-Log I/O is in `tcal.toolkit.io`. Names load their module on first use (see `tcal.toolkit.lazy`).
-"""
+"""tcal.toolkit, the ground floor: machine, tyre and vehicle model, controllers, simulator (I/O: toolkit.io)."""
 
 from .lazy import lazy_exports
 

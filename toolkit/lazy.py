@@ -1,8 +1,5 @@
-"""Lazy public names for a package's `__init__`: each loads its module on first access (PEP 562).
-
-So `import tcal.fit` costs nothing, and `tcal.fit.fit_mu` pays only for `tcal.fit.magic_formula`; heavy
-dependencies (numba, rerun, matplotlib, asammdf, filterpy) stay unimported until a function needs them.
-"""
+"""Lazy public names for a package's `__init__` (PEP 562): `import tcal.fit` costs nothing, `tcal.fit.fit_mu`
+pays for `tcal.fit.magic_formula` only, so heavy dependencies load when a function needs them."""
 
 from __future__ import annotations
 

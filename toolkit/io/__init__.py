@@ -1,7 +1,4 @@
-"""tcal.toolkit.io: CAN logs → Frames → Signals (DBC decode plan, J1939, mapping, reference files).
-
-`load_log(path, dbc=None, mapping=None, rate=None)` is the one way in for a log or a decoded signals table.
-"""
+"""tcal.toolkit.io: CAN logs → Frames → Signals; `load_log` is the one way in for a log or a signals table."""
 
 from ..lazy import lazy_exports
 

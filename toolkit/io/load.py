@@ -1,10 +1,8 @@
-"""The one log loader: a CAN log (decoded with its DBC and mapping) or a decoded signals table → Signals.
+"""The one log loader: `load_log(path, dbc=None, mapping=None, rate=None, ...) -> LoadedLog`.
 
-`load_log(path, dbc=None, mapping=None, rate=None, ...) -> LoadedLog`. The DBC and mapping default to the
-reference files next to the log, else the built-in reference machine (`reference.decode_files`); a DBC
-given without a mapping maps the signals named like canonical channels (see `decode.decode_log`).
-A `.parquet` table or a signals `.csv` (header `time` + canonical channels, as `tcal decode` writes) is read
-as it is.
+A CAN log is decoded with its DBC and mapping (default: the reference files next to the log, else the
+built-in ones, `reference.decode_files`); a `.parquet` table or a signals `.csv` (header `time` + canonical
+channels, as `tcal decode` writes) is read as it is.
 """
 
 from __future__ import annotations
@@ -21,8 +19,8 @@ from .reference import decode_files
 
 @dataclass
 class LoadedLog:
-    """Signals of one log: `signals` (DataFrame: `time` s + canonical SI channels, contract §1), the
-    decoder's `notes`, and the files used (`dbc`, `mapping` None for a signals table)."""
+    """`signals` (DataFrame: `time` s + canonical SI channels, contract §1), the decoder's `notes`, and the
+    files used (`dbc`, `mapping`: None for a signals table)."""
 
     signals: Any
     path: Path
@@ -41,32 +39,23 @@ def is_signals_csv(path: str | os.PathLike[str]) -> bool:
     return "time" in header and any(c in CANONICAL for c in header)
 
 
-def _read_table(p: Path) -> Any:
-    import pandas as pd
-
-    if p.suffix.lower() == ".parquet":
-        try:
-            return pd.read_parquet(p)
-        except Exception as exc:  # pyarrow raises several types for a corrupt file
-            raise TcalError(f"cannot read parquet ({type(exc).__name__}: {exc})", path=p) from None
-    try:
-        return pd.read_csv(p)
-    except (ValueError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise TcalError(f"cannot read CSV ({exc})", path=p) from None
-
-
 def load_log(path: str | os.PathLike[str], dbc: str | os.PathLike[str] | None = None,
              mapping: str | os.PathLike[str] | None = None, *, rate: float | None = None, **decode: Any) -> LoadedLog:
     """Signals of a log. `rate` (Hz) resamples a CAN log onto a uniform grid; `decode` (start, stop, tz, fmt,
     keep_going) goes to `decode_log`. A signals table is returned as it is (no `rate`)."""
+    import pandas as pd
+
     p = Path(path)
     if not p.is_file():
         raise TcalError("log file not found", path=p)
-    suffix = p.suffix.lower()
-    if suffix == ".parquet" or (suffix == ".csv" and is_signals_csv(p)):
-        if rate is not None:
-            raise TcalError("a decoded signals table cannot be resampled here; give the CAN log", path=p)
-        return LoadedLog(_read_table(p), p)
+    table = p.suffix.lower() == ".parquet" or (p.suffix.lower() == ".csv" and is_signals_csv(p))
+    if table and rate is not None:
+        raise TcalError("a decoded signals table cannot be resampled here; give the CAN log", path=p)
+    if table:
+        try:
+            return LoadedLog(pd.read_parquet(p) if p.suffix.lower() == ".parquet" else pd.read_csv(p), p)
+        except Exception as exc:  # pyarrow and pandas raise several types for a corrupt file
+            raise TcalError(f"cannot read {p.suffix[1:]} table ({type(exc).__name__}: {exc})", path=p) from None
     from .decode import decode_log
 
     dbc_p, map_p = decode_files(p, dbc, mapping)

@@ -1,9 +1,5 @@
-"""Where the reference machine's files are: the built-in copies, and the ones next to a log.
-
-A log may travel with its own reference files (`reference_machine.dbc`, `reference_map.toml`,
-`reference_machine.toml`, `reference_force_cal.json` in its folder, as in `sample_logs/`); every command that
-reads a log takes a file the user names first, else the one next to the log, else the built-in copy.
-"""
+"""The reference machine's files: a file the user names, else the one next to the log (as in `sample_logs/`),
+else the built-in copy."""
 
 from __future__ import annotations
 
@@ -24,12 +20,12 @@ def builtin_file(kind: str) -> Path:
 
 
 def reference_dbc() -> Path:
-    """Path of the reference machine DBC shipped with tcal."""
+    """The built-in reference machine DBC."""
     return builtin_file("dbc")
 
 
 def reference_map() -> Path:
-    """Path of the reference machine mapping shipped with tcal."""
+    """The built-in reference machine mapping."""
     return builtin_file("mapping")
 
 
