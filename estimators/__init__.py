@@ -1,5 +1,4 @@
-"""tcal.estimators: slip from wheel/vehicle speed, linkage statics, push-force calibration and Kalman filter,
-tractive force. Names load their module on first use."""
+"""tcal.estimators: slip, linkage statics, push-force calibration and Kalman filter, tractive force."""
 
 from tcal.toolkit.lazy import lazy_exports
 

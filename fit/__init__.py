@@ -1,5 +1,4 @@
-"""tcal.fit: Magic Formula fitting with intervals, .tir read/write, model validation against a log.
-Names load their module on first use."""
+"""tcal.fit: Magic Formula fitting with intervals, .tir read/write, model validation against a log."""
 
 from tcal.toolkit.lazy import lazy_exports
 

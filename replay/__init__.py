@@ -1,5 +1,4 @@
-"""tcal.replay: push-phase detection, the replay pipeline and its report, the rerun recording.
-Names load their module on first use."""
+"""tcal.replay: push-phase detection, the replay pipeline and its report, the rerun recording."""
 
 from tcal.toolkit.lazy import lazy_exports
 
