@@ -18,9 +18,9 @@ import time
 import numpy as np
 import pandas as pd
 
-from tcal.estimators import linkage as L
 from tcal.estimators.force import calibrate_force, estimate_force
 from tcal.estimators.kalman import PushForceFilter, steady_state_log_likelihood
+from tcal.toolkit.synth import implement as L
 
 
 def best(fn, repeat: int) -> tuple[float, object]:

@@ -26,8 +26,8 @@ def _hour_table():
     """Signals table of an hour of driving ending in a push (time + canonical SI channels)."""
     import pandas as pd
 
-    from tcal.replay.synth import drive_cycle_signals, push_signals
     from tcal.toolkit.params import MachineParams
+    from tcal.toolkit.synth.runs import drive_cycle_signals, push_signals
 
     m = MachineParams()
     push, _, _, _ = push_signals("paper-high-mu", m, seed=1, duration=30.0)
@@ -58,8 +58,8 @@ def main() -> None:
     args = ap.parse_args()
     from tcal.replay.pipeline import replay_log
     from tcal.replay.recording import write_recording
-    from tcal.replay.synth import synth_log
     from tcal.toolkit.io.writer import write_log
+    from tcal.toolkit.synth.runs import synth_log
 
     folder = args.keep or Path(tempfile.mkdtemp(prefix="tcal_bench_replay_"))
     folder.mkdir(parents=True, exist_ok=True)

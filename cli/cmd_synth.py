@@ -29,8 +29,8 @@ def synth(run_name: str, out_path: str, seed: int, duration: float | None, machi
       tcal synth push-high-mu -o push_high_mu.blf
       tcal synth force-calibration -o cal.blf --seed 3 --json
     """
-    from tcal.replay.synth import synth_log
     from tcal.toolkit.params import load_machine
+    from tcal.toolkit.synth import synth_log
 
     res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine))
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")

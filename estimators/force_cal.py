@@ -28,6 +28,7 @@ import numpy as np
 
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.filters import zero_phase_lowpass
+from tcal.toolkit.implement import cylinder_forces, cylinder_lengths, first_order_lag
 from tcal.toolkit.implement_params import ImplementParams
 
 from . import linkage
@@ -68,10 +69,10 @@ def features(p: ImplementParams, time: np.ndarray, sig: dict[str, np.ndarray], c
              ) -> np.ndarray:
     """Design matrix (n × len(FEATURES)) in N from pressures (Pa) and angles (rad)."""
     tb, tk = sig["boom_angle"], sig["bucket_angle"]
-    fl, ft = linkage.cylinder_forces(p, sig["boom_head_pressure"], sig["boom_rod_pressure"],
+    fl, ft = cylinder_forces(p, sig["boom_head_pressure"], sig["boom_rod_pressure"],
                                      sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
     k = linkage.static_coefficients(p, tb, tk)
-    ll, lt = linkage.cylinder_lengths(p, tb, tk)
+    ll, lt = cylinder_lengths(p, tb, tk)
     vl, vt = causal_rate(time, ll), causal_rate(time, lt)
     lift, tilt = k.c_lift * fl, k.c_tilt * ft
     db, dk = tb - center[0], tk - center[1]
@@ -156,7 +157,7 @@ def estimate_sensor_lag(time: np.ndarray, est: np.ndarray, ref: np.ndarray, max_
     skip = min(len(t) // 10, 50)
 
     def mse(tau: float) -> float:
-        return float(np.mean((est - linkage.first_order_lag(t, ref, tau))[skip:] ** 2))
+        return float(np.mean((est - first_order_lag(t, ref, tau))[skip:] ** 2))
 
     res = minimize_scalar(mse, bounds=(0.0, max_lag_s), method="bounded", options={"xatol": 1e-4})
     tau = float(res.x)
@@ -271,7 +272,7 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     Xs = features(implement, t, {k: zero_phase_lowpass(v, fs, FIT_CUTOFF_HZ) for k, v in sig.items()}, center)
 
     def fit(lag: float, lam: float | None) -> tuple[np.ndarray, np.ndarray, float]:
-        y = linkage.first_order_lag(t, ref, lag)  # the reference as the (first-order lag) sensors see it
+        y = first_order_lag(t, ref, lag)  # the reference as the (first-order lag) sensors see it
         ys = zero_phase_lowpass(y, fs, FIT_CUTOFF_HZ)
         lam = choose_lambda(Xs[tr], ys[tr]) if lam is None else lam
         return y, ridge_to_prior(Xs[tr], ys[tr], lam), lam
@@ -292,7 +293,7 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     filt = estimate_noise(t, est, y, meas_lag=lag, validation=val, meas_scale=scale)
     filtered = PushForceFilter(filt).run(t[val], est[val], meas_scale=scale[val]).mean
     rmse_filt = float(np.sqrt(np.mean((filtered - ref[val]) ** 2)))
-    fl, ft = linkage.cylinder_forces(implement, sig["boom_head_pressure"], sig["boom_rod_pressure"],
+    fl, ft = cylinder_forces(implement, sig["boom_head_pressure"], sig["boom_rod_pressure"],
                                      sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
     ranges = {"boom_angle": _range(sig["boom_angle"], 0.05), "bucket_angle": _range(sig["bucket_angle"], 0.05),
               "lift_force": _range(fl, 0.10), "tilt_force": _range(ft, 0.10), "push_force": _range(ref, 0.10)}

@@ -11,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 
 from tcal.cli.main import cli, main
-from tcal.estimators import linkage as L
+from tcal.toolkit.synth import implement as L
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 

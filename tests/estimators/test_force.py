@@ -14,7 +14,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tcal.estimators import linkage as L
 from tcal.estimators.force import calibrate_force, estimate_force
 from tcal.estimators.force_cal import (
     PRIOR,
@@ -28,6 +27,7 @@ from tcal.estimators.force_cal import (
 from tcal.estimators.kalman import hf_variance
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.implement_params import ImplementParams
+from tcal.toolkit.synth import implement as L
 
 NOMINAL = ImplementParams()
 TRUE = replace(NOMINAL, bucket_mass=280.0, boom_mass=330.0, edge_x=0.67, lift_boom_along=0.91, tilt_bucket_z=-0.305)

@@ -16,9 +16,9 @@ import pytest
 from tcal.estimators.force import estimate_force
 from tcal.estimators.force_cal import estimate_lag, load_calibration_for
 from tcal.replay.pipeline import replay_signals
-from tcal.replay.synth import push_signals
 from tcal.toolkit.io.load import load_log
 from tcal.toolkit.params import MachineParams, load_machine
+from tcal.toolkit.synth.runs import push_signals
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 PUSHES = [("push_high_mu", "paper-high-mu"), ("push_low_mu", "paper-low-mu")]

@@ -16,7 +16,7 @@ from tcal.estimators.kalman import (
     step_threshold,
     step_window,
 )
-from tcal.estimators.linkage import first_order_lag
+from tcal.toolkit.implement import first_order_lag
 
 DT = 0.01
 TAU = 0.03

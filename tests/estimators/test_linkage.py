@@ -11,9 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tcal.estimators import linkage as L
+from tcal.toolkit import implement as I
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.implement_params import ImplementParams
 from tcal.toolkit.params import machine_from_dict, machine_to_toml
+from tcal.toolkit.synth import implement as S
 
 P = ImplementParams()
 G = 9.81
@@ -75,11 +77,11 @@ def test_statics_recover_push_force_noise_free_and_match_virtual_work(angles, lo
     tb, tk = angles
     fp, fv = load
     t = np.array([0.0, 0.01])
-    s = L.synthesize_implement(t, np.full(2, fp), np.full(2, fv), np.full(2, tb), np.full(2, tk),
+    s = S.synthesize_implement(t, np.full(2, fp), np.full(2, fv), np.full(2, tb), np.full(2, tk),
                                rng=np.random.default_rng(0), params=P, friction=None, noise=None, lag_s=0.0)
     est_fp, est_fv = L.loads_from_pressures(P, s["boom_angle"], s["bucket_angle"], s["boom_head_pressure"],
                                             s["boom_rod_pressure"], s["bucket_head_pressure"], s["bucket_rod_pressure"])
-    fl, ft = L.cylinder_forces(P, s["boom_head_pressure"][0], s["boom_rod_pressure"][0],
+    fl, ft = I.cylinder_forces(P, s["boom_head_pressure"][0], s["boom_rod_pressure"][0],
                                s["bucket_head_pressure"][0], s["bucket_rod_pressure"][0])
     vw_fp, vw_fv = _virtual_work_loads(P, tb, tk, float(fl), float(ft))
     scale = max(abs(fp), 2000.0)
@@ -90,7 +92,7 @@ def test_statics_recover_push_force_noise_free_and_match_virtual_work(angles, lo
 
 def test_cylinder_force_analytic():
     # Ø80/45 mm, two cylinders: A_head = 2·π/4·0.08², A_rod = 2·π/4·(0.08² − 0.045²)
-    f = L.cylinder_force(10e6, 2e6, 0.080, 0.045, 2.0)
+    f = I.cylinder_force(10e6, 2e6, 0.080, 0.045, 2.0)
     expected = 10e6 * 2 * math.pi / 4 * 0.08**2 - 2e6 * 2 * math.pi / 4 * (0.08**2 - 0.045**2)
     assert f == pytest.approx(expected, rel=1e-12)
     assert expected == pytest.approx(100531.0 - 13745.0, rel=1e-4)
@@ -98,8 +100,8 @@ def test_cylinder_force_analytic():
 
 @given(st.floats(-2e5, 2e5), st.floats(0.2e6, 3e6))
 def test_pressures_for_force_roundtrip(force, back):
-    head, rod = L.pressures_for_force(force, 0.09, 0.05, 1.0, back)
-    assert L.cylinder_force(head, rod, 0.09, 0.05, 1.0) == pytest.approx(force, abs=1e-6 * max(1.0, abs(force)))
+    head, rod = I.pressures_for_force(force, 0.09, 0.05, 1.0, back)
+    assert I.cylinder_force(head, rod, 0.09, 0.05, 1.0) == pytest.approx(force, abs=1e-6 * max(1.0, abs(force)))
     assert min(head, rod) == pytest.approx(back)  # the low side sits at the back pressure
 
 
@@ -107,13 +109,13 @@ def test_edge_height_matches_pile_force_height_at_push_posture():
     from tcal.toolkit.params import MachineParams
 
     h_p = MachineParams().pile.force_height
-    assert L.edge_height(P, L.PUSH_BOOM_ANGLE, -L.PUSH_BOOM_ANGLE) == pytest.approx(h_p, abs=0.01)
+    assert I.edge_height(P, S.PUSH_BOOM_ANGLE, -S.PUSH_BOOM_ANGLE) == pytest.approx(h_p, abs=0.01)
 
 
 def test_pure_horizontal_force_on_a_weightless_bucket_hand_computed():
     """Weightless implement, boom level, bucket level: the tilt balance alone gives F_t = −r_BP,z·F_p / a_t."""
     p = replace(P, boom_mass=0.0, bucket_mass=0.0)
-    fl, ft = L.forces_for_loads(p, 0.0, 0.0, 10e3, 0.0)
+    fl, ft = I.forces_for_loads(p, 0.0, 0.0, 10e3, 0.0)
     # at θ_b = θ_k = 0: B = (2.2, 0); F = B + (0, −0.30); E = (1.2, −0.35); P − B = (0.65, −0.20)
     ux, uz = (2.2 - 1.2, -0.30 + 0.35)
     n = math.hypot(ux, uz)
@@ -125,7 +127,7 @@ def test_pure_horizontal_force_on_a_weightless_bucket_hand_computed():
 
 def test_first_order_lag_step_response():
     t = np.arange(0, 1, 0.001)
-    y = L.first_order_lag(t, np.where(t > 0, 1.0, 0.0), 0.1)
+    y = I.first_order_lag(t, np.where(t > 0, 1.0, 0.0), 0.1)
     assert y[500] == pytest.approx(1 - math.exp(-0.5 / 0.1), abs=2e-3)
 
 
@@ -133,15 +135,15 @@ def test_synthesized_friction_raises_head_pressure_when_extending():
     """Lift cylinder extending at v ≫ v_eps: head pressure exceeds the static one by count·(F_c + c·v)/A_head."""
     t = np.arange(0, 2, 0.01)
     tb = -0.6 + 0.05 * t  # boom rising at a constant rate
-    fr = L.CylinderFriction(coulomb=400.0, viscous=1e4, v_eps=1e-4)
+    fr = S.CylinderFriction(coulomb=400.0, viscous=1e4, v_eps=1e-4)
     kw = dict(rng=np.random.default_rng(0), params=P, noise=None, lag_s=0.0)
     args = (t, np.full_like(t, 10e3), np.zeros_like(t), tb, np.full_like(t, 0.6))
-    with_f = L.synthesize_implement(*args, friction=fr, **kw)
-    without = L.synthesize_implement(*args, friction=None, **kw)
-    ll, _ = L.cylinder_lengths(P, tb, np.full_like(t, 0.6))
+    with_f = S.synthesize_implement(*args, friction=fr, **kw)
+    without = S.synthesize_implement(*args, friction=None, **kw)
+    ll, _ = I.cylinder_lengths(P, tb, np.full_like(t, 0.6))
     v = np.gradient(ll, t)[100]
     assert v > 0.01
-    a_head, _ = L.cylinder_areas(P.lift_bore, P.lift_rod, P.lift_count)
+    a_head, _ = I.cylinder_areas(P.lift_bore, P.lift_rod, P.lift_count)
     dp = with_f["boom_head_pressure"][100] - without["boom_head_pressure"][100]
     assert dp == pytest.approx(P.lift_count * (400.0 + 1e4 * v) / a_head, rel=1e-6)
 
@@ -149,11 +151,11 @@ def test_synthesized_friction_raises_head_pressure_when_extending():
 def test_trajectories_are_in_plausible_ranges():
     rng = np.random.default_rng(3)
     t = np.arange(0, 8, 0.01)
-    tr = L.push_trajectory(t, rng=rng, peak_force=20e3)
+    tr = S.push_trajectory(t, rng=rng, peak_force=20e3)
     assert tr["push_force"][t < 1.0].max() == 0.0  # nothing before contact
     assert 15e3 < tr["push_force"].max() < 30e3
     tc = np.arange(0, 60, 0.01)
-    cr = L.calibration_trajectory(tc, rng=rng)
+    cr = S.calibration_trajectory(tc, rng=rng)
     assert -0.67 < cr["boom_angle"].min() and cr["boom_angle"].max() < -0.39
     assert np.ptp(np.sign(np.diff(cr["bucket_angle"]))) == 2  # the bucket moves both ways
 

@@ -222,7 +222,7 @@ def test_fit_keys():
 @given(st.floats(2800.0, 4800.0), st.floats(0.01, 0.04))
 def test_calibration_recovers_mass_and_rolling_resistance(mass, frr):
     """A noise-free 10 s drive cycle of a machine of known mass and f_rr: the fit from the reference recovers both."""
-    from tcal.replay.synth import drive_cycle_signals
+    from tcal.toolkit.synth.runs import drive_cycle_signals
 
     truth = M.with_values({"mass": mass, "rolling_resistance": frr})
     signals = drive_cycle_signals(truth, seed=0, duration=10.0)[0]

@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 
 from tcal.replay.pipeline import replay_log
-from tcal.replay.synth import push_signals
 from tcal.toolkit.params import MachineParams
+from tcal.toolkit.synth.runs import push_signals
 from tcal.toolkit.tire import HIGH_MU, LOW_MU
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"

@@ -1,8 +1,9 @@
 """Sample machine logs from the model (`tcal synth`): a simulated run written through the reference DBC.
 
 The vehicle channels come from the same simulator as `tcal simulate` (no traction control, as a field log before
-TC is fitted), the implement channels from the linkage statics of tcal.estimators.linkage (cylinder friction,
-sensor lag and noise), and everything is quantised by the DBC and sent at the DBC's message rates.
+TC is fitted), the implement channels from the implement model's inverse statics (`.implement`: cylinder
+friction, sensor lag and noise), and everything is quantised by the DBC and sent at the DBC's message rates
+(tcal.toolkit.io.writer).
 Deterministic for a given name, seed and duration.
 """
 
@@ -13,18 +14,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tcal.toolkit.control import NO_TC
-from tcal.toolkit.errors import TcalError
-from tcal.toolkit.params import MachineParams
-from tcal.toolkit.scenarios import get_scenario, run_scenarios, with_duration
-from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
-from tcal.toolkit.tire import HIGH_MU, MagicFormula
-from tcal.toolkit.vehicle import WHEELS
+from ..control import NO_TC
+from ..errors import TcalError
+from ..params import MachineParams
+from ..scenarios import get_scenario, run_scenarios, with_duration
+from ..simulate import SimConfig, SimInputs, simulate, surfaces_array
+from ..tire import HIGH_MU, MagicFormula
+from ..vehicle import WHEELS
+from .implement import calibration_trajectory, push_trajectory, synthesize_implement
 
 LOG_START_EPOCH = 1_767_225_600.0  # 2026-01-01T00:00:00Z, fixed so the logs are reproducible
 SAMPLE_RATE_HZ = 200.0  # simulator output rate fed to the DBC scheduler (faster than any message)
 
-# Sensor noise (1σ, SI) of the vehicle channels; the implement's are in estimators.linkage.SensorNoise.
+# Sensor noise (1σ, SI) of the vehicle channels; the implement's are in .implement.SensorNoise.
 VEHICLE_NOISE: dict[str, float] = {
     "drive_torque": 2.0, "engine_speed": 0.5, "vehicle_speed": 0.003, "accel_x": 0.02,
     "wheel_speed_fl": 0.004, "wheel_speed_fr": 0.004, "wheel_speed_rl": 0.004, "wheel_speed_rr": 0.004,
@@ -114,8 +116,6 @@ def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, durat
     """Truth table (pandas, `time` + canonical SI channels) of a simulated push without TC, and its facts."""
     import pandas as pd
 
-    from tcal.estimators.linkage import push_trajectory, synthesize_implement
-
     scenario = with_duration(get_scenario(scenario_name), duration)
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
     r = run_scenarios(machine, scenario, [NO_TC], cfg)
@@ -166,8 +166,6 @@ def calibration_signals(machine: MachineParams, *, seed: int, duration: float | 
     """Truth table of a load-cell calibration run: machine at rest against a load cell, implement working."""
     import pandas as pd
 
-    from tcal.estimators.linkage import calibration_trajectory, synthesize_implement
-
     duration = 60.0 if duration is None else duration
     if duration < 10.0:
         raise TcalError(f"a calibration run needs at least 10 s, got --duration {duration}")
@@ -216,7 +214,7 @@ def synth_table(name: str, *, seed: int = 0, duration: float | None = None, mach
 def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, duration: float | None = None,
               machine: MachineParams | None = None) -> SynthResult:
     """Simulate run `name` (see SYNTH_RUNS) and write it as a BLF or ASC log through the reference DBC."""
-    from tcal.toolkit.io.writer import write_log
+    from ..io.writer import write_log
 
     suffix = os.fspath(out_path).lower().rsplit(".", 1)[-1]
     if suffix not in ("blf", "asc"):

@@ -7,8 +7,8 @@ import cantools
 import numpy as np
 import pytest
 
-from tcal.replay.synth import LOG_START_EPOCH, SYNTH_RUNS, synth_log, synth_table
 from tcal.toolkit.io.decode import decode_log
+from tcal.toolkit.synth.runs import LOG_START_EPOCH, SYNTH_RUNS, synth_log, synth_table
 from tcal.toolkit.units import si_factor
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
