@@ -17,46 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import simulate_layout as L
 from .control import WHEEL_FREQ_FACTORS, Controller
 from .errors import TcalError
 from .params import G, MachineParams
-from .simulate_layout import (
-    C_A,
-    C_B,
-    C_BTHR,
-    C_DTC,
-    C_ESMODE,
-    C_GAIN,
-    C_HI,
-    C_HOLD,
-    C_HPF,
-    C_K0,
-    C_KD,
-    C_KI,
-    C_KP,
-    C_LO,
-    C_LPF,
-    C_PERWHEEL,
-    C_PHASE,
-    C_TAUD,
-    C_TAUT,
-    C_TCMODE,
-    C_TRACK,
-    C_W,
-    MACHINE_KEYS,
-    NCTL,
-    NPAR,
-    NREC,
-    P_R,
-    P_V0,
-    P_XPILE,
-    REC,
-    REC_NAMES,
-    TC_OFF,
-    TC_ON,
-    TORQUE_CURVE,
-    TORQUE_SERIES,
-)
+from .simulate_layout import NREC, REC, REC_NAMES
 from .tire import MagicFormula
 from .vehicle import WHEELS
 
@@ -138,25 +103,25 @@ def surfaces_array(surfaces: list[MagicFormula] | MagicFormula) -> np.ndarray:
 
 def _machine_vector(m: MachineParams) -> np.ndarray:
     """MachineParams packed into the kernel's parameter vector (pile position and v0 are set per scenario)."""
-    p = np.zeros(NPAR)
-    p[:len(MACHINE_KEYS)] = [m.get(k) for k in MACHINE_KEYS]
+    p = np.zeros(L.NPAR)
+    p[:len(L.MACHINE_KEYS)] = [m.get(k) for k in L.MACHINE_KEYS]
     return p
 
 
 def _controller_vector(c: Controller) -> np.ndarray:
     """Controller packed into the kernel's controller vector."""
     pid, es = c.pid, c.es
-    v = np.zeros(NCTL)
-    v[C_TCMODE] = TC_ON if c.tc_on else TC_OFF
-    v[C_K0] = c.setpoint
-    v[C_KP], v[C_KI], v[C_KD], v[C_TAUD], v[C_TAUT], v[C_B], v[C_DTC] = (
+    v = np.zeros(L.NCTL)
+    v[L.C_TCMODE] = L.TC_ON if c.tc_on else L.TC_OFF
+    v[L.C_K0] = c.setpoint
+    v[L.C_KP], v[L.C_KI], v[L.C_KD], v[L.C_TAUD], v[L.C_TAUT], v[L.C_B], v[L.C_DTC] = (
         pid.kp, pid.ki, pid.kd, pid.d_filter_tau, pid.tracking_tau, pid.setpoint_weight, pid.dt)
-    v[C_ESMODE] = es.mode_code if c.tc_on else 0
-    v[C_A], v[C_W], v[C_HPF], v[C_GAIN], v[C_LPF], v[C_PHASE] = (
+    v[L.C_ESMODE] = es.mode_code if c.tc_on else 0
+    v[L.C_A], v[L.C_W], v[L.C_HPF], v[L.C_GAIN], v[L.C_LPF], v[L.C_PHASE] = (
         es.amplitude, 2 * np.pi * es.frequency, es.hpf, es.gain, es.lpf, es.phase)
-    v[C_LO], v[C_HI], v[C_PERWHEEL], v[C_BTHR] = es.lower, es.upper, float(es.per_wheel), es.brake_threshold
-    v[C_HOLD] = es.hold_after_contact
-    v[C_TRACK] = es.tracking_tolerance
+    v[L.C_LO], v[L.C_HI], v[L.C_PERWHEEL], v[L.C_BTHR] = es.lower, es.upper, float(es.per_wheel), es.brake_threshold
+    v[L.C_HOLD] = es.hold_after_contact
+    v[L.C_TRACK] = es.tracking_tolerance
     return v
 
 
@@ -209,16 +174,16 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     n_steps = int(round(duration / config.dt))
     rec_every = max(1, int(round(config.record_dt / config.dt)))
     n_rec = n_steps // rec_every
-    P = _own(np.stack([_machine_vector(m) for m in machines]), (S, NPAR))
-    CTL = _own(np.stack([_controller_vector(c) for c in controllers]), (S, NCTL))
-    P[:, P_XPILE] = np.broadcast_to(inputs.pile_x, (S,))
-    P[:, P_V0] = np.broadcast_to(inputs.v0, (S,))
-    omega0 = (P[:, P_V0] / P[:, P_R])[:, None] if inputs.omega0 is None else inputs.omega0
+    P = _own(np.stack([_machine_vector(m) for m in machines]), (S, L.NPAR))
+    CTL = _own(np.stack([_controller_vector(c) for c in controllers]), (S, L.NCTL))
+    P[:, L.P_XPILE] = np.broadcast_to(inputs.pile_x, (S,))
+    P[:, L.P_V0] = np.broadcast_to(inputs.v0, (S,))
+    omega0 = (P[:, L.P_V0] / P[:, L.P_R])[:, None] if inputs.omega0 is None else inputs.omega0
     kappa0 = 0.0 if inputs.kappa0 is None else inputs.kappa0
     out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
     _kernel()(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
               _series(inputs.torque, S, n_steps, "torque"), _series(inputs.foot, S, n_steps, "foot-brake"),
-              TORQUE_CURVE if inputs.torque is None else TORQUE_SERIES, n_steps, config.dt, rec_every,
+              L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps, config.dt, rec_every,
               config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
     time = (np.arange(n_rec) + 1) * rec_every * config.dt
     return SimResult(time=time, rec=out, dt=config.dt, meta={"record_dt": rec_every * config.dt})
