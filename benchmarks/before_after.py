@@ -76,12 +76,9 @@ def compare(new: dict, old: dict, rtol: float) -> int:
     for name in sorted(set(old) | set(new)):
         o, n = old.get(name, {}), new.get(name, {})
         for key in sorted(set(o) | set(n)):
-            a, b = o.get(key), n.get(key)
-            if a is None or b is None:
-                print(f"{name} {key}: only {'before' if b is None else 'after'}")
-                bad += 1
-            elif not (a == b or abs(a - b) <= rtol * max(abs(a), abs(b), 1e-12)):
-                print(f"{name} {key}: before {a!r} after {b!r} (rel {abs(a - b) / max(abs(a), abs(b)):.2e})")
+            a, b = o.get(key, float("nan")), n.get(key, float("nan"))
+            if not (a == b or abs(a - b) <= rtol * max(abs(a), abs(b), 1e-12)):
+                print(f"{name} {key}: before {a!r} after {b!r}")
                 bad += 1
         print(f"{name}: {len(n)} numbers, headline e.g. "
               + ", ".join(f"{k} = {n[k]:.6g}" for k in list(n)[:3]))

@@ -149,12 +149,6 @@ def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray
     return _own(a, (S, a.shape[1]))
 
 
-def _kernel():
-    from ._kernel import kernel
-
-    return kernel
-
-
 def simulate(machine: MachineParams | Sequence[MachineParams], controller: Controller | Sequence[Controller],
              inputs: SimInputs, duration: float, config: SimConfig | None = None) -> SimResult:
     """Integrate a batch of S scenarios for `duration` s in one compiled call (parallel over scenarios).
@@ -162,6 +156,8 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     `machine` and `controller` are one (shared by every scenario) or one per scenario; so is each input of
     `inputs`. S is the largest of these counts; every other count must be 1 or S.
     """
+    from ._kernel import kernel  # compiled on first use (cached on disk)
+
     config = config or SimConfig()
     machines = [machine] if isinstance(machine, MachineParams) else list(machine)
     controllers = [controller] if isinstance(controller, Controller) else list(controller)
@@ -181,9 +177,9 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     omega0 = (P[:, L.P_V0] / P[:, L.P_R])[:, None] if inputs.omega0 is None else inputs.omega0
     kappa0 = 0.0 if inputs.kappa0 is None else inputs.kappa0
     out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
-    _kernel()(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
-              _series(inputs.torque, S, n_steps, "torque"), _series(inputs.foot, S, n_steps, "foot-brake"),
-              L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps, config.dt, rec_every,
-              config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
+    kernel(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
+           _series(inputs.torque, S, n_steps, "torque"), _series(inputs.foot, S, n_steps, "foot-brake"),
+           L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps, config.dt, rec_every,
+           config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
     time = (np.arange(n_rec) + 1) * rec_every * config.dt
     return SimResult(time=time, rec=out, dt=config.dt, meta={"record_dt": rec_every * config.dt})
