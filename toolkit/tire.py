@@ -46,7 +46,8 @@ class MagicFormula:
 def mf_mu(kappa: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, E: ArrayLike = 0.0) -> np.ndarray:
     """Eq. 10: μ(κ) = D·sin(C·atan(Bκ − E(Bκ − atan Bκ))). Odd in κ; broadcasts; F_x = μ·F_z is eq. 11."""
     bk = np.multiply(B, kappa)
-    phi = bk - np.multiply(E, bk - np.arctan(bk))
+    # E = 0 skips the curvature term's arctan (the same value: bk − 0·(…) = bk); half the cost in the step loop
+    phi = bk - np.multiply(E, bk - np.arctan(bk)) if np.any(E) else bk
     return np.multiply(D, np.sin(np.multiply(C, np.arctan(phi))))
 
 
