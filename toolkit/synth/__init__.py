@@ -1,7 +1,9 @@
-"""Synthetic data from the models (`tcal synth`): simulated vehicle runs (tcal.toolkit.simulate), synthetic
-implement channels (`implement`, on the implement model tcal.toolkit.implement), written as CAN logs through a
-DBC (tcal.toolkit.io.writer)."""
+"""tcal.toolkit.synth: synthetic logs from the models — simulated vehicle runs (`runs`, on tcal.toolkit.simulate),
+synthetic implement channels (`implement`, on tcal.toolkit.implement), written through a DBC by toolkit.io.writer."""
 
-from .runs import SYNTH_RUNS, SynthResult, synth_log, synth_table
+from ..lazy import lazy_exports
 
-__all__ = ["SYNTH_RUNS", "SynthResult", "synth_log", "synth_table"]
+__all__, __getattr__, __dir__ = lazy_exports(__name__, {
+    "runs": ("SYNTH_RUNS", "SynthResult", "synth_log", "synth_table"),
+    "implement": ("synthesize_implement", "push_trajectory", "calibration_trajectory"),
+})
