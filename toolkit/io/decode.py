@@ -279,7 +279,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     decoded = 0
     errors = tp.incomplete if tp is not None else 0
     error_examples: list[str] = list(tp.examples) if tp is not None else []
-    per_msg: dict[str, tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]] = {}
+    per_msg: dict[str, tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
     for i, m in enumerate(plan.messages):
         sel = order[bounds[i]:bounds[i + 1]]
         if sel.size == 0:
@@ -299,7 +299,8 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         if m.name in wanted:
             keep = res.ok
             per_msg[m.name] = (sel[keep], (rows.can_id[sel[keep]] & 0xFF).astype(np.int64),
-                               {k: v[keep] for k, v in res.values.items()})
+                               {k: v[keep] for k, v in res.values.items()},
+                               {k: v[keep] for k, v in res.raw_na.items()})
 
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     absent: dict[str, list[str]] = {}
@@ -309,7 +310,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
             series[c.channel] = (np.zeros(0), np.zeros(0))
             absent.setdefault(c.message, []).append(c.channel)
             continue
-        sel, sa, values = per_msg[c.message]
+        sel, sa, values, raw_na = per_msg[c.message]
         key = (c.message, c.source_address)
         if key not in picked:  # rows (and their time order) shared by every channel of this message/source
             mask = _pick_source(plan.message(c.message), sa, c, notes)
@@ -323,6 +324,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
             picked[key] = (t, rows_k)
         t, rows_k = picked[key]
         v = values[c.signal] if rows_k is None else values[c.signal][rows_k]
+        t, v = _own_samples(t, v, raw_na.get(c.signal), rows_k)
         series[c.channel] = (t, c.to_si(v))
 
     if absent:
@@ -343,12 +345,32 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     return DecodeResult(stats, series, lambda: _tabulate(series, mapping, rate, start, stop))
 
 
+_GRID_TOL_S = 1e-9  # a grid point this close to a channel's first/last sample is inside it
+
+
+def _own_samples(t: np.ndarray, v: np.ndarray, na: np.ndarray | None,
+                 rows_k: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The frames that carry the signal: drop the rows where it is absent (another multiplexer value, a
+    truncated frame), keep J1939 "not available" rows as NaN samples (the sender said it has no value).
+
+    A multiplexed signal is then resampled from its own samples only; before, the frames of the other
+    multiplexer values left NaN samples in its series and linear interpolation spread them over the grid.
+    """
+    absent = np.isnan(v)
+    if na is not None:
+        absent &= ~(na if rows_k is None else na[rows_k])
+    if not absent.any():
+        return t, v
+    keep = ~absent
+    return t[keep], v[keep]
+
+
 def _resample(t: np.ndarray, v: np.ndarray, grid: np.ndarray, previous: bool) -> np.ndarray:
     """Linear interpolation (NaN propagates from either neighbour) or previous value; NaN outside [t0, t1]."""
     out = np.full(grid.size, np.nan)
     if t.size == 0:
         return out
-    inside = (grid >= t[0]) & (grid <= t[-1])
+    inside = (grid >= t[0] - _GRID_TOL_S) & (grid <= t[-1] + _GRID_TOL_S)  # a grid time equal up to rounding
     g = grid[inside]
     k = np.clip(np.searchsorted(t, g, side="right") - 1, 0, t.size - 1)
     if previous or t.size == 1:
@@ -357,7 +379,7 @@ def _resample(t: np.ndarray, v: np.ndarray, grid: np.ndarray, previous: bool) ->
     k = np.minimum(k, t.size - 2)
     dt = t[k + 1] - t[k]
     with np.errstate(invalid="ignore", divide="ignore"):
-        frac = np.where(dt > 0, (g - t[k]) / np.where(dt > 0, dt, 1.0), 0.0)
+        frac = np.clip(np.where(dt > 0, (g - t[k]) / np.where(dt > 0, dt, 1.0), 0.0), 0.0, 1.0)
     with np.errstate(invalid="ignore"):
         val = np.where(frac == 0, v[k], v[k] + (v[k + 1] - v[k]) * frac)
     exact = g == t[k + 1]

@@ -4,9 +4,10 @@ Each message carrying at least one given channel is sent every GenMsgCycleTime (
 message k of the DBC `k * STAGGER_S` after the cycle start (frames of one cycle follow each other as on a
 bus). A message samples its channels by zero-order hold (the latest sample at or before its send time),
 converts SI → the DBC unit through the mapping, clips to the signal's [min, max] and is encoded by cantools
-(which does the quantisation). Signals without a channel (or NaN) are sent as J1939 "not available"
-(all ones) where that exists, else as the in-range value nearest 0. The output is a pure function of the
-input: the BLF header time is `start_time`, the ASC header date is `start_time` in UTC.
+(which does the quantisation). A multiplexed message is sent once per cycle for each multiplexer value
+that carries a given channel, with that value's signals. Signals without a channel (or NaN) are sent as
+J1939 "not available" (all ones) where that exists, else as the in-range value nearest 0. The output is a
+pure function of the input: the BLF header time is `start_time`, the ASC header date is `start_time` in UTC.
 """
 
 from __future__ import annotations
@@ -55,20 +56,47 @@ def _check(signals: Any, path: Path, noise: dict[str, float] | None) -> np.ndarr
     return t
 
 
-def _schedule(plan_msgs: list[tuple[int, MessagePlan]], t: np.ndarray) -> list[tuple[int, np.ndarray]]:
+def _pages(m: MessagePlan, by_signal: dict[tuple[str, str], ChannelMap], si: dict[str, np.ndarray]) -> list[int | None]:
+    """The multiplexer values to send of message `m`: [None] for a plain message, else every value of its
+    multiplexer that selects a signal carrying a given channel (the lowest known value if none does).
+
+    Each page is sent once per cycle time, so every signal keeps the DBC's rate. Extended multiplexing
+    (a multiplexer inside a branch) is refused.
+    """
+    muxes = [s for s in m.signals if s.is_multiplexer]
+    if not muxes:
+        return [None]
+    if len(muxes) > 1 or muxes[0].mux_parent is not None:
+        raise TcalError(f"message {m.name}: the log writer encodes one multiplexer level, not extended "
+                        "multiplexing")
+    carried: set[int] = set()
+    for s in m.signals:
+        c = by_signal.get((m.name, s.name))
+        if s.mux_parent is not None and c is not None and c.channel in si:
+            carried |= set(s.mux_ids or ())
+    return sorted(carried) or sorted(muxes[0].mux_known or {0})[:1]
+
+
+def _schedule(entries: list[tuple[int, int | None, int]], plan: list[MessagePlan],
+              t: np.ndarray) -> list[np.ndarray]:
+    """Send times of each (message index, page, pages of the message) entry: message k's page j
+    (k + j / pages) · STAGGER_S after each cycle start."""
     out = []
-    for k, m in plan_msgs:
-        cycle = m.cycle_time_s or DEFAULT_CYCLE_S
-        phase = k * STAGGER_S
+    page_no: dict[int, int] = {}
+    for k, _, n_pages in entries:
+        j = page_no.get(k, 0)
+        page_no[k] = j + 1
+        cycle = plan[k].cycle_time_s or DEFAULT_CYCLE_S
+        phase = (k + j / n_pages) * STAGGER_S
         n = int(np.floor((t[-1] - t[0] - phase) / cycle + 1e-9)) + 1
-        if n > 0:
-            out.append((k, t[0] + phase + cycle * np.arange(n)))
+        out.append(t[0] + phase + cycle * np.arange(max(n, 0)))
     return out
 
 
 def _encode_message(msg: Any, m: MessagePlan, cols: dict[str, np.ndarray | float]) -> list[bytes]:
     """Encode one message per row; rows with identical values reuse the encoded payload."""
-    names = [s.name for s in m.signals]
+    names = list(cols)
+    plans = {s.name: s for s in m.signals}
     n = max((np.size(v) for v in cols.values()), default=1)
     arrays = [np.broadcast_to(np.asarray(cols[s], float), (n,)) for s in names]
     table = np.column_stack(arrays) if arrays else np.zeros((n, 0))
@@ -79,8 +107,9 @@ def _encode_message(msg: Any, m: MessagePlan, cols: dict[str, np.ndarray | float
         data = cache.get(key)
         if data is None:
             values = {}
-            for s, v in zip(m.signals, row.tolist(), strict=True):
-                values[s.name] = v if s.is_float else (int(round(v)) if s.scale == 1 and s.offset == 0 else v)
+            for name, v in zip(names, row.tolist(), strict=True):
+                s = plans[name]
+                values[name] = v if s.is_float else (int(round(v)) if s.scale == 1 and s.offset == 0 else v)
             data = bytes(msg.encode(values, scaling=True, padding=False, strict=False))
             cache[key] = data
         out.append(data)
@@ -88,9 +117,16 @@ def _encode_message(msg: Any, m: MessagePlan, cols: dict[str, np.ndarray | float
 
 
 def _message_columns(m: MessagePlan, idx: np.ndarray, si: dict[str, np.ndarray],
-                     by_signal: dict[tuple[str, str], ChannelMap]) -> dict[str, np.ndarray | float]:
+                     by_signal: dict[tuple[str, str], ChannelMap], page: int | None = None
+                     ) -> dict[str, np.ndarray | float]:
+    """Physical value of each signal of `m` (of multiplexer value `page`) at rows `idx` of the table."""
     cols: dict[str, np.ndarray | float] = {}
     for s in m.signals:
+        if s.is_multiplexer and page is not None:
+            cols[s.name] = float(page)
+            continue
+        if s.mux_parent is not None and page not in (s.mux_ids or ()):
+            continue  # another page's signal
         fill = _fill_value(s, m.j1939)
         cmap = by_signal.get((m.name, s.name))
         if cmap is None or cmap.channel not in si:
@@ -134,18 +170,22 @@ def write_log(signals: Any, path: str | Path, *, dbc: str | Path | None = None,
     used = [(k, m) for k, m in enumerate(plan.messages)
             if any(by_signal.get((m.name, s.name)) is not None and by_signal[(m.name, s.name)].channel in si
                    for s in m.signals)]
-    times, ids, payloads, order_key = [], [], [], []
-    for k, send in _schedule(used, t):
+    entries = []
+    for k, m in used:
+        pages = _pages(m, by_signal, si)
+        entries += [(k, page, len(pages)) for page in pages]
+    times, ids, keys, payloads = [], [], [], []
+    for e, ((k, page, _), send) in enumerate(zip(entries, _schedule(entries, plan.messages, t), strict=True)):
         m = plan.messages[k]
         idx = np.clip(np.searchsorted(t, send + 1e-12, side="right") - 1, 0, t.size - 1)
-        cols = _message_columns(m, idx, si, by_signal)
+        cols = _message_columns(m, idx, si, by_signal, page)
         payloads.extend(_encode_message(plan.db.get_message_by_name(m.name), m, cols))
         times.append(send)
         ids.append(np.full(send.size, k))
-        order_key.append(np.arange(send.size))
+        keys.append(np.full(send.size, e))
     all_t = np.concatenate(times)
     all_k = np.concatenate(ids)
-    order = np.lexsort((all_k, all_t))
+    order = np.lexsort((np.concatenate(keys), all_t))
     fmt = path.suffix.lower()
     with atomic_path(path) as tmp:
         writer = can.BLFWriter(str(tmp)) if fmt == ".blf" else _FixedDateASCWriter(str(tmp), start_time)
