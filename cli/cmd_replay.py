@@ -18,13 +18,29 @@ def _human(d: dict) -> str:
         f"push                    {d['push']['t_start_s']:.2f} – {d['push']['t_end_s']:.2f} s "
         f"({d['push']['duration_s']:.1f} s)",
         f"surface ({d['tire_source']})".ljust(24) + f"B {s['B']:.3f}  C {s['C']:.3f}  D {s['D']:.3f}  E {s['E']:.3f}"
-        f"   κ* {s['kappa_peak']:.3f}  μ* {s['mu_peak']:.3f}",
+        f"   κ* {s['kappa_peak']:.3f}" + (f" ({s['ci95']['kappa_peak'][0]:.3f} … {s['ci95']['kappa_peak'][1]:.3f})"
+                                         if "ci95" in s else "") + f"  μ* {s['mu_peak']:.3f}",
         f"baseline ΣF_x (log)     {d['baseline_force_N'] / 1e3:8.2f} kN   (last {d['force_window_s']:g} s of the push)",
         f"predicted ΣF_x ({d['es_mode'][:3]} ES) {d['predicted_force_N'] / 1e3:8.2f} kN",
         f"traction gain           {d['traction_gain']:+.1%}   (95 % interval {lo:+.1%} … {hi:+.1%})",
         f"final slip setpoint     {d['kappa_setpoint_final']:.3f}   (from κ0 = {d['setpoint0']:g})",
         f"open-loop fit           vehicle speed {ol['vehicle_speed']:.1f} %",
     ]
+    budget = d.get("uncertainty_budget", {}).get("traction_gain_1sigma", {})
+    if budget:
+        rows.append("gain uncertainty (1σ)    " + ", ".join(f"{k} {v:.1%}" for k, v in list(budget.items())[:3]))
+    if len(d.get("pushes", [])) > 1:
+        sm = d["summary"]
+        rows.append(f"pushes                  {sm['n_pushes']} (median gain {sm['median_gain']:+.1%}, range "
+                    f"{sm['gain_range'][0]:+.1%} … {sm['gain_range'][1]:+.1%}); above: push {sm['headline_push']}, "
+                    "the largest baseline force")
+        for p in d["pushes"]:
+            lo_p, hi_p = p["traction_gain_ci95"]
+            k = p["surface"]
+            rows.append(f"  push {p['index']}: {p['t_start_s']:7.2f} – {p['t_end_s']:7.2f} s  gain "
+                        f"{p['traction_gain']:+.1%} ({lo_p:+.1%} … {hi_p:+.1%})  κ* {k['kappa_peak']:.3f}  "
+                        f"κ̂ final {p['kappa_setpoint_final']:.3f}" + (f"  [{len(p['warnings'])} warning(s)]"
+                                                                      if p["warnings"] else ""))
     rows += [f"note: {n}" for n in d["notes"]]
     rows += [f"warning: {w}" for w in d["warnings"]]
     return "\n".join(rows)
@@ -39,6 +55,8 @@ def _human(d: dict) -> str:
 @click.option("--setpoint0", type=float, default=0.4, show_default=True, help="Initial slip setpoint κ0 of the ES.")
 @click.option("--es", "es_mode", type=click.Choice(["augmented", "standard"]), default="augmented",
               show_default=True, help="Extremum-seeking variant.")
+@click.option("--push", "push_index", type=click.IntRange(min=1), default=None,
+              help="Replay only push N (1-based, in time order); default: every push in the log.")
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Write the report JSON here.")
 @click.option("--rerun", "rrd_path", type=click.Path(dir_okay=False), default=None,
@@ -46,19 +64,24 @@ def _human(d: dict) -> str:
 @click.option("--no-rerun", is_flag=True, help="Do not write a rerun recording.")
 @json_option
 def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, cal: str | None,
-           tire: str | None, setpoint0: float, es_mode: str, out_path: str | None, rrd_path: str | None,
-           no_rerun: bool, as_json: bool) -> None:
+           tire: str | None, setpoint0: float, es_mode: str, push_index: int | None, out_path: str | None,
+           rrd_path: str | None, no_rerun: bool, as_json: bool) -> None:
     """Replay a field log through PID + augmented ES and predict the traction gain.
 
-    Decodes LOG, finds the push against the pile, estimates the pushing force from the cylinder pressures, the
-    slips and the tractive force, identifies the surface (or uses --tire), and replays the machine model from
-    the start of the push with traction control. The gain is the predicted ΣF_x over the last second of the
-    push relative to what the log achieved.
+    Decodes LOG, finds every push against the pile (a loading cycle has many; --push N picks one), estimates
+    the pushing force from the cylinder pressures, the slips and the tractive force, identifies the surface
+    (or uses --tire), and replays the machine model from the start of each push with traction control. The
+    gain is the predicted ΣF_x over the last second of the push relative to what the log achieved. The 95 %
+    intervals of κ* and the gain include the machine file's [uncertainty] (dynamic radius, relaxation length,
+    mass, wheel inertia, brake gain, drive-torque scale); the JSON's uncertainty_budget lists the largest
+    contributors. The top-level numbers describe the push with the largest baseline force; `pushes` and
+    `summary` cover all of them.
 
     \b
     Example:
       tcal replay sample_logs/push_high_mu.blf
       tcal replay field.blf --dbc machine.dbc --map map.toml --cal cal.json -o report.json --json
+      tcal replay sample_logs/loading_cycle.blf --push 2
       tcal view replay.rrd
     """
     from tcal.replay.pipeline import replay_log
@@ -68,7 +91,7 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
 
     with progress("replay", total=6) as advance:
         report = replay_log(log, dbc=dbc, mapping=mapping, machine=machine, cal=cal, tire=tire, setpoint0=setpoint0,
-                            es_mode=es_mode, progress=advance)
+                            es_mode=es_mode, progress=advance, push_index=push_index)
         result = report.to_dict()
         if not no_rerun:
             from tcal.replay.recording import write_recording

@@ -23,7 +23,7 @@ class PushPhase:
     t_start: float
     t_end: float
     threshold_N: float
-    n_pushes: int = 1  # pushes found in the log; the longest is replayed
+    n_pushes: int = 1  # pushes found in the log
 
     @property
     def duration(self) -> float:
@@ -47,25 +47,45 @@ def push_segments(time: np.ndarray, push_force: np.ndarray, threshold: float,
     return runs
 
 
-def find_push(time: np.ndarray, push_force: np.ndarray, *, source: str = "log") -> PushPhase:
-    """The push: where F_p exceeds max(2 kN, 10 % of its peak), pile contact to the end of the push.
+def _threshold(fp: np.ndarray) -> tuple[float, float]:
+    peak = float(fp.max()) if fp.size else 0.0
+    return max(PUSH_MIN_FORCE_N, PUSH_REL_THRESHOLD * peak), peak
 
-    A log with several pushes (a shift of loading cycles) gives the longest one (the latest of equals); a log
-    without a push of at least 1 s is a TcalError (no report claims a gain without a push).
+
+def find_pushes(time: np.ndarray, push_force: np.ndarray, *, source: str = "log") -> list[PushPhase]:
+    """Every push of a log (a loading cycle: approach, push, back off, push again …), in time order.
+
+    A push is where F_p exceeds max(2 kN, 10 % of the log's peak), dips shorter than 0.5 s joined, lasting at
+    least 1 s; a log without one is a TcalError (no report claims a gain without a push).
     """
     fp = np.nan_to_num(np.asarray(push_force, dtype=float), nan=0.0)
-    peak = float(fp.max()) if fp.size else 0.0
-    thr = max(PUSH_MIN_FORCE_N, PUSH_REL_THRESHOLD * peak)
+    thr, peak = _threshold(fp)
     runs = push_segments(time, fp, thr) if peak > PUSH_MIN_FORCE_N else []
     if not runs:
         raise TcalError(f"no push phase: the estimated pushing force never exceeds {PUSH_MIN_FORCE_N:.0f} N "
                         f"(peak {peak:.0f} N)", path=source)
-    i0, i1 = max(runs, key=lambda r: (time[r[1]] - time[r[0]], r[0]))
-    dur = float(time[i1] - time[i0])
-    if dur < PUSH_MIN_DURATION_S:
+    long = [r for r in runs if time[r[1]] - time[r[0]] >= PUSH_MIN_DURATION_S]
+    if not long:
+        dur = max(float(time[b] - time[a]) for a, b in runs)
         raise TcalError(f"no push phase: the longest push lasts only {dur:.2f} s (need ≥ {PUSH_MIN_DURATION_S:g} s)",
                         path=source)
-    return PushPhase(i0, i1, float(time[i0]), float(time[i1]), thr, len(runs))
+    return [PushPhase(a, b, float(time[a]), float(time[b]), thr, len(long)) for a, b in long]
+
+
+def find_push(time: np.ndarray, push_force: np.ndarray, *, source: str = "log",
+              near: tuple[float, float] | None = None) -> PushPhase:
+    """The push: where F_p exceeds max(2 kN, 10 % of its peak), pile contact to the end of the push.
+
+    Of several pushes, the one overlapping the window `near` (t0, t1) most, else the longest (the latest of
+    equals); see `find_pushes`.
+    """
+    phases = find_pushes(time, push_force, source=source)
+    if near is not None:
+        def overlap(p: PushPhase) -> float:
+            return min(p.t_end, near[1]) - max(p.t_start, near[0])
+
+        return max(phases, key=lambda p: (overlap(p), p.duration))
+    return max(phases, key=lambda p: (p.duration, p.i_start))
 
 
 @dataclass(frozen=True)

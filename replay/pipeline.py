@@ -22,7 +22,16 @@ from tcal.toolkit.params import MachineParams, load_machine
 from tcal.toolkit.tire import MagicFormula
 from tcal.toolkit.vehicle import WHEELS
 
-from .identify import DriveCurve, PileFit, PushPhase, find_push, fit_drive_curve, fit_pile
+from .identify import (
+    PUSH_MIN_FORCE_N,
+    DriveCurve,
+    PileFit,
+    PushPhase,
+    find_push,
+    find_pushes,
+    fit_drive_curve,
+    fit_pile,
+)
 
 DECODE_RATE_HZ = 100.0
 LEAD_IN_S = 0.2  # the replay starts this long before pile contact
@@ -49,18 +58,23 @@ def replay_signals(log_path: str | os.PathLike[str], dbc: str | None, mapping: s
     return sig.interpolate(limit_direction="both")
 
 
-def crop_to_push(sig, cal, *, source: str, before_s: float = CROP_BEFORE_S, after_s: float = CROP_AFTER_S):
-    """The rows around the longest push, located on the cheap static F_p estimate (low-passed, zero phase).
-
-    Everything after this (Kalman smoothing, slip integration, the replay) then costs the push's length, not
-    the log's: an hour of driving with one push is as quick to replay as the push.
-    """
+def coarse_pushes(sig, cal, *, source: str) -> list[PushPhase]:
+    """Every push of the log, located on the cheap static F_p estimate (low-passed, zero phase)."""
     from tcal.estimators.force import static_estimate
 
     t, z = static_estimate(sig, cal, source=source)
     fs = 1.0 / float(np.median(np.diff(t)))
     z = zero_phase_lowpass(z, fs, min(2.0, 0.4 * fs))
-    coarse = find_push(t, z, source=source)
+    return find_pushes(t, z, source=source)
+
+
+def crop_to_push(sig, coarse: PushPhase, *, before_s: float = CROP_BEFORE_S, after_s: float = CROP_AFTER_S):
+    """The rows around one push (lead-in and filter settling before it, a little after).
+
+    Everything after this (Kalman smoothing, slip integration, the replay) then costs the push's length, not
+    the log's: an hour of loading cycles is as quick to replay as its pushes.
+    """
+    t = sig["time"].to_numpy(float)
     keep = (t >= coarse.t_start - before_s) & (t <= coarse.t_end + after_s)
     return sig.loc[keep].reset_index(drop=True)
 
@@ -135,7 +149,11 @@ def surface_from_tire(path: str) -> SurfaceEstimate:
 
 @dataclass
 class ReplayReport:
-    """Contract §5 of `tcal replay`, plus what stands behind the numbers."""
+    """Contract §5 of `tcal replay` for one push, plus what stands behind the numbers.
+
+    A log with several pushes gives one report per push; the one with the largest baseline force carries the
+    others in `pushes` (itself included) and their `summary`, so that its `to_dict()` is the whole report.
+    """
 
     log: str
     baseline_force_N: float
@@ -155,6 +173,27 @@ class ReplayReport:
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # expected behaviour worth knowing, not a problem
     recording: Any = None  # RecordingData for rerun
+    index: int = 0  # 1-based number of the push in the log (0: not set)
+    t_contact: float = float("nan")  # s, pile contact (the pile force starts rising)
+    uncertainty_budget: dict[str, Any] = field(default_factory=dict)
+    pushes: list[ReplayReport] = field(default_factory=list)  # every replayed push (on the headline report)
+    wheel: WheelFit | None = None  # r_d identified from the push (None with --tire)
+
+    def push_dict(self) -> dict[str, Any]:
+        """The contract's per-push object (`pushes` list)."""
+        return {"index": self.index, "t_start_s": self.push.t_start, "t_end_s": self.push.t_end,
+                "t_contact_s": self.t_contact, "duration_s": self.push.duration,
+                "baseline_force_N": self.baseline_force_N, "predicted_force_N": self.predicted_force_N,
+                "traction_gain": self.traction_gain, "traction_gain_ci95": self.traction_gain_ci95,
+                "kappa_setpoint_final": self.kappa_setpoint_final, "surface": self.surface.to_dict(),
+                "largest_uncertainties": self.uncertainty_budget.get("largest", []),
+                "warnings": self.warnings}
+
+    def summary(self) -> dict[str, Any]:
+        """`n_pushes`, `median_gain`, `gain_range` over the replayed pushes (and which one heads the report)."""
+        g = [p.traction_gain for p in (self.pushes or [self])]
+        return {"n_pushes": len(g), "median_gain": float(np.median(g)), "gain_range": [float(min(g)), float(max(g))],
+                "headline_push": self.index}
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -168,9 +207,9 @@ class ReplayReport:
             "tire_source": self.surface.source,
             "es_mode": self.es_mode,
             "setpoint0": self.setpoint0,
-            "push": {"t_start_s": self.push.t_start, "t_end_s": self.push.t_end,
-                     "duration_s": self.push.duration, "threshold_N": self.push.threshold_N,
-                     "pushes_in_log": self.push.n_pushes},
+            "push": {"index": self.index, "t_start_s": self.push.t_start, "t_end_s": self.push.t_end,
+                     "t_contact_s": self.t_contact, "duration_s": self.push.duration,
+                     "threshold_N": self.push.threshold_N, "pushes_in_log": self.push.n_pushes},
             "force_window_s": WINDOW_S,
             "baseline_std_N": self.baseline_std_N,
             "open_loop_fit_pct": {k: v["fit_pct"] for k, v in self.open_loop.items()},
@@ -180,6 +219,10 @@ class ReplayReport:
             "pile": {"stiffness_N_m": self.pile.stiffness, "damping_N_s_m": self.pile.damping,
                      "r2": self.pile.r2, "identified": self.pile.identified},
             "setpoint_path": self.setpoint_path,
+            "uncertainty_budget": self.uncertainty_budget,
+            "wheel": None if self.wheel is None else self.wheel.to_dict(),
+            "pushes": [p.push_dict() for p in (self.pushes or [self])],
+            "summary": self.summary(),
             "warnings": self.warnings,
             "notes": self.notes,
         }
@@ -208,19 +251,207 @@ def _sim_machine(machine: MachineParams, drive: DriveCurve, pile: PileFit) -> Ma
     return m
 
 
-def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapping: str | None = None,
-               machine: str | None = None, cal: str | None = None, tire: str | None = None,
-               setpoint0: float = 0.4, es_mode: str = "augmented", seed: int = 0,
-               es_params: ESParams | None = None, progress: Any = None) -> ReplayReport:
-    """Run the whole replay pipeline on one log (see the module docstring).
+# --- machine-parameter uncertainty ------------------------------------------------------------------------
 
-    `dbc`, `mapping`, `machine`, `cal`: files; None → the reference file next to the log, else the built-in one.
-    """
-    from tcal.estimators.force import estimate_force
-    from tcal.estimators.force_cal import load_calibration_for
+# [uncertainty] key → the machine parameter it perturbs (None: the logged drive-torque signal is scaled)
+UNCERTAIN_PARAMS: dict[str, str | None] = {
+    "dynamic_radius": "wheel.dynamic_radius", "relaxation_length": "wheel.relaxation_length",
+    "mass": "chassis.mass", "wheel_inertia": "wheel.inertia", "brake_gain": "brake.torque_per_pressure",
+    "drive_torque_scale": None,
+}
+ES_SETTLED_TOL = 0.15  # |κ̂_final − κ*| within which a replayed ES counts as settled
+CONFOUND_CORRELATION = 0.98  # |correlation| of two parameters' effects on the log above which they are confounded
+
+
+@dataclass
+class _Log:
+    """One push's rows of the log as arrays (SI), and what the machine file says."""
+
+    t: np.ndarray
+    omega: np.ndarray
+    v_x: np.ndarray
+    torque: np.ndarray
+    foot: np.ndarray
+    brake: np.ndarray
+    accel: np.ndarray | None
+    push_force: np.ndarray
+    push_force_std: np.ndarray
+    source: str
+
+
+@dataclass
+class _Identified:
+    """Everything replay identifies from one push for one set of machine parameters."""
+
+    machine: MachineParams
+    torque_scale: float
+    meas: Any  # TractionMeasurement
+    f_pile: np.ndarray
+    push: PushPhase
+    surface: MagicFormula | None
+    drive: DriveCurve
+    pile: PileFit
+
+
+def _identify(log: _Log, machine: MachineParams, push: PushPhase | None, near: tuple[float, float] | None,
+              torque_scale: float = 1.0, fit: bool = True) -> _Identified:
+    """Slip, loads, fused ΣF_x, push phase, surface (nominal fit), drive curve and pile for one machine."""
     from tcal.estimators.traction import measure_traction
+    from tcal.fit.magic_formula import fit_mu
+
+    torque = log.torque * torque_scale
+    meas = measure_traction(log.t, log.omega, log.v_x, torque, log.push_force, machine, accel=log.accel,
+                            brake_pressure=log.brake)
+    # The pile sees what the tyres push minus inertia and rolling resistance: the fused ΣF_x follows the
+    # contact step that the filtered F_p smears over ±0.2 s, so the push phase and eq. 5 use ΣF_x − m a − F_roll.
+    f_roll = meas.fx_chassis - machine.chassis.mass * meas.accel - log.push_force
+    f_pile = meas.fx_total - machine.chassis.mass * meas.accel - f_roll
+    if push is None:
+        push = find_push(log.t, f_pile, source=log.source, near=near)
+    surf = None
+    if fit:
+        sl = slice(push.i_start, push.i_end + 1)
+        res = fit_mu(meas.kappa_mean[sl], meas.mu[sl], label=log.source)
+        surf = MagicFormula(*map(float, res.theta))
+    shaft = 0.25 * machine.driveline.diff_ratio * log.omega.sum(axis=1)
+    around = (log.t >= push.t_start - DRIVE_FIT_LEAD_S) & (log.t <= push.t_end)  # the approach and the push
+    drive = fit_drive_curve(shaft[around], torque[around])
+    pile = fit_pile(log.t, log.v_x, f_pile, push, (machine.pile.stiffness, machine.pile.damping))
+    return _Identified(machine, torque_scale, meas, f_pile, push, surf, drive, pile)
+
+
+@dataclass(frozen=True)
+class WheelFit:
+    """The dynamic radius r_d as the push tells it: the maximum a posteriori value with the machine file's value
+    and [uncertainty] as a Gaussian prior and the residual of the MF fit as the likelihood.
+
+    A wrong r_d shifts every slip by ≈ δr·(1 + κ), more at high slip than at low, which bends the (κ, μ) cloud
+    off one curve (the rise and the fall of the slip no longer overlap): the residual of eq. 10 is smallest near
+    the true radius. The relaxation length B changes the residual too little, and in the wrong direction when
+    other small model errors are present, to be identified the same way (docs/replay.md): it keeps the machine
+    file's value and uncertainty, and r_d is re-identified for each B the interval tries. `sigma_rel` is the
+    posterior 1σ relative to r_d, from the curvature of −2 log posterior, floored at RADIUS_SIGMA_FLOOR.
+    """
+
+    dynamic_radius: float
+    sigma_rel: float
+    prior: float
+    prior_sigma_rel: float
+    n_eff: float
+    identified: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"dynamic_radius_m": self.dynamic_radius, "sigma_rel": self.sigma_rel,
+                "machine_file_m": self.prior, "machine_file_sigma_rel": self.prior_sigma_rel,
+                "n_eff": self.n_eff, "identified": self.identified}
+
+
+RADIUS_SIGMA_FLOOR = 0.003  # r_d known from a push to no better than 0.3 % (force and load model errors)
+
+
+def identify_radius(log: _Log, machine: MachineParams, push: PushPhase, theta0: np.ndarray,
+                    inflation: float) -> WheelFit:
+    """r_d from the push (see WheelFit): minimise n_eff·log(SSR) + u² over the standardised deviation u of r_d
+    from the machine file (n_eff = n / inflation for the residuals' autocorrelation); σ from the curvature."""
+    from scipy.optimize import minimize_scalar
+
+    from tcal.estimators.traction import measure_traction
+    from tcal.fit.magic_formula import CONSTANT, _solve
+
+    r0 = machine.wheel.dynamic_radius
+    ps = float(machine.uncertainty.dynamic_radius)
+    sl = slice(push.i_start, push.i_end + 1)
+    n = push.i_end - push.i_start + 1
+    n_eff = n / max(inflation, 1.0)
+    if ps <= 0:
+        return WheelFit(r0, 0.0, r0, ps, n_eff, False)
+
+    def objective(u: float) -> float:
+        m = machine.with_values({"wheel.dynamic_radius": r0 * (1.0 + ps * u)})
+        meas = measure_traction(log.t, log.omega, log.v_x, log.torque, log.push_force, m, accel=log.accel,
+                                brake_pressure=log.brake)
+        _, cost = _solve(CONSTANT, theta0, meas.kappa_mean[sl], meas.mu[sl], 0.0, "linear", 1.0, tol=1e-8)
+        return n_eff * float(np.log(max(2.0 * cost / n, 1e-300))) + u * u if np.isfinite(cost) else 1e12
+
+    res = minimize_scalar(objective, bounds=(-3.0, 3.0), method="bounded", options={"xatol": 0.01})
+    u = float(res.x)
+    h = 0.1
+    curv = (objective(u + h) - 2 * float(res.fun) + objective(u - h)) / h ** 2
+    ok = bool(curv > 0) and abs(u) < 2.99
+    sd = min(float(np.sqrt(2.0 / curv)), 1.0) if curv > 0 else 1.0
+    return WheelFit(r0 * (1.0 + ps * u), max(ps * sd, min(RADIUS_SIGMA_FLOOR, ps)), r0, ps, float(n_eff), ok)
+
+
+def _perturbations(machine: MachineParams) -> list[tuple[str, float, MachineParams, float]]:
+    """(key, sign, machine, torque scale) for each [uncertainty] entry with σ > 0, at +1σ and −1σ."""
+    out = []
+    for key, target in UNCERTAIN_PARAMS.items():
+        sigma = float(getattr(machine.uncertainty, key))
+        if sigma <= 0:
+            continue
+        for sign in (1.0, -1.0):
+            if target is None:
+                out.append((key, sign, machine, 1.0 + sign * sigma))
+            else:
+                out.append((key, sign, machine.with_values({target: machine.get(target) * (1.0 + sign * sigma)}),
+                            1.0))
+    return out
+
+
+def _combine(nominal: float, lo: float, hi: float, sigma_params: float) -> list[float]:
+    """95 % interval: the fit's (asymmetric) half-widths and 1.96 σ of the machine parameters in quadrature."""
+    z = 1.96 * sigma_params
+    return [nominal - float(np.hypot(nominal - lo, z)), nominal + float(np.hypot(hi - nominal, z))]
+
+
+def _confounded(base: _Identified, ids: list[tuple[str, float, _Identified]]) -> list[str]:
+    """Pairs of parameters whose effects on the logged slip and force are (anti-)parallel: the log cannot
+    tell them apart, so their intervals rest on the machine file's stated uncertainties alone."""
+    sl = slice(base.push.i_start, base.push.i_end + 1)
+    k0, m0 = base.meas.kappa_mean[sl], base.meas.mu[sl]
+    sk, sm = max(float(np.std(k0)), 1e-9), max(float(np.std(m0)), 1e-9)
+    effects: dict[str, np.ndarray] = {}
+    for key, sign, ident in ids:
+        if sign > 0:
+            e = np.concatenate([(ident.meas.kappa_mean[sl] - k0) / sk, (ident.meas.mu[sl] - m0) / sm])
+            if np.linalg.norm(e) > 1e-9:
+                effects[key] = e / np.linalg.norm(e)
+    out = []
+    keys = list(effects)
+    for i, a in enumerate(keys):
+        for b in keys[i + 1:]:
+            c = float(effects[a] @ effects[b])
+            if abs(c) >= CONFOUND_CORRELATION:
+                out.append(f"the log cannot tell {a} and {b} apart (their effects on the logged slip and force "
+                           f"correlate {c:+.2f}); the interval takes both from the machine file's [uncertainty]")
+    return out
+
+
+def _budget(names: list[str], kap: dict[str, float], gain: dict[str, float], fit_k: float, fit_g: float,
+            base_g: float) -> dict[str, Any]:
+    """1σ contributions to κ* and to the gain, largest first."""
+    def order(d: dict[str, float]) -> dict[str, float]:
+        return dict(sorted(d.items(), key=lambda kv: -kv[1]))
+
+    k_items = order({"surface_fit": fit_k, **{n: kap[n] for n in names}})
+    g_items = order({"surface_fit": fit_g, "baseline_force": base_g, **{n: gain[n] for n in names}})
+    return {"kappa_peak_1sigma": k_items, "traction_gain_1sigma": g_items,
+            "largest": list(g_items)[:3], "kappa_peak_largest": list(k_items)[:3]}
+
+
+def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapping: str | None = None,
+               machine: str | MachineParams | None = None, cal: str | None = None, tire: str | None = None,
+               setpoint0: float = 0.4, es_mode: str = "augmented", seed: int = 0,
+               es_params: ESParams | None = None, progress: Any = None,
+               push_index: int | None = None) -> ReplayReport:
+    """Run the replay pipeline on every push of a log (see the module docstring), or only push `push_index`
+    (1-based). Returns the report of the push with the largest baseline force, carrying all in `.pushes`.
+
+    `dbc`, `mapping`, `machine`, `cal`: files (`machine` may also be MachineParams); None → the reference file
+    next to the log, else the built-in one.
+    """
+    from tcal.estimators.force_cal import load_calibration_for
     from tcal.toolkit.io.reference import reference_file
-    from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
 
     step = progress or (lambda _x: None)
     if es_mode not in ("augmented", "standard"):
@@ -228,48 +459,88 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     if not 0.0 < setpoint0 < 1.5:
         raise TcalError(f"--setpoint0 must be in (0, 1.5), got {setpoint0}")
     src = str(log_path)
-    machine = load_machine(reference_file("machine", log_path, machine))
-    cal = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement)
-    sig = crop_to_push(replay_signals(log_path, dbc, mapping), cal, source=src)
+    if not isinstance(machine, MachineParams):
+        machine = load_machine(reference_file("machine", log_path, machine))
+    cal_obj = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement)
+    full = replay_signals(log_path, dbc, mapping)
+    coarse = coarse_pushes(full, cal_obj, source=src)
+    if push_index is not None:
+        if not 1 <= push_index <= len(coarse):
+            raise TcalError(f"--push {push_index}: the log has {len(coarse)} push(es) (1 … {len(coarse)})", path=src)
+        chosen = [(push_index, coarse[push_index - 1])]
+    else:
+        chosen = list(enumerate(coarse, start=1))
     step(1)
+    reports = [replay_push(full, c, k, len(coarse), machine=machine, cal=cal_obj, source=src, tire=tire,
+                           setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params, progress=step)
+               for k, c in chosen]
+    head = max(reports, key=lambda r: r.baseline_force_N)
+    head.pushes = reports
+    head.recording = _merge_recordings(full["time"].to_numpy(float), reports)
+    return head
+
+
+def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: MachineParams, cal: Any,
+                source: str, tire: str | None = None, setpoint0: float = 0.4, es_mode: str = "augmented",
+                seed: int = 0, es_params: ESParams | None = None, progress: Any = None) -> ReplayReport:
+    """Replay one push of a decoded, gap-filled log (`full`); `coarse` locates it (see `coarse_pushes`)."""
+    from tcal.estimators.force import estimate_force
+    from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
+
+    step = progress or (lambda _x: None)
+    src = source
+    sig = crop_to_push(full, coarse)
     t = sig["time"].to_numpy(float)
-    omega = np.stack([sig[f"wheel_speed_{w}"].to_numpy(float) for w in WHEELS], axis=1)
-    v_x = sig["vehicle_speed"].to_numpy(float)
-    torque = sig["drive_torque"].to_numpy(float)
     foot = sig["foot_brake_pressure"].to_numpy(float) if "foot_brake_pressure" in sig else np.zeros_like(t)
     bp_cols = [f"brake_pressure_{w}" for w in WHEELS]
-    brake = (np.stack([sig[c].to_numpy(float) for c in bp_cols], axis=1) if all(c in sig for c in bp_cols)
-             else np.repeat(foot[:, None], 4, axis=1))
-    accel = sig["accel_x"].to_numpy(float) if "accel_x" in sig else None
     est = estimate_force(sig, cal, smooth=True, source=src)
     if len(est.time) != len(t):  # the grid is filled, so the estimator runs on every row
         raise TcalError("push-force estimate is not on the log's time grid", path=src)
+    log = _Log(t=t, omega=np.stack([sig[f"wheel_speed_{w}"].to_numpy(float) for w in WHEELS], axis=1),
+               v_x=sig["vehicle_speed"].to_numpy(float), torque=sig["drive_torque"].to_numpy(float), foot=foot,
+               brake=(np.stack([sig[c].to_numpy(float) for c in bp_cols], axis=1) if all(c in sig for c in bp_cols)
+                      else np.repeat(foot[:, None], 4, axis=1)),
+               accel=sig["accel_x"].to_numpy(float) if "accel_x" in sig else None,
+               push_force=est.push_force, push_force_std=est.push_force_std, source=src)
+    omega, v_x, torque, brake, meas_t = log.omega, log.v_x, log.torque, log.brake, t
     warnings = list(est.warnings)
     notes: list[str] = []
-    meas = measure_traction(t, omega, v_x, torque, est.push_force, machine, accel=accel, brake_pressure=brake)
-    # The pile sees what the tyres push minus inertia and rolling resistance: the fused ΣF_x follows the
-    # contact step that the filtered F_p smears over ±0.2 s, so the push phase and eq. 5 use ΣF_x − m a − F_roll.
-    f_roll = meas.fx_chassis - machine.chassis.mass * meas.accel - est.push_force
-    f_pile_meas = meas.fx_total - machine.chassis.mass * meas.accel - f_roll
-    push = find_push(t, f_pile_meas, source=src)
-    step(1)
+    base = _identify(log, machine, None, (coarse.t_start, coarse.t_end), fit=False)
+    push = replace(base.push, n_pushes=n_pushes)
     sl = slice(push.i_start, push.i_end + 1)
     rng = np.random.default_rng(seed)
+    wheel = None
     if tire is None:
-        surface = identify_surface(meas.kappa_mean[sl], meas.mu[sl], rng=rng, label=src)
+        # r_d and B from the push itself (the machine file's values as priors), then everything on them
+        first = identify_surface(base.meas.kappa_mean[sl], base.meas.mu[sl], rng=rng, label=src, n_draws=0)
+        nom = first.nominal
+        theta0 = np.array([nom.B, nom.C, nom.D, nom.E])
+        wheel = identify_radius(log, machine, push, theta0, first.inflation)
+        machine = replace(machine.with_values({"wheel.dynamic_radius": wheel.dynamic_radius}),
+                          uncertainty=replace(machine.uncertainty, dynamic_radius=wheel.sigma_rel))
+        base = _identify(log, machine, push, None, fit=False)
+        surface = identify_surface(base.meas.kappa_mean[sl], base.meas.mu[sl], rng=rng, label=src)
     else:
         surface = surface_from_tire(tire)
-    shaft = 0.25 * machine.driveline.diff_ratio * omega.sum(axis=1)
-    around = (t >= push.t_start - DRIVE_FIT_LEAD_S) & (t <= push.t_end)  # the approach and the push itself
-    drive = fit_drive_curve(shaft[around], torque[around])
+    meas, drive, pile = base.meas, base.drive, base.pile
+    base.surface = surface.nominal
     if not drive.identified:
         warnings.append(f"{drive.note}; the ES replay uses the logged torque, so it cannot show the extra "
                         "torque a converter delivers when the wheels are braked (gain understated)")
-    pile = fit_pile(t, v_x, f_pile_meas, push, (machine.pile.stiffness, machine.pile.damping))
     if not pile.identified:
         warnings.append(f"pile force does not follow eq. 5 (R² {pile.r2:.2f}); using the machine file's pile")
     if push.duration < 4.0:
         warnings.append(f"push lasts {push.duration:.1f} s: extremum seeking needs ≈ 3–5 s to converge")
+    # the same push replayed with each uncertain machine parameter at ±1σ (the surface refitted from the log)
+    perturbed = []
+    for key, sign, m_j, ts in _perturbations(machine):
+        if key == "relaxation_length" and wheel is not None:  # r_d as this B would have it identified
+            w_j = identify_radius(log, m_j, push, theta0, first.inflation)
+            m_j = m_j.with_values({"wheel.dynamic_radius": w_j.dynamic_radius})
+        perturbed.append((key, sign, _identify(log, m_j, push, None, torque_scale=ts, fit=tire is None)))
+    for _, _, ident in perturbed:
+        if ident.surface is None:
+            ident.surface = surface.nominal
     step(1)
 
     # --- replay from the log's state LEAD_IN_S before contact ---------------------------------------------
@@ -292,20 +563,31 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     omega0 = omega[i_s].copy()
     omega0[:2] = omega0[:2].mean()
     omega0[2:] = omega0[2:].mean()
-    kappa0 = meas.kappa[i_s].copy()
-    kappa0[:2] = kappa0[:2].mean()
-    kappa0[2:] = kappa0[2:].mean()
 
-    def inputs(surfs: list[MagicFormula], with_series: bool) -> SimInputs:
+    def kappa_start(m: Any) -> np.ndarray:
+        k0 = m.kappa[i_s].copy()
+        k0[:2] = k0[:2].mean()
+        k0[2:] = k0[2:].mean()
+        return k0
+
+    def inputs(surfs: list[MagicFormula], kappa0: np.ndarray, torques: np.ndarray | None) -> SimInputs:
         return SimInputs(surfaces=np.stack([surfaces_array(s) for s in surfs]), v0=v_x[i_s],
                          pile_x=max(pile_x, 0.0), omega0=omega0, kappa0=kappa0,
-                         torque=np.interp(grid, t, torque) if with_series else None, foot=np.interp(grid, t, foot))
+                         torque=None if torques is None else np.stack([np.interp(grid, t, q) for q in torques]),
+                         foot=np.interp(grid, t, foot))
 
-    open_loop = simulate(m_sim, Controller(False, setpoint0, pid), inputs([surface.nominal], True), duration, cfg)
+    k0_nom = kappa_start(meas)
+    open_loop = simulate(m_sim, Controller(False, setpoint0, pid), inputs([surface.nominal], k0_nom, torque[None]),
+                         duration, cfg)
     step(1)
-    surfs = [surface.nominal, *surface.draws]
-    closed = simulate(m_sim, Controller(True, setpoint0, pid, es), inputs(surfs, not drive.identified), duration,
-                      cfg)
+    # one batch: the fitted surface, its draws, and the ±1σ machines (each with its own surface and curves)
+    rows_m = [m_sim] * (1 + len(surface.draws)) + [_sim_machine(i.machine, i.drive if drive.identified else drive,
+                                                                  i.pile) for _, _, i in perturbed]
+    surfs = [surface.nominal, *surface.draws] + [i.surface for _, _, i in perturbed]
+    kap0 = np.stack([k0_nom] * (1 + len(surface.draws)) + [kappa_start(i.meas) for _, _, i in perturbed])
+    torques = None if drive.identified else np.stack([torque] * (1 + len(surface.draws))
+                                                     + [torque * i.torque_scale for _, _, i in perturbed])
+    closed = simulate(rows_m, Controller(True, setpoint0, pid, es), inputs(surfs, kap0, torques), duration, cfg)
     step(1)
 
     # --- compare and report ---------------------------------------------------------------------------------
@@ -314,20 +596,58 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     win_sim = (sim_t >= t[push.i_end] - WINDOW_S - 1e-9) & (sim_t <= t[push.i_end] + 1e-9)
     baseline = float(meas.fx_total[win_log].mean())
     if baseline <= 0:
-        raise TcalError(f"the logged tractive force over the last second is {baseline:.0f} N; no gain can be "
-                        "predicted from a push that does not push", path=src)
+        raise TcalError(f"push {index}: the logged tractive force over the last second is {baseline:.0f} N; no gain "
+                        "can be predicted from a push that does not push", path=src)
     baseline_std = float(np.sqrt(np.mean(est.push_force_std[win_log] ** 2)))
     fx = closed.total_fx()
     predicted_all = fx[:, win_sim].mean(axis=1)
     predicted = float(predicted_all[0])
     gain = predicted / baseline - 1.0
-    if surface.draws:
-        b_draws = baseline + baseline_std * rng.standard_normal(len(surface.draws))
-        g = predicted_all[1:] / b_draws - 1.0
-        ci = [float(np.percentile(g, 2.5)), float(np.percentile(g, 97.5))]
+    n_d = len(surface.draws)
+    if n_d:
+        b_draws = baseline + baseline_std * rng.standard_normal(n_d)
+        g = predicted_all[1:1 + n_d] / b_draws - 1.0
+        ci_fit = [float(np.percentile(g, 2.5)), float(np.percentile(g, 97.5))]
+        ci_surf = [float(np.percentile(predicted_all[1:1 + n_d] / baseline - 1.0, p)) for p in (2.5, 97.5)]
     else:
         b_lo, b_hi = baseline + 1.96 * baseline_std, baseline - 1.96 * baseline_std
-        ci = [predicted / b_lo - 1.0, predicted / b_hi - 1.0]
+        ci_fit = [predicted / b_lo - 1.0, predicted / b_hi - 1.0]
+        ci_surf = [gain, gain]
+    # machine parameters: the larger of the ±1σ moves of the gain and of κ* is that parameter's 1σ
+    g_j: dict[str, list[float]] = {}
+    k_j: dict[str, list[float]] = {}
+    k_hat_end = closed["kappa_hat_fl"][:, -1]
+    nominal_settled = abs(float(k_hat_end[0]) - surface.nominal.kappa_peak) <= ES_SETTLED_TOL
+    for r, (key, sign, ident) in enumerate(perturbed, start=1 + n_d):
+        k_j.setdefault(key, []).append(abs(ident.surface.kappa_peak - surface.nominal.kappa_peak))
+        b_j = float(ident.meas.fx_total[win_log].mean())
+        g_j.setdefault(key, [])
+        if nominal_settled and abs(float(k_hat_end[r]) - ident.surface.kappa_peak) > ES_SETTLED_TOL:
+            # the ES of this replay does not find its surface's optimum within the push: a limit of the push's
+            # length, not a sensitivity of the gain (the prediction assumes the TC settles)
+            notes.append(f"with {key} {sign:+.0f}σ the replayed ES ends at κ̂ {float(k_hat_end[r]):.2f}, not at that "
+                         f"surface's κ* {ident.surface.kappa_peak:.2f}; left out of the gain's uncertainty")
+            continue
+        g_j[key].append(abs(float(predicted_all[r]) / b_j - 1.0 - gain) if b_j > 0 else np.inf)
+    g_j = {k: v or [0.0] for k, v in g_j.items()}
+    sg = {k: float(max(v)) for k, v in g_j.items()}
+    sk = {k: float(max(v)) for k, v in k_j.items()}
+    names = list(sg)
+    sigma_g = float(np.sqrt(sum(x ** 2 for x in sg.values())))
+    sigma_k = float(np.sqrt(sum(x ** 2 for x in sk.values())))
+    ci = _combine(gain, *ci_fit, sigma_g)
+    k_nom = surface.nominal.kappa_peak
+    if "kappa_peak" in surface.ci95:
+        surface.ci95["kappa_peak_fit"] = list(surface.ci95["kappa_peak"])
+        surface.ci95["kappa_peak"] = _combine(k_nom, *surface.ci95["kappa_peak"], sigma_k)
+    fit_k = (surface.ci95["kappa_peak_fit"][1] - surface.ci95["kappa_peak_fit"][0]) / 3.92 \
+        if "kappa_peak_fit" in surface.ci95 else 0.0
+    budget = _budget(names, sk, sg, fit_k, (ci_surf[1] - ci_surf[0]) / 3.92,
+                     (baseline_std / baseline) * (1.0 + gain))
+    budget["sigma_rel"] = {k: float(getattr(machine.uncertainty, k)) for k in UNCERTAIN_PARAMS}
+    budget["kappa_peak_ci95_fit_only"] = surface.ci95.get("kappa_peak_fit")
+    budget["traction_gain_ci95_fit_only"] = ci_fit
+    warnings += _confounded(base, perturbed)
     ol_t = t0 + open_loop.time
     in_win = (t >= t0) & (t <= t[push.i_end])
     ol = {"vehicle_speed": fit_metrics(v_x[in_win], np.interp(t[in_win], ol_t, open_loop["v"][0]), t[in_win])}
@@ -337,8 +657,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
                                              t[in_win])
     worst_wheel = min(ol[f"wheel_speed_{w}"]["fit_pct"] for w in WHEELS)
     if not worst_wheel >= 50.0:
-        sl_push = slice(push.i_start, push.i_end + 1)
-        gap = float(np.mean(meas.fx_wheel[sl_push] - meas.fx_chassis[sl_push]) / np.mean(meas.fx_chassis[sl_push]))
+        gap = float(np.mean(meas.fx_wheel[sl] - meas.fx_chassis[sl]) / np.mean(meas.fx_chassis[sl]))
         note = (f"open-loop wheel speeds drift from the log (worst fit {worst_wheel:.0f} %): past the friction peak a "
                 "wheel under a prescribed torque has no restoring force, so the open-loop check speaks for the "
                 f"vehicle speed; the logged torque and the chassis-side force agree to {gap:+.1%}")
@@ -353,9 +672,48 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         log=src, baseline_force_N=baseline, predicted_force_N=predicted, traction_gain=gain,
         traction_gain_ci95=ci, kappa_setpoint_final=float(k_hat[-1]), surface=surface, push=push,
         open_loop=ol, drive=drive, pile=pile, setpoint_path=path, es_mode=es_mode, setpoint0=setpoint0,
-        baseline_std_N=baseline_std, warnings=warnings, notes=notes)
-    report.recording = _recording(t, omega, v_x, meas, brake, est.push_force, sim_t, closed, m_sim)
+        baseline_std_N=baseline_std, warnings=warnings, notes=notes, index=index,
+        t_contact=_contact_time(t, base.f_pile, push), uncertainty_budget=budget, wheel=wheel)
+    report.recording = _recording(meas_t, omega, v_x, meas, brake, est.push_force, sim_t, closed, m_sim)
     return report
+
+
+def _contact_time(t: np.ndarray, f_pile: np.ndarray, push: PushPhase) -> float:
+    """Pile contact: the last sample within 1 s before the push phase where the pile force is still below a
+    quarter of the detection floor (the push phase starts once it exceeds max(2 kN, 10 % of the peak))."""
+    lo = int(np.searchsorted(t, push.t_start - 1.0))
+    below = np.flatnonzero(f_pile[lo:push.i_start + 1] < 0.25 * PUSH_MIN_FORCE_N)
+    return float(t[lo + below[-1]]) if below.size else float(push.t_start)
+
+
+def _merge_recordings(time: np.ndarray, reports: list[ReplayReport]) -> Any:
+    """One RecordingData on the whole log's time base: each push's rows pasted where they belong (NaN
+    elsewhere, the measured wheel and vehicle speeds everywhere), and every push's markers."""
+    from dataclasses import fields as dc_fields
+
+    from .recording import PushMarker, RecordingData
+
+    parts = [r.recording for r in reports]
+    if len(parts) == 1 and len(reports[0].pushes) <= 1:
+        merged = parts[0]
+    else:
+        values: dict[str, Any] = {"time": time}
+        for f in dc_fields(RecordingData):
+            arrs = [getattr(p, f.name) for p in parts]
+            if f.name in ("time", "geometry", "pushes") or all(a is None for a in arrs):
+                continue
+            shape = next(np.shape(a) for a in arrs if a is not None)[1:]
+            out = np.full((len(time), *shape), np.nan)
+            for p, a in zip(parts, arrs, strict=True):
+                if a is not None:
+                    idx = np.clip(np.searchsorted(time, p.time - 1e-9), 0, len(time) - 1)
+                    out[idx] = a
+            values[f.name] = out
+        merged = RecordingData(**values, geometry=parts[0].geometry)
+    merged.pushes = [PushMarker(index=r.index, t_contact=r.t_contact, t_start=r.push.t_start, t_end=r.push.t_end,
+                                window=(r.push.t_end - WINDOW_S, r.push.t_end), gain=r.traction_gain)
+                     for r in reports]
+    return merged
 
 
 def _recording(t, omega, v_x, meas, brake, push_force, sim_t, closed, machine):

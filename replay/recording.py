@@ -72,6 +72,18 @@ class SceneGeometry:
         return cls(**kw)
 
 
+@dataclass(frozen=True)
+class PushMarker:
+    """One push on the timeline (s): pile contact, the push phase, and the window the gain is measured over."""
+
+    index: int
+    t_contact: float
+    t_start: float
+    t_end: float
+    window: tuple[float, float]
+    gain: float = float("nan")
+
+
 @dataclass
 class RecordingData:
     """Measured and replayed signals on one time base, all SI. Any array but `time` may be None (skipped).
@@ -101,6 +113,7 @@ class RecordingData:
     boom_angle: np.ndarray | None = None  # rad, boom above horizontal
     bucket_angle: np.ndarray | None = None  # rad, bucket relative to the boom
     geometry: SceneGeometry = field(default_factory=SceneGeometry)
+    pushes: list[PushMarker] = field(default_factory=list)  # every replayed push, for the timeline markers
 
 
 _PER_WHEEL = {"wheel_speed", "wheel_speed_replay", "kappa", "kappa_replay", "brake_pressure",
@@ -111,7 +124,7 @@ _EITHER = {"kappa_ref", "kappa_hat"}  # (n,) or (n, 4)
 
 
 def _array_fields() -> list[str]:
-    return [f.name for f in fields(RecordingData) if f.name not in ("time", "geometry")]
+    return [f.name for f in fields(RecordingData) if f.name not in ("time", "geometry", "pushes")]
 
 
 def validate_data(data: RecordingData) -> dict[str, np.ndarray]:
@@ -222,6 +235,39 @@ def _send_series(rec: Any, time_col: Any, arrays: dict[str, np.ndarray]) -> list
         rec.send_columns(s.entity, indexes=[time_col], columns=rr.Scalars.columns(scalars=arrays[s.field]))
         sent.append(s.entity)
     return sent
+
+
+PUSH_EVENTS = "events/pushes"  # TextLog markers: contact, push start/end, baseline window
+PUSH_ACTIVE = "events/push_index"  # scalar: the push's number while it lasts, 0 between pushes
+
+
+def push_marker_events(pushes: list[PushMarker]) -> list[tuple[float, str]]:
+    """(time s, text) of every marker, in time order."""
+    ev = []
+    for p in pushes:
+        g = "" if not np.isfinite(p.gain) else f" (gain {p.gain:+.1%})"
+        ev += [(p.t_contact, f"push {p.index}: pile contact"), (p.t_start, f"push {p.index}: push start"),
+               (p.window[0], f"push {p.index}: baseline window start"),
+               (p.window[1], f"push {p.index}: baseline window end"), (p.t_end, f"push {p.index}: push end{g}")]
+    return sorted(ev, key=lambda e: e[0])
+
+
+def _send_push_markers(rec: Any, t: np.ndarray, pushes: list[PushMarker]) -> None:
+    """Every push on the timeline: a TextLog marker at each event, and the push number as a step series."""
+    import rerun as rr
+
+    if not pushes:
+        return
+    for when, text in push_marker_events(pushes):
+        rec.set_time("time", duration=float(when))
+        rec.log(PUSH_EVENTS, rr.TextLog(text, level="INFO"))
+    rec.reset_time()
+    active = np.zeros(t.size)
+    for p in pushes:
+        active[(t >= p.t_start - 1e-9) & (t <= p.t_end + 1e-9)] = p.index
+    rec.log(PUSH_ACTIVE, rr.SeriesLines(names=["push"], colors=[(120, 120, 120)], widths=[1.0]), static=True)
+    rec.send_columns(PUSH_ACTIVE, indexes=[rr.TimeColumn("time", duration=seconds_to_ns(t).astype("timedelta64[ns]"))],
+                     columns=rr.Scalars.columns(scalars=active))
 
 
 # --- 3D scene ---------------------------------------------------------------------------------------------
@@ -365,7 +411,8 @@ def build_blueprint() -> Any:
     scene = rrb.Vertical(
         rrb.Spatial3DView(origin=f"/{SCENE_ORIGIN}", name="Machine", eye_controls=eye),
         rrb.TimeSeriesView(origin="/position", name="Position x (m)"),
-        row_shares=[3, 1],
+        rrb.TextLogView(origin=f"/{PUSH_EVENTS}", name="Pushes"),
+        row_shares=[3, 1, 1],
     )
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Grid(*series, grid_columns=2), scene, column_shares=[3, 2]),
@@ -402,6 +449,7 @@ def write_recording(path: str | os.PathLike[str], data: RecordingData, *, record
             time_col = rr.TimeColumn("time", duration=seconds_to_ns(t).astype("timedelta64[ns]"))
             _send_series(rec, time_col, arrays)
             _send_scene(rec, time_col, arrays, data.geometry)
+            _send_push_markers(rec, t, data.pushes)
             rec.flush()
         finally:
             rec.disconnect()

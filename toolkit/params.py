@@ -94,6 +94,25 @@ class PileParams:
 
 
 @dataclass(frozen=True)
+class UncertaintyParams:
+    """How well the machine file's values are known: 1σ as a fraction of each value (replay's intervals).
+
+    `tcal replay` propagates these into κ* and the traction gain (docs/replay.md, "Uncertainty model"). The
+    defaults are what a machine file typically gets wrong: the rolling radius moves with tyre pressure, wear
+    and load (±1.5 %), the relaxation length is rarely measured (±20 %), the operating mass changes with fuel,
+    ballast and tools (±3 %), wheel inertia and brake gain come from data sheets (±15 %), the drive-torque
+    signal is a transmission-controller model (±3 %). 0 treats a value as exact.
+    """
+
+    dynamic_radius: float = _nonneg(default=0.015)
+    relaxation_length: float = _nonneg(default=0.20)
+    mass: float = _nonneg(default=0.03)
+    wheel_inertia: float = _nonneg(default=0.15)
+    brake_gain: float = _nonneg(default=0.15)
+    drive_torque_scale: float = _nonneg(default=0.03)
+
+
+@dataclass(frozen=True)
 class MachineParams:
     """The whole machine: one dataclass per TOML section."""
 
@@ -104,6 +123,7 @@ class MachineParams:
     brake: BrakeParams = field(default_factory=BrakeParams)
     pile: PileParams = field(default_factory=PileParams)
     implement: ImplementParams = field(default_factory=ImplementParams)
+    uncertainty: UncertaintyParams = field(default_factory=UncertaintyParams)
     name: str = "reference"
 
     def with_values(self, values: dict[str, float]) -> MachineParams:
@@ -134,7 +154,8 @@ def resolve_key(key: str) -> tuple[str, str]:
         if section in secs and name in {f.name for f in fields(secs[section])}:
             return section, name
         raise TcalError(f"unknown machine parameter {key!r}")
-    hits = [(s, key) for s, cls in secs.items() if key in {f.name for f in fields(cls)}]
+    hits = [(s, key) for s, cls in secs.items() if key in {f.name for f in fields(cls)}
+            and s != "uncertainty"]  # "mass" is the chassis mass; its uncertainty is "uncertainty.mass"
     if len(hits) == 1:
         return hits[0]
     if not hits:
