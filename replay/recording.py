@@ -398,7 +398,7 @@ VIEW_TITLES = {"speeds": "Speeds (rad/s, m/s)", "slips": "Slip κ, setpoint κ_r
                "forces": "Forces (N)", "brakes": "Brake pressures (Pa)"}
 
 
-def build_blueprint() -> Any:
+def build_blueprint(pushes: bool = False) -> Any:
     """Four time-series views (2×2) beside the 3D machine with the position trace under it.
 
     The 3D camera orbits and follows the replayed machine; the side panels start collapsed.
@@ -411,8 +411,8 @@ def build_blueprint() -> Any:
     scene = rrb.Vertical(
         rrb.Spatial3DView(origin=f"/{SCENE_ORIGIN}", name="Machine", eye_controls=eye),
         rrb.TimeSeriesView(origin="/position", name="Position x (m)"),
-        rrb.TextLogView(origin=f"/{PUSH_EVENTS}", name="Pushes"),
-        row_shares=[3, 1, 1],
+        *([rrb.TextLogView(origin="/events", name="Pushes: contact, start, baseline window, end")] if pushes else []),
+        row_shares=[3, 1, 1] if pushes else [3, 1],
     )
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Grid(*series, grid_columns=2), scene, column_shares=[3, 2]),
@@ -445,7 +445,7 @@ def write_recording(path: str | os.PathLike[str], data: RecordingData, *, record
     with atomic_path(path, suffix=".rrd") as tmp:
         rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
         try:
-            rec.save(tmp, default_blueprint=build_blueprint())
+            rec.save(tmp, default_blueprint=build_blueprint(pushes=bool(data.pushes)))
             time_col = rr.TimeColumn("time", duration=seconds_to_ns(t).astype("timedelta64[ns]"))
             _send_series(rec, time_col, arrays)
             _send_scene(rec, time_col, arrays, data.geometry)

@@ -49,3 +49,14 @@ def test_pile_recovered():
     ph = PushPhase(0, len(t) - 1, 0.0, 5.0, 2000.0)
     p = fit_pile(t, v, fp, ph, (1.0, 1.0))
     assert p.identified and p.stiffness == pytest.approx(1e5, rel=1e-3) and p.damping == pytest.approx(1e4, rel=1e-2)
+
+
+def test_every_push_in_time_order_and_the_one_near_a_window():
+    from tcal.replay.identify import find_pushes
+
+    fp = _pulse(1, 4) + _pulse(10, 20) + _pulse(20.3, 25) + _pulse(40, 43) + _pulse(50, 50.5)
+    phases = find_pushes(T, fp)
+    assert [(round(p.t_start, 1), round(p.t_end, 1)) for p in phases] == [(1.0, 4.0), (10.0, 25.0), (40.0, 43.0)]
+    assert all(p.n_pushes == 3 for p in phases)  # the 0.5 s blip at 50 s is no push
+    assert find_push(T, fp, near=(39.0, 44.0)).t_start == pytest.approx(40.0, abs=0.011)
+    assert find_push(T, fp, near=(0.0, 3.0)).t_end == pytest.approx(4.0, abs=0.011)

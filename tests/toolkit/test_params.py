@@ -49,3 +49,16 @@ def test_errors_name_the_key(tmp_path, text, needle):
 def test_missing_file():
     with pytest.raises(TcalError, match="machine file not found"):
         load_machine("/nonexistent/machine.toml")
+
+
+def test_uncertainty_table_overrides_defaults_and_bare_keys_stay_physical(tmp_path):
+    p = tmp_path / "m.toml"
+    p.write_text("[uncertainty]\nrelaxation_length = 0.05\ndrive_torque_scale = 0\n")
+    m = load_machine(p)
+    assert m.uncertainty.relaxation_length == 0.05 and m.uncertainty.drive_torque_scale == 0.0
+    assert m.uncertainty.dynamic_radius == MachineParams().uncertainty.dynamic_radius == 0.015
+    assert m.with_values({"mass": 4000.0}).chassis.mass == 4000.0  # bare "mass" is the chassis mass
+    assert m.with_values({"uncertainty.mass": 0.1}).uncertainty.mass == 0.1
+    p.write_text("[uncertainty]\nmass = -0.1\n")
+    with pytest.raises(TcalError, match=r"\[uncertainty\] mass must be >= 0"):
+        load_machine(p)
