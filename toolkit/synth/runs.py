@@ -39,6 +39,8 @@ SYNTH_RUNS = {
     "push-low-mu": ("paper-low-mu", "pile push without traction control on the low-μ surface"),
     "force-calibration": (None, "load-cell calibration run: repeated pushes at several payloads and postures"),
     "drive-cycle": (None, "accelerations and foot-brake stops without a pile (the paper's fig. 9 validation run)"),
+    "loading-cycle": (None, "three pile pushes on three surfaces, backing off between them, a throttle lift in the "
+                            "second"),
 }
 
 
@@ -114,11 +116,17 @@ def _engine_speed(t_e: np.ndarray, stall_torque: float) -> np.ndarray:
 
 def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, duration: float | None = None):
     """Truth table (pandas, `time` + canonical SI channels) of a simulated push without TC, and its facts."""
-    import pandas as pd
+
 
     scenario = with_duration(get_scenario(scenario_name), duration)
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
-    r = run_scenarios(machine, scenario, [NO_TC], cfg)
+    return push_table(machine, scenario, run_scenarios(machine, scenario, [NO_TC], cfg), cfg, seed=seed)
+
+
+def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int):
+    """Truth table, facts, surfaces and duration of a simulated push `r` (SimResult, one row) of `scenario`."""
+    import pandas as pd
+
     t = np.concatenate([[0.0], r.time])
     first = {name: r[name][0] for name in ("t_e", "v", "a_x", "f_pile")}
 
@@ -204,6 +212,8 @@ def synth_table(name: str, *, seed: int = 0, duration: float | None = None, mach
     scenario_name, _ = SYNTH_RUNS[name]
     if name == "drive-cycle":
         table, truth, surfaces, dur = drive_cycle_signals(machine, seed=seed, duration=duration)
+    elif name == "loading-cycle":
+        table, truth, surfaces, dur = loading_cycle_signals(machine, seed=seed, duration=duration)
     elif scenario_name is None:
         table, truth, surfaces, dur = calibration_signals(machine, seed=seed, duration=duration)
     else:
@@ -223,3 +233,112 @@ def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, dur
     frames = write_log(table, out_path, seed=seed + 1, start_time=LOG_START_EPOCH)
     return SynthResult(name=name, path=os.fspath(out_path), frames=frames, duration_s=float(dur),
                        surfaces=surfaces, truth=truth)
+
+
+# --- a loading cycle: several pushes, backing off between them -------------------------------------------
+
+LOADING_CYCLE = (  # (surface, throttle lift: (start s after contact, length s, pedal at the dip) or None)
+    (HIGH_MU, None),
+    (MagicFormula(B=4.42, C=1.5546, D=0.35, E=0.0), (2.0, 1.5, 0.55)),  # the low-μ surface, κ* 0.36
+    (MagicFormula(B=6.2, C=1.5546, D=0.48, E=0.0), None),  # κ* 0.26
+)
+CYCLE_PUSH_S = 8.0  # each push (approach from 0.95 m before the pile at 1 m/s, then pushing)
+CYCLE_BACKOFF_S = 6.0  # between pushes: wheels stop, reverse 2 m, stop, creep up to the approach speed
+
+
+def throttle_pedal(t: np.ndarray, t_contact: float, lift: tuple[float, float, float] | None) -> np.ndarray:
+    """Accelerator pedal (fraction) over a push: 1, with a smooth dip to `lift[2]` lasting `lift[1]` s from
+    `lift[0]` s after contact (an operator easing off and back on)."""
+    if lift is None:
+        return np.ones_like(t)
+    start, length, low = lift
+    x = np.clip((t - t_contact - start) / length, 0.0, 1.0)
+    return 1.0 - (1.0 - low) * np.sin(np.pi * x) ** 2
+
+
+def _backoff(machine: MachineParams, t: np.ndarray, end: dict[str, float], v_next: float) -> dict[str, np.ndarray]:
+    """Vehicle channels of a back-off between pushes (no pile): the operator leaves the pedal and brakes the
+    spinning wheels to rest within 0.6 s, reverses 2 m, stops, then creeps forward to the next approach speed.
+
+    Kinematic, but consistent with eqs. 1–2 summed over the wheels: the drive torque and the foot brake are
+    what make R_diff T_E − I_w Σω̇ − ΣT_B = r_d (m a_x + F_roll), so no tractive force appears that the
+    chassis does not show (replay would take it for a pile).
+    """
+    from ..params import G
+    from ..vehicle import rolling_resistance
+
+    ch, wh = machine.chassis, machine.wheel
+    tau = t - t[0]
+    T = t[-1] - t[0]
+    v = np.zeros_like(t)
+    rev = (tau > 0.8) & (tau < 3.8)
+    v[rev] = -1.33 * np.sin(np.pi * (tau[rev] - 0.8) / 3.0) ** 2  # 2 m back
+    fwd = tau >= T - 1.5
+    v[fwd] = v_next * _smooth01((tau[fwd] - (T - 1.5)) / 1.5)
+    a = np.gradient(v, t)
+    fade = 1.0 - _smooth01(tau / 0.6)
+    omega = np.stack([end[f"wheel_speed_{w}"] * fade + v / wh.dynamic_radius * (1.0 - fade) for w in WHEELS], axis=1)
+    need = wh.dynamic_radius * (ch.mass * a + rolling_resistance(ch.rolling_resistance, ch.mass, G, v, 0.01)) \
+        + wh.inertia * np.gradient(omega, t, axis=0).sum(axis=1)  # net wheel torque the motion takes
+    r_diff = machine.driveline.diff_ratio
+    torque = fade * end["drive_torque"] + (1.0 - fade) * need / r_diff
+    foot = np.maximum(r_diff * torque - need, 0.0) / (4.0 * machine.brake.torque_per_pressure)
+    cols: dict[str, np.ndarray] = {"vehicle_speed": v, "accel_x": a, "drive_torque": torque,
+                                   "engine_speed": _engine_speed(torque, machine.drive.stall_torque),
+                                   "foot_brake_pressure": foot}
+    for i, w in enumerate(WHEELS):
+        cols[f"wheel_speed_{w}"] = omega[:, i]
+        cols[f"brake_pressure_{w}"] = foot  # no TC: the calipers see the foot valve
+        cols[f"tc_valve_command_{w}"] = np.zeros_like(t)
+    return cols
+
+
+def _smooth01(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
+    """Truth table of a loading cycle (LOADING_CYCLE): each push simulated from its approach like
+    `push-high-mu`, on its own surface, the second with a throttle lift; backing off between pushes.
+
+    The truth has `pushes`: per push its start and contact time in the log, surface, κ*, baseline force and
+    true gain (Σ μ* F_z over the last second / baseline − 1, as for the single pushes).
+    """
+    import pandas as pd
+
+    from ..scenarios import Scenario
+
+    if duration is not None:
+        raise TcalError("loading-cycle has a fixed length (3 pushes); leave out --duration")
+    cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
+    parts = []
+    pushes = []
+    offset = 0.0
+    rng = np.random.default_rng(seed)
+    for k, (surf, lift) in enumerate(LOADING_CYCLE):
+        sc = Scenario(f"cycle-{k + 1}", (surf,) * 4, duration=CYCLE_PUSH_S)
+        r = run_scenarios(machine, sc, [NO_TC], cfg)
+        table, truth, _, _ = push_table(machine, sc, r, cfg, seed=seed + 10 * k)
+        table["time"] = table["time"] + offset
+        parts.append(table)
+        pushes.append({"index": k + 1, "t_start_s": offset, "t_contact_s": offset + truth["t_contact_s"],
+                       "t_end_s": offset + CYCLE_PUSH_S, "kappa_peak_true": surf.kappa_peak,
+                       "mu_peak_true": surf.mu_peak, "baseline_force_true_N": truth["baseline_force_true_N"],
+                       "traction_gain_true": truth["traction_gain_true"], "throttle_lift": lift})
+        offset += CYCLE_PUSH_S
+        if k < len(LOADING_CYCLE) - 1:
+            tb = offset + np.arange(1, int(round(CYCLE_BACKOFF_S * SAMPLE_RATE_HZ)) + 1) / SAMPLE_RATE_HZ
+            end = table.iloc[-1]
+            cols = _backoff(machine, tb, end, 1.0)
+            last_impl = {c: end[c] for c in ("boom_angle", "bucket_angle")}
+            x = _smooth01((tb - tb[0]) / 2.0)
+            boom = last_impl["boom_angle"] * (1 - x) + parts[0]["boom_angle"].iloc[0] * x
+            bucket = last_impl["bucket_angle"] * (1 - x) + parts[0]["bucket_angle"].iloc[0] * x
+            cols.update(synthesize_implement(tb, np.zeros_like(tb), np.zeros_like(tb), boom, bucket, rng=rng,
+                                             params=machine.implement))
+            parts.append(pd.DataFrame({"time": tb, **cols}))
+            offset = float(tb[-1]) + 1.0 / SAMPLE_RATE_HZ
+    table = pd.concat(parts, ignore_index=True)
+    truth = {"pushes": pushes, "n_pushes": len(pushes)}
+    return table, truth, [p[0] for p in LOADING_CYCLE], float(table["time"].iloc[-1])
