@@ -39,8 +39,7 @@ SYNTH_RUNS = {
     "push-low-mu": ("paper-low-mu", "pile push without traction control on the low-μ surface"),
     "force-calibration": (None, "load-cell calibration run: repeated pushes at several payloads and postures"),
     "drive-cycle": (None, "accelerations and foot-brake stops without a pile (the paper's fig. 9 validation run)"),
-    "loading-cycle": (None, "three pile pushes on three surfaces, backing off between them, a throttle lift in the "
-                            "second"),
+    "loading-cycle": (None, "three pile pushes on three surfaces (κ* 0.50, 0.36, 0.26), backing off between them"),
 }
 
 
@@ -237,23 +236,13 @@ def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, dur
 
 # --- a loading cycle: several pushes, backing off between them -------------------------------------------
 
-LOADING_CYCLE = (  # (surface, throttle lift: (start s after contact, length s, pedal at the dip) or None)
-    (HIGH_MU, None),
-    (MagicFormula(B=4.42, C=1.5546, D=0.35, E=0.0), (2.0, 1.5, 0.55)),  # the low-μ surface, κ* 0.36
-    (MagicFormula(B=6.2, C=1.5546, D=0.48, E=0.0), None),  # κ* 0.26
+LOADING_CYCLE = (  # surfaces of the pushes, in order
+    HIGH_MU,  # κ* 0.50
+    MagicFormula(B=4.42, C=1.5546, D=0.35, E=0.0),  # the low-μ surface, κ* 0.36
+    MagicFormula(B=6.2, C=1.5546, D=0.48, E=0.0),  # κ* 0.26
 )
 CYCLE_PUSH_S = 8.0  # each push (approach from 0.95 m before the pile at 1 m/s, then pushing)
 CYCLE_BACKOFF_S = 6.0  # between pushes: wheels stop, reverse 2 m, stop, creep up to the approach speed
-
-
-def throttle_pedal(t: np.ndarray, t_contact: float, lift: tuple[float, float, float] | None) -> np.ndarray:
-    """Accelerator pedal (fraction) over a push: 1, with a smooth dip to `lift[2]` lasting `lift[1]` s from
-    `lift[0]` s after contact (an operator easing off and back on)."""
-    if lift is None:
-        return np.ones_like(t)
-    start, length, low = lift
-    x = np.clip((t - t_contact - start) / length, 0.0, 1.0)
-    return 1.0 - (1.0 - low) * np.sin(np.pi * x) ** 2
 
 
 def _backoff(machine: MachineParams, t: np.ndarray, end: dict[str, float], v_next: float) -> dict[str, np.ndarray]:
@@ -300,7 +289,7 @@ def _smooth01(x: np.ndarray) -> np.ndarray:
 
 def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
     """Truth table of a loading cycle (LOADING_CYCLE): each push simulated from its approach like
-    `push-high-mu`, on its own surface, the second with a throttle lift; backing off between pushes.
+    `push-high-mu`, on its own surface; backing off between pushes.
 
     The truth has `pushes`: per push its start and contact time in the log, surface, κ*, baseline force and
     true gain (Σ μ* F_z over the last second / baseline − 1, as for the single pushes).
@@ -316,7 +305,7 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
     pushes = []
     offset = 0.0
     rng = np.random.default_rng(seed)
-    for k, (surf, lift) in enumerate(LOADING_CYCLE):
+    for k, surf in enumerate(LOADING_CYCLE):
         sc = Scenario(f"cycle-{k + 1}", (surf,) * 4, duration=CYCLE_PUSH_S)
         r = run_scenarios(machine, sc, [NO_TC], cfg)
         table, truth, _, _ = push_table(machine, sc, r, cfg, seed=seed + 10 * k)
@@ -325,7 +314,7 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
         pushes.append({"index": k + 1, "t_start_s": offset, "t_contact_s": offset + truth["t_contact_s"],
                        "t_end_s": offset + CYCLE_PUSH_S, "kappa_peak_true": surf.kappa_peak,
                        "mu_peak_true": surf.mu_peak, "baseline_force_true_N": truth["baseline_force_true_N"],
-                       "traction_gain_true": truth["traction_gain_true"], "throttle_lift": lift})
+                       "traction_gain_true": truth["traction_gain_true"]})
         offset += CYCLE_PUSH_S
         if k < len(LOADING_CYCLE) - 1:
             tb = offset + np.arange(1, int(round(CYCLE_BACKOFF_S * SAMPLE_RATE_HZ)) + 1) / SAMPLE_RATE_HZ
@@ -341,4 +330,4 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
             offset = float(tb[-1]) + 1.0 / SAMPLE_RATE_HZ
     table = pd.concat(parts, ignore_index=True)
     truth = {"pushes": pushes, "n_pushes": len(pushes)}
-    return table, truth, [p[0] for p in LOADING_CYCLE], float(table["time"].iloc[-1])
+    return table, truth, list(LOADING_CYCLE), float(table["time"].iloc[-1])

@@ -1,0 +1,76 @@
+"""Coverage of replay's 95 % intervals (issue 12): N synthetic pushes on perturbed machines, nominal machine file.
+
+See tcal.replay.coverage for how a case is made. Prints one row per case, the coverage of κ* and the gain with
+the full uncertainty model and with the surface fit + baseline only (what replay reported before), the mean
+widths and errors; `--plot FILE.png` draws the intervals against the truth (docs/replay.md).
+
+Run: python benchmarks/bench_coverage.py [N=30] [--plot docs/coverage.png] [--json out.json]
+     (about 10 s of CPU per case)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import numpy as np
+
+from tcal.replay.coverage import draw_case, run_case, summarise
+
+
+def plot(rows: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, q, label in ((axes[0], "kappa", "κ*"), (axes[1], "gain", "traction gain")):
+        order = np.argsort([r[f"{q}_true"] for r in rows])
+        for j, i in enumerate(order):
+            r = rows[i]
+            ok = r[f"{q}_covered"]
+            ax.plot([j, j], [r[f"{q}_lo"], r[f"{q}_hi"]], color="tab:blue" if ok else "tab:red", lw=2)
+            ax.plot(j, r[q], "o", color="tab:blue" if ok else "tab:red", ms=3)
+            ax.plot(j, r[f"{q}_true"], "k_", ms=9)
+        ax.set_xlabel("case (sorted by the truth)")
+        ax.set_ylabel(label)
+        cov = np.mean([r[f"{q}_covered"] for r in rows])
+        ax.set_title(f"{label}: 95 % interval (bar), estimate (dot), truth (—); covered {cov:.0%}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("n", nargs="?", type=int, default=30)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--plot", default=None)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    rows = []
+    t0 = time.process_time()
+    print("| seed | κ* true | κ* | 95 % | gain true | gain | 95 % | largest |")
+    print("|---|---|---|---|---|---|---|---|")
+    for seed in range(args.first_seed, args.first_seed + args.n):
+        with tempfile.TemporaryDirectory() as d:
+            r = run_case(draw_case(seed), d)
+        rows.append(r)
+        print(f"| {seed} | {r['kappa_true']:.3f} | {r['kappa']:.3f} | {r['kappa_lo']:.3f}–{r['kappa_hi']:.3f}"
+              f"{'' if r['kappa_covered'] else ' ✗'} | {r['gain_true']:+.3f} | {r['gain']:+.3f} | "
+              f"{r['gain_lo']:+.3f}–{r['gain_hi']:+.3f}{'' if r['gain_covered'] else ' ✗'} | "
+              f"{', '.join(r['largest'] or [])} |", flush=True)
+    s = summarise(rows)
+    print(json.dumps(s, indent=1))
+    print(f"CPU {time.process_time() - t0:.0f} s for {len(rows)} cases")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"summary": s, "rows": rows}, fh, indent=1, default=float)
+    if args.plot:
+        plot(rows, args.plot)
+
+
+if __name__ == "__main__":
+    main()
