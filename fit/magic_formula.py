@@ -147,6 +147,15 @@ def _solve(model: Model, theta0: np.ndarray, kappa: np.ndarray, mu: np.ndarray, 
     return res.x, cost
 
 
+def refit_mu(kappa: np.ndarray, mu: np.ndarray, theta0: np.ndarray, *, tol: float = 1e-8) -> tuple[np.ndarray, float]:
+    """Eq. 10 refitted from `theta0` by one bounded least-squares run (no multi-start): (θ, Σ residual²).
+
+    For many fits of slightly changed data, e.g. replay's search of the dynamic radius.
+    """
+    th, cost = _solve(CONSTANT, theta0, np.asarray(kappa, float), np.asarray(mu, float), 0.0, "linear", 1.0, tol=tol)
+    return th, 2.0 * cost
+
+
 def starting_values(kappa: np.ndarray, mu: np.ndarray) -> list[np.ndarray]:
     """Several (B, C, D, E) starts from the data: peak height and position, initial slope.
 

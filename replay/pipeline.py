@@ -356,7 +356,7 @@ def identify_radius(log: _Log, machine: MachineParams, push: PushPhase, theta0: 
     from scipy.optimize import minimize_scalar
 
     from tcal.estimators.traction import measure_traction
-    from tcal.fit.magic_formula import CONSTANT, _solve
+    from tcal.fit.magic_formula import refit_mu
 
     r0 = machine.wheel.dynamic_radius
     ps = float(machine.uncertainty.dynamic_radius)
@@ -370,8 +370,8 @@ def identify_radius(log: _Log, machine: MachineParams, push: PushPhase, theta0: 
         m = machine.with_values({"wheel.dynamic_radius": r0 * (1.0 + ps * u)})
         meas = measure_traction(log.t, log.omega, log.v_x, log.torque, log.push_force, m, accel=log.accel,
                                 brake_pressure=log.brake)
-        _, cost = _solve(CONSTANT, theta0, meas.kappa_mean[sl], meas.mu[sl], 0.0, "linear", 1.0, tol=1e-8)
-        return n_eff * float(np.log(max(2.0 * cost / n, 1e-300))) + u * u if np.isfinite(cost) else 1e12
+        _, ssr = refit_mu(meas.kappa_mean[sl], meas.mu[sl], theta0)
+        return n_eff * float(np.log(max(ssr / n, 1e-300))) + u * u if np.isfinite(ssr) else 1e12
 
     res = minimize_scalar(objective, bounds=(-3.0, 3.0), method="bounded", options={"xatol": 0.01})
     u = float(res.x)
