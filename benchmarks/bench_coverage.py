@@ -38,7 +38,7 @@ def plot(rows: list[dict], path: str) -> None:
         ax.set_xlabel("case (sorted by the truth)")
         ax.set_ylabel(label)
         cov = np.mean([r[f"{q}_covered"] for r in rows])
-        ax.set_title(f"{label}: 95 % interval (bar), estimate (dot), truth (—); covered {cov:.0%}")
+        ax.set_title(f"{label}: 95 % interval (bar), estimate (dot), truth (—)\ncovered {cov:.0%}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -49,7 +49,12 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--plot", default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--replot", default=None, help="only redraw --plot from a --json file of an earlier run")
     args = ap.parse_args()
+    if args.replot:
+        with open(args.replot, encoding="utf-8") as fh:
+            plot(json.load(fh)["rows"], args.plot)
+        return
     rows = []
     t0 = time.process_time()
     print("| seed | κ* true | κ* | 95 % | gain true | gain | 95 % | largest |")

@@ -1,9 +1,12 @@
 """`tcal replay`: predict the traction gain of a field log with PID + augmented extremum seeking.
 
-Pipeline (issue 6): decode → push phase → push force (cylinder pressures, RTS-smoothed Kalman filter) → slip,
-loads and fused ΣF_x → surface (Magic Formula fit with interval, or `--tire`) → replay the model from the log's
-state at the start of the push, once open loop with the logged torque and foot brake (consistency check), and
-once with PID + ES, the drive torque following the torque–speed curve identified from the log → report.
+Pipeline (issues 6, 12): decode → every push of the log (coarse, on the static F_p estimate) → per push
+(`replay_push`): push force (cylinder pressures, RTS-smoothed Kalman filter) → slip, loads and fused ΣF_x →
+dynamic radius identified from the push → surface (Magic Formula fit with interval, or `--tire`) → the same
+identification with each uncertain machine parameter at ±1σ → replay the model from the log's state at the
+start of the push, once open loop with the logged torque and foot brake (consistency check), and once with
+PID + ES for the fitted surface, its draws and the ±1σ machines in one batch, the drive torque following the
+torque–speed curve identified from the log → report per push with intervals and an uncertainty budget.
 """
 
 from __future__ import annotations
@@ -471,12 +474,18 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     else:
         chosen = list(enumerate(coarse, start=1))
     step(1)
+    share = 1.0 / len(chosen)  # each push advances the bar by its share of the three replay steps
+
+    def push_step(x: float) -> None:
+        step(x * share)
+
     reports = [replay_push(full, c, k, len(coarse), machine=machine, cal=cal_obj, source=src, tire=tire,
-                           setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params, progress=step)
+                           setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params, progress=push_step)
                for k, c in chosen]
     head = max(reports, key=lambda r: r.baseline_force_N)
     head.pushes = reports
     head.recording = _merge_recordings(full["time"].to_numpy(float), reports)
+    step(1)
     return head
 
 

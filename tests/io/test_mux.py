@@ -70,7 +70,7 @@ def test_writer_sends_every_page_each_cycle_and_cantools_reads_it(tmp_path):
     table = pd.DataFrame({"time": t, "boom_head_pressure": 1e6 + 1e7 * t, "bucket_head_pressure": 5e6 - 4e6 * t,
                           "wheel_speed_fl": 3.0 + t, "wheel_speed_rl": 2.0 - t})
     log = tmp_path / "mux.blf"
-    write_log(table, log, dbc_path=dbc, map_path=mapping)
+    write_log(table, log, dbc=dbc, mapping=mapping)
     db = cantools.database.load_file(str(dbc))
     pages: dict[str, list[int]] = {"CylinderPressures": [], "WheelSpeeds": []}
     for msg in can.BLFReader(str(log)):
@@ -94,7 +94,7 @@ def test_decode_rate_gives_finite_multiplexed_columns(tmp_path):
     scale = {c: 1e6 if c.endswith("pressure") else 1.0 for c in MUX_CHANNELS}  # Pa, rad/s
     table = pd.DataFrame({"time": t, **{c: scale[c] * (1.5 + np.sin(t + i)) for i, c in enumerate(MUX_CHANNELS)}})
     log = tmp_path / "mux.blf"
-    write_log(table, log, dbc_path=dbc, map_path=mapping)
+    write_log(table, log, dbc=dbc, mapping=mapping)
     res = decode_log(log, dbc, mapping, rate=100.0)
     sig = res.signals
     for c in MUX_CHANNELS:
@@ -193,7 +193,7 @@ def mux_logs(tmp_path_factory):
     for name in ("push-high-mu", "drive-cycle"):
         table, truth, _, _ = synth_table(name, seed=0)
         out[name] = (d / f"{name}_mux.blf", d / f"{name}_ref.blf", truth)
-        write_log(table, out[name][0], dbc_path=dbc, map_path=mapping, seed=1)
+        write_log(table, out[name][0], dbc=dbc, mapping=mapping, seed=1)
         write_log(table, out[name][1], seed=1)
     return out
 
