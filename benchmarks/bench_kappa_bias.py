@@ -34,12 +34,16 @@ def surface(kappa_peak: float, mu_peak: float, C: float = 1.5546) -> MagicFormul
 
 def run_case(machine: MachineParams, surf: MagicFormula, seed: int = 0) -> dict[str, float]:
     from tcal.replay import pipeline as P
-    from tcal.replay import synth as S
-    from tcal.toolkit import scenarios as SC
+    from tcal.toolkit.control import NO_TC
     from tcal.toolkit.io.writer import write_log
+    from tcal.toolkit.scenarios import Scenario, run_scenarios
+    from tcal.toolkit.simulate import SimConfig
+    from tcal.toolkit.synth import runs as S
 
-    SC.SCENARIOS["_bias"] = SC.Scenario("_bias", (surf,) * 4)
-    table, truth, _, _ = S.push_signals("_bias", machine, seed=seed)
+    scenario = Scenario("bias", (surf,) * 4)
+    cfg = SimConfig(record_dt=1.0 / S.SAMPLE_RATE_HZ)
+    table, truth, _, _ = S.push_table(machine, scenario, run_scenarios(machine, scenario, [NO_TC], cfg), cfg,
+                                      seed=seed)
     table = S.add_sensor_noise(table, seed + 1)
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "p.blf"
@@ -89,7 +93,6 @@ def run_case(machine: MachineParams, surf: MagicFormula, seed: int = 0) -> dict[
            "true force": kstar(k_meas, fz_meas, fx_true),
            "true loads": kstar(k_meas, fz_true, fx_meas),
            "all true": kstar(k_true, fz_true, fx_true)}
-    del SC.SCENARIOS["_bias"]
     return out
 
 

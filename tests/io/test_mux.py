@@ -185,7 +185,7 @@ def test_random_mux_layouts_resample_from_own_samples(tmp_path_factory, layout):
 @pytest.fixture(scope="module")
 def mux_logs(tmp_path_factory):
     """A push and a drive cycle written through the multiplexed DBC and through the reference DBC."""
-    from tcal.replay.synth import synth_table
+    from tcal.toolkit.synth.runs import synth_table
 
     d = tmp_path_factory.mktemp("muxlogs")
     dbc, mapping = write_mux_files(d)

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tcal.replay.synth import loading_cycle_signals
 from tcal.toolkit.params import MachineParams
+from tcal.toolkit.synth.runs import loading_cycle_signals
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 LOG = SAMPLES / "loading_cycle.blf"
