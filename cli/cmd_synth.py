@@ -1,4 +1,4 @@
-"""`tcal synth`: write a simulated machine log through the reference DBC."""
+"""`tcal synth`: write a simulated machine log (or a fleet of them) through the reference DBC."""
 
 from __future__ import annotations
 
@@ -8,30 +8,45 @@ from .common import emit, info, json_option, machine_option
 
 
 @click.command("synth")
-@click.argument("run_name", metavar="RUN")
-@click.option("-o", "--output", "out_path", required=True, type=click.Path(dir_okay=False),
+@click.argument("run_name", metavar="RUN|DIR")
+@click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Log to write: .blf or .asc.")
+@click.option("--fleet", type=int, default=None, metavar="N",
+              help="Write N varied push logs (machines, surfaces, formats, one corrupt) into the folder DIR.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
-@click.option("--duration", type=float, default=None, help="Length in s (push runs default 10, calibration 60).")
+@click.option("--duration", type=float, default=None,
+              help="Length in s (push runs default 10, calibration 60; fleet pushes 7–12 s).")
 @machine_option
 @json_option
-def synth(run_name: str, out_path: str, seed: int, duration: float | None, machine: str | None,
-          as_json: bool) -> None:
+def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, duration: float | None,
+          machine: str | None, as_json: bool) -> None:
     """Simulate a run and write it as a CAN log (BLF or ASC) through the reference DBC.
 
     RUN is push-high-mu, push-low-mu (pile pushes without traction control), force-calibration (a load-cell
     run with push_force_ref) or drive-cycle (accelerations and foot-brake stops, no pile, for `tcal validate`).
     Sensor noise, DBC quantisation and message rates are realistic; the output is deterministic for a given
-    RUN, --seed and --duration.
+    RUN, --seed and --duration. With --fleet N the argument is a folder DIR that receives N push logs from
+    several machines (one sub-folder per unit), a fleet.json with each log's truth, and one corrupt log, to
+    try `tcal batch` on.
 
     \b
     Example:
       tcal synth push-high-mu -o push_high_mu.blf
       tcal synth force-calibration -o cal.blf --seed 3 --json
+      tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/
     """
     from tcal.toolkit.params import load_machine
-    from tcal.toolkit.synth import synth_log
+    from tcal.toolkit.synth import synth_fleet, synth_log
 
+    if fleet is not None:
+        if out_path is not None:
+            raise click.UsageError("--fleet writes into the folder DIR; -o is for a single log")
+        res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=load_machine(machine))
+        info(f"wrote {len(res.logs)} logs under {res.folder} (corrupt on purpose: {res.corrupt})")
+        emit(res.to_dict(), as_json)
+        return
+    if out_path is None:
+        raise click.UsageError("missing -o OUT.blf|OUT.asc (or --fleet N DIR)")
     res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine))
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
     emit(res.to_dict(), as_json)

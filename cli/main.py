@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "estimate-force": ("cmd_force", "estimate_force", "Estimate pushing force from cylinder pressures."),
     "replay": ("cmd_replay", "replay", "Replay a field log through PID + augmented ES; predict the gain."),
     "view": ("cmd_view", "view", "Open a .rrd recording in the rerun viewer."),
+    "batch": ("cmd_batch", "batch", "Run replay/decode/estimate-force/validate over folders of logs."),
 }
 
 

@@ -1,0 +1,761 @@
+"""`tcal batch`: run one command (replay, decode, estimate-force, validate) over many logs.
+
+The runner lives here, in the top library room, because it calls the same library functions as the single-file
+commands (`replay_log`, `decode_to_file`, `run_estimate_force`, `validate_log`) and so must sit above all of them.
+
+Flow:
+1. `collect_logs` turns INPUTS (files, folders searched recursively by the known log suffixes, globs) into
+   `LogRef`s, each with a name relative to its input root; the name is what its outputs are called in OUT_DIR.
+2. `plan_batch` decides per log whether it can be skipped: its manifest (`OUT_DIR/.tcal-batch/<name>.json`)
+   records the command, an options key, the input's SHA-256 (and size/mtime, so an untouched file is not
+   re-read), the outputs and the headline row; a log is skipped when all of these still hold and every output
+   exists. Failed logs have no manifest and are retried on every run.
+3. `execute` sends the pending logs, one task per log, to a local process pool or to a Dask cluster (the same
+   `run_task` on both), gathers one row per log, and `write_table` writes `OUT_DIR/batch.parquet` (and for
+   replay `OUT_DIR/pushes.parquet`, one row per push). Every output, manifest and table is written atomically.
+
+A task never raises: a TcalError (bad log) or any other exception becomes a `failed` row with one error line.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tcal.toolkit.errors import TcalError
+
+COMMANDS = ("replay", "decode", "estimate-force", "validate")
+MANIFEST_DIR = ".tcal-batch"
+MANIFEST_FORMAT = 1
+TABLE = "batch.parquet"
+PUSH_TABLE = "pushes.parquet"
+BASE_COLUMNS = ("log", "name", "machine", "status", "error", "duration_s", "outputs")
+#: headline columns per command (all present in every row of that command's table; NaN / "" when unknown)
+HEADLINE: dict[str, tuple[str, ...]] = {
+    "replay": ("n_pushes", "traction_gain", "traction_gain_ci95_low", "traction_gain_ci95_high", "kappa_peak",
+               "mu_peak", "kappa_setpoint_final", "baseline_force_N", "predicted_force_N", "median_gain",
+               "push_t_start_s", "push_t_end_s", "n_warnings"),
+    "decode": ("frames", "decoded", "unknown_id", "errors", "log_duration_s", "rows", "n_channels"),
+    "estimate-force": ("n", "push_force_max_N", "rmse_N", "sigma_coverage", "n_warnings"),
+    "validate": ("log_duration_s", "fit_pct_mean", "fit_pct_min", "worst_channel", "rmse_vehicle_speed"),
+}
+STRING_HEADLINE = {"worst_channel"}
+PUSH_COLUMNS = ("log", "name", "index", "t_start_s", "t_end_s", "baseline_force_N", "predicted_force_N",
+                "traction_gain", "traction_gain_ci95_low", "traction_gain_ci95_high", "kappa_peak", "mu_peak",
+                "kappa_setpoint_final")
+#: options that name a file: its content goes into the options key, so an edited calibration redoes the logs
+FILE_OPTIONS = ("dbc", "map", "machine", "cal", "tire")
+GLOB_CHARS = "*?["
+
+
+def log_suffixes() -> tuple[str, ...]:
+    """The CAN log suffixes the readers know (lower case, `.asc.gz` included)."""
+    from tcal.toolkit.io.readers import SUPPORTED_FORMATS
+
+    return tuple(SUPPORTED_FORMATS)
+
+
+# ------------------------------------------------------------------------------------------------ inputs
+
+
+@dataclass(frozen=True)
+class LogRef:
+    """One input log: `path` as found (absolute), `name` its path relative to the input root (posix)."""
+
+    path: str
+    name: str
+
+
+def _has_suffix(name: str, suffixes: Sequence[str]) -> bool:
+    low = name.lower()
+    return any(low.endswith(s) for s in suffixes)
+
+
+def _inside(p: Path, root: Path) -> bool:
+    try:
+        p.relative_to(root)
+        return True
+    except ValueError:
+        return False
+
+
+def _walk(root: Path, suffixes: Sequence[str], exclude: Path | None) -> Iterator[Path]:
+    """Files under `root` with a known suffix, sorted, skipping hidden entries and the `exclude` subtree."""
+    for dirpath, dirnames, filenames in os.walk(root):
+        d = Path(dirpath)
+        dirnames[:] = sorted(n for n in dirnames if not n.startswith(".")
+                             and not (exclude is not None and (d / n).resolve() == exclude))
+        for n in sorted(filenames):
+            if not n.startswith(".") and _has_suffix(n, suffixes):
+                yield d / n
+
+
+def _glob_root(pattern: str) -> Path:
+    """The folder part of a glob before its first wildcard (names of the matches are relative to it)."""
+    parts = Path(pattern).parts
+    fixed: list[str] = []
+    for part in parts:
+        if any(c in part for c in GLOB_CHARS):
+            break
+        fixed.append(part)
+    return Path(*fixed) if fixed else Path(".")
+
+
+def collect_logs(inputs: Sequence[str | os.PathLike[str]], *, out_dir: str | os.PathLike[str] | None = None,
+                 suffixes: Sequence[str] | None = None) -> list[LogRef]:
+    """Expand INPUTS into logs. Files are taken as given; folders are searched recursively for `suffixes`
+    (default: every suffix the readers know); globs (`*`, `?`, `[`; `**` recursive) keep their matching
+    files. A folder search skips hidden entries and the OUT_DIR subtree. TcalError (exit 2) when an input
+    matches nothing, when two logs would share an output name, or when an input folder lies inside OUT_DIR."""
+    sfx = tuple(s.lower() if s.startswith(".") else "." + s.lower() for s in (suffixes or log_suffixes()))
+    out = Path(out_dir).resolve() if out_dir is not None else None
+    found: list[LogRef] = []
+    if not inputs:
+        raise TcalError("no INPUTS given")
+    for raw in inputs:
+        text = os.fspath(raw)
+        p = Path(text)
+        if p.is_file():
+            found.append(LogRef(str(p.resolve()), p.name))
+            continue
+        if p.is_dir():
+            root = p.resolve()
+            if out is not None and _inside(root, out):
+                raise TcalError("input folder lies inside OUT_DIR; choose an OUT_DIR outside the inputs", path=p)
+            hits = [LogRef(str(f.resolve()), f.relative_to(p).as_posix()) for f in _walk(p, sfx, out)]
+            if not hits:
+                raise TcalError(f"no log files ({', '.join(sfx)}) in this folder", path=p)
+            found.extend(hits)
+            continue
+        if any(c in text for c in GLOB_CHARS):
+            root = _glob_root(text)
+            hits = [Path(m) for m in sorted(glob.glob(text, recursive=True)) if Path(m).is_file()]
+            hits = [h for h in hits if out is None or not _inside(h.resolve(), out)]
+            if not hits:
+                raise TcalError("pattern matches no file", path=text)
+            found.extend(LogRef(str(h.resolve()), h.relative_to(root).as_posix()) for h in hits)
+            continue
+        raise TcalError("no such file or folder", path=text)
+    unique: dict[str, LogRef] = {}
+    names: dict[str, LogRef] = {}
+    for ref in found:
+        if ref.path in unique:
+            continue  # the same file reached through two inputs
+        if ref.name in names:
+            raise TcalError(f"two logs would share the output name {ref.name!r}: {names[ref.name].path} and "
+                            f"{ref.path}; pass their common folder instead", path=ref.path)
+        unique[ref.path] = ref
+        names[ref.name] = ref
+    return list(unique.values())
+
+
+# ----------------------------------------------------------------------------------------------- options
+
+
+def file_digest(path: str | os.PathLike[str], chunk: int = 1 << 20) -> str:
+    """SHA-256 (hex) of a file's content, read in 1 MiB chunks."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            while block := fh.read(chunk):
+                h.update(block)
+    except OSError as exc:
+        raise TcalError(f"cannot read ({exc.strerror})", path=path) from None
+    return h.hexdigest()
+
+
+def _json_safe(obj: Any) -> Any:
+    """numpy scalars/arrays → Python, NaN/inf → None, paths → str (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if hasattr(obj, "tolist") and not isinstance(obj, str):
+        return _json_safe(obj.tolist())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return obj
+
+
+def to_json(obj: Any) -> str:
+    """Strict JSON text of a result (the same cleaning as the CLI's --json)."""
+    return json.dumps(_json_safe(obj), indent=2, allow_nan=False)
+
+
+def options_key(command: str, options: dict[str, Any]) -> str:
+    """Hash of the command and its options; a file option contributes its content, not only its path."""
+    if command not in COMMANDS:
+        raise TcalError(f"unknown batch command {command!r} (known: {', '.join(COMMANDS)})")
+    norm: dict[str, Any] = {}
+    for k, v in sorted(options.items()):
+        if v is None or v is False:
+            continue  # an option left at "not given" must not differ from an absent one
+        if k in FILE_OPTIONS:
+            p = Path(v)
+            if not p.is_file():
+                raise TcalError(f"{k} file not found", path=p)
+            norm[k] = {"path": str(p.resolve()), "sha256": file_digest(p)}
+        else:
+            norm[k] = v
+    text = json.dumps({"command": command, "options": _json_safe(norm)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _near_reference_key(command: str, log_path: str, options: dict[str, Any], cache: dict[str, str]) -> str:
+    """Replay picks up reference_machine.dbc/… next to the log: their content joins the log's key."""
+    if command != "replay":
+        return ""
+    from .pipeline import REFERENCE_FILES
+
+    opt = {"dbc": "dbc", "map": "map", "machine": "machine", "cal": "cal"}
+    parts = []
+    for kind, name in REFERENCE_FILES.items():
+        if options.get(opt[kind]) is not None:
+            continue
+        near = Path(log_path).parent / name
+        if near.is_file():
+            key = str(near)
+            if key not in cache:
+                cache[key] = file_digest(near)
+            parts.append(f"{kind}={cache[key]}")
+    return hashlib.sha256(";".join(parts).encode()).hexdigest()[:16] if parts else ""
+
+
+# ------------------------------------------------------------------------------------------------- tasks
+
+
+@dataclass(frozen=True)
+class LogTask:
+    """What a worker needs for one log (plain, picklable data)."""
+
+    command: str
+    path: str
+    name: str
+    out_dir: str
+    options: dict[str, Any]
+    key: str  # options key (+ the reference files next to the log, for replay)
+
+
+def output_paths(command: str, out_dir: str | os.PathLike[str], name: str, options: dict[str, Any]) -> dict[str, Path]:
+    """The outputs of one log: OUT_DIR/<name>.<ext> (the log's full name is kept, so run.blf and run.asc
+    do not collide)."""
+    base = Path(out_dir) / name
+    stem = str(base)
+    if command == "decode":
+        fmt = options.get("table_format") or "parquet"
+        return {"table": Path(f"{stem}.{fmt}")}
+    if command == "estimate-force":
+        return {"force": Path(f"{stem}.force.csv")}
+    outs = {"report": Path(f"{stem}.json")}
+    if command == "replay" and options.get("rerun"):
+        outs["rerun"] = Path(f"{stem}.rrd")
+    if command == "validate" and options.get("plot"):
+        outs["plot"] = Path(f"{stem}.png")
+    return outs
+
+
+def manifest_path(out_dir: str | os.PathLike[str], name: str) -> Path:
+    return Path(out_dir) / MANIFEST_DIR / f"{name}.json"
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    msg = text[0] if text else ""
+    if isinstance(exc, TcalError):
+        return msg
+    return f"internal error: {type(exc).__name__}: {msg}" if msg else f"internal error: {type(exc).__name__}"
+
+
+def _num(x: Any) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return float("nan")
+    return v
+
+
+def replay_pushes(d: dict[str, Any]) -> list[dict[str, Any]]:
+    """The per-push entries of a replay report: its `pushes` list when it has one (contract §5 addition),
+    else the single push that the top-level keys describe."""
+    pushes = d.get("pushes")
+    if isinstance(pushes, list) and pushes:
+        return list(pushes)
+    push = d.get("push") or {}
+    return [{"index": 0, "t_start_s": push.get("t_start_s"), "t_end_s": push.get("t_end_s"),
+             "baseline_force_N": d.get("baseline_force_N"), "predicted_force_N": d.get("predicted_force_N"),
+             "traction_gain": d.get("traction_gain"), "traction_gain_ci95": d.get("traction_gain_ci95"),
+             "kappa_setpoint_final": d.get("kappa_setpoint_final"), "surface": d.get("surface") or {}}]
+
+
+def _ci(x: Any) -> tuple[float, float]:
+    if isinstance(x, list | tuple) and len(x) == 2:
+        return _num(x[0]), _num(x[1])
+    return float("nan"), float("nan")
+
+
+def push_rows(d: dict[str, Any]) -> list[dict[str, Any]]:
+    """One flat row per push (gain, interval, κ*, final setpoint, forces) for pushes.parquet."""
+    rows = []
+    for i, p in enumerate(replay_pushes(d)):
+        lo, hi = _ci(p.get("traction_gain_ci95"))
+        s = p.get("surface") or {}
+        rows.append({"index": int(p.get("index", i) if p.get("index") is not None else i),
+                     "t_start_s": _num(p.get("t_start_s")), "t_end_s": _num(p.get("t_end_s")),
+                     "baseline_force_N": _num(p.get("baseline_force_N")),
+                     "predicted_force_N": _num(p.get("predicted_force_N")),
+                     "traction_gain": _num(p.get("traction_gain")), "traction_gain_ci95_low": lo,
+                     "traction_gain_ci95_high": hi, "kappa_peak": _num(s.get("kappa_peak")),
+                     "mu_peak": _num(s.get("mu_peak")), "kappa_setpoint_final": _num(p.get("kappa_setpoint_final"))})
+    return rows
+
+
+def headline(command: str, d: dict[str, Any]) -> dict[str, Any]:
+    """The command's headline numbers from its result dict (the JSON the single-file command prints)."""
+    if command == "replay":
+        pushes = push_rows(d)
+        lo, hi = _ci(d.get("traction_gain_ci95"))
+        s = d.get("surface") or {}
+        summary = d.get("summary") or {}
+        gains = sorted(p["traction_gain"] for p in pushes if math.isfinite(p["traction_gain"]))
+        median = summary.get("median_gain")
+        if median is None and gains:
+            median = gains[len(gains) // 2] if len(gains) % 2 else 0.5 * (gains[len(gains) // 2 - 1]
+                                                                            + gains[len(gains) // 2])
+        push = d.get("push") or {}
+        return {"n_pushes": float(summary.get("n_pushes", len(pushes))), "traction_gain": _num(d.get("traction_gain")),
+                "traction_gain_ci95_low": lo, "traction_gain_ci95_high": hi, "kappa_peak": _num(s.get("kappa_peak")),
+                "mu_peak": _num(s.get("mu_peak")), "kappa_setpoint_final": _num(d.get("kappa_setpoint_final")),
+                "baseline_force_N": _num(d.get("baseline_force_N")),
+                "predicted_force_N": _num(d.get("predicted_force_N")), "median_gain": _num(median),
+                "push_t_start_s": _num(push.get("t_start_s")), "push_t_end_s": _num(push.get("t_end_s")),
+                "n_warnings": float(len(d.get("warnings") or []))}
+    if command == "decode":
+        return {"frames": _num(d.get("frames")), "decoded": _num(d.get("decoded")),
+                "unknown_id": _num(d.get("unknown_id")), "errors": _num(d.get("errors")),
+                "log_duration_s": _num(d.get("duration_s")), "rows": _num(d.get("rows")),
+                "n_channels": float(len(d.get("channels") or []))}
+    if command == "estimate-force":
+        return {"n": _num(d.get("n")), "push_force_max_N": _num(d.get("push_force_max_N")),
+                "rmse_N": _num(d.get("rmse_N")), "sigma_coverage": _num(d.get("sigma_coverage")),
+                "n_warnings": float(len(d.get("warnings") or []))}
+    o = d.get("overall") or {}
+    vs = (d.get("channels") or {}).get("vehicle_speed") or {}
+    return {"log_duration_s": _num(d.get("duration_s")), "fit_pct_mean": _num(o.get("fit_pct_mean")),
+            "fit_pct_min": _num(o.get("fit_pct_min")), "worst_channel": o.get("worst_channel") or "",
+            "rmse_vehicle_speed": _num(vs.get("rmse"))}
+
+
+def _machine_name(command: str, log_path: str, options: dict[str, Any]) -> str:
+    from tcal.toolkit.params import load_machine
+
+    if command == "replay":
+        from .pipeline import reference_file
+
+        return load_machine(reference_file("machine", log_path, options.get("machine"))).name
+    return load_machine(options.get("machine")).name
+
+
+def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
+    """Call the library function the single-file command calls; write its outputs atomically."""
+    from tcal.toolkit.atomic import write_text_atomic
+
+    o = task.options
+    if task.command == "decode":
+        from tcal.toolkit.io.decode import decode_to_file
+
+        return decode_to_file(task.path, outs["table"], o.get("dbc"), o.get("map"), rate=o.get("rate"),
+                              start=o.get("start"), stop=o.get("stop"), tz=o.get("tz"), fmt=o.get("format"),
+                              keep_going=bool(o.get("keep_going")))
+    if task.command == "estimate-force":
+        from tcal.estimators.force import run_estimate_force
+
+        if not o.get("cal"):
+            raise TcalError("estimate-force needs --cal CAL.json")
+        return run_estimate_force(task.path, o["cal"], outs["force"], smooth=bool(o.get("smooth")),
+                                  dbc_path=o.get("dbc"), map_path=o.get("map"), machine_path=o.get("machine"))
+    if task.command == "validate":
+        from tcal.fit.validate import validate_log
+
+        res = validate_log(task.path, machine_path=o.get("machine"), tire_path=o.get("tire"), dbc_path=o.get("dbc"),
+                           map_path=o.get("map"), plot_path=outs.get("plot"), interp=o.get("interp") or "linear")
+        d = res.to_dict()
+        write_text_atomic(outs["report"], to_json(d) + "\n")
+        return d
+    from .pipeline import replay_log
+
+    report = replay_log(task.path, dbc=o.get("dbc"), mapping=o.get("map"), machine_path=o.get("machine"),
+                        cal_path=o.get("cal"), tire=o.get("tire"), setpoint0=float(o.get("setpoint0") or 0.4),
+                        es_mode=o.get("es") or "augmented")
+    d = report.to_dict()
+    if "rerun" in outs:
+        from .recording import write_recording
+
+        write_recording(outs["rerun"], report.recording)
+        d["rerun"] = str(outs["rerun"])
+    write_text_atomic(outs["report"], to_json(d) + "\n")
+    return d
+
+
+def _limit_threads() -> None:
+    """One worker = one core: numba's parallel loops run on one thread inside a batch worker."""
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):  # pragma: no cover - numba is a dependency
+        pass
+
+
+def empty_row(command: str, ref: LogRef | LogTask) -> dict[str, Any]:
+    row: dict[str, Any] = {"log": ref.path, "name": ref.name, "machine": "", "status": "failed", "error": "",
+                           "duration_s": 0.0, "outputs": ""}
+    for c in HEADLINE[command]:
+        row[c] = "" if c in STRING_HEADLINE else float("nan")
+    return row
+
+
+def run_task(task: LogTask) -> dict[str, Any]:
+    """Process one log (in a worker); never raises. Returns its row, plus `pushes` for replay.
+
+    On success the outputs are in place (atomic) and then the manifest is written (atomic), so a log with a
+    manifest always has complete outputs.
+    """
+    from tcal.toolkit.atomic import write_text_atomic
+
+    _limit_threads()
+    t0 = time.perf_counter()
+    row = empty_row(task.command, task)
+    row["pushes"] = []
+    try:
+        st = os.stat(task.path)
+        digest = file_digest(task.path)
+        outs = output_paths(task.command, task.out_dir, task.name, task.options)
+        for p in outs.values():
+            p.parent.mkdir(parents=True, exist_ok=True)
+        row["machine"] = _machine_name(task.command, task.path, task.options)
+        result = _run_command(task, outs)
+        row.update(headline(task.command, result))
+        if task.command == "replay":
+            row["pushes"] = push_rows(result)
+        row["status"] = "ok"
+        row["outputs"] = ";".join(os.path.relpath(p, task.out_dir) for p in outs.values())
+        row["duration_s"] = time.perf_counter() - t0
+        manifest = {"format": MANIFEST_FORMAT, "command": task.command, "key": task.key, "sha256": digest,
+                    "size": st.st_size, "mtime_ns": st.st_mtime_ns, "outputs": [str(p) for p in outs.values()],
+                    "row": {k: v for k, v in row.items()}}
+        mp = manifest_path(task.out_dir, task.name)
+        mp.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(mp, to_json(manifest) + "\n")
+    except Exception as exc:  # noqa: BLE001 - a batch records every failure and goes on
+        row["status"] = "failed"
+        row["error"] = _first_line(exc)
+        row["duration_s"] = time.perf_counter() - t0
+        row["pushes"] = []
+    return row
+
+
+# -------------------------------------------------------------------------------------------------- plan
+
+
+@dataclass
+class BatchPlan:
+    """What `execute` runs: the pending tasks, and the rows of the logs skipped as up to date."""
+
+    command: str
+    out_dir: str
+    options: dict[str, Any]
+    tasks: list[LogTask] = field(default_factory=list)
+    skipped: list[dict[str, Any]] = field(default_factory=list)
+    order: list[str] = field(default_factory=list)  # log names in input order (the table's row order)
+
+
+def _load_manifest(path: Path) -> dict[str, Any] | None:
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return d if isinstance(d, dict) and d.get("format") == MANIFEST_FORMAT else None
+
+
+def up_to_date(manifest: dict[str, Any] | None, command: str, key: str, path: str) -> bool:
+    """True when the manifest says this log was done with this command and options, the input's content is
+    unchanged (size + mtime as git does, else the SHA-256 is recomputed) and every output still exists."""
+    if manifest is None or manifest.get("command") != command or manifest.get("key") != key:
+        return False
+    if not all(Path(p).is_file() for p in manifest.get("outputs", [])):
+        return False
+    try:
+        st = os.stat(path)
+    except OSError:
+        return False
+    if st.st_size == manifest.get("size") and st.st_mtime_ns == manifest.get("mtime_ns"):
+        return True
+    return st.st_size == manifest.get("size") and file_digest(path) == manifest.get("sha256")
+
+
+def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[str], options: dict[str, Any], *,
+               force: bool = False) -> BatchPlan:
+    """Split the logs into pending tasks and skipped rows (see the module docstring)."""
+    if command not in COMMANDS:
+        raise TcalError(f"unknown batch command {command!r} (known: {', '.join(COMMANDS)})")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise TcalError("OUT_DIR exists and is not a folder", path=out)
+    out.mkdir(parents=True, exist_ok=True)
+    base_key = options_key(command, options)
+    plan = BatchPlan(command=command, out_dir=str(out.resolve()), options=dict(options))
+    near_cache: dict[str, str] = {}
+    for ref in logs:
+        key = base_key + _near_reference_key(command, ref.path, options, near_cache)
+        plan.order.append(ref.name)
+        m = None if force else _load_manifest(manifest_path(plan.out_dir, ref.name))
+        if m is not None and up_to_date(m, command, key, ref.path):
+            row = empty_row(command, ref)
+            row.update({k: v for k, v in (m.get("row") or {}).items() if k in row or k == "pushes"})
+            row.update({"log": ref.path, "name": ref.name, "status": "skipped", "error": "", "duration_s": 0.0})
+            row["pushes"] = row.get("pushes") or []
+            for c in HEADLINE[command]:  # JSON turned NaN into null
+                if row[c] is None:
+                    row[c] = "" if c in STRING_HEADLINE else float("nan")
+            plan.skipped.append(row)
+        else:
+            plan.tasks.append(LogTask(command, ref.path, ref.name, plan.out_dir, dict(options), key))
+    return plan
+
+
+# ------------------------------------------------------------------------------------------------ execute
+
+
+def default_workers() -> int:
+    """The cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+class _LocalPool:
+    """concurrent.futures process pool (spawned workers, one numba thread each); 1 worker runs in-process."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.pool = None
+        if workers > 1:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                            initializer=_worker_init)
+
+    def run(self, tasks: Iterable[LogTask]) -> Iterator[tuple[LogTask, Any]]:
+        tasks = list(tasks)
+        if self.pool is None:
+            for t in tasks:
+                yield t, run_task(t)
+            return
+        from concurrent.futures import as_completed
+
+        futs = {self.pool.submit(run_task, t): t for t in tasks}
+        for f in as_completed(futs):
+            yield futs[f], f
+
+    def close(self, cancel: bool = False) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+
+
+class _DaskPool:
+    """A Dask distributed cluster at `address` (or a given Client): `client.map(run_task, tasks)`."""
+
+    def __init__(self, address: Any) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise TcalError("--dask needs the optional extra: pip install 'tcal[dask]'") from None
+        if isinstance(address, Client):
+            self.client, self.own = address, False
+        else:
+            try:
+                self.client, self.own = Client(address, timeout="10s"), True
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise TcalError(f"cannot connect to the Dask scheduler at {address} ({exc})") from None
+        self.workers = max(1, sum(self.client.nthreads().values()))
+
+    def run(self, tasks: Iterable[LogTask]) -> Iterator[tuple[LogTask, Any]]:
+        from distributed import as_completed
+
+        tasks = list(tasks)
+        if not tasks:
+            return
+        futs = self.client.map(run_task, tasks, pure=False, key=[f"tcal-batch-{i}-{t.name}" for i, t in
+                                                                  enumerate(tasks)])
+        index = {f.key: t for f, t in zip(futs, tasks, strict=True)}
+        for f in as_completed(futs):
+            yield index[f.key], f
+
+    def close(self, cancel: bool = False) -> None:
+        if self.own:
+            self.client.close()
+
+
+def _gather(task: LogTask, outcome: Any) -> dict[str, Any]:
+    """A row from a finished task; a worker that died (pool broken, KilledWorker) is a failed row too."""
+    if isinstance(outcome, dict):
+        return outcome
+    try:
+        return outcome.result()
+    except Exception as exc:  # noqa: BLE001
+        row = empty_row(task.command, task)
+        row["pushes"] = []
+        row["error"] = f"worker failed: {type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc) else ''}"
+        return row
+
+
+@dataclass
+class BatchResult:
+    """All rows (input order), where the tables were written, and the run's counts."""
+
+    command: str
+    out_dir: str
+    rows: list[dict[str, Any]]
+    table: str
+    push_table: str | None
+    wall_s: float
+    workers: int
+    executor: str
+
+    @property
+    def counts(self) -> dict[str, int]:
+        c = {"ok": 0, "failed": 0, "skipped": 0}
+        for r in self.rows:
+            c[r["status"]] += 1
+        return c
+
+    def to_dict(self) -> dict[str, Any]:
+        """The --json summary."""
+        c = self.counts
+        return {"command": self.command, "out_dir": self.out_dir, "table": self.table,
+                "push_table": self.push_table, "logs": len(self.rows), **c, "wall_s": self.wall_s,
+                "workers": self.workers, "executor": self.executor,
+                "failures": [{"log": r["log"], "error": r["error"]} for r in self.rows if r["status"] == "failed"]}
+
+
+def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
+            on_row: Callable[[dict[str, Any]], None] | None = None) -> BatchResult:
+    """Run the plan's tasks on a local pool (`workers`, default the cores) or on Dask (`dask`: a scheduler
+    address or a distributed.Client), then write the tables. `on_row(row)` is called as each log finishes
+    (skipped logs first). An interrupt still writes the table of what finished."""
+    t0 = time.perf_counter()
+    pool: _LocalPool | _DaskPool
+    if dask is not None:
+        pool, executor = _DaskPool(dask), f"dask {dask if isinstance(dask, str) else 'client'}"
+    else:
+        n = workers or default_workers()
+        if n < 1:
+            raise TcalError(f"--workers must be ≥ 1, got {n}")
+        pool, executor = _LocalPool(min(n, max(1, len(plan.tasks)))), "local"
+    rows: dict[str, dict[str, Any]] = {}
+    for r in plan.skipped:
+        rows[r["name"]] = r
+        if on_row:
+            on_row(r)
+    cancel = False
+    try:
+        for task, outcome in _pilot_first(pool, plan.tasks):
+            row = _gather(task, outcome)
+            rows[task.name] = row
+            if on_row:
+                on_row(row)
+    except BaseException:
+        cancel = True
+        raise
+    finally:
+        pool.close(cancel=cancel)
+        ordered = [rows[n] for n in plan.order if n in rows]
+        table, push_table = write_tables(plan.command, plan.out_dir, ordered)
+    return BatchResult(plan.command, plan.out_dir, ordered, table, push_table, time.perf_counter() - t0,
+                       pool.workers, executor)
+
+
+def _pilot_first(pool: _LocalPool | _DaskPool, tasks: list[LogTask]) -> Iterator[tuple[LogTask, Any]]:
+    """Run one task alone first, then the rest. The first task compiles the numba kernels into the on-disk
+    cache (cache=True) when it is cold; the workers started after it load them from disk instead of each
+    compiling (1–2 min of CPU per process). With a warm cache this costs one task's time of idle workers."""
+    if len(tasks) <= 1 or pool.workers <= 1:
+        yield from pool.run(tasks)
+        return
+    yield from pool.run(tasks[:1])
+    yield from pool.run(tasks[1:])
+
+
+def table_frame(command: str, rows: Sequence[dict[str, Any]]):
+    """The batch table (pandas), fixed columns: BASE_COLUMNS then the command's HEADLINE."""
+    import pandas as pd
+
+    cols = list(BASE_COLUMNS) + list(HEADLINE[command])
+    df = pd.DataFrame([{c: r.get(c) for c in cols} for r in rows], columns=cols)
+    for c in cols:
+        if c in BASE_COLUMNS and c != "duration_s" or c in STRING_HEADLINE:
+            df[c] = df[c].fillna("").astype(str)
+        else:
+            df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
+    return df
+
+
+def push_frame(rows: Sequence[dict[str, Any]]):
+    """pushes.parquet: one row per push of every replayed log (ok or skipped)."""
+    import pandas as pd
+
+    out = [{"log": r["log"], "name": r["name"], **p} for r in rows for p in (r.get("pushes") or [])]
+    df = pd.DataFrame(out, columns=list(PUSH_COLUMNS))
+    df["index"] = df["index"].astype("int64")
+    for c in PUSH_COLUMNS[3:]:
+        df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
+    return df
+
+
+def write_tables(command: str, out_dir: str | os.PathLike[str], rows: Sequence[dict[str, Any]]
+                 ) -> tuple[str, str | None]:
+    """Write OUT_DIR/batch.parquet (and pushes.parquet for replay) atomically; return their paths."""
+    from tcal.toolkit.atomic import write_with
+
+    target = Path(out_dir) / TABLE
+    df = table_frame(command, rows)
+    write_with(target, lambda tmp: df.to_parquet(tmp, index=False))
+    push_target = None
+    if command == "replay":
+        push_target = Path(out_dir) / PUSH_TABLE
+        pf = push_frame(rows)
+        write_with(push_target, lambda tmp: pf.to_parquet(tmp, index=False))
+    return str(target), (str(push_target) if push_target else None)
+
+
+def run_batch_command(command: str, inputs: Sequence[str | os.PathLike[str]], out_dir: str | os.PathLike[str],
+                      options: dict[str, Any] | None = None, *, workers: int | None = None, dask: Any = None,
+                      force: bool = False, suffixes: Sequence[str] | None = None,
+                      on_plan: Callable[[BatchPlan], None] | None = None,
+                      on_row: Callable[[dict[str, Any]], None] | None = None) -> BatchResult:
+    """`tcal batch COMMAND INPUTS… -o OUT_DIR`: collect, plan, execute, write the tables."""
+    if command not in COMMANDS:
+        raise TcalError(f"unknown batch command {command!r} (known: {', '.join(COMMANDS)})")
+    logs = collect_logs(inputs, out_dir=out_dir, suffixes=suffixes)
+    plan = plan_batch(command, logs, out_dir, options or {}, force=force)
+    if on_plan:
+        on_plan(plan)
+    return execute(plan, workers=workers, dask=dask, on_row=on_row)
