@@ -26,7 +26,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -109,12 +109,52 @@ def _glob_root(pattern: str) -> Path:
     return Path(*fixed) if fixed else Path(".")
 
 
+def is_url(text: str) -> bool:
+    """An fsspec URL (`s3://…`, `memory://…`, `file://…`) rather than a local path."""
+    head, sep, _ = text.partition("://")
+    return bool(sep) and head.replace("+", "").replace("-", "").isalnum() and not Path(text).exists()
+
+
+def _url_fs(url: str) -> tuple[Any, str]:
+    try:
+        import fsspec
+    except ImportError:
+        raise TcalError("URL inputs need fsspec: pip install 'tcal[dask]'", path=url) from None
+    try:
+        return fsspec.core.url_to_fs(url)
+    except (ImportError, ValueError) as exc:  # unknown protocol or its package missing (s3fs, gcsfs, …)
+        raise TcalError(f"cannot open this URL ({exc})", path=url) from None
+
+
+def _collect_url(url: str, sfx: Sequence[str]) -> list[LogRef]:
+    """Logs behind an fsspec URL: a file, a folder (recursive, by suffix) or a glob."""
+    import posixpath
+
+    fs, root = _url_fs(url)
+    if fs.isfile(root):
+        return [LogRef(fs.unstrip_protocol(root), posixpath.basename(root))]
+    if fs.isdir(root):
+        files = sorted(f for f in fs.find(root) if _has_suffix(f, sfx)
+                       and not any(part.startswith(".") for part in posixpath.relpath(f, root).split("/")))
+        if not files:
+            raise TcalError(f"no log files ({', '.join(sfx)}) under this URL", path=url)
+        return [LogRef(fs.unstrip_protocol(f), posixpath.relpath(f, root)) for f in files]
+    if any(c in root for c in GLOB_CHARS):
+        base = _glob_root(root).as_posix()
+        files = sorted(f for f in fs.glob(root) if fs.isfile(f))
+        if not files:
+            raise TcalError("pattern matches no file", path=url)
+        return [LogRef(fs.unstrip_protocol(f), posixpath.relpath(f, base)) for f in files]
+    raise TcalError("no such file or folder", path=url)
+
+
 def collect_logs(inputs: Sequence[str | os.PathLike[str]], *, out_dir: str | os.PathLike[str] | None = None,
                  suffixes: Sequence[str] | None = None) -> list[LogRef]:
     """Expand INPUTS into logs. Files are taken as given; folders are searched recursively for `suffixes`
     (default: every suffix the readers know); globs (`*`, `?`, `[`; `**` recursive) keep their matching
-    files. A folder search skips hidden entries and the OUT_DIR subtree. TcalError (exit 2) when an input
-    matches nothing, when two logs would share an output name, or when an input folder lies inside OUT_DIR."""
+    files. fsspec URLs (`memory://`, `file://`, `s3://` with s3fs, …) work the same way. A folder search
+    skips hidden entries and the OUT_DIR subtree. TcalError (exit 2) when an input matches nothing, when two
+    logs would share an output name, or when an input folder lies inside OUT_DIR."""
     sfx = tuple(s.lower() if s.startswith(".") else "." + s.lower() for s in (suffixes or log_suffixes()))
     out = Path(out_dir).resolve() if out_dir is not None else None
     found: list[LogRef] = []
@@ -122,6 +162,9 @@ def collect_logs(inputs: Sequence[str | os.PathLike[str]], *, out_dir: str | os.
         raise TcalError("no INPUTS given")
     for raw in inputs:
         text = os.fspath(raw)
+        if is_url(text):
+            found.extend(_collect_url(text, sfx))
+            continue
         p = Path(text)
         if p.is_file():
             found.append(LogRef(str(p.resolve()), p.name))
@@ -213,7 +256,7 @@ def options_key(command: str, options: dict[str, Any]) -> str:
 
 def _near_reference_key(command: str, log_path: str, options: dict[str, Any], cache: dict[str, str]) -> str:
     """Replay picks up reference_machine.dbc/… next to the log: their content joins the log's key."""
-    if command != "replay":
+    if command != "replay" or is_url(log_path):
         return ""
     from .pipeline import REFERENCE_FILES
 
@@ -436,14 +479,22 @@ def run_task(task: LogTask) -> dict[str, Any]:
     t0 = time.perf_counter()
     row = empty_row(task.command, task)
     row["pushes"] = []
+    local = None
     try:
-        st = os.stat(task.path)
-        digest = file_digest(task.path)
+        if is_url(task.path):
+            local = _fetch(task.path)
+            stamp = url_stamp(task.path)
+            work = replace(task, path=str(local / Path(task.name).name))
+        else:
+            st = os.stat(task.path)
+            stamp = {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+            work = task
+        digest = file_digest(work.path)
         outs = output_paths(task.command, task.out_dir, task.name, task.options)
         for p in outs.values():
             p.parent.mkdir(parents=True, exist_ok=True)
-        row["machine"] = _machine_name(task.command, task.path, task.options)
-        result = _run_command(task, outs)
+        row["machine"] = _machine_name(task.command, work.path, task.options)
+        result = _run_command(work, outs)
         row.update(headline(task.command, result))
         if task.command == "replay":
             row["pushes"] = push_rows(result)
@@ -451,17 +502,47 @@ def run_task(task: LogTask) -> dict[str, Any]:
         row["outputs"] = ";".join(os.path.relpath(p, task.out_dir) for p in outs.values())
         row["duration_s"] = time.perf_counter() - t0
         manifest = {"format": MANIFEST_FORMAT, "command": task.command, "key": task.key, "sha256": digest,
-                    "size": st.st_size, "mtime_ns": st.st_mtime_ns, "outputs": [str(p) for p in outs.values()],
-                    "row": {k: v for k, v in row.items()}}
+                    **stamp, "outputs": [str(p) for p in outs.values()], "row": {k: v for k, v in row.items()}}
         mp = manifest_path(task.out_dir, task.name)
         mp.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(mp, to_json(manifest) + "\n")
     except Exception as exc:  # noqa: BLE001 - a batch records every failure and goes on
         row["status"] = "failed"
         row["error"] = _first_line(exc)
+        if local is not None:  # name the URL, not the temporary copy
+            row["error"] = row["error"].replace(str(local / Path(task.name).name), task.path)
         row["duration_s"] = time.perf_counter() - t0
         row["pushes"] = []
+    finally:
+        if local is not None:
+            import shutil
+
+            shutil.rmtree(local, ignore_errors=True)
     return row
+
+
+def url_stamp(url: str) -> dict[str, Any]:
+    """Size and fsspec's checksum (a change token from the file's info: mtime, ETag, …) of a URL input."""
+    fs, path = _url_fs(url)
+    info = fs.info(path)
+    return {"size": int(info.get("size") or 0), "token": str(fs.checksum(path))}
+
+
+def _fetch(url: str) -> Path:
+    """Copy a URL input into a fresh temporary folder under its own file name (suffix kept for the readers)."""
+    import posixpath
+    import shutil
+    import tempfile
+
+    fs, path = _url_fs(url)
+    folder = Path(tempfile.mkdtemp(prefix="tcal-batch-"))
+    try:
+        with fs.open(path, "rb") as src, open(folder / posixpath.basename(path), "wb") as dst:
+            shutil.copyfileobj(src, dst, 1 << 20)
+    except OSError as exc:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise TcalError(f"cannot read ({exc})", path=url) from None
+    return folder
 
 
 # -------------------------------------------------------------------------------------------------- plan
@@ -494,6 +575,11 @@ def up_to_date(manifest: dict[str, Any] | None, command: str, key: str, path: st
         return False
     if not all(Path(p).is_file() for p in manifest.get("outputs", [])):
         return False
+    if is_url(path):
+        try:
+            return url_stamp(path) == {"size": manifest.get("size"), "token": manifest.get("token")}
+        except (OSError, TcalError):
+            return False
     try:
         st = os.stat(path)
     except OSError:
@@ -693,11 +779,46 @@ def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
                        pool.workers, executor)
 
 
+KERNEL_MODULES = {"replay": ("tcal.toolkit._kernel",), "validate": ("tcal.toolkit._kernel",)}
+
+
+def numba_cache_cold(command: str) -> bool:
+    """True unless every cached numba function of the command's kernel modules has an on-disk cache index.
+
+    Looks at numba's cache files without compiling anything; any surprise (module moved, numba internals
+    changed) counts as cold, which only costs the pilot task below."""
+    import importlib
+
+    try:
+        from numba.core.registry import CPUDispatcher
+    except ImportError:  # pragma: no cover
+        return True
+    for name in KERNEL_MODULES.get(command, ()):
+        try:
+            mod = importlib.import_module(name)
+        except ImportError:
+            return True
+        for obj in vars(mod).values():
+            cache = getattr(obj, "_cache", None) if isinstance(obj, CPUDispatcher) else None
+            if cache is None or not getattr(cache, "_enabled", False):
+                continue
+            try:
+                if not Path(cache._cache_file._index_path).is_file():
+                    return True
+            except AttributeError:
+                return True
+    return False
+
+
 def _pilot_first(pool: _LocalPool | _DaskPool, tasks: list[LogTask]) -> Iterator[tuple[LogTask, Any]]:
-    """Run one task alone first, then the rest. The first task compiles the numba kernels into the on-disk
-    cache (cache=True) when it is cold; the workers started after it load them from disk instead of each
-    compiling (1–2 min of CPU per process). With a warm cache this costs one task's time of idle workers."""
+    """Run one task alone first when the numba cache may be cold, then the rest: that task compiles the kernels
+    into the on-disk cache (cache=True) and the workers started after it load them from disk instead of each
+    compiling (1–2 min of CPU per process). Local: only when `numba_cache_cold`; Dask: always (the workers'
+    disks are not visible from here; at cluster scale one task alone is negligible)."""
     if len(tasks) <= 1 or pool.workers <= 1:
+        yield from pool.run(tasks)
+        return
+    if isinstance(pool, _LocalPool) and not numba_cache_cold(tasks[0].command):
         yield from pool.run(tasks)
         return
     yield from pool.run(tasks[:1])

@@ -150,3 +150,29 @@ def test_replay_batch_rows_match_the_single_file_replay(fleet, tmp_path, capsys)
     # the largest push is the top-level one (contract §5)
     top = first.loc[first["baseline_force_N"].idxmax()]
     assert top["traction_gain"] == pytest.approx(r["traction_gain"])
+
+
+def test_fsspec_url_inputs(fleet, tmp_path, capsys):
+    fsspec = pytest.importorskip("fsspec", reason="fsspec comes with the dask extra")
+    mem = fsspec.filesystem("memory")
+    picks = ["loader-01/push_001.blf", "loader-01/push_004.asc.gz", "loader-04/push_021.blf"]  # last: corrupt
+    for name in picks:
+        mem.pipe(f"/tcal-test-fleet/{name}", (fleet / name).read_bytes())
+    out = tmp_path / "mem"
+    code, d, _ = _run(["batch", "decode", "memory://tcal-test-fleet", "-o", str(out), "--workers", "1", "--json"],
+                      capsys)
+    assert code == 1 and d["ok"] == 2 and d["failed"] == 1
+    table = _table(out).set_index("name")
+    assert list(table.index) == picks
+    err = table.loc[picks[2], "error"]  # names the URL, not the worker's temporary copy
+    assert err.startswith("memory://") and "tcal-test-fleet/loader-04/push_021.blf: truncated" in err
+    for name in picks[:2]:  # the same table as decoding the local file
+        pd.testing.assert_frame_equal(pd.read_parquet(out / f"{name}.parquet"), decode_log(fleet / name).signals)
+    code, d, _ = _run(["batch", "decode", "memory://tcal-test-fleet/*/*.blf", "-o", str(out), "--workers", "1",
+                       "--json"], capsys)
+    assert d["skipped"] == 1 and d["failed"] == 1  # unchanged URL inputs are skipped too
+    mem.pipe("/tcal-test-fleet/loader-01/push_001.blf", (fleet / "loader-01/push_003.blf").read_bytes())
+    code, d, _ = _run(["batch", "decode", "memory://tcal-test-fleet/*/*.blf", "-o", str(out), "--workers", "1",
+                       "--json"], capsys)
+    assert d["ok"] == 1  # changed content behind the URL is redone
+    mem.rm("/tcal-test-fleet", recursive=True)
