@@ -2,7 +2,9 @@
 
 1. A fleet of N push logs (`synth_fleet`, the corrupt one removed) is replayed by `tcal batch replay` with
    --workers 1, 2 and all cores, each in a fresh process with --force (imports and worker start-up included):
-   logs per minute, the speed-up over 1 worker and the scaling efficiency (speed-up / workers; goal ≥ 0.8 on 2).
+   logs per minute, the speed-up over 1 worker and the scaling efficiency (speed-up / workers; goal ≥ 0.8 on 2);
+   also the median time of one log inside a worker and its ratio to 1 worker's ("steady efficiency": the
+   parallel efficiency once the workers are up, without their start-up).
 2. The peer, measured in the same run: a loop that starts `tcal replay LOG -o REPORT.json --no-rerun` once per
    log, as a shell script would, paying the interpreter, the imports and the numba cache load every time.
 3. A fresh worker process: the time of its first and second log, and numba's cache hits / misses of the
@@ -94,7 +96,10 @@ def main() -> None:
                          "--force", "--json"])
         if p.returncode != 0:
             raise SystemExit(p.stderr)
-        runs[str(w)] = {"wall_s": wall, "logs_per_min": 60.0 * len(logs) / wall}
+        import pandas as pd
+
+        per_log = pd.read_parquet(folder / f"out_{w}" / "batch.parquet")["duration_s"].median()
+        runs[str(w)] = {"wall_s": wall, "logs_per_min": 60.0 * len(logs) / wall, "median_log_s": float(per_log)}
     t = time.perf_counter()
     (folder / "loop").mkdir(exist_ok=True)
     for log in logs:
@@ -107,6 +112,7 @@ def main() -> None:
         r["speedup"] = one / r["wall_s"]
         r["efficiency"] = r["speedup"] / int(w)
         r["vs_shell_loop"] = loop / r["wall_s"]
+        r["steady_efficiency"] = runs["1"]["median_log_s"] / r["median_log_s"]
     out["batch"] = runs
     out["shell_loop"] = {"wall_s": loop, "logs_per_min": 60.0 * len(logs) / loop}
 
@@ -139,10 +145,11 @@ def main() -> None:
         return
     print(f"{len(logs)} push logs of {args.duration:g} s, {out['cores']} cores, load {out['load_before']:.1f} → "
           f"{out['load_after']:.1f}")
-    print(f"{'':24}{'wall s':>9}{'logs/min':>10}{'speed-up':>10}{'efficiency':>12}{'vs loop':>9}")
+    print(f"{'':24}{'wall s':>9}{'logs/min':>10}{'speed-up':>10}{'efficiency':>12}{'vs loop':>9}"
+          f"{'median log s':>14}{'steady eff.':>13}")
     for w, r in runs.items():
         print(f"{'batch --workers ' + w:24}{r['wall_s']:9.2f}{r['logs_per_min']:10.1f}{r['speedup']:10.2f}"
-              f"{r['efficiency']:12.2f}{r['vs_shell_loop']:9.2f}")
+              f"{r['efficiency']:12.2f}{r['vs_shell_loop']:9.2f}{r['median_log_s']:14.2f}{r['steady_efficiency']:13.2f}")
     s = out["shell_loop"]
     print(f"{'shell loop tcal replay':24}{s['wall_s']:9.2f}{s['logs_per_min']:10.1f}")
     f = out["fresh_worker"]
