@@ -854,16 +854,18 @@ def push_frame(rows: Sequence[dict[str, Any]]):
 def write_tables(command: str, out_dir: str | os.PathLike[str], rows: Sequence[dict[str, Any]]
                  ) -> tuple[str, str | None]:
     """Write OUT_DIR/batch.parquet (and pushes.parquet for replay) atomically; return their paths."""
-    from tcal.toolkit.atomic import write_with
+    from tcal.toolkit.atomic import atomic_path
 
     target = Path(out_dir) / TABLE
     df = table_frame(command, rows)
-    write_with(target, lambda tmp: df.to_parquet(tmp, index=False))
+    with atomic_path(target) as tmp:
+        df.to_parquet(tmp, index=False)
     push_target = None
     if command == "replay":
         push_target = Path(out_dir) / PUSH_TABLE
         pf = push_frame(rows)
-        write_with(push_target, lambda tmp: pf.to_parquet(tmp, index=False))
+        with atomic_path(push_target) as tmp:
+            pf.to_parquet(tmp, index=False)
     return str(target), (str(push_target) if push_target else None)
 
 
