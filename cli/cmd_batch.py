@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from .common import emit, info, json_option
+from .common import emit, file_option, info, json_option, log_options
 
 _EXAMPLE = """
     \b
@@ -41,10 +41,7 @@ def _batch_options(f: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--force", is_flag=True, help="Redo every log, even those that are up to date."),
         click.option("--suffix", "suffixes", multiple=True, metavar=".SUFFIX",
                      help="Log suffixes a folder search takes (repeatable; default: every known CAN log suffix)."),
-        click.option("--dbc", type=click.Path(dir_okay=False), default=None, help="DBC file."),
-        click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None,
-                     help="Signal mapping TOML (contract §2)."),
-        click.option("--machine", type=click.Path(dir_okay=False), default=None, help="Machine TOML."),
+        log_options,
         json_option,
     ]
     for opt in reversed(opts):
@@ -131,17 +128,18 @@ def batch() -> None:
 @batch.command("replay", help="Replay every log (tcal replay): OUT_DIR/<log>.json per log, pushes.parquet.\n"
                + _EXAMPLE)
 @_batch_options
-@click.option("--cal", type=click.Path(dir_okay=False), default=None, help="Force calibration CAL.json.")
-@click.option("--tire", type=click.Path(dir_okay=False), default=None, help="FIT.json or .tir instead of the log's.")
+@file_option("--cal", "cal", "Force calibration CAL.json (default: the reference file next to each log, else the "
+             "built-in one).")
+@file_option("--tire", "tire", "FIT.json or .tir to use instead of identifying the surface from each log.")
 @click.option("--setpoint0", type=float, default=0.4, show_default=True, help="Initial slip setpoint κ0.")
 @click.option("--es", "es_mode", type=click.Choice(["augmented", "standard"]), default="augmented",
               show_default=True, help="Extremum-seeking variant.")
 @click.option("--rerun", is_flag=True, help="Also write a rerun recording OUT_DIR/<log>.rrd per log.")
 def batch_replay(inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None, force: bool,
-                 suffixes: tuple[str, ...], dbc: str | None, map_path: str | None, machine: str | None,
+                 suffixes: tuple[str, ...], dbc: str | None, mapping: str | None, machine: str | None,
                  as_json: bool, cal: str | None, tire: str | None, setpoint0: float, es_mode: str,
                  rerun: bool) -> int:
-    opts = {"dbc": dbc, "map": map_path, "machine": machine, "cal": cal, "tire": tire, "setpoint0": setpoint0,
+    opts = {"dbc": dbc, "mapping": mapping, "machine": machine, "cal": cal, "tire": tire, "setpoint0": setpoint0,
             "es": es_mode, "rerun": rerun}
     return _run("replay", inputs, out_dir, workers, dask_address, force, suffixes, as_json, opts)
 
@@ -155,10 +153,10 @@ def batch_replay(inputs: tuple[str, ...], out_dir: str, workers: int | None, das
 @click.option("--keep-going", is_flag=True, help="On a damaged log, keep what was decoded before the fault.")
 @click.option("--csv", "as_csv", is_flag=True, help="Write OUT_DIR/<log>.csv instead of .parquet.")
 def batch_decode(inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None, force: bool,
-                 suffixes: tuple[str, ...], dbc: str | None, map_path: str | None, machine: str | None,
+                 suffixes: tuple[str, ...], dbc: str | None, mapping: str | None, machine: str | None,
                  as_json: bool, rate: float | None, start: float | None, stop: float | None, tz: str | None,
                  keep_going: bool, as_csv: bool) -> int:
-    opts = {"dbc": dbc, "map": map_path, "machine": machine, "rate": rate, "start": start, "stop": stop, "tz": tz,
+    opts = {"dbc": dbc, "mapping": mapping, "machine": machine, "rate": rate, "start": start, "stop": stop, "tz": tz,
             "keep_going": keep_going, "table_format": "csv" if as_csv else None}
     return _run("decode", inputs, out_dir, workers, dask_address, force, suffixes, as_json, opts)
 
@@ -169,21 +167,21 @@ def batch_decode(inputs: tuple[str, ...], out_dir: str, workers: int | None, das
 @click.option("--cal", required=True, type=click.Path(dir_okay=False), help="CAL.json from calibrate-force.")
 @click.option("--smooth", is_flag=True, help="Rauch–Tung–Striebel smoothing instead of the causal filter.")
 def batch_estimate_force(inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None,
-                         force: bool, suffixes: tuple[str, ...], dbc: str | None, map_path: str | None,
+                         force: bool, suffixes: tuple[str, ...], dbc: str | None, mapping: str | None,
                          machine: str | None, as_json: bool, cal: str, smooth: bool) -> int:
-    opts = {"dbc": dbc, "map": map_path, "machine": machine, "cal": cal, "smooth": smooth}
+    opts = {"dbc": dbc, "mapping": mapping, "machine": machine, "cal": cal, "smooth": smooth}
     return _run("estimate-force", inputs, out_dir, workers, dask_address, force, suffixes, as_json, opts)
 
 
 @batch.command("validate", help="Validate the model on every log (tcal validate): OUT_DIR/<log>.json per log.\n"
                + _EXAMPLE)
 @_batch_options
-@click.option("--tire", type=click.Path(dir_okay=False), default=None, help="Tyre .tir or FIT.json.")
+@file_option("--tire", "tire", "Tyre .tir or FIT.json; default: the high-μ reference surface.")
 @click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
               help="How the logged inputs are put onto the simulator grid.")
 @click.option("--plot", is_flag=True, help="Also write OUT_DIR/<log>.png (measured vs simulated).")
 def batch_validate(inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None,
-                   force: bool, suffixes: tuple[str, ...], dbc: str | None, map_path: str | None,
+                   force: bool, suffixes: tuple[str, ...], dbc: str | None, mapping: str | None,
                    machine: str | None, as_json: bool, tire: str | None, interp: str, plot: bool) -> int:
-    opts = {"dbc": dbc, "map": map_path, "machine": machine, "tire": tire, "interp": interp, "plot": plot}
+    opts = {"dbc": dbc, "mapping": mapping, "machine": machine, "tire": tire, "interp": interp, "plot": plot}
     return _run("validate", inputs, out_dir, workers, dask_address, force, suffixes, as_json, opts)

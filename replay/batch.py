@@ -52,7 +52,7 @@ PUSH_COLUMNS = ("log", "name", "index", "t_start_s", "t_end_s", "baseline_force_
                 "traction_gain", "traction_gain_ci95_low", "traction_gain_ci95_high", "kappa_peak", "mu_peak",
                 "kappa_setpoint_final")
 #: options that name a file: its content goes into the options key, so an edited calibration redoes the logs
-FILE_OPTIONS = ("dbc", "map", "machine", "cal", "tire")
+FILE_OPTIONS = ("dbc", "mapping", "machine", "cal", "tire")
 GLOB_CHARS = "*?["
 
 
@@ -254,16 +254,16 @@ def options_key(command: str, options: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 
-def _near_reference_key(command: str, log_path: str, options: dict[str, Any], cache: dict[str, str]) -> str:
-    """Replay picks up reference_machine.dbc/… next to the log: their content joins the log's key."""
-    if command != "replay" or is_url(log_path):
+def _near_reference_key(log_path: str, options: dict[str, Any], cache: dict[str, str]) -> str:
+    """Every command picks up reference_machine.dbc/… next to the log when the option is not given
+    (toolkit.io.reference): their content joins the log's key, so editing one redoes that folder's logs."""
+    if is_url(log_path):
         return ""
-    from .pipeline import REFERENCE_FILES
+    from tcal.toolkit.io.reference import REFERENCE_FILES
 
-    opt = {"dbc": "dbc", "map": "map", "machine": "machine", "cal": "cal"}
     parts = []
     for kind, name in REFERENCE_FILES.items():
-        if options.get(opt[kind]) is not None:
+        if options.get(kind) is not None:
             continue
         near = Path(log_path).parent / name
         if near.is_file():
@@ -398,14 +398,12 @@ def headline(command: str, d: dict[str, Any]) -> dict[str, Any]:
             "rmse_vehicle_speed": _num(vs.get("rmse"))}
 
 
-def _machine_name(command: str, log_path: str, options: dict[str, Any]) -> str:
+def _machine_name(log_path: str, options: dict[str, Any]) -> str:
+    """The machine the commands use for this log: --machine, else the reference file next to it, else built in."""
+    from tcal.toolkit.io.reference import reference_file
     from tcal.toolkit.params import load_machine
 
-    if command == "replay":
-        from .pipeline import reference_file
-
-        return load_machine(reference_file("machine", log_path, options.get("machine"))).name
-    return load_machine(options.get("machine")).name
+    return load_machine(reference_file("machine", log_path, options.get("machine"))).name
 
 
 def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
@@ -416,7 +414,7 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
     if task.command == "decode":
         from tcal.toolkit.io.decode import decode_to_file
 
-        return decode_to_file(task.path, outs["table"], o.get("dbc"), o.get("map"), rate=o.get("rate"),
+        return decode_to_file(task.path, outs["table"], o.get("dbc"), o.get("mapping"), rate=o.get("rate"),
                               start=o.get("start"), stop=o.get("stop"), tz=o.get("tz"), fmt=o.get("format"),
                               keep_going=bool(o.get("keep_going")))
     if task.command == "estimate-force":
@@ -425,19 +423,19 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
         if not o.get("cal"):
             raise TcalError("estimate-force needs --cal CAL.json")
         return run_estimate_force(task.path, o["cal"], outs["force"], smooth=bool(o.get("smooth")),
-                                  dbc_path=o.get("dbc"), map_path=o.get("map"), machine_path=o.get("machine"))
+                                  dbc=o.get("dbc"), mapping=o.get("mapping"), machine=o.get("machine"))
     if task.command == "validate":
         from tcal.fit.validate import validate_log
 
-        res = validate_log(task.path, machine_path=o.get("machine"), tire_path=o.get("tire"), dbc_path=o.get("dbc"),
-                           map_path=o.get("map"), plot_path=outs.get("plot"), interp=o.get("interp") or "linear")
+        res = validate_log(task.path, machine=o.get("machine"), tire=o.get("tire"), dbc=o.get("dbc"),
+                           mapping=o.get("mapping"), plot_path=outs.get("plot"), interp=o.get("interp") or "linear")
         d = res.to_dict()
         write_text_atomic(outs["report"], to_json(d) + "\n")
         return d
     from .pipeline import replay_log
 
-    report = replay_log(task.path, dbc=o.get("dbc"), mapping=o.get("map"), machine_path=o.get("machine"),
-                        cal_path=o.get("cal"), tire=o.get("tire"), setpoint0=float(o.get("setpoint0") or 0.4),
+    report = replay_log(task.path, dbc=o.get("dbc"), mapping=o.get("mapping"), machine=o.get("machine"),
+                        cal=o.get("cal"), tire=o.get("tire"), setpoint0=float(o.get("setpoint0") or 0.4),
                         es_mode=o.get("es") or "augmented")
     d = report.to_dict()
     if "rerun" in outs:
@@ -493,7 +491,7 @@ def run_task(task: LogTask) -> dict[str, Any]:
         outs = output_paths(task.command, task.out_dir, task.name, task.options)
         for p in outs.values():
             p.parent.mkdir(parents=True, exist_ok=True)
-        row["machine"] = _machine_name(task.command, work.path, task.options)
+        row["machine"] = _machine_name(work.path, task.options)
         result = _run_command(work, outs)
         row.update(headline(task.command, result))
         if task.command == "replay":
@@ -602,7 +600,7 @@ def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[
     plan = BatchPlan(command=command, out_dir=str(out.resolve()), options=dict(options))
     near_cache: dict[str, str] = {}
     for ref in logs:
-        key = base_key + _near_reference_key(command, ref.path, options, near_cache)
+        key = base_key + _near_reference_key(ref.path, options, near_cache)
         plan.order.append(ref.name)
         m = None if force else _load_manifest(manifest_path(plan.out_dir, ref.name))
         if m is not None and up_to_date(m, command, key, ref.path):
