@@ -176,3 +176,29 @@ def test_fsspec_url_inputs(fleet, tmp_path, capsys):
                        "--json"], capsys)
     assert d["ok"] == 1  # changed content behind the URL is redone
     mem.rm("/tcal-test-fleet", recursive=True)
+
+
+def test_replay_headline_reads_the_pushes_list_when_the_report_has_one():
+    """Contract §5's `pushes` shape (issue 12) and the single-push shape give the same table columns."""
+    from tcal.replay.batch import headline, push_rows
+
+    surface = {"kappa_peak": 0.2, "mu_peak": 0.8}
+    single = {"traction_gain": 0.3, "traction_gain_ci95": [0.2, 0.4], "kappa_setpoint_final": 0.21,
+              "baseline_force_N": 1e4, "predicted_force_N": 1.3e4, "surface": surface,
+              "push": {"t_start_s": 1.0, "t_end_s": 6.0}, "warnings": ["w"]}
+    pushes = [{"index": 0, "t_start_s": 1.0, "t_end_s": 6.0, "baseline_force_N": 1e4, "predicted_force_N": 1.3e4,
+               "traction_gain": 0.3, "traction_gain_ci95": [0.2, 0.4], "kappa_setpoint_final": 0.21,
+               "surface": surface},
+              {"index": 1, "t_start_s": 9.0, "t_end_s": 12.0, "baseline_force_N": 8e3, "predicted_force_N": 8.8e3,
+               "traction_gain": 0.1, "traction_gain_ci95": [0.0, 0.2], "kappa_setpoint_final": 0.3,
+               "surface": {"kappa_peak": 0.3, "mu_peak": 0.6}}]
+    multi = dict(single, pushes=pushes, summary={"n_pushes": 2, "median_gain": 0.2, "gain_range": [0.1, 0.3]})
+    h1, h2 = headline("replay", single), headline("replay", multi)
+    assert h1["n_pushes"] == 1 and h2["n_pushes"] == 2 and h2["median_gain"] == 0.2 and h1["median_gain"] == 0.3
+    assert {k: v for k, v in h1.items() if k not in ("n_pushes", "median_gain")} == \
+        {k: v for k, v in h2.items() if k not in ("n_pushes", "median_gain")}
+    rows = push_rows(multi)
+    assert [r["index"] for r in rows] == [0, 1] and rows[1]["kappa_peak"] == 0.3
+    assert rows[1]["traction_gain_ci95_low"] == 0.0 and rows[1]["traction_gain_ci95_high"] == 0.2
+    assert push_rows(single) == rows[:1]
+    assert headline("replay", dict(multi, summary={}))["median_gain"] == pytest.approx(0.2)  # from the list
