@@ -78,7 +78,7 @@ def main() -> None:
     args = ap.parse_args()
     from tcal.replay.batch import collect_logs, default_workers
     from tcal.replay.pipeline import replay_log
-    from tcal.replay.synth import synth_fleet
+    from tcal.toolkit.synth import synth_fleet
 
     folder = args.keep or Path(tempfile.mkdtemp(prefix="tcal_bench_batch_"))
     fleet = folder / "fleet"

@@ -13,9 +13,9 @@ import pytest
 
 from tcal.cli.main import main
 from tcal.replay.batch import collect_logs
-from tcal.replay.synth import synth_fleet
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.io.decode import decode_log
+from tcal.toolkit.synth import synth_fleet
 
 N_LOGS = 21
 VARYING = ["duration_s"]  # wall time differs from run to run; everything else must be identical

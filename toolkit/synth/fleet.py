@@ -1,0 +1,90 @@
+"""A fleet sample for `tcal batch` (`tcal synth --fleet N DIR`): N varied push logs from several machines of the
+reference model, with their truth and one corrupt file. Deterministic for a given N, seed and duration."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import TcalError
+from ..params import MachineParams
+from .runs import synth_log
+
+FLEET_LOGS_PER_MACHINE = 6
+
+
+@dataclass
+class FleetResult:
+    """A fleet sample: the logs written (relative names), the corrupt one, and the truth per log."""
+
+    folder: str
+    logs: list[str]
+    corrupt: str
+    truth: dict[str, dict[str, object]]
+
+    def to_dict(self) -> dict[str, object]:
+        return {"folder": self.folder, "n_logs": len(self.logs), "logs": self.logs, "corrupt": self.corrupt}
+
+
+def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, duration: float | None = None,
+                machine: MachineParams | None = None) -> FleetResult:
+    """Write `n` varied push logs under `folder` for trying `tcal batch` (deterministic for `seed`).
+
+    Machines: one folder per unit (`loader-01`, …, six logs each), each with its own `reference_machine.toml`
+    (which replay picks up next to the log): the reference model with the unit's operating mass (±15 %, bucket
+    payload and ballast) and rolling resistance (0.015–0.03). The model name and implement stay those of the
+    reference machine, so the shipped force calibration applies to every unit. Surfaces: high-μ and low-μ
+    pushes alternate. Pushes: 7–12 s (or `duration`), a new noise seed each. Formats: BLF, every fourth ASC and
+    one gzip'd ASC. The last log is cut in half (a truncated BLF): the corrupt file a batch must report.
+    `folder/fleet.json` lists the logs and each one's truth (true gain, κ*).
+    """
+    import gzip
+    import json
+    import shutil
+    from pathlib import Path
+
+    from ..atomic import write_text_atomic
+    from ..params import machine_to_toml
+
+    if n < 2:
+        raise TcalError(f"--fleet needs at least 2 logs (one is corrupt), got {n}")
+    base = machine or MachineParams()
+    root = Path(folder)
+    root.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    logs: list[str] = []
+    truth: dict[str, dict[str, object]] = {}
+    units: dict[int, MachineParams] = {}
+    for i in range(n):
+        u = i // FLEET_LOGS_PER_MACHINE
+        if u not in units:
+            m = base.with_values({"chassis.mass": base.chassis.mass * float(rng.uniform(0.85, 1.15)),
+                                  "chassis.rolling_resistance": float(rng.uniform(0.015, 0.03))})
+            units[u] = m
+            (root / f"loader-{u + 1:02d}").mkdir(exist_ok=True)
+            write_text_atomic(root / f"loader-{u + 1:02d}" / "reference_machine.toml", machine_to_toml(m))
+        run = "push-high-mu" if i % 2 == 0 else "push-low-mu"
+        dur = float(duration) if duration is not None else float(np.round(rng.uniform(7.0, 12.0), 1))
+        last = i == n - 1
+        suffix = ".asc.gz" if i == 3 else (".asc" if i % 4 == 1 and not last else ".blf")
+        name = f"loader-{u + 1:02d}/push_{i + 1:03d}{suffix}"
+        target = root / name
+        if suffix == ".asc.gz":
+            plain = target.with_suffix("")  # push_NNN.asc
+            res = synth_log(run, plain, seed=seed * 1000 + i, duration=dur, machine=units[u])
+            with open(plain, "rb") as src, open(target, "wb") as raw, \
+                    gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as dst:  # mtime 0: reproducible bytes
+                shutil.copyfileobj(src, dst)
+            plain.unlink()
+        else:
+            res = synth_log(run, target, seed=seed * 1000 + i, duration=dur, machine=units[u])
+        if last:
+            data = target.read_bytes()
+            target.write_bytes(data[: len(data) // 2])
+        logs.append(name)
+        truth[name] = {"run": run, "duration_s": dur, "machine_mass_kg": units[u].chassis.mass,
+                       "corrupt": last, **{k: v for k, v in res.truth.items() if isinstance(v, float)}}
+    write_text_atomic(root / "fleet.json", json.dumps({"seed": seed, "logs": truth}, indent=2) + "\n")
+    return FleetResult(folder=str(root), logs=logs, corrupt=logs[-1], truth=truth)
