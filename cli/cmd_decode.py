@@ -52,20 +52,27 @@ def _human(result: dict[str, Any]) -> str:
 @click.option("--format", "fmt", help="Log format if the suffix does not tell (blf, asc, candump, trc, csv, mf4).")
 @click.option("--keep-going", is_flag=True, help="On a damaged log, keep what was decoded before the fault.")
 @click.option("--list", "list_only", is_flag=True, help="Only list the DBC's messages and signals.")
+@click.option("--all-signals", is_flag=True,
+              help="Every DBC signal as a Message.Signal column (SI where the unit is known); no mapping.")
+@click.option("--absolute-time", is_flag=True, help="Add a UTC `timestamp` column (the log must record its start).")
 @json_option
 def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | None, rate: float | None,
            start: float | None, stop: float | None, tz: str | None, fmt: str | None, keep_going: bool,
-           list_only: bool, as_json: bool) -> None:
+           list_only: bool, all_signals: bool, absolute_time: bool, as_json: bool) -> None:
     """Decode a CAN log with a DBC into canonical SI channels.
 
     Writes a wide table: `time` (s from the first frame) and one column per mapped channel, each at its
     own sample times (NaN elsewhere) or resampled to --rate. J1939 DBCs match frames by PGN and
-    reassemble transport-protocol messages.
+    reassemble transport-protocol messages. With --all-signals every DBC signal is a `Message.Signal`
+    column instead. Parquet carries each column's unit (field metadata `unit`) and the absolute time of
+    `time` = 0 (schema metadata `start_time`, UTC ISO 8601); CSV gets them in OUT.csv-metadata.json.
+    A log none of whose frames the DBC knows is an error (exit 2).
 
     \b
     Example:
       tcal decode run.blf --dbc machine.dbc --map machine_map.toml -o run.parquet
       tcal decode run.blf -o run.csv --rate 100 --json
+      tcal decode run.MF4 --dbc j1939.dbc --all-signals --absolute-time -o run.parquet
       tcal decode --list --dbc machine.dbc
     """
     if list_only:
@@ -81,5 +88,5 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
 
     with progress("decoding", None, enabled=not as_json):
         result = decode_to_file(log, output, dbc, mapping, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
-                                keep_going=keep_going)
+                                keep_going=keep_going, all_signals=all_signals, absolute_time=absolute_time)
     emit(result, as_json, _human)

@@ -15,6 +15,7 @@ import click
 COMMANDS: dict[str, tuple[str, str, str]] = {
     "simulate": ("cmd_simulate", "simulate", "Run a built-in scenario: no TC, fixed setpoint and ES."),
     "decode": ("cmd_decode", "decode", "Decode a CAN log with a DBC into canonical SI channels."),
+    "info": ("cmd_info", "info", "List a CAN log's identifiers, rates, DBC matches and channels."),
     "synth": ("cmd_synth", "synth", "Write a simulated machine log (BLF/ASC) through the reference DBC."),
     "fit-tire": ("cmd_fit", "fit_tire", "Fit Magic Formula coefficients with intervals and κ*."),
     "tire-info": ("cmd_fit", "tire_info", "Print B, C, D, E, κ*, μ* of a .tir or FIT.json at a load."),

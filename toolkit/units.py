@@ -108,3 +108,15 @@ def to_si(values: np.ndarray | float, unit: str, target: str | None = None) -> n
     """Convert `values` given in `unit` to SI (or to `target`)."""
     scale, offset, _ = si_factor(unit, target)
     return np.asarray(values, dtype=float) * scale + offset
+
+
+_SYMBOLS: dict[str, str] = {
+    "radian / second": "rad/s", "meter / second ** 2": "m/s²", "meter / second": "m/s", "newton * meter": "N·m",
+    "newton": "N", "pascal": "Pa", "radian": "rad", "meter": "m", "second": "s", "kilogram": "kg",
+    "kelvin": "K", "dimensionless": "",
+}
+
+
+def unit_symbol(si_unit: str) -> str:
+    """Short symbol of one of tcal's SI targets as the contract writes it (`newton * meter` → `N·m`)."""
+    return _SYMBOLS.get(si_unit, si_unit)

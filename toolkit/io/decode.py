@@ -17,7 +17,7 @@ from ..errors import PartialDataError, TcalError
 from . import j1939 as _j1939
 from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
 from .frames import Frames
-from .mapping import ChannelMap, load_mapping
+from .mapping import ChannelMap, column_units, load_mapping
 from .reference import decode_files, reference_dbc, reference_map
 
 OUTPUT_SUFFIXES = (".parquet", ".csv")
@@ -111,11 +111,17 @@ def _store_cached(cache: Path | None, plan: DecodePlan, mapping: list[ChannelMap
         pass  # a read-only home is no reason to fail a decode
 
 
-def resolve_inputs(dbc: str | Path | None, mapping: str | Path | None) -> tuple[DecodePlan, list[ChannelMap]]:
+def resolve_inputs(dbc: str | Path | None, mapping: str | Path | None,
+                   all_signals: bool = False) -> tuple[DecodePlan, list[ChannelMap]]:
     """Compiled plan + channel mapping of a DBC and mapping file (None: see `decode_log`).
 
-    Cached by file contents, so a repeat run needs neither cantools nor pint.
+    Cached by file contents, so a repeat run needs neither cantools nor pint. `all_signals`: every DBC signal
+    as a `Message.Signal` channel (no mapping file allowed then).
     """
+    if all_signals:
+        if mapping is not None:
+            raise TcalError("give either a mapping (--map) or --all-signals, not both", path=mapping)
+        return _resolve_all(reference_dbc() if dbc is None else Path(dbc))
     if dbc is None:
         dbc = reference_dbc()
         if mapping is None:
@@ -136,6 +142,23 @@ def resolve_inputs(dbc: str | Path | None, mapping: str | Path | None) -> tuple[
     channels = load_mapping(mapping, plan)
     if not channels:
         raise TcalError("no DBC signal is named like a canonical channel; give a mapping file (--map)", path=dbc)
+    _store_cached(cache, plan, channels)
+    return plan, channels
+
+
+def _resolve_all(dbc_path: Path) -> tuple[DecodePlan, list[ChannelMap]]:
+    from .mapping import all_signals_mapping
+
+    cache = None
+    if dbc_path.is_file() and dbc_path.suffix.lower() == ".dbc":
+        cache = _cache_file(dbc_path.read_bytes(), b"<all-signals>")
+        hit = _load_cached(cache, dbc_path)
+        if hit is not None:
+            return hit
+    plan = load_plan(dbc_path)
+    channels = all_signals_mapping(plan)
+    if not channels:
+        raise TcalError("the DBC has no signals", path=dbc_path)
     _store_cached(cache, plan, channels)
     return plan, channels
 
@@ -319,7 +342,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
             if t.size > 1 and np.any(np.diff(t) < 0):
                 o = np.argsort(t, kind="stable")
                 rows_k, t = (o if rows_k is None else rows_k[o]), t[o]
-            if t.size == 0:
+            if t.size == 0 and c.source_address is not None:
                 notes.append(f"{c.channel}: no {c.message} frames from source address 0x{c.source_address:02X}")
             picked[key] = (t, rows_k)
         t, rows_k = picked[key]
@@ -339,6 +362,9 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         "unknown_examples": unknown_examples, "error_examples": error_examples[:_MAX_EXAMPLES],
         "notes": notes, "start_time": None if frames.start_time is None else float(frames.start_time),
         "time_offset_s": t0,
+        "matched_frames": int(n - unknown.sum()),
+        "start_time_utc": None if frames.start_time is None or not n_total else _iso_utc(t0),
+        "units": column_units(mapping),
     }
     if rate is not None and not rate > 0:
         raise TcalError(f"rate must be > 0 Hz, got {rate}")
@@ -445,22 +471,70 @@ def check_output(path: str | Path) -> Path:
     return path
 
 
-def write_signals(signals: Any, path: str | Path) -> None:
-    """Write a signals table atomically as Parquet or CSV (by suffix)."""
-    from ..atomic import atomic_path
+def _iso_utc(epoch_s: float) -> str:
+    from datetime import UTC, datetime
+
+    return datetime.fromtimestamp(float(epoch_s), UTC).isoformat(timespec="microseconds")
+
+
+def add_timestamp(signals: Any, start_time_utc: str | None, path: str | Path | None = None) -> Any:
+    """`signals` with a `timestamp` column (UTC, pandas datetime64[ns, UTC]) = start + `time`, after `time`."""
+    import pandas as pd
+
+    if start_time_utc is None:
+        raise TcalError("the log records no absolute start time (times are relative); --absolute-time needs one",
+                        path=path)
+    ts = pd.Timestamp(start_time_utc) + pd.to_timedelta(signals["time"].to_numpy(), unit="s")
+    out = signals.copy(deep=False)
+    out.insert(1, "timestamp", ts)
+    return out
+
+
+def write_signals(signals: Any, path: str | Path, *, units: dict[str, str] | None = None,
+                  start_time_utc: str | None = None, source: str | None = None) -> None:
+    """Write a signals table atomically as Parquet or CSV (by suffix).
+
+    Parquet: each field's metadata has `unit` (from `units`); the schema metadata has `start_time` (UTC,
+    ISO 8601, the absolute time of `time` = 0, when the log records one) and `source` (the log).
+    CSV cannot carry metadata in the table, so the same goes to a sidecar `OUT.csv-metadata.json` (the W3C
+    CSV-on-the-Web locating convention): `start_time`, `source`, `units` (column → unit).
+    """
+    import json
+
+    from ..atomic import atomic_path, write_text_atomic
 
     path = check_output(path)
+    meta = {k: v for k, v in (("start_time", start_time_utc), ("source", source)) if v is not None}
     with atomic_path(path) as tmp:
         if path.suffix.lower() == ".parquet":
-            signals.to_parquet(tmp, index=False)
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            table = pa.Table.from_pandas(signals, preserve_index=False)
+            fields = []
+            for f in table.schema:
+                unit = (units or {}).get(f.name)
+                if f.name == "timestamp":
+                    unit = "UTC"
+                fields.append(f.with_metadata({"unit": unit}) if unit is not None else f)
+            schema = pa.schema(fields, metadata={**(table.schema.metadata or {}),
+                                                 **{k.encode(): v.encode() for k, v in meta.items()}})
+            pq.write_table(table.cast(schema), tmp)
         else:
-            signals.to_csv(tmp, index=False, float_format="%.10g")
+            signals.to_csv(tmp, index=False, float_format="%.10g", date_format="%Y-%m-%dT%H:%M:%S.%fZ")
+    if path.suffix.lower() == ".csv" and (units or meta):
+        cols = {c: ("UTC" if c == "timestamp" else (units or {}).get(c)) for c in signals.columns}
+        write_text_atomic(path.with_name(path.name + "-metadata.json"),
+                          json.dumps({"url": path.name, **meta, "units": cols}, indent=2, ensure_ascii=False)
+                          + "\n")
 
 
 def decode_log(log_path: str | Path, dbc: str | Path | None = None, mapping: str | Path | None = None, *,
                rate: float | None = None, start: float | None = None, stop: float | None = None,
-               tz: str | None = None, fmt: str | None = None, keep_going: bool = False) -> DecodeResult:
-    """Read a CAN log and decode it into canonical SI channels.
+               tz: str | None = None, fmt: str | None = None, keep_going: bool = False,
+               all_signals: bool = False) -> DecodeResult:
+    """Read a CAN log and decode it into canonical SI channels (or, with `all_signals`, every DBC signal as a
+    `Message.Signal` column, SI where its unit is known: see `mapping.all_signals_mapping`).
 
     dbc None → the reference machine DBC (and, with mapping None, its mapping); a DBC without a
     mapping maps the signals named like canonical channels (the reference DBC gets its own mapping).
@@ -468,18 +542,37 @@ def decode_log(log_path: str | Path, dbc: str | Path | None = None, mapping: str
     `start`/`stop` (s from the first frame) cut the log; `tz`, `fmt`, `keep_going` go to the reader — with
     `keep_going` the frames read before a fault are decoded and the fault is listed in `stats["notes"]`.
     """
-    plan, channels = resolve_inputs(dbc, mapping)
+    plan, channels = resolve_inputs(dbc, mapping, all_signals)
     frames = _read(log_path, fmt, tz, keep_going)
     return decode_frames(frames, plan, channels, rate=rate, start=start, stop=stop)
 
 
+def check_matches(stats: dict[str, Any], log_path: str | Path, dbc: str | Path | None) -> None:
+    """TcalError when a log with frames has none that the DBC knows (a decode would write nothing)."""
+    if stats["frames"] and not stats["matched_frames"]:
+        ids = ", ".join(e.split()[0] for e in stats["unknown_examples"])
+        raise TcalError(f"no frame matches a message of the DBC {dbc or reference_dbc()} "
+                        f"({stats['frames']} frames, ids {ids}...; see tcal info)", path=log_path)
+
+
 def decode_to_file(log_path: str | Path, out_path: str | Path, dbc: str | Path | None = None,
-                   mapping: str | Path | None = None, **options: Any) -> dict[str, Any]:
+                   mapping: str | Path | None = None, *, absolute_time: bool = False,
+                   all_signals: bool = False, **options: Any) -> dict[str, Any]:
     """`decode_log` then write `.signals` atomically to `out_path` (.parquet or .csv); returns `.stats`.
 
     dbc/mapping None → the reference files next to the log, else the built-in ones (`reference.decode_files`).
+    A log none of whose frames the DBC knows is a TcalError (no empty file). `absolute_time` adds a UTC
+    `timestamp` column (TcalError if the log records no absolute start).
     """
     check_output(out_path)
-    result = decode_log(log_path, *decode_files(log_path, dbc, mapping), **options)
-    write_signals(result.signals, out_path)
-    return dict(result.stats, output=str(out_path), rows=int(len(result.signals)))
+    dbc_p, map_p = decode_files(log_path, dbc, mapping)
+    if all_signals:
+        map_p = mapping  # no reference mapping with --all-signals
+    result = decode_log(log_path, dbc_p, map_p, all_signals=all_signals, **options)
+    check_matches(result.stats, log_path, dbc_p)
+    table = result.signals
+    if absolute_time:
+        table = add_timestamp(table, result.stats["start_time_utc"], log_path)
+    write_signals(table, out_path, units=result.stats["units"], start_time_utc=result.stats["start_time_utc"],
+                  source=str(log_path))
+    return dict(result.stats, output=str(out_path), rows=int(len(table)))

@@ -47,6 +47,7 @@ class ChannelMap:
     si_scale: float = 1.0
     si_offset: float = 0.0
     is_enum: bool = False
+    si_unit: str = ""  # unit of the channel's values ("" : the canonical channel's SI unit, CANONICAL)
 
     def to_si(self, phys: Any) -> Any:
         return (phys * self.scale + self.offset) * self.si_scale + self.si_offset
@@ -131,3 +132,41 @@ def default_mapping(plan: DecodePlan) -> list[ChannelMap]:
             if s.name in CANONICAL and s.name not in out:
                 out[s.name] = _resolve(plan, s.name, f"{m.name}.{s.name}", plan.path or "<dbc>")
     return list(out.values())
+
+
+#: DBC units kept as written by --all-signals: "g" is gram to pint but usually g-force in a vehicle DBC
+_AMBIGUOUS = frozenset({"g", "G"})
+
+
+def all_signals_mapping(plan: DecodePlan) -> list[ChannelMap]:
+    """Every DBC signal as a `Message.Signal` channel (`tcal decode --all-signals`), in SI where the DBC unit
+    is known to tcal and has a dimension (rpm → rad/s, km/h → m/s, bar → Pa, degC → K...); a dimensionless
+    (%, blank), unknown or ambiguous ("g") unit is kept as written, values unscaled; so are multiplexers and
+    signals with choices."""
+    from ..units import si_factor, unit_symbol
+
+    out = []
+    for m in plan.messages:
+        for s in m.signals:
+            k, c, si = 1.0, 0.0, s.unit
+            if s.unit.strip() and not s.is_multiplexer and not s.has_choices:
+                try:
+                    k2, c2, target = si_factor(s.unit)
+                except TcalError:
+                    target = "dimensionless"
+                angle_ok = "radian" not in target or is_angle(s.unit)  # pint: % and 1/s pass as angles
+                if target != "dimensionless" and angle_ok and s.unit.strip() not in _AMBIGUOUS:
+                    k, c, si = k2, c2, unit_symbol(target)
+            out.append(ChannelMap(f"{m.name}.{s.name}", m.name, s.name, s.unit, 1.0, 0.0, None, k, c,
+                                  s.has_choices or s.is_multiplexer, si))
+    return out
+
+
+def column_units(mapping: list[ChannelMap]) -> dict[str, str]:
+    """Unit of every column a decode writes (`time` in s; canonical channels in their SI unit)."""
+    from ..units import unit_symbol
+
+    out = {"time": "s"}
+    for c in mapping:
+        out[c.channel] = c.si_unit or unit_symbol(CANONICAL.get(c.channel, "dimensionless"))
+    return out

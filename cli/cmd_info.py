@@ -1,0 +1,63 @@
+"""`tcal info LOG`: what a CAN log contains (format, start, duration, identifiers, DBC matches, channels)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from .common import emit, json_option
+
+
+def _rate(r: float | None) -> str:
+    return "-" if r is None else f"{r:.3g} Hz"
+
+
+def _human(d: dict[str, Any]) -> str:
+    lines = [f"log         {d['log']} ({d['format']})",
+             f"start       {d['start_time'] or '(not recorded: times are relative)'}",
+             f"duration    {d['duration_s']:.3f} s",
+             f"frames      {d['frames']} data, {d['error_frames']} error, {d['remote_frames']} remote; "
+             f"{d['matched_frames']} match {d['dbc']}",
+             "",
+             f"{'id':<11} {'count':>8} {'rate':>10} {'dlc':>4} {'pgn':>7} {'sa':>4}  message"]
+    for r in d["ids"]:
+        pgn = "-" if r["pgn"] is None else f"{r['pgn']:d}"
+        sa = "-" if r["source_address"] is None else f"0x{r['source_address']:02X}"
+        dlc = str(r["dlc"]) + ("*" if "dlcs" in r else "")
+        lines.append(f"{r['id']:<11} {r['count']:>8d} {_rate(r['rate_hz']):>10} {dlc:>4} {pgn:>7} {sa:>4}  "
+                     f"{r['message'] or '-'}")
+    if any("dlcs" in r for r in d["ids"]):
+        lines.append("* several data lengths in the log (see --json `dlcs`)")
+    for t in d["transport"]:
+        lines.append(f"J1939 transport: PGN {t['pgn']} from 0x{t['source_address']:02X} x{t['count']}  "
+                     f"{t['message'] or '-'}")
+    lines.append("")
+    lines.append(f"channels    {', '.join(d['channels']) or '(none)'}")
+    if d["unmatched_channels"]:
+        lines.append(f"not in log  {', '.join(d['unmatched_channels'])}")
+    lines += [f"note: {n}" for n in d["notes"]]
+    return "\n".join(lines)
+
+
+@click.command("info")
+@click.argument("log", type=click.Path(dir_okay=False))
+@click.option("--dbc", type=click.Path(dir_okay=False), default=None,
+              help="DBC to match identifiers against (default: the reference machine's).")
+@click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None, help="Signal mapping TOML.")
+@click.option("--tz", help="IANA time zone of the logger clock (ASC/BLF local times).")
+@click.option("--format", "fmt", help="Log format if the suffix does not tell (blf, asc, candump, trc, csv, mf4).")
+@json_option
+def info(log: str, dbc: str | None, map_path: str | None, tz: str | None, fmt: str | None, as_json: bool) -> None:
+    """List what a CAN log contains: format, start time, duration, frames and, per identifier, count, mean
+    rate, DLC, J1939 PGN and source address and the DBC message it matches; then the canonical channels a
+    mapping would give.
+
+    \b
+    Example:
+      tcal info sample_logs/push_high_mu.blf
+      tcal info run.MF4 --dbc j1939.dbc --json
+    """
+    from tcal.toolkit.io.info import log_info
+
+    emit(log_info(log, dbc, map_path, tz=tz, fmt=fmt), as_json, _human)
