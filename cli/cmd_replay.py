@@ -60,12 +60,14 @@ def _human(d: dict) -> str:
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Write the report JSON here.")
 @click.option("--rerun", "rrd_path", type=click.Path(dir_okay=False), default=None,
-              help="Rerun recording (.rrd); default replay.rrd next to the report (or the log without -o).")
+              help="Rerun recording (.rrd); default LOG_STEM.<run id>.rrd next to the report (or the log).")
 @click.option("--no-rerun", is_flag=True, help="Do not write a rerun recording.")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
+              help="Plot report, one page per push: FILE.png, FILE.pdf or FILE.html (with the report table).")
 @json_option
 def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, cal: str | None,
            tire: str | None, setpoint0: float, es_mode: str, push_index: int | None, out_path: str | None,
-           rrd_path: str | None, no_rerun: bool, as_json: bool) -> None:
+           rrd_path: str | None, no_rerun: bool, report_path: str | None, as_json: bool) -> None:
     """Replay a field log through PID + augmented ES and predict the traction gain.
 
     Decodes LOG, finds every push against the pile (a loading cycle has many; --push N picks one), estimates
@@ -81,29 +83,48 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
     Example:
       tcal replay sample_logs/push_high_mu.blf
       tcal replay field.blf --dbc machine.dbc --map map.toml --cal cal.json -o report.json --json
-      tcal replay sample_logs/loading_cycle.blf --push 2
-      tcal view replay.rrd
+      tcal replay sample_logs/loading_cycle.blf --push 2 --report cycle.pdf
+      tcal view sample_logs/loading_cycle.*.rrd
     """
     from tcal.replay.pipeline import replay_log
     from tcal.toolkit.atomic import write_text_atomic
 
     from .common import to_json
 
-    with progress("replay", total=6) as advance:
+    if report_path is not None:
+        from tcal.replay.report_plot import check_report_path
+
+        check_report_path(report_path)  # before the long part
+    options = {"dbc": dbc, "map": mapping, "machine": machine, "cal": cal, "tire": tire,
+               "setpoint0": setpoint0, "es": es_mode, "push": push_index}
+    with progress("replay", total=6 + (report_path is not None)) as advance:
         report = replay_log(log, dbc=dbc, mapping=mapping, machine=machine, cal=cal, tire=tire, setpoint0=setpoint0,
                             es_mode=es_mode, progress=advance, push_index=push_index)
         result = report.to_dict()
         if not no_rerun:
-            from tcal.replay.recording import write_recording
+            from tcal.replay.recording import recording_id_for, recording_name_for, write_recording
 
+            rec_id = recording_id_for(log, options)
             base = Path(out_path).parent if out_path else Path(log).parent
-            rrd = Path(rrd_path) if rrd_path else base / "replay.rrd"
-            write_recording(rrd, report.recording)
+            rrd = Path(rrd_path) if rrd_path else base / f"{Path(log).stem}.{rec_id[-8:]}.rrd"
+            write_recording(rrd, report.recording, recording_id=rec_id,
+                            recording_name=recording_name_for(log, {k: v for k, v in options.items()
+                                                                     if k not in ("setpoint0", "es")}
+                                                              | {"κ0": setpoint0, "ES": es_mode}))
             result["rerun"] = str(rrd)
+            result["recording_id"] = rec_id
         advance(1)
+        if report_path is not None:
+            from tcal.replay.report_plot import pages_from_report, write_report
+
+            write_report(report_path, pages_from_report(report))
+            result["report"] = str(report_path)
+            advance(1)
     if out_path:
         write_text_atomic(out_path, to_json(result) + "\n")
         info(f"wrote {out_path}")
     if "rerun" in result:
         info(f"wrote {result['rerun']} (open it with: tcal view {result['rerun']})")
+    if report_path is not None:
+        info(f"wrote {report_path}")
     emit(result, as_json, _human)

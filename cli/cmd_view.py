@@ -12,7 +12,7 @@ from .common import emit, info, json_option
 
 def _human(result: dict[str, Any]) -> str:
     verb = "opened" if result["spawned"] else "would open"
-    lines = [f"{verb}: {result['path']}", f"command: {' '.join(result['command'])}"]
+    lines = [f"{verb}: {', '.join(result.get('paths', [result['path']]))}", f"command: {' '.join(result['command'])}"]
     lines += [f"recording: {r['application_id']} / {r['recording_id']}" for r in result["recordings"]]
     lines.append(f"views: {', '.join(result['views']) or '(no blueprint)'}")
     lines.append(f"entities: {len(result['entities'])}")
@@ -20,17 +20,19 @@ def _human(result: dict[str, Any]) -> str:
 
 
 @click.command("view")
-@click.argument("rrd", type=click.Path(path_type=Path))
+@click.argument("rrd", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--dry-run", is_flag=True, help="Check the file and print the viewer command; start nothing.")
 @click.option("--wait", is_flag=True, help="Block until the viewer window is closed (default: detach).")
 @click.option("--web", is_flag=True, help="Serve the web viewer (prints a URL; runs until Ctrl-C). For headless hosts.")
 @json_option
-def view(rrd: Path, dry_run: bool, wait: bool, web: bool, as_json: bool) -> int:
-    """Open a .rrd recording in the rerun viewer bundled with rerun-sdk.
+def view(rrd: tuple[Path, ...], dry_run: bool, wait: bool, web: bool, as_json: bool) -> int:
+    """Open one or several .rrd recordings in the rerun viewer bundled with rerun-sdk.
 
-    The file is checked first (it must be a rerun .rrd holding a recording); its recordings,
-    entities and blueprint views are listed. With --json one object with `path`, `recordings`,
-    `entities`, `views`, `command`, `spawned`, `pid`, `returncode` goes to stdout.
+    Each file is checked first (it must be a rerun .rrd holding a recording); their recordings,
+    entities and blueprint views are listed. Several files open in one viewer, side by side in its
+    recordings list (each replay run has its own recording id), for comparison. With --json one object
+    with `path` (and `paths`), `recordings`, `entities`, `views`, `command`, `spawned`, `pid`,
+    `returncode` goes to stdout.
     Exit 2 for a missing or non-.rrd file, or no display (use --web); 1 if the viewer fails.
 
     \b
@@ -38,11 +40,12 @@ def view(rrd: Path, dry_run: bool, wait: bool, web: bool, as_json: bool) -> int:
       tcal replay log.blf --rerun run.rrd
       tcal view run.rrd
       tcal view run.rrd --web
+      tcal view high_mu.rrd low_mu.rrd
       tcal view run.rrd --dry-run --json
     """
     from tcal.replay.recording import open_viewer
 
-    result = open_viewer(rrd, dry_run=dry_run, wait=wait, web=web).to_dict()
+    result = open_viewer(list(rrd), dry_run=dry_run, wait=wait, web=web).to_dict()
     emit(result, as_json, human=_human)
     rc = result["returncode"]
     if rc:

@@ -50,7 +50,10 @@ def replay_signals(log_path: str | os.PathLike[str], dbc: str | None, mapping: s
     """The log on a uniform DECODE_RATE_HZ grid with sample gaps filled (linear inside, nearest at the ends)."""
     from tcal.toolkit.io.load import load_log
 
-    sig = load_log(log_path, dbc, mapping, rate=DECODE_RATE_HZ).signals
+    loaded = load_log(log_path, dbc, mapping, rate=DECODE_RATE_HZ)
+    sig = loaded.signals
+    if loaded.start_time is not None:  # epoch s of time = 0 (rerun's wall_time timeline)
+        sig.attrs["start_time"] = float(loaded.start_time)
     p = Path(log_path)
     if len(sig) < 2 or float(sig["time"].iloc[-1] - sig["time"].iloc[0]) < 1.0:
         dur = float(sig["time"].iloc[-1] - sig["time"].iloc[0]) if len(sig) else 0.0
@@ -684,6 +687,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         baseline_std_N=baseline_std, warnings=warnings, notes=notes, index=index,
         t_contact=_contact_time(t, base.f_pile, push), uncertainty_budget=budget, wheel=wheel)
     report.recording = _recording(meas_t, omega, v_x, meas, brake, est.push_force, sim_t, closed, m_sim)
+    report.recording = replace(report.recording, **_recording_extras(sig, meas_t, sim_t, fx[1:1 + n_d]))
     return report
 
 
@@ -709,7 +713,7 @@ def _merge_recordings(time: np.ndarray, reports: list[ReplayReport]) -> Any:
         values: dict[str, Any] = {"time": time}
         for f in dc_fields(RecordingData):
             arrs = [getattr(p, f.name) for p in parts]
-            if f.name in ("time", "geometry", "pushes") or all(a is None for a in arrs):
+            if f.name in ("time", "geometry", "pushes", "start_time") or all(a is None for a in arrs):
                 continue
             shape = next(np.shape(a) for a in arrs if a is not None)[1:]
             out = np.full((len(time), *shape), np.nan)
@@ -718,11 +722,29 @@ def _merge_recordings(time: np.ndarray, reports: list[ReplayReport]) -> Any:
                     idx = np.clip(np.searchsorted(time, p.time - 1e-9), 0, len(time) - 1)
                     out[idx] = a
             values[f.name] = out
-        merged = RecordingData(**values, geometry=parts[0].geometry)
+        merged = RecordingData(**values, geometry=parts[0].geometry, start_time=parts[0].start_time)
     merged.pushes = [PushMarker(index=r.index, t_contact=r.t_contact, t_start=r.push.t_start, t_end=r.push.t_end,
                                 window=(r.push.t_end - WINDOW_S, r.push.t_end), gain=r.traction_gain)
                      for r in reports]
     return merged
+
+
+IMPLEMENT_CHANNELS = ("boom_angle", "bucket_angle", "boom_head_pressure", "boom_rod_pressure",
+                      "bucket_head_pressure", "bucket_rod_pressure")
+
+
+def _recording_extras(sig: Any, t: np.ndarray, sim_t: np.ndarray, fx_draws: np.ndarray) -> dict[str, Any]:
+    """Implement angles and pressures from the log, the predicted ΣF_x band over the surface draws (2.5 and
+    97.5 % of `fx_draws`, on the log's time base, NaN outside the replay) and the log's absolute start time."""
+    out: dict[str, Any] = {c: sig[c].to_numpy(float) for c in IMPLEMENT_CHANNELS if c in sig}
+    out["start_time"] = sig.attrs.get("start_time")
+    if fx_draws.shape[0] > 1:
+        outside = (t < sim_t[0]) | (t > sim_t[-1])
+        for key, q in (("force_total_replay_lo", 2.5), ("force_total_replay_hi", 97.5)):
+            band = np.interp(t, sim_t, np.percentile(fx_draws, q, axis=0))
+            band[outside] = np.nan
+            out[key] = band
+    return out
 
 
 def _recording(t, omega, v_x, meas, brake, push_force, sim_t, closed, machine):

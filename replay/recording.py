@@ -112,8 +112,15 @@ class RecordingData:
     wheel_angle_replay: np.ndarray | None = None  # rad, wheel rotation angles, replayed (n, 4)
     boom_angle: np.ndarray | None = None  # rad, boom above horizontal
     bucket_angle: np.ndarray | None = None  # rad, bucket relative to the boom
+    force_total_replay_lo: np.ndarray | None = None  # N, 2.5 % of ΣF_x over the surface draws
+    force_total_replay_hi: np.ndarray | None = None  # N, 97.5 % of ΣF_x over the surface draws
+    boom_head_pressure: np.ndarray | None = None  # Pa, lift cylinder head side
+    boom_rod_pressure: np.ndarray | None = None  # Pa
+    bucket_head_pressure: np.ndarray | None = None  # Pa, tilt cylinder head side
+    bucket_rod_pressure: np.ndarray | None = None  # Pa
     geometry: SceneGeometry = field(default_factory=SceneGeometry)
     pushes: list[PushMarker] = field(default_factory=list)  # every replayed push, for the timeline markers
+    start_time: float | None = None  # epoch s (UTC) of time = 0, when the log records it: the `wall_time` timeline
 
 
 _PER_WHEEL = {"wheel_speed", "wheel_speed_replay", "kappa", "kappa_replay", "brake_pressure",
@@ -124,7 +131,7 @@ _EITHER = {"kappa_ref", "kappa_hat"}  # (n,) or (n, 4)
 
 
 def _array_fields() -> list[str]:
-    return [f.name for f in fields(RecordingData) if f.name not in ("time", "geometry", "pushes")]
+    return [f.name for f in fields(RecordingData) if f.name not in ("time", "geometry", "pushes", "start_time")]
 
 
 def validate_data(data: RecordingData) -> dict[str, np.ndarray]:
@@ -202,6 +209,12 @@ SERIES: tuple[Series, ...] = (
     Series("position_x_replay", "position/x/replayed", "x replayed", "m", True, (31, 119, 180)),
     Series("boom_angle", "implement/boom_angle", "boom angle", "rad", False, (140, 86, 75)),
     Series("bucket_angle", "implement/bucket_angle", "bucket angle", "rad", False, (227, 119, 194)),
+    Series("force_total_replay_lo", "forces/total/band_lo", "ΣF_x predicted 2.5 %", "N", True, (158, 202, 225)),
+    Series("force_total_replay_hi", "forces/total/band_hi", "ΣF_x predicted 97.5 %", "N", True, (158, 202, 225)),
+    Series("boom_head_pressure", "implement/pressure/boom_head", "boom head p", "Pa", False, (140, 86, 75)),
+    Series("boom_rod_pressure", "implement/pressure/boom_rod", "boom rod p", "Pa", False, (196, 156, 148)),
+    Series("bucket_head_pressure", "implement/pressure/bucket_head", "bucket head p", "Pa", False, (227, 119, 194)),
+    Series("bucket_rod_pressure", "implement/pressure/bucket_rod", "bucket rod p", "Pa", False, (247, 182, 210)),
 )
 
 
@@ -223,16 +236,20 @@ def _series_style(s: Series, per_wheel: bool) -> tuple[list[str], list[tuple[int
 
 
 def _send_series(rec: Any, time_col: Any, arrays: dict[str, np.ndarray]) -> list[str]:
-    """Every present series: one static SeriesLines + one `send_columns` call per entity."""
+    """Every present series: one static SeriesLines + one `send_columns` call per entity.
+
+    `time_col` is one TimeColumn or a list of them (the relative `time` and the absolute `wall_time`).
+    """
     import rerun as rr
 
     sent = []
+    indexes = time_col if isinstance(time_col, list) else [time_col]
     for s in SERIES:
         if s.field not in arrays:
             continue
         names, colours, width = _series_style(s, arrays[s.field].ndim == 2)
         rec.log(s.entity, rr.SeriesLines(names=names, colors=colours, widths=[width] * len(names)), static=True)
-        rec.send_columns(s.entity, indexes=[time_col], columns=rr.Scalars.columns(scalars=arrays[s.field]))
+        rec.send_columns(s.entity, indexes=indexes, columns=rr.Scalars.columns(scalars=arrays[s.field]))
         sent.append(s.entity)
     return sent
 
@@ -411,8 +428,9 @@ def build_blueprint(pushes: bool = False) -> Any:
     scene = rrb.Vertical(
         rrb.Spatial3DView(origin=f"/{SCENE_ORIGIN}", name="Machine", eye_controls=eye),
         rrb.TimeSeriesView(origin="/position", name="Position x (m)"),
+        rrb.TimeSeriesView(origin="/implement", name="Implement angles (rad), pressures (Pa)"),
         *([rrb.TextLogView(origin="/events", name="Pushes: contact, start, baseline window, end")] if pushes else []),
-        row_shares=[3, 1, 1] if pushes else [3, 1],
+        row_shares=[3, 1, 1, 1] if pushes else [3, 1, 1],
     )
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Grid(*series, grid_columns=2), scene, column_shares=[3, 2]),
@@ -428,13 +446,49 @@ def seconds_to_ns(t: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
 
 
+def recording_id_for(log_path: str | os.PathLike[str], options: dict[str, Any]) -> str:
+    """A recording id unique to the run: hash of the log's bytes and the options that shape the result.
+
+    The same log replayed with the same options gets the same id (rerun then merges the two as one
+    recording, which they are); any other option or log gives another id.
+    """
+    import hashlib
+    import json
+
+    h = hashlib.sha256()
+    with open(log_path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    h.update(json.dumps(options, sort_keys=True, default=str).encode())
+    return f"tcal-replay-{h.hexdigest()[:16]}"
+
+
+def recording_name_for(log_path: str | os.PathLike[str], options: dict[str, Any]) -> str:
+    """A readable recording name: the log's file name and the options that differ from the defaults."""
+    shown = ", ".join(f"{k} {Path(str(v)).name if isinstance(v, str | os.PathLike) else v}"
+                      for k, v in options.items() if v is not None)
+    return f"{Path(log_path).name}" + (f" ({shown})" if shown else "")
+
+
+def _wall_time_column(data: RecordingData, t: np.ndarray) -> Any:
+    """The absolute `wall_time` timeline (UTC) beside the relative `time`, when the log records its start."""
+    import rerun as rr
+
+    if data.start_time is None:
+        return None
+    ns = np.int64(round(float(data.start_time) * 1e9)) + seconds_to_ns(t)
+    return rr.TimeColumn("wall_time", timestamp=ns.astype("datetime64[ns]"))
+
+
 def write_recording(path: str | os.PathLike[str], data: RecordingData, *, recording_id: str = "tcal-replay",
-                    application_id: str = "tcal") -> None:
+                    application_id: str = "tcal", recording_name: str | None = None) -> None:
     """Write `data` as a rerun .rrd (recording + default blueprint) atomically at `path`.
 
-    Time series go out with `send_columns` on a `time` duration timeline (s), one call per entity; the
-    3D machine's transforms are columns too. The recording id is fixed so two writes of the same data
-    hold the same entities and values (rerun's row and chunk ids still differ, so bytes are not equal).
+    Time series go out with `send_columns` on a `time` duration timeline (s) and, when `data.start_time` is
+    known, an absolute `wall_time` timeline, one call per entity; the 3D machine's transforms are columns
+    too. The same `recording_id` on two writes of the same data gives the same entities and values (rerun's
+    row and chunk ids still differ, so bytes are not equal); `tcal replay` passes `recording_id_for(...)`.
+    `recording_name` is shown by the viewer in its recordings list.
     """
     import rerun as rr
 
@@ -446,8 +500,11 @@ def write_recording(path: str | os.PathLike[str], data: RecordingData, *, record
         rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
         try:
             rec.save(tmp, default_blueprint=build_blueprint(pushes=bool(data.pushes)))
+            if recording_name:
+                rec.send_recording_name(recording_name)
             time_col = rr.TimeColumn("time", duration=seconds_to_ns(t).astype("timedelta64[ns]"))
-            _send_series(rec, time_col, arrays)
+            wall = _wall_time_column(data, t)
+            _send_series(rec, time_col if wall is None else [time_col, wall], arrays)
             _send_scene(rec, time_col, arrays, data.geometry)
             _send_push_markers(rec, t, data.pushes)
             rec.flush()
@@ -555,9 +612,17 @@ class ViewerLaunch:
     spawned: bool
     pid: int | None = None  # of the detached viewer
     returncode: int | None = None  # of the viewer, when waited for
+    others: tuple[RrdInfo, ...] = ()  # further files opened beside the first (`tcal view A.rrd B.rrd`)
 
     def to_dict(self) -> dict[str, Any]:
-        return {**self.info.to_dict(), "command": self.command, "spawned": self.spawned, "pid": self.pid,
+        d = self.info.to_dict()
+        if self.others:  # recordings of every file; entities and views of the union
+            infos = (self.info, *self.others)
+            d["paths"] = [str(i.path) for i in infos]
+            d["recordings"] = [{**r, "path": str(i.path)} for i in infos for r in i.recordings]
+            d["entities"] = sorted({e for i in infos for e in i.entities})
+            d["views"] = sorted({v for i in infos for v in i.views})
+        return {**d, "command": self.command, "spawned": self.spawned, "pid": self.pid,
                 "returncode": self.returncode}
 
 
@@ -569,27 +634,33 @@ def has_display(env: dict[str, str] | None = None) -> bool:
     return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY") or env.get("WAYLAND_SOCKET"))
 
 
-def open_viewer(path: str | os.PathLike[str], *, dry_run: bool = False, wait: bool = False, web: bool = False,
-                startup_check_s: float = 1.0) -> ViewerLaunch:
-    """Check that `path` is a readable .rrd, then start the rerun viewer on it.
+def open_viewer(path: str | os.PathLike[str] | list[str | os.PathLike[str]], *, dry_run: bool = False,
+                wait: bool = False, web: bool = False, startup_check_s: float = 1.0) -> ViewerLaunch:
+    """Check that `path` (or each of several paths, opened together for comparison) is a readable .rrd,
+    then start the rerun viewer on it.
 
     Native viewer: detached (unless `wait`); a viewer that dies within `startup_check_s` has its exit code in
     `returncode`. `web`: serve the web viewer (`rerun --web-viewer`, prints its URL) in the foreground until
     Ctrl-C. With no display for a native window, a TcalError suggests `web`.
     """
-    info = inspect_rrd(path)
-    cmd = [*viewer_executable(), *(["--web-viewer"] if web else []), str(Path(path).resolve())]
+    paths = list(path) if isinstance(path, list | tuple) else [path]
+    if not paths:
+        raise TcalError("no recording given")
+    infos = [inspect_rrd(p) for p in paths]
+    info, others = infos[0], tuple(infos[1:])
+    cmd = [*viewer_executable(), *(["--web-viewer"] if web else []), *(str(Path(p).resolve()) for p in paths)]
     if dry_run:
-        return ViewerLaunch(info, cmd, spawned=False)
+        return ViewerLaunch(info, cmd, spawned=False, others=others)
     if not web and not has_display():
         raise TcalError("no display for the viewer window (DISPLAY / WAYLAND_DISPLAY unset); "
                         "use --web to serve it to a browser", path=info.path)
     if wait or web:
-        return ViewerLaunch(info, cmd, spawned=True, returncode=subprocess.run(cmd, check=False).returncode)
+        return ViewerLaunch(info, cmd, spawned=True, returncode=subprocess.run(cmd, check=False).returncode,
+                            others=others)
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:
         rc = proc.wait(timeout=startup_check_s) if startup_check_s > 0 else None
     except subprocess.TimeoutExpired:
         rc = None
-    return ViewerLaunch(info, cmd, spawned=True, pid=proc.pid, returncode=rc)
+    return ViewerLaunch(info, cmd, spawned=True, pid=proc.pid, returncode=rc, others=others)

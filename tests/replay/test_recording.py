@@ -34,7 +34,10 @@ def full_data() -> RecordingData:
         force_total=3.0e4 + 10 * T, force_total_replay=3.3e4 + 10 * T,
         push_force=2.0e4 - T, push_force_replay=2.1e4 - T,
         position_x=0.8 * T, position_x_replay=0.75 * T, wheel_angle_replay=OMEGA * T[:, None],
-        boom_angle=np.full(N, -0.6), bucket_angle=0.05 * T)
+        boom_angle=np.full(N, -0.6), bucket_angle=0.05 * T,
+        force_total_replay_lo=3.2e4 + 10 * T, force_total_replay_hi=3.4e4 + 10 * T,
+        boom_head_pressure=1e7 + T, boom_rod_pressure=2e6 + T, bucket_head_pressure=5e6 - T,
+        bucket_rod_pressure=1e6 + 2 * T)
 
 
 def chunks_by_entity(path: Path, store: str = "recording") -> dict[str, list]:

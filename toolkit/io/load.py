@@ -20,13 +20,25 @@ from .reference import decode_files
 @dataclass
 class LoadedLog:
     """`signals` (DataFrame: `time` s + canonical SI channels, contract §1), the decoder's `notes`, and the
-    files used (`dbc`, `mapping`: None for a signals table)."""
+    files used (`dbc`, `mapping`: None for a signals table); `start_time`: epoch s (UTC) of `time` = 0 when the
+    log records it (a Parquet table written by `tcal decode`: its `start_time` metadata)."""
 
     signals: Any
     path: Path
     notes: list[str] = field(default_factory=list)
     dbc: Path | None = None
     mapping: Path | None = None
+    start_time: float | None = None
+
+
+def _parquet_start(p: Path) -> float | None:
+    from datetime import datetime
+
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(p).metadata or {}
+    iso = meta.get(b"start_time")
+    return datetime.fromisoformat(iso.decode()).timestamp() if iso else None
 
 
 def is_signals_csv(path: str | os.PathLike[str]) -> bool:
@@ -53,11 +65,14 @@ def load_log(path: str | os.PathLike[str], dbc: str | os.PathLike[str] | None = 
         raise TcalError("a decoded signals table cannot be resampled here; give the CAN log", path=p)
     if table:
         try:
-            return LoadedLog(pd.read_parquet(p) if p.suffix.lower() == ".parquet" else pd.read_csv(p), p)
+            if p.suffix.lower() == ".parquet":
+                return LoadedLog(pd.read_parquet(p), p, start_time=_parquet_start(p))
+            return LoadedLog(pd.read_csv(p), p)
         except Exception as exc:  # pyarrow and pandas raise several types for a corrupt file
             raise TcalError(f"cannot read {p.suffix[1:]} table ({type(exc).__name__}: {exc})", path=p) from None
     from .decode import decode_log
 
     dbc_p, map_p = decode_files(p, dbc, mapping)
     result = decode_log(p, dbc_p, map_p, rate=rate, **decode)
-    return LoadedLog(result.signals, p, list(result.stats.get("notes", [])), dbc_p, map_p)
+    start = result.stats.get("time_offset_s") if result.stats.get("start_time") is not None else None
+    return LoadedLog(result.signals, p, list(result.stats.get("notes", [])), dbc_p, map_p, start)
