@@ -110,11 +110,16 @@ def reassemble(time: np.ndarray, can_id: np.ndarray, is_extended: np.ndarray, dl
             examples.append(f"frame {s.start_index}: TP session PGN 0x{s.pgn:04X} from SA 0x{s.sa:02X} "
                             f"{why} ({len(s.chunks)}/{s.packets} packets)")
 
-    for i in idx.tolist():
-        c = int(cid[i])
+    # Python lists once (numpy scalar indexing per frame costs more than the session logic itself)
+    cids = cid[idx].tolist()
+    lens = np.minimum(dlc[idx], data.shape[1]).tolist()
+    rows = data[idx].tobytes()
+    width_in = data.shape[1]
+    for k, i in enumerate(idx.tolist()):
+        c = cids[k]
         sa = c & 0xFF
         da = (c >> 8) & 0xFF
-        row = bytes(data[i, : int(dlc[i])])
+        row = rows[k * width_in: k * width_in + lens[k]]
         if ((c >> 16) & 0xFF) == 0xEC:
             if len(row) < 8:
                 continue
@@ -143,7 +148,7 @@ def reassemble(time: np.ndarray, can_id: np.ndarray, is_extended: np.ndarray, dl
         if len(s.chunks) == s.packets:
             payload = b"".join(s.chunks[k] for k in range(1, s.packets + 1))[: s.size]
             if len(payload) == s.size:
-                out_t.append(float(time[i]))
+                out_t.append(i)
                 out_id.append(make_id(s.priority, s.pgn, s.sa, s.da))
                 out_data.append(payload)
                 del sessions[key]
@@ -155,5 +160,5 @@ def reassemble(time: np.ndarray, can_id: np.ndarray, is_extended: np.ndarray, dl
     arr = np.zeros((len(out_data), width), np.uint8)
     for k, d in enumerate(out_data):
         arr[k, : len(d)] = np.frombuffer(d, np.uint8)
-    return TpResult(np.asarray(out_t, float), np.asarray(out_id, np.uint32),
+    return TpResult(np.asarray(time, float)[np.asarray(out_t, np.int64)], np.asarray(out_id, np.uint32),
                     np.asarray([len(d) for d in out_data], np.int32), arr, consumed, incomplete, examples)
