@@ -245,11 +245,11 @@ class PushForceFilter:
 
 def step_threshold(p: ForceFilterParams) -> float:
     """Threshold of the GLR step statistic: `step_threshold`, or the χ²(1) (1 − α) quantile; ∞ if α = 0."""
-    from scipy.stats import chi2
+    from scipy.special import chdtri  # chdtri(k, a) = scipy.stats.chi2.isf(a, k), without scipy.stats
 
     if p.step_alpha <= 0:
         return float("inf")
-    return float(p.step_threshold) if p.step_threshold > 0 else float(chi2.isf(p.step_alpha, 1))
+    return float(p.step_threshold) if p.step_threshold > 0 else float(chdtri(1, p.step_alpha))
 
 
 def step_window(meas_lag: float, dt: float) -> int:
@@ -352,7 +352,7 @@ def empirical_step_threshold(time: np.ndarray, z: np.ndarray, params: ForceFilte
     """
     from dataclasses import replace
 
-    from scipy.stats import chi2
+    from scipy.special import chdtri  # chdtri(k, a) = scipy.stats.chi2.isf(a, k), without scipy.stats
 
     if params.step_alpha <= 0:
         return 0.0
@@ -360,7 +360,7 @@ def empirical_step_threshold(time: np.ndarray, z: np.ndarray, params: ForceFilte
     off = replace(params, step_alpha=0.0)
     stat = PushForceFilter(off).run(t, np.asarray(z, dtype=float), meas_scale=meas_scale).step_statistic
     stat = stat[t >= t[0] + 1.0]
-    base = float(chi2.isf(params.step_alpha, 1))
+    base = float(chdtri(1, params.step_alpha))
     if stat.size == 0:
         return base
     return max(base, float(np.quantile(stat, 1.0 - params.step_alpha)))

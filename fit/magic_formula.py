@@ -228,12 +228,12 @@ class FitResult:
 
     def band(self, kappa: np.ndarray, fz: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Pointwise 95 % confidence band of μ(κ) by the delta method."""
-        from scipy.stats import t as student
+        from scipy.special import stdtrit  # = scipy.stats.t.ppf, without importing scipy.stats
 
         kappa = np.asarray(kappa, dtype=float)
         jac = jacobian(self.model, self.theta, kappa, self._dfz(fz))
         var = np.einsum("ij,jk,ik->i", jac, self.cov, jac)
-        half = student.ppf(0.975, max(self.n - self.model.p, 1)) * np.sqrt(np.maximum(var, 0.0))
+        half = stdtrit(max(self.n - self.model.p, 1), 0.975) * np.sqrt(np.maximum(var, 0.0))
         m = self.mu(kappa, fz)
         return m - half, m + half
 
@@ -303,9 +303,9 @@ def _derived_cov(model: Model, theta: np.ndarray, cov: np.ndarray) -> np.ndarray
 def _delta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -> dict[str, list[float]]:
     """t-intervals of (B, C, D, E, κ*, μ*); κ* is unbounded above when the C interval reaches C ≤ 1
     (no interior peak cannot be excluded), and when κ* itself is infinite."""
-    from scipy.stats import t as student
+    from scipy.special import stdtrit  # = scipy.stats.t.ppf, without importing scipy.stats
 
-    tq = float(student.ppf(0.975, max(n - model.p, 1)))
+    tq = float(stdtrit(max(n - model.p, 1), 0.975))
     vals = derived(model, theta)
     se = np.sqrt(np.maximum(_derived_cov(model, theta, cov), 0.0))
     out = {}
@@ -321,9 +321,9 @@ def _delta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -
 
 
 def _theta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -> dict[str, list[float]]:
-    from scipy.stats import t as student
+    from scipy.special import stdtrit  # = scipy.stats.t.ppf, without importing scipy.stats
 
-    tq = float(student.ppf(0.975, max(n - model.p, 1)))
+    tq = float(stdtrit(max(n - model.p, 1), 0.975))
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return {name: [float(theta[j] - tq * se[j]), float(theta[j] + tq * se[j])] for j, name in enumerate(model.names)}
 
