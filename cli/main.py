@@ -23,8 +23,9 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "calibrate-force": ("cmd_force", "calibrate_force", "Calibrate the pushing-force map on a load-cell run."),
     "estimate-force": ("cmd_force", "estimate_force", "Estimate pushing force from cylinder pressures."),
     "replay": ("cmd_replay", "replay", "Replay a field log through PID + augmented ES; predict the gain."),
-    "view": ("cmd_view", "view", "Open a .rrd recording in the rerun viewer."),
+    "view": ("cmd_view", "view", "Open .rrd recordings in the rerun viewer."),
     "batch": ("cmd_batch", "batch", "Run replay/decode/estimate-force/validate over folders of logs."),
+    "config": ("cmd_config", "config", "Show the settings for a log and where each came from (tcal.toml)."),
 }
 
 

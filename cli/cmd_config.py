@@ -1,0 +1,49 @@
+"""`tcal config LOG`: the settings a command would use for LOG and where each came from."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from .common import emit, json_option
+
+
+def _human(d: dict[str, Any]) -> str:
+    lines = [f"config file  {d['config'] or '(no tcal.toml in the log folder or a parent)'}"]
+    for key, s in d["settings"].items():
+        src = s["source"] + (f" {s['where']}" if s["where"] else "")
+        lines.append(f"{key:<11}  {s['value'] if s['value'] is not None else '-':<60}  [{src}]")
+    return "\n".join(lines)
+
+
+@click.command("config")
+@click.argument("log", required=False, type=click.Path())
+@click.option("--dbc", type=click.Path(dir_okay=False), help="As a command would be given it (shows precedence).")
+@click.option("--map", "map_path", type=click.Path(dir_okay=False), help="Signal mapping TOML.")
+@click.option("--machine", type=click.Path(dir_okay=False), help="Machine TOML.")
+@click.option("--cal", type=click.Path(dir_okay=False), help="Force calibration CAL.json.")
+@click.option("--tire", type=click.Path(dir_okay=False), help="FIT.json or .tir.")
+@click.option("--controller", type=click.Path(dir_okay=False), help="CONTROLLER.toml.")
+@click.option("--tz", help="IANA time zone of the logger clock.")
+@json_option
+def config(log: str | None, dbc: str | None, map_path: str | None, machine: str | None, cal: str | None,
+           tire: str | None, controller: str | None, tz: str | None, as_json: bool) -> None:
+    """Print the settings (dbc, map, machine, cal, tire, controller, tz) a command would use for LOG, and
+    where each came from: a flag, the nearest tcal.toml in LOG's folder or a parent ([defaults] table, paths
+    relative to it), or the command's default (for dbc, map, machine, cal: the reference file next to the
+    log, else the built-in reference machine). Without LOG the current folder is searched.
+
+    \b
+    Example:
+      tcal config sample_logs/push_high_mu.blf
+      tcal config field/run1.blf --dbc other.dbc --json
+    """
+    from tcal.toolkit.config import find_config, resolve_settings
+
+    flags = {"dbc": dbc, "map": map_path, "machine": machine, "cal": cal, "tire": tire, "controller": controller,
+             "tz": tz}
+    found = find_config(log if log is not None else ".")
+    res = resolve_settings(log, flags, with_defaults=True)
+    emit({"log": log, "config": None if found is None else str(found),
+          "settings": {k: s.to_dict() for k, s in res.items()}}, as_json, _human)
