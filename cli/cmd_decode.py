@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import dbc_option, emit, json_option, map_option, progress
+from .common import dbc_option, emit, info, json_option, map_option, progress
 
 
 def _human_list(result: dict[str, Any]) -> str:
@@ -25,8 +25,7 @@ def _human_list(result: dict[str, Any]) -> str:
 
 
 def _human(result: dict[str, Any]) -> str:
-    lines = [f"wrote {result['output']}: {result['rows']} rows, {len(result['channels'])} channels "
-             f"({', '.join(result['channels'])})",
+    lines = [f"{result['rows']} rows, {len(result['channels'])} channels ({', '.join(result['channels'])})",
              f"frames {result['frames']}, decoded {result['decoded']}, unknown id {result['unknown_id']}, "
              f"errors {result['errors']}, duration {result['duration_s']:.3f} s"]
     if result.get("tp_messages"):
@@ -89,4 +88,5 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
     with progress("decoding", None, enabled=not as_json):
         result = decode_to_file(log, output, dbc, mapping, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
                                 keep_going=keep_going, all_signals=all_signals, absolute_time=absolute_time)
+    info(f"wrote {result['output']}")
     emit(result, as_json, _human)

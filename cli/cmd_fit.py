@@ -40,8 +40,6 @@ def _human(result: dict[str, Any]) -> str:
     dr = result["dropped"]
     text += (f"\ndropped: {result['n_dropped']} rows ({dr['nan']} NaN, {dr['slip_out_of_range']} |slip| > 1.5, "
              f"{dr['fz_nonpositive']} fz <= 0)")
-    for w in result.get("written", []):
-        text += f"\nwrote {w}"
     return text
 
 
@@ -84,7 +82,11 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
                                load_model=load_model, fnomin=fnomin, slip_col=slip_col, fx_col=fx_col,
                                fz_col=fz_col, mu_col=mu_col, progress=advance)
     if result["n_dropped"]:
-        info(f"tcal fit-tire: dropped {result['n_dropped']} rows: {result['dropped']}")
+        dr = result["dropped"]
+        info(f"tcal fit-tire: dropped {result['n_dropped']} rows ({dr['nan']} with NaN, {dr['slip_out_of_range']} "
+             f"with |slip| > 1.5, {dr['fz_nonpositive']} with fz <= 0)")
+    for w in result.get("written", []):
+        info(f"wrote {w}")
     for name, fit in (result["fits"].items() if "fits" in result else [(None, result)]):
         where = "" if name is None else f" (surface {name})"
         if fit["at_bound"]:
@@ -94,8 +96,12 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
     emit(result, as_json, human=_human)
 
 
+_INFO_UNITS = {"fz": " N", "B": " (-)", "C": " (-)", "D": " (-, peak μ)", "E": " (-)", "kappa_peak": " (-, slip ratio)",
+               "mu_peak": " (-, Fx/Fz)"}
+
+
 def _human_info(d: dict[str, Any]) -> str:
-    lines = [f"{k:>11}: {d[k]}" if isinstance(d[k], str) else f"{k:>11}: {d[k]:.10g}"
+    lines = [f"{k:>11}: {d[k]}" if isinstance(d[k], str) else f"{k:>11}: {d[k]:.10g}{_INFO_UNITS[k]}"
              for k in ("fz", "B", "C", "D", "E", "kappa_peak", "mu_peak") if d.get(k) is not None]
     lines.append(f"{'mf_version':>11}: {d['mf_version']}")
     lines.append(f"{'peak':>11}: {d['peak_method']}")

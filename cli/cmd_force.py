@@ -10,7 +10,7 @@ from .common import emit, info, json_option, log_options, progress
 
 
 def _human_cal(r: dict[str, Any]) -> str:
-    return (f"wrote {r['output']}: machine {r['machine']} (id {r['machine_id']}), {r['n']} samples "
+    return (f"machine {r['machine']} (id {r['machine_id']}), {r['n']} samples "
             f"({r['n_train']} fit, {r['n_val']} held out)\n"
             f"held-out RMSE: filtered {r['rmse_N']:.0f} N ({100 * r['rmse_N'] / r['peak_N']:.1f} % of the "
             f"{r['peak_N']:.0f} N peak), static map {r['rmse_val_N']:.0f} N, uncalibrated linkage model "
@@ -18,7 +18,7 @@ def _human_cal(r: dict[str, Any]) -> str:
 
 
 def _human_est(r: dict[str, Any]) -> str:
-    lines = [f"wrote {r['output']}: {r['n']} samples, peak push force {r['push_force_max_N']:.0f} N"
+    lines = [f"{r['n']} samples, peak push force {r['push_force_max_N']:.0f} N"
              + (" (RTS-smoothed)" if r["smooth"] else "")]
     if r.get("rmse_N") is not None:
         lines.append(f"RMSE against push_force_ref: {r['rmse_N']:.0f} N (static estimate {r['rmse_static_N']:.0f} N); "
@@ -49,6 +49,7 @@ def calibrate_force(cal_log: str, output: str, dbc: str | None, mapping: str | N
 
     with progress("calibrating push force", None, enabled=not as_json):
         result = run_calibrate_force(cal_log, output, dbc=dbc, mapping=mapping, machine=machine)
+    info(f"wrote {result['output']}")
     emit(result, as_json, _human_cal)
 
 
@@ -79,4 +80,5 @@ def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | Non
         result = run_estimate_force(log, cal, output, smooth=smooth, dbc=dbc, mapping=mapping, machine=machine)
     for w in result.get("warnings", []):
         info(f"warning: {w}")
+    info(f"wrote {result['output']}")
     emit(result, as_json, _human_est)

@@ -17,11 +17,12 @@ def _human(d: dict) -> str:
         f"log                     {d['log']}",
         f"push                    {d['push']['t_start_s']:.2f} – {d['push']['t_end_s']:.2f} s "
         f"({d['push']['duration_s']:.1f} s)",
-        f"surface ({d['tire_source']})".ljust(24) + f"B {s['B']:.3f}  C {s['C']:.3f}  D {s['D']:.3f}  E {s['E']:.3f}"
+        f"surface                 B {s['B']:.3f}  C {s['C']:.3f}  D {s['D']:.3f}  E {s['E']:.3f}"
         f"   κ* {s['kappa_peak']:.3f}" + (f" ({s['ci95']['kappa_peak'][0]:.3f} … {s['ci95']['kappa_peak'][1]:.3f})"
-                                         if "ci95" in s else "") + f"  μ* {s['mu_peak']:.3f}",
+                                         if "ci95" in s else "") + f"  μ* {s['mu_peak']:.3f}"
+        f"   (from {d['tire_source']})",
         f"baseline ΣF_x (log)     {d['baseline_force_N'] / 1e3:8.2f} kN   (last {d['force_window_s']:g} s of the push)",
-        f"predicted ΣF_x ({d['es_mode'][:3]} ES) {d['predicted_force_N'] / 1e3:8.2f} kN",
+        f"predicted ΣF_x          {d['predicted_force_N'] / 1e3:8.2f} kN   (PID + {d['es_mode']} ES)",
         f"traction gain           {d['traction_gain']:+.1%}   (95 % interval {lo:+.1%} … {hi:+.1%})",
         f"final slip setpoint     {d['kappa_setpoint_final']:.3f}   (from κ0 = {d['setpoint0']:g})",
         f"open-loop fit           vehicle speed {ol['vehicle_speed']:.1f} %",

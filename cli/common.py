@@ -51,13 +51,30 @@ def to_json(obj: Any) -> str:
     return json.dumps(_clean(obj), indent=2, allow_nan=False)
 
 
+def human_value(v: Any) -> str:
+    """A value as a person reads it: floats to 6 significant digits, objects as `k v, …`, lists joined."""
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k} {human_value(x)}" for k, x in v.items())
+    if isinstance(v, list | tuple):
+        return ", ".join(human_value(x) for x in v)
+    return "-" if v is None else str(v)
+
+
+def human_table(result: dict[str, Any]) -> str:
+    """`key  value` lines, keys aligned (the default human form of a result)."""
+    d = _clean(result)
+    width = max((len(str(k)) for k in d), default=0)
+    return "\n".join(f"{k:<{width}}  {human_value(v)}" for k, v in d.items())
+
+
 def emit(result: dict[str, Any], as_json: bool, human: Callable[[dict[str, Any]], str] | None = None) -> None:
     """Print the result: JSON on stdout with --json, else human text on stdout."""
     if as_json:
         click.echo(to_json(result))
     else:
-        text = human(result) if human else "\n".join(f"{k}: {v}" for k, v in _clean(result).items())
-        click.echo(text)
+        click.echo(human(result) if human else human_table(result))
 
 
 def info(msg: str) -> None:

@@ -74,27 +74,35 @@ def cli() -> None:
     """
 
 
+def _fail(line: str, message: str, code: int, as_json: bool) -> None:
+    """One line on stderr; with --json also `{"error": message, "exit_code": code}` on stdout; then exit."""
+    click.echo(line, err=True)
+    if as_json:
+        import json
+
+        click.echo(json.dumps({"error": message, "exit_code": code}, ensure_ascii=False))
+    sys.exit(code)
+
+
 def main(argv: list[str] | None = None) -> Any:
     """Entry point: run the group, turning bad input into one line on stderr and exit 2."""
     from tcal.toolkit.errors import TcalError
 
+    args = sys.argv[1:] if argv is None else list(argv)
+    as_json = "--json" in args[: args.index("--")] if "--" in args else "--json" in args
     try:
-        rv = cli.main(args=argv, prog_name="tcal", standalone_mode=False)
+        rv = cli.main(args=args, prog_name="tcal", standalone_mode=False)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except click.Abort:
-        click.echo("tcal: aborted", err=True)
-        sys.exit(1)
+        _fail("tcal: aborted", "aborted", 1, as_json)
     except click.UsageError as exc:
         cmd = exc.ctx.command_path if exc.ctx else "tcal"
-        click.echo(f"{cmd}: {exc.format_message()}", err=True)
-        sys.exit(2)
+        _fail(f"{cmd}: {exc.format_message()}", f"{cmd}: {exc.format_message()}", 2, as_json)
     except click.ClickException as exc:
-        click.echo(f"tcal: {exc.format_message()}", err=True)
-        sys.exit(exc.exit_code if exc.exit_code else 1)
+        _fail(f"tcal: {exc.format_message()}", exc.format_message(), exc.exit_code if exc.exit_code else 1, as_json)
     except TcalError as exc:
-        click.echo(f"tcal: error: {exc}", err=True)
-        sys.exit(2)
+        _fail(f"tcal: error: {exc}", str(exc), 2, as_json)
     except KeyboardInterrupt:
         click.echo("tcal: interrupted", err=True)
         sys.exit(130)

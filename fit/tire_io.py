@@ -121,7 +121,7 @@ def _select_fit(doc: dict[str, Any], source: str, surface: str | None) -> tuple[
                 name = next(iter(fits))
                 return fits[name], name
             raise TcalError(f"several surfaces ({', '.join(map(str, fits))}): choose one with --surface "
-                            "(load_tire(..., surface=...))", path=source)
+                            "(tcal: --surface NAME)", path=source)
         if str(surface) not in fits:
             raise TcalError(f"no surface {surface!r} (have: {', '.join(map(str, fits))})", path=source)
         return fits[str(surface)], str(surface)
