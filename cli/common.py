@@ -95,3 +95,16 @@ def progress(description: str, total: float | None, enabled: bool = True) -> Ite
                   console=Console(stderr=True), transient=True) as bar:
         task = bar.add_task(description, total=total)
         yield lambda amount: bar.advance(task, amount)
+
+
+@contextmanager
+def spinner(text: str) -> Iterator[None]:
+    """A rich spinner on stderr while a long step without progress runs (one plain line when not a TTY)."""
+    if not sys.stderr.isatty():
+        click.echo(f"tcal: {text} …", err=True)
+        yield
+        return
+    from rich.console import Console
+
+    with Console(stderr=True).status(f"{text} …"):
+        yield

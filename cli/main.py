@@ -90,6 +90,11 @@ def main(argv: list[str] | None = None) -> Any:
 
     args = sys.argv[1:] if argv is None else list(argv)
     as_json = "--json" in args[: args.index("--")] if "--" in args else "--json" in args
+    from tcal.toolkit._kernel_build import set_compile_notice
+
+    from .common import spinner
+
+    set_compile_notice(spinner)  # "compiling the simulator kernel (first run only)" when the JIT compiles
     try:
         rv = cli.main(args=args, prog_name="tcal", standalone_mode=False)
     except click.exceptions.Exit as exc:

@@ -8,7 +8,7 @@ tcal.toolkit.simulate. No equation is written here.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from . import tire as _tire
 from . import vehicle as _v
@@ -81,11 +81,11 @@ pid = njit(_pid_step_py, inline="always")
 es_f = njit(_es_filter_py, inline="always")
 es_u = njit(_es_update_py, inline="always")
 
-@njit(cache=True, parallel=True, fastmath=False)
+@njit(cache=True, parallel=False, fastmath=False)
 def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt, rec_every, v_floor,
            v_stick, g, freq_f, out):
     S = P.shape[0]
-    for s in prange(S):
+    for s in range(S):
         m, l1, l2, h = P[s, P_M], P[s, P_L1], P[s, P_L2], P[s, P_H]
         frr, r, iw, brel = P[s, P_FRR], P[s, P_R], P[s, P_IW], P[s, P_BRELAX]
         rd, kds, cds = P[s, P_RDIFF], P[s, P_KDS], P[s, P_CDS]

@@ -149,14 +149,22 @@ def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray
     return _own(a, (S, a.shape[1]))
 
 
+def _kernel():
+    """The compiled step loop: built ahead of time at install when it matches the sources, else numba's JIT
+    (see toolkit/_kernel_build.py)."""
+    from ._kernel_build import load_kernel
+
+    return load_kernel()[0]
+
+
 def simulate(machine: MachineParams | Sequence[MachineParams], controller: Controller | Sequence[Controller],
              inputs: SimInputs, duration: float, config: SimConfig | None = None) -> SimResult:
-    """Integrate a batch of S scenarios for `duration` s in one compiled call (parallel over scenarios).
+    """Integrate a batch of S scenarios for `duration` s in one compiled call (a loop over scenarios).
 
     `machine` and `controller` are one (shared by every scenario) or one per scenario; so is each input of
     `inputs`. S is the largest of these counts; every other count must be 1 or S.
     """
-    from ._kernel import kernel  # compiled on first use (cached on disk)
+    kernel = _kernel()  # AOT-built, else compiled on first use (cached on disk)
 
     config = config or SimConfig()
     machines = [machine] if isinstance(machine, MachineParams) else list(machine)
