@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import emit, info, json_option, machine_option
+from .common import emit, info, json_option, machine_option, progress
 
 
 @click.command("synth")
@@ -41,12 +41,14 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     if fleet is not None:
         if out_path is not None:
             raise click.UsageError("--fleet writes into the folder DIR; -o is for a single log")
-        res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=load_machine(machine))
+        with progress(f"simulating a fleet of {fleet} logs", None, enabled=not as_json):
+            res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=load_machine(machine))
         info(f"wrote {len(res.logs)} logs under {res.folder} (corrupt on purpose: {res.corrupt})")
         emit(res.to_dict(), as_json)
         return
     if out_path is None:
         raise click.UsageError("missing -o OUT.blf|OUT.asc (or --fleet N DIR)")
-    res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine))
+    with progress(f"simulating and encoding {run_name}", None, enabled=not as_json):
+        res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine))
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
     emit(res.to_dict(), as_json)
