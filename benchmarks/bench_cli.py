@@ -143,7 +143,7 @@ def main() -> None:
                 rows.append((Timing("tcal replay, first run (empty numba + tcal caches)", w, c, 1), 2.0, "warm"))
         table = []
         for t, limit, against in rows:
-            base = ref if against == "reference" else warm
+            base = {"reference": ref, "warm": warm}.get(against or "")
             ratio = None if base is None else getattr(t, key) / getattr(base, key)
             ok = None if limit is None or ratio is None else ratio <= limit
             table.append({"case": t.name, "wall_s": t.wall, "cpu_s": t.cpu, "runs": t.runs, "ratio": ratio,
