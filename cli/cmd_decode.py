@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import dbc_option, emit, info, json_option, map_option, progress
+from .common import config_defaults, dbc_option, emit, info, json_option, map_option, progress
 
 
 def _human_list(result: dict[str, Any]) -> str:
@@ -55,6 +55,7 @@ def _human(result: dict[str, Any]) -> str:
               help="Every DBC signal as a Message.Signal column (SI where the unit is known); no mapping.")
 @click.option("--absolute-time", is_flag=True, help="Add a UTC `timestamp` column (the log must record its start).")
 @json_option
+@config_defaults("log")
 def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | None, rate: float | None,
            start: float | None, stop: float | None, tz: str | None, fmt: str | None, keep_going: bool,
            list_only: bool, all_signals: bool, absolute_time: bool, as_json: bool) -> None:

@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import emit, info, json_option, log_options, progress
+from .common import config_defaults, emit, info, json_option, log_options, progress
 
 
 def _human_cal(r: dict[str, Any]) -> str:
@@ -32,6 +32,7 @@ def _human_est(r: dict[str, Any]) -> str:
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Calibration file CAL.json.")
 @log_options
 @json_option
+@config_defaults("cal_log")
 def calibrate_force(cal_log: str, output: str, dbc: str | None, mapping: str | None, machine: str | None,
                     as_json: bool) -> None:
     """Calibrate the pushing-force map on a load-cell run.
@@ -55,12 +56,14 @@ def calibrate_force(cal_log: str, output: str, dbc: str | None, mapping: str | N
 
 @click.command("estimate-force")
 @click.argument("log", type=click.Path(dir_okay=False))
-@click.option("--cal", "cal", required=True, type=click.Path(dir_okay=False), help="CAL.json from calibrate-force.")
+@click.option("--cal", "cal", type=click.Path(dir_okay=False),
+              help="CAL.json from calibrate-force (required here or as `cal` in tcal.toml).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="OUT.csv: time, push_force, push_force_std (s, N, N).")
 @click.option("--smooth", is_flag=True, help="Offline: Rauch–Tung–Striebel smoothing instead of the causal filter.")
 @log_options
 @json_option
+@config_defaults("log")
 def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | None, mapping: str | None,
                    machine: str | None, as_json: bool) -> None:
     """Estimate pushing force from cylinder pressures.
@@ -75,6 +78,9 @@ def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | Non
       tcal estimate-force run.parquet --cal cal.json --smooth -o force.csv --json
     """
     from tcal.estimators.force import run_estimate_force
+
+    if cal is None:
+        raise click.UsageError("missing --cal CAL.json (or `cal` in the log's tcal.toml)")
 
     with progress("estimating push force", None, enabled=not as_json):
         result = run_estimate_force(log, cal, output, smooth=smooth, dbc=dbc, mapping=mapping, machine=machine)

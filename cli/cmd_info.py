@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import emit, json_option
+from .common import config_defaults, dbc_option, emit, json_option, map_option
 
 
 def _rate(r: float | None) -> str:
@@ -42,13 +42,13 @@ def _human(d: dict[str, Any]) -> str:
 
 @click.command("info")
 @click.argument("log", type=click.Path(dir_okay=False))
-@click.option("--dbc", type=click.Path(dir_okay=False), default=None,
-              help="DBC to match identifiers against (default: the reference machine's).")
-@click.option("--map", "map_path", type=click.Path(dir_okay=False), default=None, help="Signal mapping TOML.")
+@dbc_option
+@map_option
 @click.option("--tz", help="IANA time zone of the logger clock (ASC/BLF local times).")
 @click.option("--format", "fmt", help="Log format if the suffix does not tell (blf, asc, candump, trc, csv, mf4).")
 @json_option
-def info(log: str, dbc: str | None, map_path: str | None, tz: str | None, fmt: str | None, as_json: bool) -> None:
+@config_defaults("log")
+def info(log: str, dbc: str | None, mapping: str | None, tz: str | None, fmt: str | None, as_json: bool) -> None:
     """List what a CAN log contains: format, start time, duration, frames and, per identifier, count, mean
     rate, DLC, J1939 PGN and source address and the DBC message it matches; then the canonical channels a
     mapping would give.
@@ -59,5 +59,7 @@ def info(log: str, dbc: str | None, map_path: str | None, tz: str | None, fmt: s
       tcal info run.MF4 --dbc j1939.dbc --json
     """
     from tcal.toolkit.io.info import log_info
+    from tcal.toolkit.io.reference import decode_files
 
-    emit(log_info(log, dbc, map_path, tz=tz, fmt=fmt), as_json, _human)
+    dbc_p, map_p = decode_files(log, dbc, mapping)
+    emit(log_info(log, dbc_p, map_p, tz=tz, fmt=fmt), as_json, _human)

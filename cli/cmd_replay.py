@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .common import emit, file_option, info, json_option, log_options, progress
+from .common import config_defaults, emit, file_option, info, json_option, log_options, progress
 
 
 def _human(d: dict) -> str:
@@ -66,6 +66,7 @@ def _human(d: dict) -> str:
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Plot report, one page per push: FILE.png, FILE.pdf or FILE.html (with the report table).")
 @json_option
+@config_defaults("log")
 def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, cal: str | None,
            tire: str | None, setpoint0: float, es_mode: str, push_index: int | None, out_path: str | None,
            rrd_path: str | None, no_rerun: bool, report_path: str | None, as_json: bool) -> None:

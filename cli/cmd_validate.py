@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import emit, file_option, info, json_option, log_options, progress
+from .common import config_defaults, emit, file_option, info, json_option, log_options, progress
 
 
 def _fmt(v: Any, spec: str) -> str:
@@ -63,6 +63,7 @@ def _human(d: dict[str, Any]) -> str:
 @click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
               help="How the logged inputs are put onto the 1 ms simulator grid.")
 @json_option
+@config_defaults("log")
 def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None, tire: str | None,
              fit_params: str | None, output: str | None, plot_path: str | None, interp: str, as_json: bool) -> None:
     """Drive the vehicle model open loop with a log's torque and brake pressure and compare speeds.

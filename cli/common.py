@@ -33,6 +33,37 @@ def log_options(f: Any) -> Any:
     return dbc_option(map_option(log_machine_option(f)))
 
 
+#: option dest → tcal.toml [defaults] key
+CONFIG_DESTS = {"dbc": "dbc", "mapping": "map", "machine": "machine", "cal": "cal", "tire": "tire",
+                "controller": "controller", "tz": "tz"}
+
+
+def config_defaults(log_param: str = "log") -> Callable[[Any], Any]:
+    """Fill the options a command was not given from the nearest tcal.toml of its LOG (toolkit/config.py).
+
+    Apply directly on the command function (below the click decorators). A flag always wins; keys the
+    command has no option for are ignored.
+    """
+    import functools
+
+    def deco(f: Any) -> Any:
+        @functools.wraps(f)
+        def run(**kw: Any) -> Any:
+            dests = {d: k for d, k in CONFIG_DESTS.items() if d in kw}
+            if dests:
+                from tcal.toolkit.config import config_values
+
+                log = kw.get(log_param)
+                log = log[0] if isinstance(log, list | tuple) and log else (log or None)
+                vals = config_values(log, **{k: kw[d] for d, k in dests.items()})
+                kw.update({d: vals[k] for d, k in dests.items()})
+            return f(**kw)
+
+        return run
+
+    return deco
+
+
 def _clean(obj: Any) -> Any:
     """Make an object JSON-safe: numpy scalars → float, NaN/inf → None."""
     if isinstance(obj, dict):

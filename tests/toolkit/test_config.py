@@ -81,3 +81,25 @@ def test_shipped_sample_config_and_cli(project: Path) -> None:
     assert d["settings"]["tz"] == {"value": "UTC", "source": "flag", "where": None}
     assert d["settings"]["dbc"]["source"] == "tcal.toml"
     assert d["settings"]["machine"]["source"] == "built in"
+
+
+def test_commands_take_their_defaults_from_the_log_folder(tmp_path: Path) -> None:
+    """decode: a tcal.toml naming a DBC that matches nothing makes the decode fail on that DBC; --dbc wins."""
+    import shutil
+
+    real = Path("/work/shared/realdata/can/cantools/motohawk.dbc")
+    if not real.is_file():
+        pytest.skip("realdata not present")
+    log = tmp_path / "run.blf"
+    shutil.copy(SAMPLES / "push_high_mu.blf", log)
+    shutil.copy(real, tmp_path / "other.dbc")
+    (tmp_path / "tcal.toml").write_text('[defaults]\ndbc = "other.dbc"\n')
+    r = CliRunner().invoke(cli, ["decode", str(log), "-o", str(tmp_path / "o.parquet"), "--json"])
+    assert r.exit_code != 0 and "other.dbc" in str(r.exception)
+    r = CliRunner().invoke(cli, ["decode", str(log), "--dbc", str(SAMPLES / "reference_machine.dbc"),
+                                 "--map", str(SAMPLES / "reference_map.toml"), "-o", str(tmp_path / "o.parquet"),
+                                 "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["frames"] == 7701
+    r = CliRunner().invoke(cli, ["info", str(log), "--json"])
+    assert r.exit_code == 0 and json.loads(r.stdout)["dbc"] == str(tmp_path / "other.dbc")
