@@ -86,6 +86,11 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
         raise click.UsageError("missing -o OUT.parquet|OUT.csv")
     from tcal.toolkit.io.decode import decode_to_file
 
+    if all_signals and mapping is not None:  # a mapping from tcal.toml does not apply to --all-signals
+        src = click.get_current_context().get_parameter_source("mapping")
+        if src is not click.core.ParameterSource.COMMANDLINE:
+            mapping = None
+
     with progress("decoding", None, enabled=not as_json):
         result = decode_to_file(log, output, dbc, mapping, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
                                 keep_going=keep_going, all_signals=all_signals, absolute_time=absolute_time)

@@ -100,10 +100,11 @@ def load_kernel() -> tuple[Any, str]:
         kernel = None
         if os.environ.get("TCAL_NO_AOT", "") in ("", "0"):
             try:
-                from . import _kernel_aot  # type: ignore[attr-defined]
+                import importlib
 
-                if _kernel_aot.source_hash() == source_hash():
-                    kernel = (_kernel_aot.kernel, "aot")
+                aot = importlib.import_module(f"{__package__}._kernel_aot")  # the extension built by setup.py
+                if aot.source_hash() == source_hash():
+                    kernel = (aot.kernel, "aot")
             except ImportError:
                 pass
         if kernel is None:

@@ -15,7 +15,9 @@ from tcal.toolkit.simulate import Controller, SimInputs, simulate, surfaces_arra
 from tcal.toolkit.tire import MagicFormula
 
 try:
-    from tcal.toolkit import _kernel_aot  # type: ignore[attr-defined]
+    import importlib
+
+    _kernel_aot = importlib.import_module("tcal.toolkit._kernel_aot")
 except ImportError:  # pragma: no cover - installed without a C compiler
     _kernel_aot = None
 

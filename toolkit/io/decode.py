@@ -205,6 +205,12 @@ def _match(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray, from_tp: np
     return idx
 
 
+def match_messages(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray,
+                   from_tp: np.ndarray | None = None) -> np.ndarray:
+    """Index into `plan.messages` of the message each frame decodes as (-1: unknown); see `_match`."""
+    return _match(plan, can_id, is_ext, from_tp)
+
+
 @dataclass
 class _Rows:
     time: np.ndarray

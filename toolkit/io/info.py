@@ -63,13 +63,13 @@ def id_table(frames: Frames) -> list[dict[str, Any]]:
 def _match_messages(rows: list[dict[str, Any]], plan: Any) -> None:
     """Fill each row's `message` with the DBC message decode would use for that identifier (exact id, else
     J1939 PGN), in place."""
-    from .decode import _match
+    from .decode import match_messages
 
     if not rows:
         return
     ids = np.array([int(r["id"], 16) for r in rows], np.uint32)
     ext = np.array([r["extended"] for r in rows], bool)
-    idx = _match(plan, ids, ext)
+    idx = match_messages(plan, ids, ext)
     for r, i in zip(rows, idx.tolist(), strict=True):
         r["message"] = plan.messages[i].name if i >= 0 else None
 
@@ -96,7 +96,7 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
     fill from this log; `unmatched_channels` those whose message the log lacks.
     """
     from .decode import reference_dbc, resolve_inputs
-    from .readers import _check_fmt, read_log
+    from .readers import log_format, read_log
 
     path = Path(path)
     frames = read_log(path, fmt, tz=tz)
@@ -124,7 +124,7 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
     for c in mapping:
         (channels if c.message in present else missing).append(c.channel)
     out: dict[str, Any] = {
-        "log": str(path), "format": _check_fmt(path, fmt),
+        "log": str(path), "format": log_format(path, fmt),
         "start_time": iso_utc(t0) if frames.start_time is not None and t0 is not None else None,
         "duration_s": float(frames.time.max() - t0) if n else 0.0,
         "frames": n, "error_frames": int(frames.n_error), "remote_frames": int(frames.n_remote),
@@ -139,7 +139,7 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
 
 def _tp_message(plan: Any, hex_id: str) -> str | None:
     """DBC message a reassembled transport message with this 29-bit id matches (by PGN), or None."""
-    from .decode import _match as match
+    from .decode import match_messages
 
-    i = int(match(plan, np.array([int(hex_id, 16)], np.uint32), np.ones(1, bool), np.ones(1, bool))[0])
+    i = int(match_messages(plan, np.array([int(hex_id, 16)], np.uint32), np.ones(1, bool), np.ones(1, bool))[0])
     return plan.messages[i].name if i >= 0 else None

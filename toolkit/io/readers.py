@@ -49,6 +49,11 @@ def _check_fmt(path: Path, fmt: str | None) -> str:
     raise TcalError(f"unknown CAN log format {fmt!r}; supported: {', '.join(FORMAT_NAMES)}", path=path)
 
 
+def log_format(path: str | Path, fmt: str | None = None) -> str:
+    """The format name tcal reads `path` as (`fmt` if given, else from the suffix); TcalError if unknown."""
+    return _check_fmt(Path(path), fmt)
+
+
 def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None = None, keep_going: bool = False,
                     chunk_frames: int = 1_000_000) -> Iterator[Frames]:
     """Yield the data frames of a CAN log in chunks of at most `chunk_frames` rows.
