@@ -7,8 +7,10 @@ tcal.toolkit.simulate. No equation is written here.
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from . import tire as _tire
 from . import vehicle as _v
@@ -81,11 +83,10 @@ pid = njit(_pid_step_py, inline="always")
 es_f = njit(_es_filter_py, inline="always")
 es_u = njit(_es_update_py, inline="always")
 
-@njit(cache=True, parallel=False, fastmath=False)
-def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt, rec_every, v_floor,
-           v_stick, g, freq_f, out):
+def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt, rec_every, v_floor,
+              v_stick, g, freq_f, out):
     S = P.shape[0]
-    for s in range(S):
+    for s in prange(S):
         m, l1, l2, h = P[s, P_M], P[s, P_L1], P[s, P_L2], P[s, P_H]
         frr, r, iw, brel = P[s, P_FRR], P[s, P_R], P[s, P_IW], P[s, P_BRELAX]
         rd, kds, cds = P[s, P_RDIFF], P[s, P_KDS], P[s, P_CDS]
@@ -271,3 +272,18 @@ def kernel(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt,
                 o[42] = twist
                 rec_i += 1
     return out
+
+
+def _copy_named(f, name):
+    """`f` under another name, so numba caches the two compiled variants in separate files."""
+    g = types.FunctionType(f.__code__.replace(co_name=name, co_qualname=name), f.__globals__, name,
+                           f.__defaults__, f.__closure__)
+    g.__qualname__ = name
+    return g
+
+
+# Sequential: small batches (a replay's 49 surface draws take ~0.1 s), and the variant built ahead of time at
+# install (toolkit/_kernel_build.py; prange is range there). Compiles in ~5 s CPU when JIT-compiled.
+kernel = njit(cache=True, fastmath=False)(_copy_named(step_loop, "kernel"))
+# Parallel over scenarios (prange): large batches on several cores; JIT only (~14 s CPU on first use).
+kernel_par = njit(cache=True, parallel=True, fastmath=False)(_copy_named(step_loop, "kernel_par"))

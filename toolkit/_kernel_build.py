@@ -41,7 +41,7 @@ def make_cc(output_dir: str | None = None) -> Any:
     if output_dir is not None:
         cc.output_dir = output_dir
     cc.verbose = False
-    cc.export("kernel", SIGNATURE)(_kernel.kernel.py_func)
+    cc.export("kernel", SIGNATURE)(_kernel.kernel.py_func)  # prange compiles as range here
     ns: dict[str, Any] = {}
     exec(f"def source_hash():\n    return {source_hash()}", ns)  # the build-time hash as a constant
     cc.export("source_hash", "i8()")(ns["source_hash"])
@@ -63,6 +63,7 @@ if __name__ == "__main__":  # pragma: no cover
 
 _notice: Any = None  # callable(text) -> context manager, set by the CLI (a spinner on stderr)
 _loaded: tuple[Any, str] | None = None
+_loaded_par: Any = None
 
 
 def set_compile_notice(factory: Any) -> None:
@@ -113,3 +114,13 @@ def load_kernel() -> tuple[Any, str]:
             kernel = (_jit_with_notice(jit), "jit")
         _loaded = kernel
     return _loaded
+
+
+def load_parallel_kernel() -> Any:
+    """The numba JIT kernel parallel over scenarios (prange), for large batches; compiled on first use."""
+    global _loaded_par
+    if _loaded_par is None:
+        from ._kernel import kernel_par
+
+        _loaded_par = _jit_with_notice(kernel_par)
+    return _loaded_par

@@ -6,7 +6,8 @@ eq. 13's slip implicitly in its decay term. The longitudinal acceleration of eqs
 step (the a_x ↔ F_z loop is linear), so there is no algebraic-loop lag. The controller (PID + ES) samples at
 its own period (10 ms by default) with zero-order hold. Deterministic: no randomness inside.
 
-All scenarios of a batch are integrated in one compiled loop (numba, parallel over scenarios); the leading
+All scenarios of a batch are integrated in one compiled loop (numba; parallel over scenarios from
+PARALLEL_MIN_BATCH of them, else the sequential kernel built ahead of time at install); the leading
 dimension of every input/output array is the scenario.
 """
 
@@ -149,23 +150,26 @@ def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray
     return _own(a, (S, a.shape[1]))
 
 
-def _kernel():
-    """The compiled step loop: built ahead of time at install when it matches the sources, else numba's JIT
-    (see toolkit/_kernel_build.py)."""
-    from ._kernel_build import load_kernel
+PARALLEL_MIN_BATCH = 64  # scenarios from which the batch runs on the parallel (prange) kernel
 
-    return load_kernel()[0]
+
+def _kernel(batch: int = 1):
+    """The compiled step loop: for small batches the sequential kernel (built ahead of time at install when it
+    matches the sources, else numba's JIT), for `batch` ≥ PARALLEL_MIN_BATCH the parallel JIT kernel (see
+    toolkit/_kernel_build.py)."""
+    from ._kernel_build import load_kernel, load_parallel_kernel
+
+    return load_parallel_kernel() if batch >= PARALLEL_MIN_BATCH else load_kernel()[0]
 
 
 def simulate(machine: MachineParams | Sequence[MachineParams], controller: Controller | Sequence[Controller],
              inputs: SimInputs, duration: float, config: SimConfig | None = None) -> SimResult:
-    """Integrate a batch of S scenarios for `duration` s in one compiled call (a loop over scenarios).
+    """Integrate a batch of S scenarios for `duration` s in one compiled call (parallel over scenarios from
+    PARALLEL_MIN_BATCH of them).
 
     `machine` and `controller` are one (shared by every scenario) or one per scenario; so is each input of
     `inputs`. S is the largest of these counts; every other count must be 1 or S.
     """
-    kernel = _kernel()  # AOT-built, else compiled on first use (cached on disk)
-
     config = config or SimConfig()
     machines = [machine] if isinstance(machine, MachineParams) else list(machine)
     controllers = [controller] if isinstance(controller, Controller) else list(controller)
@@ -185,9 +189,9 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     omega0 = (P[:, L.P_V0] / P[:, L.P_R])[:, None] if inputs.omega0 is None else inputs.omega0
     kappa0 = 0.0 if inputs.kappa0 is None else inputs.kappa0
     out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
-    kernel(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
-           _series(inputs.torque, S, n_steps, "torque"), _series(inputs.foot, S, n_steps, "foot-brake"),
-           L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps, config.dt, rec_every,
-           config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
+    _kernel(S)(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
+               _series(inputs.torque, S, n_steps, "torque"), _series(inputs.foot, S, n_steps, "foot-brake"),
+               L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps, config.dt, rec_every,
+               config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
     time = (np.arange(n_rec) + 1) * rec_every * config.dt
     return SimResult(time=time, rec=out, dt=config.dt, meta={"record_dt": rec_every * config.dt})

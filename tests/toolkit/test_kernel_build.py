@@ -91,3 +91,19 @@ def test_jit_compile_is_announced_once(monkeypatch: pytest.MonkeyPatch) -> None:
     finally:
         kb.set_compile_notice(None)
     assert shown == ["compiling the simulator kernel (first run only)"]
+
+
+def test_large_batches_run_parallel_with_the_same_numbers(fresh) -> None:
+    """From PARALLEL_MIN_BATCH scenarios the prange kernel runs; each scenario equals its sequential run."""
+    from tcal.toolkit import simulate as sim
+
+    S = sim.PARALLEL_MIN_BATCH
+    rng = np.random.default_rng(7)
+    surf = np.stack([surfaces_array(MagicFormula(rng.uniform(2, 8), 1.55, rng.uniform(0.3, 0.9), 0.0))
+                     for _ in range(S)])
+    inp = SimInputs(surfaces=surf, v0=np.ones(S), pile_x=np.full(S, 0.8))
+    ctl = Controller(True, 0.4, PIDParams(), ESParams())
+    assert sim._kernel(S) is kb.load_parallel_kernel() and sim._kernel(S - 1) is kb.load_kernel()[0]
+    big = simulate(MachineParams(), ctl, inp, 2.0)
+    few = simulate(MachineParams(), ctl, SimInputs(surfaces=surf[:3], v0=np.ones(3), pile_x=np.full(3, 0.8)), 2.0)
+    assert np.array_equal(big.rec[:3], few.rec, equal_nan=True)
