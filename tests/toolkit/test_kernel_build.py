@@ -29,7 +29,8 @@ def fresh(monkeypatch: pytest.MonkeyPatch):
     kb._loaded = None
 
 
-@pytest.mark.skipif(_kernel_aot is None, reason="AOT kernel not built")
+@pytest.mark.skipif(_kernel_aot is None or _kernel_aot.source_hash() != kb.source_hash(),
+                    reason="AOT kernel not built, or built from other sources (pip install -e . rebuilds it)")
 def test_aot_equals_jit_bit_for_bit(fresh, monkeypatch: pytest.MonkeyPatch) -> None:
     rng = np.random.default_rng(4)
     S = 5
