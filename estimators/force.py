@@ -21,7 +21,7 @@ from tcal.toolkit.filters import hold_last
 from tcal.toolkit.implement import cylinder_forces
 from tcal.toolkit.implement_params import ImplementParams
 
-from .force_cal import REQUIRED, ForceCalibration, fit_force_map, load_calibration_for
+from .force_cal import PRESSURES, REQUIRED, ForceCalibration, fit_force_map, load_calibration_for
 from .kalman import PushForceFilter
 
 if TYPE_CHECKING:
@@ -128,8 +128,7 @@ def calibrate_force(signals: pd.DataFrame, implement: ImplementParams | None = N
 
 def range_warnings(cal: ForceCalibration, sig: dict[str, np.ndarray], implement: ImplementParams) -> list[str]:
     """One message per quantity of which more than 5 % of the samples leave the calibrated range."""
-    fl, ft = cylinder_forces(implement, sig["boom_head_pressure"], sig["boom_rod_pressure"],
-                                     sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
+    fl, ft = cylinder_forces(implement, *(sig[c] for c in PRESSURES))
     vals = {"boom_angle": sig["boom_angle"], "bucket_angle": sig["bucket_angle"], "lift_force": fl, "tilt_force": ft}
     out = []
     for name, x in vals.items():

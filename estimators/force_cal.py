@@ -21,12 +21,11 @@ import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass, field, fields
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tcal.toolkit.errors import TcalError
+from tcal.toolkit.errors import TcalError, existing_file
 from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.implement import cylinder_forces, cylinder_lengths, first_order_lag
 from tcal.toolkit.implement_params import ImplementParams
@@ -69,8 +68,7 @@ def features(p: ImplementParams, time: np.ndarray, sig: dict[str, np.ndarray], c
              ) -> np.ndarray:
     """Design matrix (n × len(FEATURES)) in N from pressures (Pa) and angles (rad)."""
     tb, tk = sig["boom_angle"], sig["bucket_angle"]
-    fl, ft = cylinder_forces(p, sig["boom_head_pressure"], sig["boom_rod_pressure"],
-                                     sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
+    fl, ft = cylinder_forces(p, *(sig[c] for c in PRESSURES))
     k = linkage.static_coefficients(p, tb, tk)
     ll, lt = cylinder_lengths(p, tb, tk)
     vl, vt = causal_rate(time, ll), causal_rate(time, lt)
@@ -237,9 +235,7 @@ def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implem
 
 def load_calibration(path: str | os.PathLike[str]) -> ForceCalibration:
     """Read CAL.json written by `tcal calibrate-force`."""
-    p = Path(path)
-    if not p.is_file():
-        raise TcalError("calibration file not found", path=p)
+    p = existing_file(path, missing="calibration file not found")
     try:
         d = json.loads(p.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -293,8 +289,7 @@ def fit_force_map(time: np.ndarray, sig: dict[str, np.ndarray], ref: np.ndarray,
     filt = estimate_noise(t, est, y, meas_lag=lag, validation=val, meas_scale=scale)
     filtered = PushForceFilter(filt).run(t[val], est[val], meas_scale=scale[val]).mean
     rmse_filt = float(np.sqrt(np.mean((filtered - ref[val]) ** 2)))
-    fl, ft = cylinder_forces(implement, sig["boom_head_pressure"], sig["boom_rod_pressure"],
-                                     sig["bucket_head_pressure"], sig["bucket_rod_pressure"])
+    fl, ft = cylinder_forces(implement, *(sig[c] for c in PRESSURES))
     ranges = {"boom_angle": _range(sig["boom_angle"], 0.05), "bucket_angle": _range(sig["bucket_angle"], 0.05),
               "lift_force": _range(fl, 0.10), "tilt_force": _range(ft, 0.10), "push_force": _range(ref, 0.10)}
     return ForceCalibration(

@@ -35,7 +35,7 @@ part, q by maximising the innovation likelihood, σ_b², τ_b from the slow band
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -309,8 +309,6 @@ def steady_state_log_likelihood(time: np.ndarray, z: np.ndarray, params: ForceFi
 def fit_accel_psd(time: np.ndarray, z: np.ndarray, base: ForceFilterParams, *, q_guess: float,
                   decades: float = 3.0) -> float:
     """q (N²/s³) maximising the innovation log-likelihood of z, searched in log10 q ± `decades`."""
-    from dataclasses import replace
-
     from scipy.optimize import minimize_scalar
 
     def nll(log_q: float) -> float:
@@ -350,20 +348,14 @@ def empirical_step_threshold(time: np.ndarray, z: np.ndarray, params: ForceFilte
     quantile: the static map's own short excursions (friction switching, heavy-tailed noise) make the
     statistic's tail heavier than χ²(1), and this keeps the false-alarm rate at α on real data.
     """
-    from dataclasses import replace
-
-    from scipy.special import chdtri  # chdtri(k, a) = scipy.stats.chi2.isf(a, k), without scipy.stats
-
     if params.step_alpha <= 0:
         return 0.0
     t = np.asarray(time, dtype=float)
     off = replace(params, step_alpha=0.0)
     stat = PushForceFilter(off).run(t, np.asarray(z, dtype=float), meas_scale=meas_scale).step_statistic
     stat = stat[t >= t[0] + 1.0]
-    base = float(chdtri(1, params.step_alpha))
-    if stat.size == 0:
-        return base
-    return max(base, float(np.quantile(stat, 1.0 - params.step_alpha)))
+    base = step_threshold(replace(params, step_threshold=0.0))  # the χ²(1) quantile
+    return max(base, float(np.quantile(stat, 1.0 - params.step_alpha))) if stat.size else base
 
 
 BIAS_CUTOFF_HZ = 0.5  # Hz, the calibration bias b is the static map's error below this frequency
@@ -403,8 +395,6 @@ def estimate_noise(time: np.ndarray, z: np.ndarray, reference: np.ndarray, *, me
     error below `BIAS_CUTOFF_HZ` in excess of the white noise's share, and its correlation time
     (`slow_error_variance`): the slow model error the filter cannot see.
     """
-    from dataclasses import replace
-
     t = np.asarray(time, dtype=float)
     z = np.asarray(z, dtype=float)
     ref = np.asarray(reference, dtype=float)

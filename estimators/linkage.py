@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tcal.toolkit.implement import ArrayLike, cross_z, cylinder_forces, posture
+from tcal.toolkit.implement import ArrayLike, cylinder_forces, moment_arms, posture
 from tcal.toolkit.implement_params import ImplementParams
 from tcal.toolkit.params import G
 
@@ -49,12 +49,7 @@ class StaticCoefficients:
 def static_coefficients(p: ImplementParams, boom_angle: ArrayLike, bucket_angle: ArrayLike) -> StaticCoefficients:
     """Coefficients of the two moment balances (module docstring) solved for (F_p, F_v) by Cramer's rule."""
     q = posture(p, boom_angle, bucket_angle)
-    lux, luz = q.D[0] - q.C[0], q.D[1] - q.C[1]
-    ln = np.hypot(lux, luz)
-    tux, tuz = q.F[0] - q.E[0], q.F[1] - q.E[1]
-    tn = np.hypot(tux, tuz)
-    arm_l = cross_z(q.D[0], q.D[1], lux / ln, luz / ln)  # about A (origin)
-    arm_t = cross_z(q.F[0] - q.B[0], q.F[1] - q.B[1], tux / tn, tuz / tn)  # about B
+    arm_l, arm_t = moment_arms(q)  # lift about A (origin), tilt about B
     rxa, rza = q.P
     rxb, rzb = q.P[0] - q.B[0], q.P[1] - q.B[1]
     # gravity moments per kg: about B (bucket) and about A (boom, bucket)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from tcal.toolkit.errors import TcalError
+from tcal.toolkit.errors import TcalError, existing_file
 from tcal.toolkit.tire import MagicFormula, kappa_peak, mf_mu
 
 from .tir import LongitudinalMF, at_load, fx0, load_tir
@@ -153,9 +153,7 @@ def load_tire(path: str | os.PathLike[str], fz: float | None = None, surface: st
 
     A FIT.json with several surfaces needs `surface`; a .tir is evaluated at FNOMIN when `fz` is None.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise TcalError("no such file", path=p)
+    p = existing_file(path)
     if p.suffix.lower() == ".tir":
         return curve_from_tir_params(load_tir(p), fz)
     try:
@@ -192,8 +190,7 @@ class TireData:
 def _read_table(path: Path) -> Any:
     import pandas as pd
 
-    if not path.is_file():
-        raise TcalError("no such file", path=path)
+    existing_file(path)
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
             return pd.read_parquet(path)

@@ -12,6 +12,7 @@ import types
 import numpy as np
 from numba import njit, prange
 
+from . import simulate_layout as L
 from . import tire as _tire
 from . import vehicle as _v
 from .control import es_filter_step as _es_filter_py
@@ -40,27 +41,6 @@ from .simulate_layout import (
     C_TCMODE,
     C_TRACK,
     C_W,
-    P_BRELAX,
-    P_CDS,
-    P_CP,
-    P_FRR,
-    P_H,
-    P_HP,
-    P_IW,
-    P_KB,
-    P_KDS,
-    P_KP,
-    P_L1,
-    P_L2,
-    P_M,
-    P_PMAX,
-    P_R,
-    P_RDIFF,
-    P_TAUB,
-    P_TSTALL,
-    P_V0,
-    P_WFREE,
-    P_XPILE,
     TORQUE_SERIES,
 )
 
@@ -87,13 +67,13 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, 
               v_stick, g, freq_f, out):
     S = P.shape[0]
     for s in prange(S):
-        m, l1, l2, h = P[s, P_M], P[s, P_L1], P[s, P_L2], P[s, P_H]
-        frr, r, iw, brel = P[s, P_FRR], P[s, P_R], P[s, P_IW], P[s, P_BRELAX]
-        rd, kds, cds = P[s, P_RDIFF], P[s, P_KDS], P[s, P_CDS]
-        tstall, wfree = P[s, P_TSTALL], P[s, P_WFREE]
-        kb, taub, pmax = P[s, P_KB], P[s, P_TAUB], P[s, P_PMAX]
+        m, l1, l2, h = P[s, L.P_M], P[s, L.P_L1], P[s, L.P_L2], P[s, L.P_H]
+        frr, r, iw, brel = P[s, L.P_FRR], P[s, L.P_R], P[s, L.P_IW], P[s, L.P_BRELAX]
+        rd, kds, cds = P[s, L.P_RDIFF], P[s, L.P_KDS], P[s, L.P_CDS]
+        tstall, wfree = P[s, L.P_TSTALL], P[s, L.P_WFREE]
+        kb, taub, pmax = P[s, L.P_KB], P[s, L.P_TAUB], P[s, L.P_PMAX]
         g_valve = valve_gain(taub, dt)
-        kp_, cp_, hp, xpile = P[s, P_KP], P[s, P_CP], P[s, P_HP], P[s, P_XPILE]
+        kp_, cp_, hp, xpile = P[s, L.P_KP], P[s, L.P_CP], P[s, L.P_HP], P[s, L.P_XPILE]
         cf, cr = load_gain(m, h, l1, l2)
         tc_on = CTL[s, C_TCMODE] > 0.5
         es_mode = int(CTL[s, C_ESMODE] + 0.5)
@@ -105,7 +85,7 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, 
         hold = CTL[s, C_HOLD]
         # state
         x = 0.0
-        v = P[s, P_V0]
+        v = P[s, L.P_V0]
         w = np.empty(4)
         kap = np.empty(4)
         theta = np.zeros(4)

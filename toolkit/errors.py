@@ -6,6 +6,9 @@ Anything else escaping a command is an internal error (exit 1).
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 
 class TcalError(Exception):
     """Bad input or usage. The message must name the file, line/frame and what is wrong."""
@@ -26,3 +29,14 @@ class PartialDataError(TcalError):
     def __init__(self, message: str, *, partial: object = None, **kw: object) -> None:
         super().__init__(message, **kw)  # type: ignore[arg-type]
         self.partial = partial
+
+
+def existing_file(path: str | os.PathLike[str], suffix: str | None = None, *, kind: str = "file",
+                  missing: str = "no such file") -> Path:
+    """`path` as a Path if it is a file (ending in `suffix`, any case); else a TcalError naming it."""
+    p = Path(path)
+    if not p.is_file():
+        raise TcalError(missing, path=p)
+    if suffix is not None and p.suffix.lower() != suffix:
+        raise TcalError(f"expected a {suffix} {kind}, got suffix {p.suffix!r}", path=p)
+    return p

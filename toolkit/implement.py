@@ -94,16 +94,21 @@ def cylinder_lengths(p: ImplementParams, boom_angle: ArrayLike, bucket_angle: Ar
     return (np.hypot(q.D[0] - q.C[0], q.D[1] - q.C[1]), np.hypot(q.F[0] - q.E[0], q.F[1] - q.E[1]))
 
 
-def forces_for_loads(p: ImplementParams, boom_angle: ArrayLike, bucket_angle: ArrayLike, push_force: ArrayLike,
-                     vertical_load: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse statics: (F_p, F_v) + angles → (F_lift, F_tilt) in N that hold the implement still."""
-    q = posture(p, boom_angle, bucket_angle)
+def moment_arms(q: Posture) -> tuple[np.ndarray, np.ndarray]:
+    """Moment arms (m, r × unit line of action) of the lift cylinder about A and the tilt cylinder about B."""
     lux, luz = q.D[0] - q.C[0], q.D[1] - q.C[1]
     ln = np.hypot(lux, luz)
     tux, tuz = q.F[0] - q.E[0], q.F[1] - q.E[1]
     tn = np.hypot(tux, tuz)
-    arm_l = cross_z(q.D[0], q.D[1], lux / ln, luz / ln)
-    arm_t = cross_z(q.F[0] - q.B[0], q.F[1] - q.B[1], tux / tn, tuz / tn)
+    return (cross_z(q.D[0], q.D[1], lux / ln, luz / ln),
+            cross_z(q.F[0] - q.B[0], q.F[1] - q.B[1], tux / tn, tuz / tn))
+
+
+def forces_for_loads(p: ImplementParams, boom_angle: ArrayLike, bucket_angle: ArrayLike, push_force: ArrayLike,
+                     vertical_load: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse statics: (F_p, F_v) + angles → (F_lift, F_tilt) in N that hold the implement still."""
+    q = posture(p, boom_angle, bucket_angle)
+    arm_l, arm_t = moment_arms(q)
     fp, fv = np.asarray(push_force, dtype=float), np.asarray(vertical_load, dtype=float)
     m_b = -(q.Gk[0] - q.B[0]) * G * p.bucket_mass + (q.P[1] - q.B[1]) * fp - (q.P[0] - q.B[0]) * fv
     m_a = -q.Gb[0] * G * p.boom_mass - q.Gk[0] * G * p.bucket_mass + q.P[1] * fp - q.P[0] * fv

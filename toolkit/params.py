@@ -10,10 +10,9 @@ import math
 import os
 import tomllib
 from dataclasses import dataclass, field, fields, is_dataclass, replace
-from pathlib import Path
 from typing import Any
 
-from .errors import TcalError
+from .errors import TcalError, existing_file
 from .implement_params import ImplementParams
 
 G = 9.81  # m/s², standard gravity used throughout the model
@@ -194,29 +193,25 @@ def machine_from_dict(data: dict[str, Any], *, source: str = "<machine>") -> Mac
     """Build MachineParams from parsed TOML; unknown sections/keys and bad values are TcalErrors."""
     secs = _sections()
     kwargs: dict[str, Any] = {}
-    name = data.get("name", "reference") if isinstance(data.get("name", ""), str) else None
-    if name is None:
-        raise TcalError("'name' must be a string", path=source)
-    for section, body in data.items():
-        if section == "name":
-            continue
-        if section not in secs:
-            raise TcalError(f"unknown section [{section}] (known: {', '.join(secs)})", path=source)
-        if not isinstance(body, dict):
-            raise TcalError(f"[{section}] must be a table", path=source)
-        cls = secs[section]
-        known = {f.name: f for f in fields(cls)}
-        vals = {}
-        for key, value in body.items():
-            if key not in known:
-                raise TcalError(f"unknown key [{section}] {key} (known: {', '.join(known)})", path=source)
-            try:
-                vals[key] = _check_value(section, known[key], value)
-            except TcalError as exc:
-                raise TcalError(str(exc), path=source) from None
-        kwargs[section] = cls(**vals)
-    m = MachineParams(**kwargs, name=name)
     try:
+        name = data.get("name", "reference")
+        if not isinstance(name, str):
+            raise TcalError("'name' must be a string")
+        for section, body in data.items():
+            if section == "name":
+                continue
+            if section not in secs:
+                raise TcalError(f"unknown section [{section}] (known: {', '.join(secs)})")
+            if not isinstance(body, dict):
+                raise TcalError(f"[{section}] must be a table")
+            known = {f.name: f for f in fields(secs[section])}
+            vals = {}
+            for key, value in body.items():
+                if key not in known:
+                    raise TcalError(f"unknown key [{section}] {key} (known: {', '.join(known)})")
+                vals[key] = _check_value(section, known[key], value)
+            kwargs[section] = secs[section](**vals)
+        m = MachineParams(**kwargs, name=name)
         validate(m)
     except TcalError as exc:
         raise TcalError(str(exc), path=source) from None
@@ -227,9 +222,7 @@ def load_machine(path: str | os.PathLike[str] | None) -> MachineParams:
     """Load a machine TOML file; ``None`` gives the built-in reference machine."""
     if path is None:
         return MachineParams()
-    p = Path(path)
-    if not p.is_file():
-        raise TcalError("machine file not found", path=p)
+    p = existing_file(path, missing="machine file not found")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:

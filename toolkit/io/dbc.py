@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import TcalError
+from ..errors import TcalError, existing_file
 from . import j1939 as _j1939
 
 _U64 = np.uint64
@@ -60,10 +60,6 @@ class SignalPlan:
     mux_ids: frozenset[int] | None
     mux_known: frozenset[int] | None
     na_threshold: int | None
-
-    @property
-    def first_byte(self) -> int:
-        return self.seq_start // 8
 
     @property
     def resolution(self) -> float:
@@ -140,23 +136,15 @@ class DecodePlan:
     def find_signal(self, dotted: str) -> tuple[MessagePlan, SignalPlan] | None:
         """`Message.Signal` → (message, signal), or None."""
         msg_name, _, sig_name = dotted.partition(".")
-        for m in self.messages:
-            if m.name == msg_name:
-                for s in m.signals:
-                    if s.name == sig_name:
-                        return m, s
-        return None
+        found = ((m, s) for m in self.messages if m.name == msg_name for s in m.signals if s.name == sig_name)
+        return next(found, None)
 
 
 def load_dbc(path: str | Path) -> Any:
     """Parse a DBC with cantools (strict); any problem → TcalError naming the file."""
     import cantools
 
-    path = Path(path)
-    if not path.is_file():
-        raise TcalError("no such file", path=path)
-    if path.suffix.lower() != ".dbc":
-        raise TcalError(f"expected a .dbc file, got suffix {path.suffix!r}", path=path)
+    path = existing_file(path, ".dbc")
     try:
         return cantools.database.load_file(str(path), database_format="dbc", strict=True)
     except Exception as exc:  # cantools raises ParseError, UnsupportedDatabaseFormatError, ValueError...
@@ -267,34 +255,21 @@ def _words(data: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def extract_raw(data: np.ndarray, sig: SignalPlan, words: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Raw unsigned bits of `sig` from payload rows `data` (uint8, (n, width)) as uint64 (n,)."""
-    n_bits = sig.length
+    n_bits, ss = sig.length, sig.seq_start
     mask = _U64(0xFFFFFFFFFFFFFFFF) if n_bits == 64 else _U64((1 << n_bits) - 1)
-    if sig.little_endian:
-        last_bit = sig.seq_start + n_bits
-        if last_bit <= 64 and words is not None:
-            return (words[0] >> _U64(sig.seq_start)) & mask
-        b0, shift = divmod(sig.seq_start, 8)
-        nbytes = (shift + n_bits + 7) // 8
-        out = np.zeros(data.shape[0], np.uint64)
-        for k in range(nbytes):
-            col = data[:, b0 + k].astype(np.uint64)
-            pos = 8 * k - shift
-            out |= (col << _U64(pos)) if pos >= 0 else (col >> _U64(-pos))
-        return out & mask
-    ss = sig.seq_start
     if ss + n_bits <= 64 and words is not None:
-        return (words[1] >> _U64(64 - ss - n_bits)) & mask
+        return ((words[0] >> _U64(ss)) if sig.little_endian else (words[1] >> _U64(64 - ss - n_bits))) & mask
     b0, o = divmod(ss, 8)
     nbytes = (o + n_bits + 7) // 8
-    trailing = 8 * nbytes - o - n_bits
     out = np.zeros(data.shape[0], np.uint64)
     for k in range(nbytes):
         col = data[:, b0 + k].astype(np.uint64)
-        if k == 0:
-            col &= _U64((1 << (8 - o)) - 1)
-        pos = 8 * (nbytes - 1 - k) - trailing
+        if sig.little_endian:
+            pos = 8 * k - o
+        else:  # big-endian: earlier bytes are more significant; bits of other signals fall outside the mask
+            pos = 8 * (nbytes - 1 - k) - (8 * nbytes - o - n_bits)
         out |= (col << _U64(pos)) if pos >= 0 else (col >> _U64(-pos))
-    return out
+    return out & mask
 
 
 def raw_to_number(raw: np.ndarray, sig: SignalPlan) -> np.ndarray:

@@ -25,21 +25,18 @@ TP_DT = 0xEB00
 PF_PDU2 = 240
 
 
-def pgn_of(can_id: int) -> int:
-    """PGN of a 29-bit identifier (destination address removed for PDU1)."""
-    pf = (can_id >> 16) & 0xFF
-    dp = (can_id >> 24) & 0x3
-    ps = (can_id >> 8) & 0xFF
-    return (dp << 16) | (pf << 8) | (ps if pf >= PF_PDU2 else 0)
-
-
 def pgn_array(can_id: np.ndarray) -> np.ndarray:
-    """Vectorised `pgn_of` (uint32)."""
-    cid = can_id.astype(np.uint32)
+    """PGN (uint32) of each 29-bit identifier (destination address removed for PDU1)."""
+    cid = np.asarray(can_id).astype(np.uint32)
     pf = (cid >> 16) & 0xFF
     dp = (cid >> 24) & 0x3
     ps = (cid >> 8) & 0xFF
     return (dp << 16) | (pf << 8) | np.where(pf >= PF_PDU2, ps, 0).astype(np.uint32)
+
+
+def pgn_of(can_id: int) -> int:
+    """`pgn_array` of one identifier."""
+    return int(pgn_array(np.uint32(can_id)))
 
 
 def make_id(priority: int, pgn: int, sa: int, da: int = 0xFF) -> int:

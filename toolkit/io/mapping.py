@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import TcalError
+from ..errors import TcalError, existing_file
 from ..units import is_angle, si_factor
 from .dbc import DecodePlan
 
@@ -104,11 +104,7 @@ def load_mapping(path: str | Path | None, plan: DecodePlan) -> list[ChannelMap]:
     """Read a mapping TOML (or, with None, map DBC signals whose name is a canonical channel)."""
     if path is None:
         return default_mapping(plan)
-    path = Path(path)
-    if not path.is_file():
-        raise TcalError("no such file", path=path)
-    if path.suffix.lower() != ".toml":
-        raise TcalError(f"expected a .toml mapping file, got suffix {path.suffix!r}", path=path)
+    path = existing_file(path, ".toml", kind="mapping file")
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

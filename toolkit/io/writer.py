@@ -35,9 +35,13 @@ def _na_physical(sig: SignalPlan) -> float:
 def _fill_value(sig: SignalPlan, j1939: bool) -> float:
     if j1939 and sig.na_threshold is not None:
         return _na_physical(sig)
-    lo = -np.inf if sig.minimum is None else sig.minimum
-    hi = np.inf if sig.maximum is None else sig.maximum
+    lo, hi = _limits(sig)
     return float(np.clip(0.0, lo, hi)) if lo <= hi else 0.0
+
+
+def _limits(sig: SignalPlan) -> tuple[float, float]:
+    """The signal's DBC [min, max] (unbounded where not given)."""
+    return -np.inf if sig.minimum is None else sig.minimum, np.inf if sig.maximum is None else sig.maximum
 
 
 def _check(signals: Any, path: Path, noise: dict[str, float] | None) -> np.ndarray:
@@ -133,9 +137,7 @@ def _message_columns(m: MessagePlan, idx: np.ndarray, si: dict[str, np.ndarray],
             cols[s.name] = fill
             continue
         phys = np.asarray(cmap.from_si(si[cmap.channel][idx]), float)
-        lo = -np.inf if s.minimum is None else s.minimum
-        hi = np.inf if s.maximum is None else s.maximum
-        phys = np.clip(phys, lo, hi)
+        phys = np.clip(phys, *_limits(s))
         cols[s.name] = np.where(np.isfinite(phys), phys, fill)
     return cols
 
@@ -167,9 +169,8 @@ def write_log(signals: Any, path: str | Path, *, dbc: str | Path | None = None,
         raise TcalError("signals table has none of the mapped channels "
                         f"({', '.join(c.channel for c in channels)})", path=path)
     by_signal = {(c.message, c.signal): c for c in channels}
-    used = [(k, m) for k, m in enumerate(plan.messages)
-            if any(by_signal.get((m.name, s.name)) is not None and by_signal[(m.name, s.name)].channel in si
-                   for s in m.signals)]
+    fed = {key for key, c in by_signal.items() if c.channel in si}
+    used = [(k, m) for k, m in enumerate(plan.messages) if any((m.name, s.name) in fed for s in m.signals)]
     entries = []
     for k, m in used:
         pages = _pages(m, by_signal, si)
@@ -188,7 +189,7 @@ def write_log(signals: Any, path: str | Path, *, dbc: str | Path | None = None,
     order = np.lexsort((np.concatenate(keys), all_t))
     fmt = path.suffix.lower()
     with atomic_path(path) as tmp:
-        writer = can.BLFWriter(str(tmp)) if fmt == ".blf" else _FixedDateASCWriter(str(tmp), start_time)
+        writer = can.BLFWriter(str(tmp)) if fmt == ".blf" else _fixed_date_asc_writer(str(tmp), start_time)
         try:
             for j in order.tolist():
                 m = plan.messages[int(all_k[j])]
@@ -200,23 +201,14 @@ def write_log(signals: Any, path: str | Path, *, dbc: str | Path | None = None,
     return int(order.size)
 
 
-def _fixed_asc_writer_class() -> type:
+def _fixed_date_asc_writer(file: str, start_time: float) -> Any:
+    """python-can's ASCWriter with the header date fixed to the log's start time (UTC), not 'now'."""
+    from datetime import UTC, datetime
+
     import can
 
     class FixedDateASCWriter(can.ASCWriter):
-        """python-can's ASCWriter with the header date fixed to the log's start time (UTC), not 'now'."""
-
-        def __init__(self, file: str, start_time: float) -> None:
-            from datetime import UTC, datetime
-
-            self._fixed = datetime.fromtimestamp(start_time, tz=UTC)
-            super().__init__(file)
-
         def _format_header_datetime(self, dt: Any) -> str:
-            return super()._format_header_datetime(self._fixed)
+            return super()._format_header_datetime(datetime.fromtimestamp(start_time, tz=UTC))
 
-    return FixedDateASCWriter
-
-
-def _FixedDateASCWriter(file: str, start_time: float) -> Any:  # noqa: N802 - factory keeps `can` import lazy
-    return _fixed_asc_writer_class()(file, start_time)
+    return FixedDateASCWriter(file)
