@@ -13,6 +13,7 @@ import argparse
 import time
 
 import numpy as np
+from _timing import best_of
 from scipy.optimize import curve_fit
 
 from tcal.fit.magic_formula import fit_mu
@@ -21,23 +22,10 @@ from tcal.toolkit.tire import kappa_peak, mf_mu
 TRUE = (8.0, 1.6, 0.8, 0.2)
 
 
-def model(k, B, C, D, E):
-    return mf_mu(k, B, C, D, E)
-
-
 def peer_fit(k, mu):
-    popt, _ = curve_fit(model, k, mu, p0=(5.0, 1.5, float(np.max(np.abs(mu))), 0.0),
+    popt, _ = curve_fit(mf_mu, k, mu, p0=(5.0, 1.5, float(np.max(np.abs(mu))), 0.0),
                         bounds=([1e-9, 1e-9, 1e-9, -50.0], [1e3, 3.0, 10.0, 1.0]))
     return popt
-
-
-def best_of(fn, repeat):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def main() -> None:
@@ -52,8 +40,8 @@ def main() -> None:
     k_true = float(kappa_peak(TRUE[0], TRUE[1], TRUE[3]))
     fit_mu(k[:200], mu[:200])  # warm up imports
 
-    t_tcal, res = best_of(lambda: fit_mu(k, mu), args.repeat)
-    t_peer, popt = best_of(lambda: peer_fit(k, mu), args.repeat)
+    t_tcal, _, res = best_of(lambda: fit_mu(k, mu), args.repeat)
+    t_peer, _, popt = best_of(lambda: peer_fit(k, mu), args.repeat)
     k_peer = float(kappa_peak(popt[0], popt[1], popt[3]))
     print(f"fit, n = {args.n}:  tcal {t_tcal * 1e3:8.1f} ms   curve_fit {t_peer * 1e3:8.1f} ms   "
           f"ratio {t_tcal / t_peer:5.2f}")

@@ -13,23 +13,14 @@ with times and ratios (peer / tcal).
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import pandas as pd
+from _timing import best_of
 
 from tcal.estimators.force import calibrate_force, estimate_force
 from tcal.estimators.kalman import PushForceFilter, steady_state_log_likelihood
 from tcal.toolkit.synth import implement as L
-
-
-def best(fn, repeat: int) -> tuple[float, object]:
-    out, times = None, []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def log(t: np.ndarray, truth: dict, seed: int, ref: bool) -> pd.DataFrame:
@@ -48,9 +39,9 @@ def main() -> None:
     a = ap.parse_args()
     tc = np.arange(0, a.cal_seconds, 0.01)
     cal_df = log(tc, L.calibration_trajectory(tc, rng=np.random.default_rng(1)), 2, True)
-    t_cal, cal = best(lambda: calibrate_force(cal_df), a.repeat)
+    t_cal, _, cal = best_of(lambda: calibrate_force(cal_df), a.repeat)
     z = cal.predict(tc, {c: cal_df[c].to_numpy() for c in cal_df.columns})
-    t_ss, ll_ss = best(lambda: steady_state_log_likelihood(tc, z, cal.filter), a.repeat)
+    t_ss, _, ll_ss = best_of(lambda: steady_state_log_likelihood(tc, z, cal.filter), a.repeat)
 
     def peer() -> float:
         out = PushForceFilter(cal.filter).run(tc, z)
@@ -58,7 +49,7 @@ def main() -> None:
         e, s = out.innovation[burn:], out.innovation_var[burn:]
         return float(-0.5 * np.sum(np.log(2 * np.pi * s) + e**2 / s))
 
-    t_kf, ll_kf = best(peer, a.repeat)
+    t_kf, _, ll_kf = best_of(peer, a.repeat)
     print(f"log-likelihood, {len(tc)} samples: tcal {1e3 * t_ss:.1f} ms, filterpy {1e3 * t_kf:.0f} ms, "
           f"ratio {t_kf / t_ss:.0f}x; ll {ll_ss:.1f} vs {ll_kf:.1f}")
     print(f"calibrate_force, {a.cal_seconds:g} s run: {t_cal:.2f} s")
@@ -67,8 +58,8 @@ def main() -> None:
     push = L.push_trajectory(np.arange(0, 8, 0.01), rng=np.random.default_rng(3))
     truth = {k: np.tile(v, n_push + 1)[: len(tl)] for k, v in push.items()}
     df = log(tl, truth, 4, False)
-    t_est, _ = best(lambda: estimate_force(df, cal), a.repeat)
-    t_rts, _ = best(lambda: estimate_force(df, cal, smooth=True), a.repeat)
+    t_est, _, _ = best_of(lambda: estimate_force(df, cal), a.repeat)
+    t_rts, _, _ = best_of(lambda: estimate_force(df, cal, smooth=True), a.repeat)
     print(f"estimate_force, {a.log_seconds:g} s log ({len(tl)} samples): causal {t_est:.2f} s "
           f"({len(tl) / t_est / 1e3:.0f} k samples/s, {a.log_seconds / t_est:.0f}x real time), RTS {t_rts:.2f} s")
 

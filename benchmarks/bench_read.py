@@ -38,6 +38,15 @@ def make_blf(path: Path, n: int, seed: int = 1) -> None:
     tmp.rename(path)
 
 
+def traced_peak(fn):  # noqa: ANN001, ANN201
+    """(fn(), peak bytes traced by tracemalloc while it ran)."""
+    tracemalloc.start()
+    try:
+        return fn(), tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
 def ensure(path: Path, n: int) -> None:
     if not path.exists():
         t0 = time.perf_counter()
@@ -131,26 +140,16 @@ def main() -> None:
     # warm-up (numba JIT / cache load) on a small slice of work
     next(iter(iter_log_chunks(args.file, chunk_frames=1000)))
 
-    def ours() -> int:
-        fr = read_log(args.file)
-        return len(fr)
-
-    def peer() -> int:
-        m = 0
-        for _ in can.BLFReader(str(args.file)):
-            m += 1
-        return m
-
     # best of `--repeat` runs each, interleaved (the development machine is shared; the minimum is the least
     # disturbed run)
     t_ours = t_pc = float("inf")
     n = m = 0
     for _ in range(args.repeat):
         t0 = time.perf_counter()
-        n = ours()
+        n = len(read_log(args.file))
         t_ours = min(t_ours, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        m = peer()
+        m = sum(1 for _ in can.BLFReader(str(args.file)))
         t_pc = min(t_pc, time.perf_counter() - t0)
     assert m == n, (m, n)
 
@@ -160,10 +159,7 @@ def main() -> None:
     print(f"  speed-up             : {t_pc / t_ours:6.1f} x   (best of {args.repeat}, load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
 
-    tracemalloc.start()
-    fr = read_log(args.file)
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    fr, peak = traced_peak(lambda: read_log(args.file))
     cols = (fr.time, fr.channel, fr.arbitration_id, fr.is_extended, fr.dlc, fr.data, fr.is_fd)
     print(f"  read_log peak traced memory: {peak / 1e6:.0f} MB (result arrays "
           f"{sum(a.nbytes for a in cols) / 1e6:.0f} MB)")
@@ -177,19 +173,11 @@ def main() -> None:
     if args.big:
         big = args.file.with_name(f"tcal_bench_read_{args.big}.blf")
         ensure(big, args.big)
-        tracemalloc.start()
         t0 = time.perf_counter()
-        k = 0
-        for chunk in iter_log_chunks(big):
-            k += len(chunk)
+        k, peak = traced_peak(lambda: sum(len(chunk) for chunk in iter_log_chunks(big)))
         t_big = time.perf_counter() - t0
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
         print(f"BLF {k} frames streamed by iter_log_chunks: {t_big:.2f} s, peak traced {peak / 1e6:.0f} MB")
-        tracemalloc.start()
-        fr = read_log(big)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
+        fr, peak = traced_peak(lambda: read_log(big))
         print(f"BLF {len(fr)} frames with read_log (all in memory): peak traced {peak / 1e6:.0f} MB")
     print(f"process max RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3:.0f} MB")
 

@@ -32,7 +32,6 @@ import argparse
 import json
 import os
 import platform
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -40,6 +39,7 @@ import textwrap
 import time
 
 import numpy as np
+from _timing import best_of
 
 SCENARIO = "paper-high-mu"
 DURATION = 10.0
@@ -52,16 +52,6 @@ METHODS = ("RK45", "DOP853", "LSODA", "Radau")
 # ----------------------------------------------------------------------------------------------------------
 # timing helpers
 # ----------------------------------------------------------------------------------------------------------
-def timed(fn, repeat: int) -> tuple[float, float, object]:
-    """(best, median) wall seconds of `repeat` calls of fn() and the last result."""
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), statistics.median(times), out
-
-
 def cold_compile_seconds() -> float | None:
     """First simulator call in a fresh interpreter with an empty numba cache (import + JIT compile + 1 run)."""
     code = textwrap.dedent("""
@@ -109,10 +99,12 @@ def build_model(jit: bool):
     State y = [x, v, ω_fl, ω_fr, ω_rl, ω_rr, κ×4, θ_F − θ_R]. forces(y, q, surf, contact) → (a_x, F_x (4,), F_p);
     rhs(t, y, q, surf, contact) → dy/dt: eqs. 1–9 and 13, converter drive curve, no brake torque.
     """
+    from numba import njit
+
     from tcal.toolkit import vehicle as V
     from tcal.toolkit.tire import mf_mu
 
-    wrap = _njit if jit else (lambda f: f)
+    wrap = njit if jit else (lambda f: f)
     mf, slip_rate, conv = wrap(mf_mu), wrap(V.slip_rate), wrap(V.converter_torque)
     rolling, static, transfer = wrap(V.rolling_resistance), wrap(V.static_axle_loads), wrap(V.load_transfer_gain)
     shaft_speed, ds_torques, wheel_torque = (wrap(V.axle_shaft_speed), wrap(V.driveshaft_torques),
@@ -154,12 +146,6 @@ def build_model(jit: bool):
         return dy
 
     return forces, wrap(rhs)
-
-
-def _njit(f):
-    from numba import njit
-
-    return njit(f)
 
 
 def solve_peer(model, q: np.ndarray, surf: np.ndarray, t_eval: np.ndarray, method: str,
@@ -234,7 +220,7 @@ def run(args: argparse.Namespace) -> dict:
 
     # ---- 1. one scenario, one thread ---------------------------------------------------------------------
     c0 = time.process_time()
-    best, med, _ = timed(lambda: run_scenarios(machine, scenario, closed, duration=DURATION), args.repeat)
+    best, med, _ = best_of(lambda: run_scenarios(machine, scenario, closed, duration=DURATION), args.repeat)
     cpu = (time.process_time() - c0) / args.repeat
     out["single"] = {"threads": 1, "wall_best_s": best, "wall_median_s": med, "cpu_per_run_s": cpu,
                      "realtime_best": DURATION / best, "realtime_median": DURATION / med,
@@ -250,7 +236,7 @@ def run(args: argparse.Namespace) -> dict:
         reps = max(3, args.repeat // 4)
         c0 = time.process_time()
         rec_cfg = SimConfig(record_dt=rec_dt)
-        best, med, r = timed(lambda b=batch, c=rec_cfg: run_scenarios(machine, scenario, b, c, duration=DURATION),
+        best, med, r = best_of(lambda b=batch, c=rec_cfg: run_scenarios(machine, scenario, b, c, duration=DURATION),
                              reps)
         cpu = (time.process_time() - c0) / reps
         res[nt, rec_dt] = {"threads": nt, "scenarios": args.batch, "record_dt_s": rec_dt, "wall_best_s": best,
@@ -266,7 +252,7 @@ def run(args: argparse.Namespace) -> dict:
     # ---- 3. peer: open-loop push, tcal vs solve_ivp -----------------------------------------------------
     cfg = SimConfig()
     notc = [NO_TC]
-    best_t, med_t, r1 = timed(lambda: run_scenarios(machine, scenario, notc, cfg, duration=DURATION), args.repeat)
+    best_t, med_t, r1 = best_of(lambda: run_scenarios(machine, scenario, notc, cfg, duration=DURATION), args.repeat)
     t = r1.time
     v_t, f_t = r1["v"][0], r1.total_fx()[0]
     q, surf = open_loop_case(machine, scenario, cfg)
@@ -291,7 +277,7 @@ def run(args: argparse.Namespace) -> dict:
                 matched = all(d_ref[k] <= tcal_err[k] for k in tcal_err)
                 new = [key for key, hit in (("agree", agree), ("matched", matched)) if hit and row[key] is None]
                 if new and wall < 30.0:  # best of several, as for tcal (short runs dodge preemption)
-                    wall = min(wall, timed(lambda m=model, me=method, rt=rtol: solve_peer(m, q, surf, t, me, rt),
+                    wall = min(wall, best_of(lambda m=model, me=method, rt=rtol: solve_peer(m, q, surf, t, me, rt),
                                            5 if wall < 1.0 else 2)[0])
                 for key in new:
                     row[key] = {"rtol": rtol, "atol": rtol * 1e-2, "nfev": nfev, "wall_s": wall,

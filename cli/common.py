@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-import json
-import math
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import click
+
+from tcal.toolkit.atomic import json_safe as _clean
+from tcal.toolkit.atomic import to_json
 
 json_option = click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
 
@@ -62,24 +63,6 @@ def config_defaults(log_param: str = "log") -> Callable[[Any], Any]:
         return run
 
     return deco
-
-
-def _clean(obj: Any) -> Any:
-    """Make an object JSON-safe: numpy scalars → float, NaN/inf → None."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if hasattr(obj, "tolist") and not isinstance(obj, str):
-        return _clean(obj.tolist())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    return obj
-
-
-def to_json(obj: Any) -> str:
-    """Strict JSON text (no NaN)."""
-    return json.dumps(_clean(obj), indent=2, allow_nan=False)
 
 
 def human_value(v: Any) -> str:

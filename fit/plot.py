@@ -13,15 +13,10 @@ def plot_fits(path: str | os.PathLike[str], data: Any, results: dict[str | None,
 
     `data` is a tire_io.TireData, `results` surface (or None) → magic_formula.FitResult. Written atomically.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    from tcal.toolkit.atomic import save_figure
+    from tcal.toolkit.atomic import save_figure, subplots
 
     ncol = len(results)
-    fig, axes = plt.subplots(2, ncol, figsize=(5.5 * ncol, 6.5), sharex="col", squeeze=False,
+    fig, axes = subplots(2, ncol, figsize=(5.5 * ncol, 6.5), sharex="col", squeeze=False,
                              gridspec_kw={"height_ratios": [3, 1]})
     for j, (name, res) in enumerate(results.items()):
         sel = np.ones(data.kappa.size, bool) if name is None else (data.surface == name)

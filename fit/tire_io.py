@@ -318,9 +318,9 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
     written: list[str] = []
     for out in outputs:
         if Path(out).suffix.lower() == ".json":
-            from tcal.toolkit.atomic import write_text_atomic
+            from tcal.toolkit.atomic import to_json, write_text_atomic
 
-            write_text_atomic(out, _json_text(result))
+            write_text_atomic(out, to_json(result) + "\n")
             written.append(str(out))
         else:
             for name, d in fits.items():
@@ -343,22 +343,6 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
 
 def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name) or "surface"
-
-
-def _json_text(result: dict[str, Any]) -> str:
-    """Strict JSON (NaN/inf → null), as cli.common.to_json does."""
-    def clean(o: Any) -> Any:
-        if isinstance(o, dict):
-            return {str(k): clean(v) for k, v in o.items()}
-        if isinstance(o, list | tuple):
-            return [clean(v) for v in o]
-        if isinstance(o, np.generic):
-            o = o.item()
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        return o
-
-    return json.dumps(clean(result), indent=2, allow_nan=False) + "\n"
 
 
 def tire_info(path: str | os.PathLike[str], fz: float | None = None, surface: str | None = None) -> dict[str, Any]:

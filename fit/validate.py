@@ -415,9 +415,6 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
         pred = simulate_log(inputs, P, surfaces)
         return speed_residuals(inputs, pred, r_d), pred
 
-    def batch(xs: np.ndarray) -> np.ndarray:
-        return run(xs)[0]
-
     last: dict[bytes, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
 
     def fun_pred(x: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -437,10 +434,10 @@ def calibrate(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, n
         p = x.size
         up = x[None, :] + np.diag(h)
         if not central:
-            return ((batch(up) - fun(x)[None, :]) / h[:, None]).T
+            return ((run(up)[0] - fun(x)[None, :]) / h[:, None]).T
         down = x[None, :] - np.diag(h)
         down = np.maximum(down, np.where(lower > 0, lower / scale, -np.inf)[None, :])
-        r = batch(np.concatenate([up, down]))
+        r = run(np.concatenate([up, down]))[0]
         step = up[np.arange(p), np.arange(p)] - down[np.arange(p), np.arange(p)]
         return ((r[:p] - r[p:]) / step[:, None]).T
 

@@ -13,16 +13,11 @@ def plot_validation(path: str | os.PathLike[str], result: Any) -> None:
 
     `result` is a tcal.fit.validate.ValidationResult. Written atomically.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    from tcal.toolkit.atomic import save_figure
+    from tcal.toolkit.atomic import save_figure, subplots
 
     inp = result.inputs
     cal = result.calibration
-    fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True, gridspec_kw={"height_ratios": [3, 3, 3, 2]})
+    fig, axes = subplots(4, 1, figsize=(10, 10), sharex=True, gridspec_kw={"height_ratios": [3, 3, 3, 2]})
     panels = [("vehicle speed (m/s)", ["vehicle_speed"]), ("front wheel speed (rad/s)", ["wheel_speed_fl",
               "wheel_speed_fr"]), ("rear wheel speed (rad/s)", ["wheel_speed_rl", "wheel_speed_rr"])]
     for ax, (label, chans) in zip(axes[:3], panels, strict=True):

@@ -1,7 +1,9 @@
-"""Atomic file output: write to a temp file in the same folder, then rename over the target."""
+"""Atomic file output (write to a temp file in the same folder, then rename over the target) and strict JSON."""
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator
@@ -40,6 +42,34 @@ def write_text_atomic(target: str | os.PathLike[str], text: str) -> None:
     """Write text atomically."""
     with atomic_path(target) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def json_safe(obj: Any) -> Any:
+    """Make an object JSON-safe: numpy scalars and arrays → Python numbers and lists, NaN/inf → None."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, str):
+        return json_safe(obj.tolist())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return obj
+
+
+def to_json(obj: Any) -> str:
+    """Strict JSON text (no NaN), indented."""
+    return json.dumps(json_safe(obj), indent=2, allow_nan=False)
+
+
+def subplots(*args: Any, **kw: Any) -> Any:
+    """matplotlib's `pyplot.subplots` on the Agg backend (no display needed): (figure, axes)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(*args, **kw)
 
 
 def save_figure(fig: Any, path: str | os.PathLike[str], *, grid_and_legend: bool = False) -> None:

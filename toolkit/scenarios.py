@@ -168,15 +168,10 @@ def summary_frame(summary: ScenarioSummary):
 
 def plot_summary(summary: ScenarioSummary, path: str) -> None:
     """Speeds, ΣF_x and the setpoint of the three runs (paper figs. 10–12) to a PNG, written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .atomic import save_figure
+    from .atomic import save_figure, subplots
 
     r = summary.result
-    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    fig, axes = subplots(3, 1, figsize=(9, 9), sharex=True)
     labels = ("no TC", f"fixed κ_ref = {summary.setpoint:g}", f"{summary.es_mode} ES")
     for s, lab in enumerate(labels):
         axes[0].plot(r.time, r["v"][s], label=f"v ({lab})")
