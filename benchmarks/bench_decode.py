@@ -114,10 +114,6 @@ def run_peer(path: Path, n: int) -> dict:
     return {"frames": k, "read_s": t_read, "seconds": time.perf_counter() - t0}
 
 
-def best(runs: list[dict], key: str) -> dict:
-    return min(runs, key=lambda r: r[key])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=2_000_000)
@@ -133,13 +129,13 @@ def main() -> None:
         gen = time.perf_counter() - t0
         print(f"generated {n} frames ({path.stat().st_size / 1e6:.1f} MB BLF) in {gen:.1f} s "
               f"({n / gen:,.0f} frames/s with write_log)")
-        peer = best([run_peer(path, args.peer_frames) for _ in range(args.repeat)], "seconds")
+        peer = min((run_peer(path, args.peer_frames) for _ in range(args.repeat)), key=lambda r: r["seconds"])
         pfps = peer["frames"] / peer["seconds"]
         print(f"peer python-can BLFReader + cantools decode_message + SI lists, first {peer['frames']} frames "
               f"(subset; best of {args.repeat}): {peer['seconds']:.2f} s = {pfps:,.0f} frames/s "
               f"(reading alone {peer['frames'] / peer['read_s']:,.0f} frames/s)")
         for cache in (False, True):
-            ours = best([run_tcal(path, cache) for _ in range(args.repeat)], "warm_s")
+            ours = min((run_tcal(path, cache) for _ in range(args.repeat)), key=lambda r: r["warm_s"])
             nf = ours["frames"]
             fresh = ours["inputs_s"] + ours["read_s"] + ours["decode_s"]
             label = "plan cache hit" if cache else "no plan cache: cantools parse + pint in the timing"

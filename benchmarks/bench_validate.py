@@ -59,14 +59,10 @@ def main() -> None:
     t_sim = (time.perf_counter() - t) / args.repeat
 
     best_tcal, best_peer = np.inf, np.inf
-    calls = [0]
-
-    def count(n: int) -> None:
-        calls[0] = n
-
+    calls: list[int] = []  # simulator calls so far, as calibrate's callback reports them
     for _ in range(args.repeat):
         t = time.perf_counter()
-        cal = calibrate(inputs, m, surf, names, callback=count)
+        cal = calibrate(inputs, m, surf, names, callback=calls.append)
         best_tcal = min(best_tcal, time.perf_counter() - t)
         t = time.perf_counter()
         values, n_peer = peer(inputs, m, surf, names)
@@ -74,7 +70,7 @@ def main() -> None:
     print(f"log {LOG.name}: {inputs.duration:.1f} s at dt = 1 ms, cores = {os.cpu_count()}")
     print(f"open-loop run (one machine): {t_sim * 1e3:.1f} ms")
     print(f"fit {','.join(cal.names)}")
-    print(f"  tcal  (batched forward diff.): {best_tcal:.2f} s, {calls[0]} simulator calls, values "
+    print(f"  tcal  (batched forward diff.): {best_tcal:.2f} s, {calls[-1]} simulator calls, values "
           + ", ".join(f"{v:.6g}" for v in cal.values))
     print(f"  scipy (2-point, serial):       {best_peer:.2f} s, {n_peer} simulations, values "
           + ", ".join(f"{v:.6g}" for v in values))

@@ -238,9 +238,8 @@ class PushForceFilter:
             xsm, Psm, _, _ = kf.rts_smoother(xs.copy(), Ps.copy(), Fs=Phis, Qs=Qs)
             out_mean, out_var = xsm[:, 0].copy(), Psm[:, 0, 0].copy()
         return FilterOutput(mean=out_mean, std=np.sqrt(np.maximum(out_var, 0.0)), log_likelihood=ll,
-                            innovation=innov, innovation_var=svar, steps=np.asarray(steps, dtype=int), meas_var=rs,
-                            detected_at=np.asarray(found, dtype=int),
-                            step_statistic=glr)
+                            innovation=innov, innovation_var=svar, steps=np.asarray(steps, dtype=int),
+                            detected_at=np.asarray(found, dtype=int), meas_var=rs, step_statistic=glr)
 
 
 def step_threshold(p: ForceFilterParams) -> float:

@@ -7,7 +7,7 @@ import json
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -134,10 +134,8 @@ def curve_from_fit(fit: dict[str, Any], fz: float | None = None, source: str = "
     """The curve of one FIT.json fit; `fz` matters only for the mf61 load model (default FNOMIN)."""
     if fit.get("load_model", "none") == "mf61":
         p = tir_params_from_fit(fit, source)
-        c = curve_from_tir_params(p, fz)
-        return TireCurve(coefficients=c.coefficients, kappa_peak=c.kappa_peak, mu_peak=c.mu_peak, fz=c.fz,
-                         source=source, mf_version="tcal-fit (mf61 load model)", peak_method=c.peak_method,
-                         _mu=c._mu, extras={"fnomin": p.fnomin, "load_model": "mf61"})
+        return replace(curve_from_tir_params(p, fz), source=source, mf_version="tcal-fit (mf61 load model)",
+                       extras={"fnomin": p.fnomin, "load_model": "mf61"})
     coeffs = _fit_without_load_coefficients(fit, source)
     b = coeffs["pkx1"] / (coeffs["pcx1"] * coeffs["pdx1"]) if "B" not in fit else float(fit["B"])
     mf = Coefficients(b, coeffs["pcx1"], coeffs["pdx1"], coeffs["pex1"])

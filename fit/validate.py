@@ -19,7 +19,7 @@ import numpy as np
 
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.params import G, MachineParams, resolve_key
-from tcal.toolkit.vehicle import WHEELS
+from tcal.toolkit.vehicle import WHEELS, static_axle_loads
 
 SPEED_CHANNELS = ("vehicle_speed",) + tuple(f"wheel_speed_{w}" for w in WHEELS)
 UNITS = {"vehicle_speed": "m/s", **{f"wheel_speed_{w}": "rad/s" for w in WHEELS}}
@@ -188,13 +188,6 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
 
 
 # ------------------------------------------------------------------------------------------ simulation
-def _static_load(machine: MachineParams, axle: str) -> float:
-    """Static load of one wheel (N): m g l2 / 2l at the front, m g l1 / 2l at the rear (eqs. 3–4 at a = 0)."""
-    c = machine.chassis
-    arm = c.cg_to_rear if axle == "front" else c.cg_to_front
-    return 0.5 * c.mass * G * arm / c.wheelbase
-
-
 def tire_surfaces(tire: str | os.PathLike[str] | None, machine: MachineParams) -> tuple[np.ndarray, str, dict]:
     """(4, 4) B, C, D, E per wheel, the tyre source text, and the coefficients (front/rear, `fz_N`) for the report.
 
@@ -203,6 +196,9 @@ def tire_surfaces(tire: str | os.PathLike[str] | None, machine: MachineParams) -
     """
     from tcal.toolkit.tire import HIGH_MU
 
+    c = machine.chassis
+    loads = dict(zip(("front", "rear"), static_axle_loads(c.mass, G, c.cg_to_front, c.cg_to_rear, 0.0, 0.0),
+                     strict=True))  # eqs. 3–4 at a = 0, no pile
     shifted = False
     if tire is None:
         front = rear = HIGH_MU
@@ -210,11 +206,10 @@ def tire_surfaces(tire: str | os.PathLike[str] | None, machine: MachineParams) -
     else:
         from .tire_io import load_tire
 
-        curves = [load_tire(tire, fz=_static_load(machine, axle)) for axle in ("front", "rear")]
+        curves = [load_tire(tire, fz=loads[axle]) for axle in ("front", "rear")]
         front, rear = (c.coefficients for c in curves)
         shifted = any("shifted" in c.peak_method for c in curves)
         source = os.fspath(tire)
-    loads = {axle: _static_load(machine, axle) for axle in ("front", "rear")}
     surf = np.array([[s.B, s.C, s.D, s.E] for s in (front, front, rear, rear)], dtype=float)
     coeffs = {axle: {**{k: float(getattr(s, k)) for k in "BCDE"}, "fz_N": loads[axle]}
               for axle, s in (("front", front), ("rear", rear))}

@@ -381,17 +381,12 @@ def decode_rows(msg: MessagePlan, data: np.ndarray, length: np.ndarray, *, signa
 
 def describe(plan: DecodePlan) -> list[dict[str, Any]]:
     """Messages and signals of a plan as plain dicts (for `tcal decode --list`)."""
-    out = []
-    for m in plan.messages:
-        out.append({
-            "message": m.name, "frame_id": f"0x{m.frame_id:X}", "extended": m.is_extended, "length": m.length,
-            "j1939": m.j1939, "pgn": None if m.pgn is None else f"0x{m.pgn:04X}",
-            "cycle_time_s": m.cycle_time_s,
-            "signals": [{"name": s.name, "unit": s.unit, "length": s.length, "scale": s.scale, "offset": s.offset,
-                         "signed": s.signed, "float": s.is_float, "choices": s.has_choices,
-                         "multiplexer": s.is_multiplexer, "mux_parent": s.mux_parent} for s in m.signals],
-        })
-    return out
+    return [{"message": m.name, "frame_id": f"0x{m.frame_id:X}", "extended": m.is_extended, "length": m.length,
+             "j1939": m.j1939, "pgn": None if m.pgn is None else f"0x{m.pgn:04X}", "cycle_time_s": m.cycle_time_s,
+             "signals": [{"name": s.name, "unit": s.unit, "length": s.length, "scale": s.scale, "offset": s.offset,
+                          "signed": s.signed, "float": s.is_float, "choices": s.has_choices,
+                          "multiplexer": s.is_multiplexer, "mux_parent": s.mux_parent} for s in m.signals]}
+            for m in plan.messages]
 
 
 def describe_dbc(path: str | Path | None = None) -> list[dict[str, Any]]:
