@@ -168,11 +168,8 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
         note = _gap_note(name, t, t0, t_end)
         if note:
             notes.append(note)
-    if brakes:
-        brake = np.mean([resample(t, y, grid, interp) for t, y in brakes.values()], axis=0)
-        brake = np.clip(brake, 0.0, None)
-    else:
-        brake = np.zeros(n_steps)
+    brake = (np.clip(np.mean([resample(t, y, grid, interp) for t, y in brakes.values()], axis=0), 0.0, None)
+             if brakes else np.zeros(n_steps))
     v0 = float(np.interp(t0, *cols["vehicle_speed"]))
     omega0 = np.array([np.interp(t0, *cols[f"wheel_speed_{w}"]) for w in WHEELS])
     r = machine.wheel.dynamic_radius
@@ -317,11 +314,8 @@ def overall(metrics: dict[str, ChannelMetrics]) -> dict[str, Any]:
 
 def speed_residuals(inputs: LogInputs, predicted: dict[str, np.ndarray], r_d: float) -> np.ndarray:
     """(S, N) simulated − measured speeds in m/s: vehicle speed, then the four wheel speeds × r_d (fixed)."""
-    parts = []
-    for c in SPEED_CHANNELS:
-        scale = 1.0 if c == "vehicle_speed" else r_d
-        parts.append(scale * (predicted[c] - inputs.measured[c][1][None, :]))
-    return np.concatenate(parts, axis=1)
+    return np.concatenate([(1.0 if c == "vehicle_speed" else r_d) * (predicted[c] - inputs.measured[c][1][None, :])
+                           for c in SPEED_CHANNELS], axis=1)
 
 
 # ------------------------------------------------------------------------------------------ calibration
@@ -525,10 +519,8 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
     inputs = prepare_log(signals, machine, interp=interp, source=os.fspath(log_path))
     pred = simulate_log(inputs, machine, surfaces)
     predicted = {c: v[0] for c, v in pred.items()}
-    result = ValidationResult(log=os.fspath(log_path),
-                              machine_source=machine_source,
-                              tire_source=tire_source, surface=coeffs, inputs=inputs, predicted=predicted,
-                              metrics=compare(inputs, predicted))
+    result = ValidationResult(log=os.fspath(log_path), machine_source=machine_source, tire_source=tire_source,
+                              surface=coeffs, inputs=inputs, predicted=predicted, metrics=compare(inputs, predicted))
     if "note" in coeffs:
         result.notes.append(coeffs.pop("note"))
     if keys:
