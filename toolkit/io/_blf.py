@@ -336,6 +336,14 @@ def parse_block(data: bytes, n: int, starts: np.ndarray, cnt: np.ndarray) -> tup
     return cols, problem
 
 
+def _drop_remote(cols: dict[str, np.ndarray], remote: np.ndarray, clip: np.ndarray, cnt: np.ndarray
+                 ) -> dict[str, np.ndarray]:
+    """Count the remote frames and the kept frames' DLC clips in `cnt`; the columns without the remote frames."""
+    cnt[C_REMOTE] += int(remote.sum())
+    cnt[C_DLC_CLIP] += int((clip & ~remote).sum())
+    return {k: v[~remote] for k, v in cols.items()} if remote.any() else cols
+
+
 def _classic_columns(time: np.ndarray, w0: np.ndarray, can_id: np.ndarray, d0: np.ndarray, d1: np.ndarray,
                      cnt: np.ndarray) -> dict[str, np.ndarray]:
     """Columns when every object is a CAN_MESSAGE / CAN_MESSAGE2: u16 channel, u8 flags, u8 dlc, u32 id, 8 bytes."""
@@ -348,13 +356,7 @@ def _classic_columns(time: np.ndarray, w0: np.ndarray, can_id: np.ndarray, d0: n
     cols = {"time": time, "channel": (w0 & 0xFFFF).astype(np.int16) - np.int16(1), "id": can_id & 0x1FFFFFFF,
             "ext": (can_id & 0x80000000) != 0, "dlc": np.minimum(dlc, 8), "data": data.view(np.uint8),
             "fd": np.zeros(len(time), bool)}
-    if remote.any():
-        keep = ~remote
-        cnt[C_REMOTE] += int(remote.sum())
-        clip &= keep
-        cols = {k: v[keep] for k, v in cols.items()}
-    cnt[C_DLC_CLIP] += int(clip.sum())
-    return cols
+    return _drop_remote(cols, remote, clip, cnt)
 
 
 _MIN_RUN = 256
@@ -438,13 +440,7 @@ def regular_run(data: bytes, start: int, n: int, cnt: np.ndarray) -> tuple[dict[
             frame_data = np.ascontiguousarray(frame_data[:, :8])  # classic frames in FD objects
     cols = {"time": time, "channel": rec["ch"].astype(np.int16) - np.int16(1), "id": can_id & 0x1FFFFFFF,
             "ext": (can_id & 0x80000000) != 0, "dlc": dlc, "data": frame_data, "fd": is_fd}
-    if remote.any():
-        keep = ~remote
-        cnt[C_REMOTE] += int(remote.sum())
-        clip &= keep
-        cols = {key: v[keep] for key, v in cols.items()}
-    cnt[C_DLC_CLIP] += int(clip.sum())
-    return cols, c0 + k * stride
+    return _drop_remote(cols, remote, clip, cnt), c0 + k * stride
 
 
 class _Assembler:
