@@ -102,7 +102,11 @@ _INFO_UNITS = {"fz": " N", "B": " (-)", "C": " (-)", "D": " (-, peak μ)", "E": 
 
 def _human_info(d: dict[str, Any]) -> str:
     lines = [f"{k:>11}: {d[k]}" if isinstance(d[k], str) else f"{k:>11}: {d[k]:.10g}{_INFO_UNITS[k]}"
-             for k in ("fz", "B", "C", "D", "E", "kappa_peak", "mu_peak") if d.get(k) is not None]
+             for k in ("fz", "B", "C", "D", "E", "kappa_peak", "mu_peak") if d.get(k) is not None
+             and d[k] == d[k]]
+    if d.get("traction_peak") is False:
+        lines.append(f"{'traction':>11}: no traction-side peak; best μ on κ > 0 is {d['best_mu_traction']:.6g} "
+                     f"at κ = {d['best_mu_traction_kappa']:.6g}")
     lines.append(f"{'mf_version':>11}: {d['mf_version']}")
     lines.append(f"{'peak':>11}: {d['peak_method']}")
     return "\n".join(lines)
@@ -125,4 +129,7 @@ def tire_info(tire: str, fz: float | None, surface: str | None, as_json: bool) -
     """
     from tcal.fit.tire_io import tire_info as run
 
-    emit(run(tire, fz=fz, surface=surface), as_json, human=_human_info)
+    result = run(tire, fz=fz, surface=surface)
+    for w in result.get("warnings", []):
+        info(f"tcal tire-info: warning: {w}")
+    emit(result, as_json, human=_human_info)

@@ -24,9 +24,9 @@ from tcal.toolkit.errors import TcalError
 
 @dataclass(frozen=True)
 class TirEntry:
-    """One `KEY = value` line: the value (float or str) and its 1-based line number."""
+    """One `KEY = value` line: the value (float or str; None for an empty value) and its 1-based line number."""
 
-    value: float | str
+    value: float | str | None
     line: int
 
 
@@ -38,28 +38,45 @@ class TirFile:
     sections: dict[str, dict[str, TirEntry]] = field(default_factory=dict)
     tables: dict[str, list[list[float]]] = field(default_factory=dict)
 
-    def find(self, key: str, section: str | None = None) -> TirEntry | None:
-        """The entry for `key` in `section` (if given and present), else in any section."""
+    def find(self, key: str, section: str | None = None, *, empty: bool = False) -> TirEntry | None:
+        """The entry for `key` in `section` (if given and present), else in any section.
+
+        An empty value (`KEY =`, as MATLAB's MF-Tyre export writes for unused keys) reads as absent unless
+        `empty` is true."""
         key = key.upper()
+        hit = None
         if section and key in self.sections.get(section.upper(), {}):
-            return self.sections[section.upper()][key]
-        for entries in self.sections.values():
-            if key in entries:
-                return entries[key]
-        return None
+            hit = self.sections[section.upper()][key]
+        else:
+            for entries in self.sections.values():
+                if key in entries:
+                    hit = entries[key]
+                    break
+        if hit is not None and hit.value is None and not empty:
+            return None
+        return hit
 
     def number(self, key: str, section: str | None = None, default: float | None = None) -> float:
         """A numeric value; missing keys take `default` or raise a TcalError naming the key."""
         entry = self.find(key, section)
         if entry is None:
             if default is None:
+                blank = self.find(key, section, empty=True)
+                if blank is not None:
+                    raise TcalError(f"required key {key} has no value", path=self.source, where=f"line {blank.line}")
                 where = f"[{section}]" if section else None
                 raise TcalError(f"missing required key {key}", path=self.source, where=where)
             return float(default)
         if not isinstance(entry.value, float):
             raise TcalError(f"{key} must be a number, got {entry.value!r}", path=self.source,
                             where=f"line {entry.line}")
+        if not math.isfinite(entry.value):
+            raise TcalError(f"{key} must be finite, got {entry.value}", path=self.source, where=f"line {entry.line}")
         return entry.value
+
+    def optional(self, key: str, section: str | None = None) -> float | None:
+        """A numeric value, or None when the key is absent or empty."""
+        return None if self.find(key, section) is None else self.number(key, section)
 
     def text(self, key: str, default: str | None = None) -> str | None:
         """A value as text (numbers formatted back), or `default` when absent."""
@@ -96,9 +113,15 @@ def _strip_comment(line: str) -> str:
     return "".join(out).strip()
 
 
-def _parse_value(raw: str) -> float | str | None:
-    """A .tir value: quoted string, number (Fortran D exponents allowed) or bare word; None if malformed."""
+_EMPTY = object()
+
+
+def _parse_value(raw: str) -> float | str | object | None:
+    """A .tir value: quoted string, number (Fortran D exponents allowed) or bare word; `_EMPTY` for no value
+    at all; None if malformed."""
     raw = raw.strip()
+    if not raw:
+        return _EMPTY
     if len(raw) >= 2 and raw[0] == raw[-1] and raw[0] in "'\"":
         return raw[1:-1]
     if _NUMBER.match(raw):
@@ -136,7 +159,7 @@ def parse_tir(text: str, source: str = "<tir>") -> TirFile:
             if key in tir.sections[section]:
                 raise TcalError(f"{key} given twice in [{section}] (first on line "
                                 f"{tir.sections[section][key].line})", path=source, where=where)
-            tir.sections[section][key] = TirEntry(value, lineno)
+            tir.sections[section][key] = TirEntry(None if value is _EMPTY else value, lineno)  # type: ignore[arg-type]
             continue
         if s.startswith("{") and s.endswith("}"):  # column header of a table, e.g. {pen fz}
             continue
@@ -205,10 +228,16 @@ class LongitudinalMF:
     family: str = "MF6.1"
     mf_version: str = "61"
     source: str = ""
+    kpumin: float | None = None  # [LONG_SLIP_RANGE] validity of the fit, when the file gives it
+    kpumax: float | None = None
+    fzmin: float | None = None  # [VERTICAL_FORCE_RANGE]
+    fzmax: float | None = None
 
 
 _REQUIRED = ("pcx1", "pdx1", "pkx1")
 _SCALING = ("lfzo", "lcx", "lmux", "lex", "lkx", "lhx", "lvx")
+_RANGES = {"kpumin": "LONG_SLIP_RANGE", "kpumax": "LONG_SLIP_RANGE", "fzmin": "VERTICAL_FORCE_RANGE",
+           "fzmax": "VERTICAL_FORCE_RANGE"}
 
 
 def _family(fittyp: str | None, fmt: str | None) -> str:
@@ -229,6 +258,9 @@ def longitudinal_from_tir(tir: TirFile) -> LongitudinalMF:
     for f in fields(LongitudinalMF):
         name = f.name
         if name in ("fnomin", "family", "mf_version", "source"):
+            continue
+        if name in _RANGES:
+            values[name] = tir.optional(name.upper(), _RANGES[name])
             continue
         if name in _SCALING:
             values[name] = tir.number(name.upper(), _SCALE, default=1.0)

@@ -62,11 +62,36 @@ class TireCurve:
         return self.mu(kappa) * np.asarray(load, dtype=float)
 
 
+def _best_traction(mu: Callable[[np.ndarray], np.ndarray], hi: float) -> tuple[float, float]:
+    """Largest μ on 0 < κ ≤ hi and where it is (grid, then bounded scalar refinement)."""
+    from scipy.optimize import minimize_scalar
+
+    grid = np.linspace(hi / 4000.0, hi, 4000)
+    with np.errstate(all="ignore"):
+        vals = mu(grid)
+    if not np.any(np.isfinite(vals)):
+        return float("nan"), float("nan")
+    i = int(np.nanargmax(vals))
+    if i == 0:  # rising towards κ = 0: the supremum is the limit κ → 0+
+        return 0.0, float(mu(np.array([0.0]))[0])
+    lo_k, hi_k = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    if hi_k > lo_k:
+        res = minimize_scalar(lambda k: -float(mu(np.array([k]))[0]), bounds=(lo_k, hi_k), method="bounded",
+                              options={"xatol": 1e-12})
+        if np.isfinite(res.fun) and -res.fun >= vals[i]:
+            return float(res.x), float(-res.fun)
+    return float(grid[i]), float(vals[i])
+
+
 def curve_from_tir_params(p: LongitudinalMF, fz: float | None = None) -> TireCurve:
     """The curve of .tir coefficients at load `fz` (default FNOMIN).
 
     With SHx = SVx = 0 the peak is eq. 10's exact κ*; otherwise the full Fx0 is eq. 10 shifted, so
     κ* = κx* − SHx and μ* = D + SVx/Fz exactly (checked in the tests by bounded scalar optimisation to 1e-10).
+    When the drive side (κ > 0) has no peak at this load (Bx ≤ 0, or the peak lies at κ ≤ 0), `kappa_peak`
+    and `mu_peak` are NaN, `extras["traction_peak"]` is False and `extras["best_mu_traction"]` /
+    `["best_mu_traction_kappa"]` give the largest μ on 0 < κ ≤ KPUMAX (1.5 without one) and where it is.
+    `extras["warnings"]` lists that, a κ* outside KPUMIN..KPUMAX (extrapolated) and a load outside FZMIN..FZMAX.
     """
     load = p.fnomin if fz is None else float(fz)
     if not load > 0:
@@ -74,19 +99,50 @@ def curve_from_tir_params(p: LongitudinalMF, fz: float | None = None) -> TireCur
     lp = at_load(p, load)
     if not (math.isfinite(lp.B) and lp.D > 0):
         raise TcalError(f"μx = {lp.D:.6g} at Fz = {load:.6g} N: no friction curve at this load", path=p.source)
-    kx_star = float(kappa_peak(lp.B, lp.C, lp.E))
+    kx_star = float(kappa_peak(lp.B, lp.C, lp.E)) if lp.B > 0 else float("nan")
     k_star = kx_star - lp.shx
     m_star = lp.D + lp.svx_per_fz if math.isfinite(kx_star) else lp.D * math.sin(lp.C * math.pi / 2) + lp.svx_per_fz
     shifted = lp.shx != 0.0 or lp.svx_per_fz != 0.0
     method = ("exact: eq. 10 peak of the shifted Fx0 (κ* = κx* − SHx, μ* = Dx/Fz + SVx/Fz)" if shifted
               else "exact (eq. 10, tcal.toolkit.tire.kappa_peak)")
-    kb = float(kappa_peak(lp.B, lp.C, lp.E_braking))
-    extras = {"SHx": lp.shx, "SVx_per_Fz": lp.svx_per_fz, "E_braking": lp.E_braking,
-              "kappa_peak_braking": -kb - lp.shx, "mu_peak_braking": -lp.D + lp.svx_per_fz,
-              "fnomin": p.fnomin, "family": p.family}
+    kb = float(kappa_peak(lp.B, lp.C, lp.E_braking)) if lp.B > 0 else float("nan")
+    extras: dict[str, Any] = {"SHx": lp.shx, "SVx_per_Fz": lp.svx_per_fz, "E_braking": lp.E_braking,
+                              "kappa_peak_braking": -kb - lp.shx, "mu_peak_braking": -lp.D + lp.svx_per_fz,
+                              "fnomin": p.fnomin, "family": p.family, "traction_peak": True}
+    warnings: list[str] = []
+
+    def mu(k: np.ndarray) -> np.ndarray:
+        return fx0(p, k, load) / load
+
+    hi = p.kpumax if p.kpumax is not None and p.kpumax > 0 else MAX_ABS_SLIP
+    if not (k_star > 0):  # NaN (B ≤ 0, E > 1) or a peak on the braking side of κ = 0
+        kb_best, mb_best = _best_traction(mu, hi)
+        extras.update(traction_peak=False, best_mu_traction=mb_best, best_mu_traction_kappa=kb_best,
+                      kappa_peak_braking=float("nan"), mu_peak_braking=float("nan"))
+        why = f"Bx = {lp.B:.4g} < 0" if lp.B <= 0 else f"its peak lies at κ = {k_star:.4g} ≤ 0"
+        warnings.append(f"no traction-side peak at Fz = {load:.6g} N ({why}); the best μ on 0 < κ ≤ {hi:g} "
+                        f"is {mb_best:.4g} at κ = {kb_best:.4g}"
+                        + (" (κ → 0+)" if kb_best == 0 else ""))
+        k_star, m_star = float("nan"), float("nan")
+        method = "none: no traction-side (κ > 0) peak at this load"
+    elif p.kpumin is not None and p.kpumax is not None and not (p.kpumin <= k_star <= p.kpumax):
+        warnings.append(f"κ* = {k_star:.4g} lies outside the file's valid slip range KPUMIN..KPUMAX = "
+                        f"{p.kpumin:g}..{p.kpumax:g}: extrapolated")
+    if p.fzmin is not None and p.fzmax is not None and not (p.fzmin <= load <= p.fzmax):
+        warnings.append(f"Fz = {load:.6g} N lies outside the file's FZMIN..FZMAX = {p.fzmin:g}..{p.fzmax:g} N: "
+                        "extrapolated")
+    extras["warnings"] = warnings
     return TireCurve(coefficients=Coefficients(lp.B, lp.C, lp.D, lp.E), kappa_peak=k_star, mu_peak=m_star,
-                     fz=load, source=p.source, mf_version=p.mf_version, peak_method=method,
-                     _mu=lambda k: fx0(p, k, load) / load, extras=extras)
+                     fz=load, source=p.source, mf_version=p.mf_version, peak_method=method, _mu=mu, extras=extras)
+
+
+def require_traction_peak(curve: TireCurve) -> TireCurve:
+    """`curve` if it has a traction-side peak that traction control can seek; TcalError otherwise."""
+    if curve.extras.get("traction_peak", True) and curve.kappa_peak > 0:  # NaN fails; inf (C ≤ 1) is monotone
+        return curve
+    where = f" at Fz = {curve.fz:.6g} N" if curve.fz else ""
+    raise TcalError(f"no traction-side peak{where} (κ* = {curve.kappa_peak:.4g}): traction control has no slip "
+                    "optimum to seek on this surface", path=curve.source)
 
 
 def tir_params_from_fit(fit: dict[str, Any], source: str = "<fit>") -> LongitudinalMF:
@@ -125,13 +181,54 @@ def _select_fit(doc: dict[str, Any], source: str, surface: str | None) -> tuple[
         if str(surface) not in fits:
             raise TcalError(f"no surface {surface!r} (have: {', '.join(map(str, fits))})", path=source)
         return fits[str(surface)], str(surface)
-    if surface is not None and str(surface) != str(doc.get("surface", surface)):
-        raise TcalError(f"no surface {surface!r} in a single-surface fit", path=source)
+    if surface is not None and str(surface) != str(doc.get("surface")):
+        have = f"its surface is {doc['surface']!r}" if doc.get("surface") is not None else "it names no surface"
+        raise TcalError(f"no surface {surface!r} in a single-surface fit ({have})", path=source)
     return doc, doc.get("surface")
 
 
+#: physical ranges of eq. 10's coefficients in a FIT.json (the fitter's own bounds, μ up to 3)
+FIT_RANGES: dict[str, tuple[float, float]] = {"B": (0.0, 1e3), "C": (0.0, 2.0), "D": (0.0, 3.0), "E": (-50.0, 1.0)}
+
+
+def check_fit(fit: dict[str, Any], source: str) -> None:
+    """TcalError naming the key unless the fit's numbers are finite and physical (B > 0, 0 < C ≤ 2,
+    0 < D ≤ 3, E ≤ 1; load coefficients finite, FNOMIN > 0)."""
+    def num(key: str, v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise TcalError(f"{key} must be a number, got {v!r}", path=source)
+        if not math.isfinite(v):
+            raise TcalError(f"{key} must be finite, got {v}", path=source)
+        return float(v)
+
+    for k, (lo, hi) in FIT_RANGES.items():
+        if k in fit and fit[k] is not None:
+            v = num(k, fit[k])
+            if not (lo < v <= hi):
+                raise TcalError(f"{k} = {v:g} is outside the physical range ({lo:g}, {hi:g}] of eq. 10"
+                                + (" (μ > 3: percent, or swapped fx/fz?)" if k == "D" and v > hi else ""),
+                                path=source)
+    if fit.get("fnomin") is not None and not num("fnomin", fit["fnomin"]) > 0:
+        raise TcalError(f"fnomin must be > 0, got {fit['fnomin']}", path=source)
+    lc = fit.get("load_coefficients")
+    if fit.get("load_model", "none") == "mf61":
+        if not isinstance(lc, dict):
+            raise TcalError("load_model mf61 needs a load_coefficients object", path=source)
+        for k, v in lc.items():
+            num(f"load_coefficients.{k}", v)
+        if "PDX1" in lc and not 0 < lc["PDX1"] <= 3:
+            raise TcalError(f"load_coefficients.PDX1 = {lc['PDX1']:g} is outside (0, 3]", path=source)
+        if "PEX1" in lc and lc["PEX1"] > 1:
+            raise TcalError(f"load_coefficients.PEX1 = {lc['PEX1']:g} > 1: not a Magic Formula curvature",
+                            path=source)
+
+
 def curve_from_fit(fit: dict[str, Any], fz: float | None = None, source: str = "<fit>") -> TireCurve:
-    """The curve of one FIT.json fit; `fz` matters only for the mf61 load model (default FNOMIN)."""
+    """The curve of one FIT.json fit; `fz` matters only for the mf61 load model (default FNOMIN).
+    The numbers are checked first (`check_fit`)."""
+    if not isinstance(fit, dict):
+        raise TcalError("a fit must be a JSON object", path=source)
+    check_fit(fit, source)
     if fit.get("load_model", "none") == "mf61":
         p = tir_params_from_fit(fit, source)
         return replace(curve_from_tir_params(p, fz), source=source, mf_version="tcal-fit (mf61 load model)",

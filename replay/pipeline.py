@@ -146,9 +146,9 @@ def identify_surface(kappa: np.ndarray, mu: np.ndarray, *, rng: np.random.Genera
 
 def surface_from_tire(path: str) -> SurfaceEstimate:
     """`--tire FIT.json|FIT.tir`: the given curve, no interval from the surface."""
-    from tcal.fit.tire_io import load_tire
+    from tcal.fit.tire_io import load_tire, require_traction_peak
 
-    curve = load_tire(path)
+    curve = require_traction_peak(load_tire(path))
     B, C, D, E = (float(x) for x in curve.coefficients)
     return SurfaceEstimate(MagicFormula(B, C, D, E), [], str(path))
 
@@ -468,6 +468,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     if not isinstance(machine, MachineParams):
         machine = load_machine(reference_file("machine", log_path, machine))
     cal_obj = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement)
+    if tire is not None:
+        surface_from_tire(tire)  # a --tire without a traction-side peak is refused before any work
     full = replay_signals(log_path, dbc, mapping)
     coarse = coarse_pushes(full, cal_obj, source=src)
     if push_index is not None:
