@@ -20,6 +20,10 @@ def _fmt_ci(ci: list[float | None] | None) -> str:
 def _human_fit(d: dict[str, Any]) -> str:
     lines = []
     for k in ("B", "C", "D", "E", "kappa_peak", "mu_peak"):
+        if d[k] is None and d.get("peak_in_data") is False:
+            lines.append(f"{k:>11}: none: {d['peak_note']}; fitted curve gives {d[k + '_extrapolated']:.6g}"
+                         f"{_fmt_ci(d['ci95'].get(k))}")
+            continue
         lines.append(f"{k:>11}: {d[k]:.6g}{_fmt_ci(d['ci95'].get(k))}")
     lines.append(f"{'rmse':>11}: {d['rmse']:.4g}   r2: {d['r2']:.5f}   n: {d['n']}   loss: {d['loss']}")
     lines.append(f"{'intervals':>11}: 95 %, {d['ci_method']}")
@@ -91,8 +95,8 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
         where = "" if name is None else f" (surface {name})"
         if fit["at_bound"]:
             info(f"tcal fit-tire: warning{where}: {', '.join(fit['at_bound'])} at a bound; intervals unreliable")
-        if fit["kappa_peak"] == float("inf"):
-            info(f"tcal fit-tire: warning{where}: no interior peak (C <= 1): the data do not reach κ*")
+        if fit.get("peak_in_data") is False:
+            info(f"tcal fit-tire: warning{where}: {fit['peak_note']}")
     emit(result, as_json, human=_human)
 
 

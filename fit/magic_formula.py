@@ -7,7 +7,8 @@ Two models:
 
 Bounded robust nonlinear least squares (scipy.optimize.least_squares, trf) from several data-driven
 starts; constraints B > 0, C > 0, D > 0, E ≤ 1. Intervals from the Jacobian covariance (t quantile, delta
-method for κ*, μ*) or from a seeded pairs bootstrap (percentile). κ*, μ* use tcal.toolkit.tire (exact).
+method for κ*, μ*) or from a seeded pairs bootstrap (BCa: bias-corrected and accelerated). κ*, μ* use
+tcal.toolkit.tire (exact).
 """
 
 from __future__ import annotations
@@ -216,6 +217,12 @@ class FitResult:
     bootstrap: int = 0
     seed: int | None = None
     boot_failures: int = 0
+    slip_max: float = float("inf")  # largest |κ| in the data (the fit folds braking onto traction)
+
+    @property
+    def peak_in_data(self) -> bool:
+        """Whether κ* lies inside the measured slip range; if not, κ*, μ* are extrapolations with no upper bound."""
+        return bool(np.isfinite(self.values["kappa_peak"]) and self.values["kappa_peak"] <= self.slip_max)
 
     def mu(self, kappa: np.ndarray, fz: np.ndarray | float | None = None) -> np.ndarray:
         """Fitted μ(κ) (at Fz for the mf61 model; at FNOMIN when fz is None)."""
@@ -245,6 +252,12 @@ class FitResult:
         """
         out: dict[str, Any] = {k: self.values[k] for k in DERIVED}
         out.update(rmse=self.rmse, r2=self.r2, n=self.n, ci95=self.ci95)
+        out["peak_in_data"] = self.peak_in_data
+        if not self.peak_in_data:  # the headline is the absence of a peak, not an extrapolated number
+            out["kappa_peak_extrapolated"], out["mu_peak_extrapolated"] = out["kappa_peak"], out["mu_peak"]
+            out["kappa_peak"] = out["mu_peak"] = None
+            out["peak_note"] = (f"no peak within the measured slip range (|κ| ≤ {self.slip_max:.4g}): κ* and μ* "
+                                "have no upper bound")
         if self.model is CONSTANT:
             b, c, d, e = (float(v) for v in self.theta)
             coeffs = {"PCX1": c, "PDX1": d, "PDX2": 0.0, "PEX1": e, "PKX1": b * c * d, "PKX2": 0.0, "PKX3": 0.0}
@@ -328,6 +341,107 @@ def _theta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -
     return {name: [float(theta[j] - tq * se[j]), float(theta[j] + tq * se[j])] for j, name in enumerate(model.names)}
 
 
+def _jac_batch(theta: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """μ and ∂μ/∂(B, C, D, E) of eq. 10 for m parameter rows against m κ rows: (m, n) and (m, n, 4)."""
+    b, c, d, e = (theta[:, j:j + 1] for j in range(4))
+    bk = b * kappa
+    atbk = np.arctan(bk)
+    phi = bk - e * (bk - atbk)
+    at = np.arctan(phi)
+    s, co = np.sin(c * at), np.cos(c * at)
+    g = d * co * c / (1.0 + phi * phi)
+    jac = np.stack([g * kappa * ((1.0 - e) + e / (1.0 + bk * bk)), d * co * at, s, -g * (bk - atbk)], axis=-1)
+    return d * s, jac
+
+
+def solve_batch(theta0: np.ndarray, kappa: np.ndarray, mu: np.ndarray, iters: int = 100,
+                tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares eq. 10 fits of m data sets at once (rows of `kappa`, `mu`), all started at `theta0`.
+
+    Levenberg–Marquardt with a per-row damping, steps projected onto CONSTANT's box; it replaces one
+    scipy.optimize.least_squares call per bootstrap resample (same minimum, checked in the tests, ~50× faster).
+    Returns (θ of shape (m, 4), converged flags).
+    """
+    m = kappa.shape[0]
+    lo, hi = np.array(CONSTANT.lower), np.array(CONSTANT.upper)
+    th = np.tile(np.clip(np.asarray(theta0, dtype=float), lo, hi), (m, 1))
+    lam = np.full(m, 1e-3)
+    done = np.zeros(m, dtype=bool)
+    with np.errstate(all="ignore"):
+        pred, jac = _jac_batch(th, kappa)
+        r = pred - mu
+        cost = np.einsum("ij,ij->i", r, r)
+        for _ in range(iters):
+            jt = jac.transpose(0, 2, 1)
+            jtj = jt @ jac
+            grad = (jt @ r[:, :, None])[:, :, 0]
+            diag = np.einsum("mii->mi", jtj)
+            a = jtj + lam[:, None, None] * (np.eye(4) * np.maximum(diag, 1e-12)[:, :, None])
+            try:
+                step = -np.linalg.solve(a, grad[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                step = -np.stack([np.linalg.lstsq(ai, gi, rcond=None)[0] for ai, gi in zip(a, grad, strict=True)])
+            cand = np.clip(th + step, lo + 1e-12, hi)
+            p_c, j_c = _jac_batch(cand, kappa)
+            r_c = p_c - mu
+            c_c = np.einsum("ij,ij->i", r_c, r_c)
+            ok = np.isfinite(c_c) & (c_c <= cost) & ~done
+            small = ok & (((cost - c_c) <= tol * np.maximum(cost, 1e-300))
+                          | np.all(np.abs(cand - th) <= 1e-10 * (1.0 + np.abs(th)), axis=1))
+            th[ok], r[ok], jac[ok] = cand[ok], r_c[ok], j_c[ok]
+            cost = np.where(ok, c_c, cost)
+            lam = np.where(ok, np.maximum(lam / 3.0, 1e-12), np.minimum(lam * 8.0, 1e12))
+            done |= small | (lam >= 1e12)
+            if done.all():
+                break
+    return th, done & np.isfinite(cost)
+
+
+def _influence(model: Model, theta: np.ndarray, kappa: np.ndarray, mu: np.ndarray, dfz: np.ndarray | float,
+               loss: str, f_scale: float) -> np.ndarray:
+    """Empirical influence of each row on (B, C, D, E, κ*, μ*), n × 6 (infinitesimal jackknife):
+    L_i ∝ −∇g·A⁻¹ J_iᵀ ψ(r_i) with A = Jᵀdiag(ψ')J; a column with a non-finite gradient is NaN."""
+    jac = jacobian(model, theta, kappa, dfz)
+    r = predict(model, theta, kappa, dfz) - mu
+    a_inv = np.linalg.pinv(jac.T @ (jac * _psi_prime(loss, r, f_scale)[:, None]), rcond=1e-13)
+    lt = -(jac * _psi(loss, r, f_scale)[:, None]) @ a_inv.T  # n × p
+    g = np.zeros((len(DERIVED), model.p))
+    lo, hi = np.array(model.lower), np.array(model.upper)
+    for j in range(model.p):
+        h = 1e-6 * max(abs(theta[j]), 1e-3)
+        tp, tm = theta.copy(), theta.copy()
+        tp[j], tm[j] = min(theta[j] + h, hi[j]), max(theta[j] - h, lo[j])
+        with np.errstate(invalid="ignore"):
+            g[:, j] = (derived(model, tp) - derived(model, tm)) / (tp[j] - tm[j])
+    out = lt @ g.T
+    out[:, ~np.all(np.isfinite(g), axis=1)] = np.nan
+    return out
+
+
+def _bca_interval(samples: np.ndarray, estimate: float, influence: np.ndarray) -> list[float]:
+    """Bias-corrected and accelerated 95 % interval (Efron 1987): z0 from the share of resamples below the
+    estimate, acceleration a = ΣL³ / (6 (ΣL²)^1.5) from the influence values; percentile if a is unknown."""
+    from scipy.stats import norm
+
+    s = np.sort(samples[~np.isnan(samples)])
+    if s.size == 0 or not np.isfinite(estimate):
+        return _order_interval(samples)
+    below = (np.sum(s < estimate) + 0.5 * np.sum(s == estimate)) / s.size
+    below = min(max(below, 0.5 / s.size), 1.0 - 0.5 / s.size)
+    z0 = float(norm.ppf(below))
+    acc = 0.0
+    if np.all(np.isfinite(influence)):
+        ss = float(np.sum(influence ** 2))
+        acc = float(np.sum(influence ** 3)) / (6.0 * ss ** 1.5) if ss > 0 else 0.0
+    out = []
+    for q in (0.025, 0.975):
+        z = z0 + float(norm.ppf(q))
+        alpha = float(norm.cdf(z0 + z / (1.0 - acc * z))) if 1.0 - acc * z > 0 else (0.0 if q < 0.5 else 1.0)
+        pos = alpha * (s.size - 1)
+        out.append(float(s[int(np.floor(pos))] if q < 0.5 else s[int(np.ceil(pos))]))
+    return out
+
+
 def _order_interval(samples: np.ndarray) -> list[float]:
     """Percentile 95 % interval by order statistics (safe with ±inf samples)."""
     s = np.sort(samples[~np.isnan(samples)])
@@ -347,6 +461,32 @@ def _multistart(starts: list[np.ndarray], kappa: np.ndarray, mu: np.ndarray, sub
                     key=lambda tc: tc[1])
     return sorted((_solve(CONSTANT, th, kappa, mu, 0.0, loss, f_scale) for th, _ in trials[:2]),
                   key=lambda tc: tc[1])
+
+
+MU_MAX = 3.0  # no tyre on any surface reaches |μ| = 3; larger values are a units or column mistake
+
+
+def check_friction_data(kappa: np.ndarray, mu: np.ndarray, from_forces: bool, label: str) -> None:
+    """TcalError naming the likely cause when μ cannot be a friction coefficient: |μ| > 3 (fx/fz swapped,
+    μ in percent) or μ against the sign of the slip on most rows (fx sign convention reversed)."""
+    amax = float(np.max(np.abs(mu)))
+    if amax > MU_MAX:
+        q = float(np.quantile(np.abs(mu), 0.9))
+        if from_forces:
+            cause = ("fx and fz columns swapped?" if q > 1.5 else "forces in different units (kN vs N), "
+                     "or a few fz values near 0?")
+        else:
+            cause = "μ in percent (divide by 100)?" if q > 5 else "a units mistake or a few wild rows?"
+        i = int(np.argmax(np.abs(mu)))
+        raise TcalError(f"|μ| = Fx/Fz reaches {amax:.4g} (row {i} of the usable rows; 90 % of rows up to {q:.3g}), "
+                        f"more than any tyre can grip (> {MU_MAX:g}): {cause}", path=label)
+    moving = np.abs(kappa) > 0.02
+    if moving.sum() >= 10:
+        against = float(np.mean(np.sign(mu[moving]) == -np.sign(kappa[moving])))
+        if against > 0.5:
+            raise TcalError(f"μ has the opposite sign of slip_ratio on {100 * against:.0f} % of the rows with "
+                            "|slip| > 0.02: fx sign convention reversed (braking force positive?) or slip defined "
+                            "the other way round", path=label)
 
 
 def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, loss: str = "linear",
@@ -371,6 +511,7 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
         raise TcalError("non-finite slip or friction values", path=label)
     if np.ptp(kappa) == 0:
         raise TcalError("all rows have the same slip ratio; nothing to fit", path=label)
+    check_friction_data(kappa, mu, fz is not None, label)
     dfz: np.ndarray | float = 0.0
     if model is MF61:
         if fz is None:
@@ -428,22 +569,39 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
     failures = 0
     if bootstrap and bootstrap > 0:
         rng = np.random.default_rng(seed)
-        samples = np.empty((bootstrap, len(DERIVED)))
-        for k in range(bootstrap):
-            idx = rng.integers(0, n, n)
-            dk = dfz[idx] if isinstance(dfz, np.ndarray) else 0.0
-            th, cost = _solve(model, theta, kappa[idx], mu[idx], dk, loss, f_scale)
-            if np.isfinite(cost):
-                samples[k] = derived(model, th)
+        samples = np.full((bootstrap, len(DERIVED)), np.nan)
+        batch = model is CONSTANT and loss == "linear"
+        chunk = max(1, min(bootstrap, 2_000_000 // max(n, 1)))  # bound the (m, n, 4) Jacobian memory
+        for k0 in range(0, bootstrap, chunk if batch else 1):
+            m = min(chunk if batch else 1, bootstrap - k0)
+            idx = rng.integers(0, n, (m, n))
+            if batch:
+                ths, ok = solve_batch(theta, kappa[idx], mu[idx])
+                for j in range(m):
+                    if ok[j]:
+                        samples[k0 + j] = derived(model, ths[j])
+                    else:  # not converged in the batch: the general solver decides
+                        th, cost = _solve(model, ths[j], kappa[idx[j]], mu[idx[j]], 0.0, loss, f_scale)
+                        if np.isfinite(cost):
+                            samples[k0 + j] = derived(model, th)
             else:
-                samples[k] = np.nan
-                failures += 1
+                dk = dfz[idx[0]] if isinstance(dfz, np.ndarray) else 0.0
+                th, cost = _solve(model, theta, kappa[idx[0]], mu[idx[0]], dk, loss, f_scale)
+                if np.isfinite(cost):
+                    samples[k0] = derived(model, th)
             if progress is not None:
-                progress(1)
-        ci = {name: _order_interval(samples[:, i]) for i, name in enumerate(DERIVED)}
-        ci_method = f"bootstrap (pairs, {bootstrap} resamples, seed {seed}, percentile)"
+                for _ in range(m):
+                    progress(1)
+        failures = int(np.sum(np.isnan(samples[:, 0])))
+        infl = _influence(model, theta, kappa, mu, dfz, loss, f_scale)
+        ci = {name: _bca_interval(samples[:, i], float(vals[i]), infl[:, i]) for i, name in enumerate(DERIVED)}
+        ci_method = f"bootstrap (pairs, {bootstrap} resamples, seed {seed}, BCa)"
+    slip_max = float(np.max(np.abs(kappa)))
+    if not (np.isfinite(vals[4]) and vals[4] <= slip_max):  # the data stop before the peak: no upper bound
+        ci["kappa_peak"] = [min(ci["kappa_peak"][0], slip_max), float("inf")]
+        ci["mu_peak"] = [ci["mu_peak"][0], float("inf")]
     return FitResult(model=model, theta=theta, cov=cov, values=dict(zip(DERIVED, map(float, vals), strict=True)),
-                     ci95=ci, rmse=rmse, r2=r2, n=n, loss=loss, f_scale=f_scale, fnomin=fnomin,
+                     slip_max=slip_max, ci95=ci, rmse=rmse, r2=r2, n=n, loss=loss, f_scale=f_scale, fnomin=fnomin,
                      ci_method=ci_method, at_bound=at_bound,
                      theta_ci95=_theta_intervals(model, theta, cov, n), bootstrap=int(bootstrap or 0),
                      seed=seed if bootstrap else None, boot_failures=failures)
