@@ -50,6 +50,7 @@ def _human(result: dict[str, Any]) -> str:
 @click.option("--tz", help="IANA time zone of the logger clock (ASC/BLF local times).")
 @click.option("--format", "fmt", help="Log format if the suffix does not tell (blf, asc, candump, trc, csv, mf4).")
 @click.option("--keep-going", is_flag=True, help="On a damaged log, keep what was decoded before the fault.")
+@click.option("--allow-empty", is_flag=True, help="Accept a log without frames (writes an empty table).")
 @click.option("--list", "list_only", is_flag=True, help="Only list the DBC's messages and signals.")
 @click.option("--all-signals", is_flag=True,
               help="Every DBC signal as a Message.Signal column (SI where the unit is known); no mapping.")
@@ -58,7 +59,7 @@ def _human(result: dict[str, Any]) -> str:
 @config_defaults("log")
 def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | None, rate: float | None,
            start: float | None, stop: float | None, tz: str | None, fmt: str | None, keep_going: bool,
-           list_only: bool, all_signals: bool, absolute_time: bool, as_json: bool) -> None:
+           allow_empty: bool, list_only: bool, all_signals: bool, absolute_time: bool, as_json: bool) -> None:
     """Decode a CAN log with a DBC into canonical SI channels.
 
     Writes a wide table: `time` (s from the first frame) and one column per mapped channel, each at its
@@ -93,6 +94,7 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
 
     with progress("decoding", None, enabled=not as_json):
         result = decode_to_file(log, output, dbc, mapping, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
-                                keep_going=keep_going, all_signals=all_signals, absolute_time=absolute_time)
+                                keep_going=keep_going, allow_empty=allow_empty, all_signals=all_signals,
+                                absolute_time=absolute_time)
     info(f"wrote {result['output']}")
     emit(result, as_json, _human)

@@ -68,6 +68,12 @@ def test_real_file_outcome(path: Path):
         assert path.name in str(exc.value)
         return
     fr = read_log(path)
+    if path.name == "single_frame.asc":
+        # "d 40": a 64-byte payload whose length is written in place of the DLC code. python-can keeps 8
+        # bytes; tcal reads all 64 (the line's bytes 00 … 3F) as CAN FD and says so in a note.
+        assert len(fr) == 1 and fr.is_fd.tolist() == [True] and int(fr.dlc[0]) == 64
+        assert bytes(fr.data[0]) == bytes(range(64)) and any("DLC above 8" in n for n in fr.notes)
+        return
     ref = reference_messages(path)
     data = [m for m in ref if not m.is_error_frame and not m.is_remote_frame]
     assert len(fr) == len(data)
@@ -357,13 +363,18 @@ def test_truncated_real_mf4(tmp_path: Path):
     assert any(n.startswith("unfinalized MF4") for n in full.notes)
     raw = src.read_bytes()
     p = tmp_path / "cut.MF4"
-    p.write_bytes(raw[: len(raw) // 2])
-    got = read_log(p)
+    p.write_bytes(raw[: len(raw) // 2])  # cut inside a record: an error naming the byte
+    with pytest.raises(TcalError, match=r"truncated: record \d+ of data group 0 at file byte \d+ is cut"):
+        read_log(p)
+    with pytest.raises(PartialDataError) as exc:
+        read_log(p, keep_going=True)
+    got = exc.value.partial
     assert 0 < len(got) < len(full) and any(n.startswith("unfinalized MF4") for n in got.notes)
+    assert any("is cut" in n for n in got.notes)
     np.testing.assert_array_equal(got.data, full.data[: len(got)])
     np.testing.assert_array_equal(got.time, full.time[: len(got)])
     p.write_bytes(raw[: int(len(raw) * 0.9)])
-    with pytest.raises(TcalError, match="cannot read CAN_DataFrame group 0"):
+    with pytest.raises(TcalError, match="cannot read CAN_DataFrame group 0|is cut"):
         read_log(p)
     p.write_bytes(raw[:1000])
     with pytest.raises(TcalError, match="cannot open MF4 file"):

@@ -97,11 +97,11 @@ def test_blf_roundtrip(msgs):
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "x.blf"
         write(msgs, p)
-        check(msgs, read_log(p), relative=False)
+        check(msgs, read_log(p, allow_empty=True), relative=False)
         if msgs:
-            chunks = list(iter_log_chunks(p, chunk_frames=7))
+            chunks = list(iter_log_chunks(p, chunk_frames=7, allow_empty=True))
             assert all(len(c) <= 7 for c in chunks)
-            assert sum(len(c) for c in chunks) == len(read_log(p))
+            assert sum(len(c) for c in chunks) == len(read_log(p, allow_empty=True))
 
 
 @SETTINGS
@@ -110,7 +110,7 @@ def test_asc_roundtrip(msgs):
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "x.asc"
         write(msgs, p)
-        check(msgs, read_log(p), relative=True)
+        check(msgs, read_log(p, allow_empty=True), relative=True)
 
 
 @SETTINGS
@@ -119,7 +119,7 @@ def test_candump_roundtrip(msgs):
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "x.log"
         write(msgs, p)
-        check(msgs, read_log(p), relative=False)
+        check(msgs, read_log(p, allow_empty=True), relative=False)
 
 
 @SETTINGS
@@ -128,7 +128,7 @@ def test_trc_roundtrip(msgs):
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "x.trc"
         write(msgs, p)
-        check(msgs, read_log(p), relative=True)
+        check(msgs, read_log(p, allow_empty=True), relative=True)
 
 
 @SETTINGS
@@ -137,7 +137,8 @@ def test_csv_roundtrip(msgs):
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "x.csv"
         write(msgs, p)
-        check(msgs, read_log(p), relative=False, channels=False)  # python-can CSV has no channel column
+        # python-can CSV has no channel column
+        check(msgs, read_log(p, allow_empty=True), relative=False, channels=False)
 
 
 @settings(max_examples=60, deadline=None)
@@ -151,6 +152,11 @@ def test_blf_truncation_gives_offset_error_or_exact_prefix(msgs, frac):
         cut = int(frac * (len(raw) - 1))
         q = Path(d) / "cut.blf"
         q.write_bytes(raw[:cut])
+        if cut == 0:  # nothing left: an empty file, refused with or without keep_going
+            for kg in (False, True):
+                with pytest.raises(TcalError, match="empty file"):
+                    read_log(q, keep_going=kg)
+            return
         try:
             got = read_log(q)
         except PartialDataError:
@@ -283,7 +289,7 @@ def test_blf_signature_inside_payloads(tmp_path: Path):
                                 is_fd=(i % 5 == 0), dlc=len(data)))
     p = tmp_path / "lobj.blf"
     write(msgs, p)
-    check(msgs, read_log(p), relative=False)
+    check(msgs, read_log(p, allow_empty=True), relative=False)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3, 4])

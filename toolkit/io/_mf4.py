@@ -63,20 +63,97 @@ def _frames(cols: dict[str, np.ndarray], start: float | None, src: str, n_error:
 def _open(mdf_class, src: str):
     """(MDF, None) or (None, message). asammdf's half-built MDF4 raises in __del__ when opening fails; that
     noise is swallowed here (it would otherwise reach sys.unraisablehook)."""
+    import contextlib
     import gc
+    import io
+    import logging
     import sys
 
     hook = sys.unraisablehook
     sys.unraisablehook = lambda _unraisable: None
+    log = logging.getLogger("asammdf")
+    was_disabled = log.disabled
+    log.disabled = True  # asammdf logs tracebacks of the problems it then raises; the message is enough
     try:
         try:
-            return mdf_class(src), None
+            with contextlib.redirect_stdout(io.StringIO()):  # asammdf prints tracebacks of what it then raises
+                return mdf_class(src), None
         except Exception as exc:  # noqa: BLE001 - asammdf raises many types on bad files
             problem = str(exc) or type(exc).__name__
         gc.collect()
         return None, problem
     finally:
         sys.unraisablehook = hook
+        log.disabled = was_disabled
+
+
+def unfinished_tail(path: Path) -> str | None:
+    """For an unfinalized MF4 whose last DT block runs to the end of the file (length not yet written), walk
+    the records of each data group and say where the last one is cut, if it is (None: ends on a record).
+
+    Raw MDF 4 blocks (ASAM MDF 4.1 §4.4–4.12): HD → DG chain → CG chain (record id, data bytes, invalidation
+    bytes, VLSD flag); records are `record id + fixed bytes`, or `record id + uint32 length + bytes` for VLSD.
+    """
+    import struct
+
+    try:
+        raw = path.read_bytes()
+    except OSError:
+        return None
+
+    def block(at: int) -> tuple[bytes, int, list[int]] | None:
+        if at <= 0 or at + 24 > len(raw):
+            return None
+        ident, length, nlinks = raw[at:at + 4], *struct.unpack_from("<QQ", raw, at + 8)
+        if nlinks > 1000 or at + 24 + 8 * nlinks > len(raw):
+            return None
+        return ident, int(length), list(struct.unpack_from(f"<{nlinks}Q", raw, at + 24))
+
+    hd = block(64)
+    if hd is None or hd[0] != b"##HD" or not hd[2]:
+        return None
+    dg_at, seen = hd[2][0], 0
+    while dg_at and seen < 1000:
+        seen += 1
+        dg = block(dg_at)
+        if dg is None or dg[0] != b"##DG" or len(dg[2]) < 3:
+            return None
+        rec_id_size = raw[dg_at + 24 + 8 * len(dg[2])]
+        data_at = dg[2][2]
+        dt = block(data_at)
+        if dt is not None and dt[0] == b"##DT" and dt[1] <= 24 and rec_id_size in (1, 2, 4, 8):
+            sizes: dict[int, int] = {}  # record id → fixed size, or -1 for VLSD
+            cg_at = dg[2][1]
+            while cg_at:
+                cg = block(cg_at)
+                if cg is None or cg[0] != b"##CG":
+                    return None
+                d = cg_at + 24 + 8 * len(cg[2])
+                rid, _cycles, flags = struct.unpack_from("<QQH", raw, d)
+                nbytes, ninval = struct.unpack_from("<II", raw, d + 24)
+                sizes[int(rid)] = -1 if flags & 1 else int(nbytes + ninval)
+                cg_at = cg[2][0]
+            fmt = {1: "<B", 2: "<H", 4: "<I", 8: "<Q"}[rec_id_size]
+            pos, end, k = data_at + 24, len(raw), 0
+            while pos < end:
+                if pos + rec_id_size > end:
+                    return f"truncated: record {k + 1} of data group {seen - 1} at file byte {pos} is cut"
+                rid = struct.unpack_from(fmt, raw, pos)[0]
+                size = sizes.get(int(rid))
+                if size is None:
+                    return (f"corrupt: unknown record id {rid} at file byte {pos} (record {k + 1} of data group "
+                            f"{seen - 1})")
+                body = pos + rec_id_size
+                if size < 0:
+                    if body + 4 > end:
+                        return f"truncated: record {k + 1} of data group {seen - 1} at file byte {pos} is cut"
+                    size = 4 + struct.unpack_from("<I", raw, body)[0]
+                if body + size > end:
+                    return (f"truncated or corrupt: record {k + 1} of data group {seen - 1} at file byte {pos} is "
+                            f"cut ({end - body} of {size} bytes present)")
+                pos, k = body + size, k + 1
+        dg_at = dg[2][0]
+    return None
 
 
 def _short(gi: int, total: int, got: int) -> str:
@@ -84,6 +161,19 @@ def _short(gi: int, total: int, got: int) -> str:
 
 
 def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
+    """`_iter_mf4` with asammdf's logger silenced (it logs tracebacks of problems that tcal reports in one line)."""
+    import logging
+
+    log = logging.getLogger("asammdf")
+    was_disabled = log.disabled
+    log.disabled = True
+    try:
+        yield from _iter_mf4(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
+    finally:
+        log.disabled = was_disabled
+
+
+def _iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
     """Data frames of every CAN_DataFrame channel group; CAN_ErrorFrame / CAN_RemoteFrame groups are counted.
 
     BusChannel is 1-based in MDF bus logging and is shifted to 0-based. Times: the MDF header start time (a
@@ -101,6 +191,9 @@ def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
     src = str(path)
     with open(path, "rb") as fh:
         unfinished = fh.read(8) == b"UnFinMF "
+    cut = unfinished_tail(path) if unfinished else None
+    if cut is not None and not keep_going:
+        raise TcalError(cut, path=path)
     mdf, problem = _open(MDF, src)
     if mdf is None:
         raise TcalError(f"cannot open MF4 file: {problem}", path=path)
@@ -124,8 +217,12 @@ def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
                 groups.append((gi, int(cg.cycles_nr)))
 
         def get(gi: int, offset: int = 0, count: int | None = None):
+            import contextlib
+            import io
+
             try:
-                return mdf.get("CAN_DataFrame", gi, record_offset=offset, record_count=count, raw=False)
+                with contextlib.redirect_stdout(io.StringIO()):
+                    return mdf.get("CAN_DataFrame", gi, record_offset=offset, record_count=count, raw=False)
             except Exception as exc:  # noqa: BLE001
                 raise TcalError(f"cannot read CAN_DataFrame group {gi} at record {offset}: {exc}",
                                 path=path) from None
@@ -151,6 +248,8 @@ def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
                 if lo == 0 and unfinished:
                     out.notes.append(UNFINISHED_NOTE)
                 yield out
+            if cut is not None:
+                raise PartialDataError(cut, path=path)
             return
         parts = [_columns(get(gi), path, gi) for gi, _n in groups]
         for (gi, total), p in zip(groups, parts, strict=True):
@@ -172,3 +271,5 @@ def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
         if lo == 0 and unfinished:
             out.notes.append(UNFINISHED_NOTE)
         yield out
+    if cut is not None:
+        raise PartialDataError(cut, path=path)

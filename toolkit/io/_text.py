@@ -182,8 +182,8 @@ def _scan_asc(buf, pos, end, n, t_out, ch_out, id_out, ext_out, dlc_out, data_ou
         if p >= le or _hexval(buf[p]) < 0 or (p + 1 < le and not _is_ws(buf[p + 1])):
             return 2, pos, n, lines
         nb = dlc2len[_hexval(buf[p])]
-        if nb > 8:
-            nb = 8
+        if nb > 8:  # DLC code 9–15 on a classic line (CAN FD exported that way, or ISO's "8 bytes"): Python
+            return 2, pos, n, lines
         p += 1
         if n >= cap:
             return 1, pos, n, lines
@@ -230,6 +230,8 @@ class _Cols:
         self.fd = np.empty(cap, bool)
         self.n_error = 0
         self.n_remote = 0
+        self.n_fd_classic = 0  # classic lines with DLC code 9–15 and the full CAN FD payload
+        self.n_dlc8 = 0  # classic lines with DLC code 9–15 and 8 data bytes
 
     def __len__(self) -> int:
         return self.n
@@ -239,6 +241,7 @@ class _Cols:
         for name in ("t", "ch", "id", "ext", "dlc", "fd", "data"):
             getattr(g, name)[: self.n] = getattr(self, name)[: self.n]
         g.n, g.n_error, g.n_remote = self.n, self.n_error, self.n_remote
+        g.n_fd_classic, g.n_dlc8 = self.n_fd_classic, self.n_dlc8
         return g
 
     def add(self, t: float, ch: int, can_id: int, ext: bool, fd: bool, payload: bytes) -> None:
@@ -256,6 +259,13 @@ class _Cols:
         k = self.n
         width = 64 if k and (self.fd[:k].any() or int(self.dlc[:k].max()) > 8) else 8
         t = self.t[:k] + start if start is not None else self.t[:k].copy()
+        notes = list(notes)
+        if self.n_fd_classic:
+            notes.append(f"{self.n_fd_classic} classic ASC frame line(s) with a DLC above 8 carry a CAN FD payload: "
+                         "read in full (DLC code → length) as CAN FD")
+        if self.n_dlc8:
+            notes.append(f"{self.n_dlc8} classic ASC frame line(s) with a DLC above 8 and 8 data bytes: read as "
+                         "8 bytes (ISO 11898-1)")
         return Frames(t, self.ch[:k].copy(), self.id[:k].copy(), self.ext[:k].copy(), self.dlc[:k].copy(),
                       np.ascontiguousarray(self.data[:k, :width]), self.fd[:k].copy(), self.n_error, self.n_remote,
                       start, src, notes)
@@ -368,11 +378,25 @@ def _asc_classic(tok: list[str], t: float, base: int, rows: _Cols, lineno: int) 
         dlc = int(tok[5], base)
     except ValueError:
         raise _LineError(lineno, f"bad DLC {tok[5]!r}") from None
-    n = min(8, _DLC2LEN[dlc] if dlc < 16 else 8)
+    if 0 <= dlc < 16:
+        n = _DLC2LEN[dlc]
+    elif dlc in _DLC2LEN:  # a CAN FD length written in place of the DLC code ("d 40" = 64 bytes)
+        n = dlc
+    else:
+        raise _LineError(lineno, f"bad DLC {tok[5]!r} (neither a DLC code 0–15 nor a CAN FD length)")
+    width = 2 if base == 16 else 3
     data_tok = tok[6:6 + n]
-    if len(data_tok) < n or any(len(x) > (2 if base == 16 else 3) for x in data_tok):
-        raise _LineError(lineno, f"DLC {tok[5]} needs {n} data bytes, the line has fewer (truncated?)")
-    rows.add(t, ch, can_id, ext, False, _hex_bytes(data_tok, base, lineno))
+    got = next((i for i, x in enumerate(data_tok) if not 0 < len(x) <= width), len(data_tok))
+    fd = False
+    if n > 8 and got >= n:  # CAN FD payload on a classic line (CSS Electronics' exporter): DLC code → length
+        fd = True
+        rows.n_fd_classic += 1
+    elif n > 8 and got == 8:  # classic CAN: DLC 9–15 means 8 data bytes (ISO 11898-1)
+        n, data_tok = 8, data_tok[:8]
+        rows.n_dlc8 += 1
+    elif got < n:
+        raise _LineError(lineno, f"DLC {tok[5]} needs {n} data bytes, the line has {got} (truncated?)")
+    rows.add(t, ch, can_id, ext, fd, _hex_bytes(data_tok, base, lineno))
 
 
 def _asc_fd(tok: list[str], t: float, base: int, rows: _Cols, lineno: int) -> None:

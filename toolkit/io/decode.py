@@ -89,10 +89,21 @@ def _load_cached(cache: Path | None, dbc_path: Path) -> tuple[DecodePlan, list[C
         return None
     try:
         d = json.loads(cache.read_text(encoding="utf-8"))
+        if d.get("key") != cache.stem or d.get("digest") != _digest(d["plan"], d["mapping"]):
+            return None  # altered, or not built from these inputs: rebuild (and overwrite) it
         plan = DecodePlan.from_dict(d["plan"], str(dbc_path))
         return plan, [ChannelMap(**c) for c in d["mapping"]]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
+
+
+def _digest(plan: Any, mapping: Any) -> str:
+    """SHA-256 of a cached plan + mapping as canonical JSON: a cache entry must still be what was stored."""
+    import hashlib
+    import json
+
+    text = json.dumps({"plan": plan, "mapping": mapping}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def _store_cached(cache: Path | None, plan: DecodePlan, mapping: list[ChannelMap]) -> None:
@@ -105,8 +116,9 @@ def _store_cached(cache: Path | None, plan: DecodePlan, mapping: list[ChannelMap
         cache.parent.mkdir(parents=True, exist_ok=True)
         from ..atomic import write_text_atomic
 
-        write_text_atomic(cache, json.dumps({"plan": plan.to_dict(),
-                                             "mapping": [dataclasses.asdict(c) for c in mapping]}))
+        body = json.loads(json.dumps({"plan": plan.to_dict(), "mapping": [dataclasses.asdict(c) for c in mapping]}))
+        body.update(key=cache.stem, digest=_digest(body["plan"], body["mapping"]))
+        write_text_atomic(cache, json.dumps(body), immediate=True)  # a cache is not a command's output
     except (OSError, TcalError):
         pass  # a read-only home is no reason to fail a decode
 
@@ -257,6 +269,11 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
             keep &= rel >= start
         if stop is not None:
             keep &= rel <= stop
+        if n_total and not keep.any():
+            span = float(rel.max())
+            raise TcalError(f"the window --start {start if start is not None else 0:g} … --stop "
+                            f"{stop if stop is not None else span:g} s holds no frame (the log spans 0 … {span:.6g} s "
+                            "from its first frame)", path=frames.source or None)
         frames = frames.select(keep)
         frame_no = np.flatnonzero(keep)
         rel = rel[keep]
@@ -350,6 +367,9 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
                 rows_k, t = (o if rows_k is None else rows_k[o]), t[o]
             if t.size == 0 and c.source_address is not None:
                 notes.append(f"{c.channel}: no {c.message} frames from source address 0x{c.source_address:02X}")
+            elif rate is None and t.size > 1 and np.any(t[1:] == t[:-1]):
+                notes.append(f"{int(np.sum(t[1:] == t[:-1]))} {c.message} frame(s) share a time stamp with another "
+                             "of the same message: the table keeps the last at each time (use --rate to see both)")
             picked[key] = (t, rows_k)
         t, rows_k = picked[key]
         v = values[c.signal] if rows_k is None else values[c.signal][rows_k]
@@ -433,6 +453,11 @@ def _tabulate(series: dict[str, tuple[np.ndarray, np.ndarray]], mapping: list[Ch
         lo = start if start is not None else (min(begins) if begins else 0.0)
         lo = np.ceil(lo * rate - 1e-9) / rate
         hi = stop if stop is not None else (max(ends) if ends else lo)
+        rows = (hi - lo) * rate + 1 if hi >= lo else 0
+        if rows * (len(mapping) + 1) > MAX_TABLE_CELLS:
+            raise TcalError(f"--rate {rate:g} Hz over {hi - lo:.6g} s gives {rows:.3g} rows × {len(mapping) + 1} "
+                            f"columns (> {MAX_TABLE_CELLS:.0e} values, {8 * rows * (len(mapping) + 1) / 2**30:.1f} "
+                            "GiB): lower --rate or cut the log with --start/--stop")
         grid = lo + np.arange(int(np.floor((hi - lo) * rate + 1e-9)) + 1) / rate if hi >= lo else np.zeros(0)
         cols = {"time": grid}
         for c in mapping:
@@ -452,18 +477,61 @@ def _tabulate(series: dict[str, tuple[np.ndarray, np.ndarray]], mapping: list[Ch
     return pd.DataFrame(cols, copy=False)
 
 
-def _read(log_path: str | Path, fmt: str | None, tz: str | None, keep_going: bool) -> Frames:
+def _read(log_path: str | Path, fmt: str | None, tz: str | None, keep_going: bool,
+          allow_empty: bool = False) -> Frames:
     from .readers import read_log
 
     try:
-        return read_log(log_path, fmt, tz=tz, keep_going=keep_going)
+        return read_log(log_path, fmt, tz=tz, keep_going=keep_going, allow_empty=allow_empty)
     except PartialDataError as exc:
         if not keep_going:
             raise
         part = exc.partial if isinstance(exc.partial, Frames) else Frames.empty(source=str(log_path))
+        if not len(part) and not allow_empty:
+            raise TcalError(f"no frame readable before the fault: {exc}") from None
         if str(exc) not in part.notes:
             part.notes.append(str(exc))
         return part
+
+
+MAX_JUMP_BACK_S = 1.0  # a clock stepping back further than this is a fault, not channels interleaving
+
+
+def cut_at_clock_jump(frames: Frames, keep_going: bool) -> Frames:
+    """TcalError naming the frame where the log's clock steps back by more than MAX_JUMP_BACK_S (later frames
+    would land on the times of earlier ones and overwrite them in the table); with `keep_going` the frames
+    before the jump, with a note."""
+    t = frames.time
+    if t.size < 2:
+        return frames
+    run = np.maximum.accumulate(t)
+    back = np.flatnonzero(t[1:] < run[:-1] - MAX_JUMP_BACK_S)
+    if not back.size:
+        return frames
+    i = int(back[0]) + 1
+    fault = (f"frame {i + 1}: the clock jumps back {run[i - 1] - t[i]:.3f} s (t {run[i - 1] - t[0]:.6f} → "
+             f"{t[i] - t[0]:.6f} s from the first frame): later frames would overwrite earlier ones")
+    if not keep_going:
+        raise TcalError(fault, path=frames.source or None)
+    out = frames.select(np.arange(t.size) < i)
+    out.notes.append(f"{fault}; kept the {i} frames before the jump (--keep-going)")
+    return out
+
+
+MAX_TABLE_CELLS = 200_000_000  # 1.6 GB of float64: a resampled table larger than this is refused up front
+
+
+def check_window(rate: float | None, start: float | None, stop: float | None) -> None:
+    """TcalError unless --rate is finite and > 0 and --start/--stop are finite with start < stop."""
+    import math
+
+    for name, v in (("--rate", rate), ("--start", start), ("--stop", stop)):
+        if v is not None and not math.isfinite(v):
+            raise TcalError(f"{name} must be a finite number, got {v}")
+    if rate is not None and not rate > 0:
+        raise TcalError(f"--rate must be > 0 Hz, got {rate:g}")
+    if start is not None and stop is not None and not start < stop:
+        raise TcalError(f"--start ({start:g} s) must be before --stop ({stop:g} s)")
 
 
 def check_output(path: str | Path) -> Path:
@@ -538,7 +606,7 @@ def write_signals(signals: Any, path: str | Path, *, units: dict[str, str] | Non
 def decode_log(log_path: str | Path, dbc: str | Path | None = None, mapping: str | Path | None = None, *,
                rate: float | None = None, start: float | None = None, stop: float | None = None,
                tz: str | None = None, fmt: str | None = None, keep_going: bool = False,
-               all_signals: bool = False) -> DecodeResult:
+               all_signals: bool = False, allow_empty: bool = False) -> DecodeResult:
     """Read a CAN log and decode it into canonical SI channels (or, with `all_signals`, every DBC signal as a
     `Message.Signal` column, SI where its unit is known: see `mapping.all_signals_mapping`).
 
@@ -547,9 +615,11 @@ def decode_log(log_path: str | Path, dbc: str | Path | None = None, mapping: str
     `rate` resamples every channel onto a common grid (linear; previous value for enums/choices);
     `start`/`stop` (s from the first frame) cut the log; `tz`, `fmt`, `keep_going` go to the reader — with
     `keep_going` the frames read before a fault are decoded and the fault is listed in `stats["notes"]`.
+    A log without frames is an error unless `allow_empty`.
     """
+    check_window(rate, start, stop)
     plan, channels = resolve_inputs(dbc, mapping, all_signals)
-    frames = _read(log_path, fmt, tz, keep_going)
+    frames = cut_at_clock_jump(_read(log_path, fmt, tz, keep_going, allow_empty), keep_going)
     return decode_frames(frames, plan, channels, rate=rate, start=start, stop=stop)
 
 

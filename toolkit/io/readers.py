@@ -1,11 +1,12 @@
 """CAN log readers: BLF, ASC, candump -L, TRC, python-can CSV and MF4 → `Frames` (numpy columns).
 
-Public API: `read_log`, `iter_log_chunks`, `detect_format`, `SUPPORTED_FORMATS`.
+Public API: `read_log`, `iter_log_chunks`, `detect_format`, `sniff_format`, `SUPPORTED_FORMATS`.
 See docs/io.md ("Readers") for the behaviour on each known trap of the formats.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from functools import partial
 from pathlib import Path
@@ -38,6 +39,80 @@ def detect_format(path: str | Path) -> str:
     raise TcalError(f"unknown CAN log suffix; supported: {', '.join(SUPPORTED_FORMATS)}", path=path)
 
 
+_TEXT_FORMATS = ("asc", "candump", "trc", "csv")
+_FORMAT_TEXT = {"blf": "a Vector BLF log", "mf4": "an ASAM MDF4 log", "asc": "a Vector ASC log",
+                "candump": "a candump -L log", "trc": "a PCAN TRC log", "csv": "a python-can CSV log"}
+_CANDUMP_LINE = re.compile(rb"^\(\d+(\.\d*)?\)\s+\S+\s+[0-9A-Fa-f]+#")
+_TRC1_LINE = re.compile(rb"^\s*\d+\)\s+\d")
+_ASC_HEAD = (b"date ", b"base hex", b"base dec", b"begin triggerblock", b"internal events logged")
+
+
+def sniff_format(path: str | Path) -> tuple[str | None, str]:
+    """What the first bytes of a file look like: (format name or None, description).
+
+    Signatures: LOGG (BLF), MDF/UnFinMF (MF4), gzip, Parquet, ZIP; text logs by their first lines
+    (candump `(t) iface ID#…`, TRC `;$FILEVERSION` or `N)` lines, ASC `date`/`base` header, python-can
+    CSV header). (None, "text") when text matches none of them; (None, "empty") for a 0-byte file.
+    """
+    import gzip
+
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(4096)
+        if head[:2] == b"\x1f\x8b" and p.name.lower().endswith(".gz"):
+            with gzip.open(p, "rb") as fh:
+                head = fh.read(4096)
+    except (OSError, EOFError) as exc:
+        return None, f"unreadable ({exc})"
+    if not head:
+        return None, "empty"
+    if head[:4] == b"LOGG":
+        return "blf", _FORMAT_TEXT["blf"]
+    if head[:8] in (b"MDF     ", b"UnFinMF "):
+        return "mf4", _FORMAT_TEXT["mf4"]
+    if head[:2] == b"\x1f\x8b":
+        return None, "gzip-compressed data"
+    if head[:4] == b"PAR1":
+        return None, "a Parquet table"
+    if head[:4] == b"PK\x03\x04":
+        return None, "a ZIP archive"
+    text_bytes = bytes(range(32, 127)) + b"\t\r\n\x0c"
+    odd = sum(1 for b in head if b not in text_bytes and b < 128) + head.count(0)
+    if odd > 0.02 * len(head):
+        return None, "binary data"
+    for line in head.splitlines()[:60]:
+        s = line.strip()
+        if not s:
+            continue
+        low = s.lower()
+        if _CANDUMP_LINE.match(s):
+            return "candump", _FORMAT_TEXT["candump"]
+        if low.startswith(b";$fileversion") or _TRC1_LINE.match(line):
+            return "trc", _FORMAT_TEXT["trc"]
+        if low.startswith(_ASC_HEAD):
+            return "asc", _FORMAT_TEXT["asc"]
+        if low.startswith(b"timestamp,arbitration_id"):
+            return "csv", _FORMAT_TEXT["csv"]
+    return None, "text"
+
+
+def check_content(path: Path, fmt: str) -> str:
+    """TcalError when the content clearly is something else than `fmt` (saying what it looks like);
+    returns the sniffed description."""
+    got, desc = sniff_format(path)
+    if desc == "empty":
+        return desc
+    lead = {"blf": "not a BLF file (no LOGG signature at byte 0): ",
+            "mf4": "not an MF4 file (no MDF/UnFinMF identification at byte 0): "}.get(fmt, "")
+    if got is not None and got != fmt:
+        raise TcalError(f"{lead}content looks like {desc}, not {_FORMAT_TEXT[fmt]} (wrong suffix or --format? "
+                        f"--format {got} reads it)", path=path)
+    if got is None and (fmt not in _TEXT_FORMATS or desc != "text"):
+        raise TcalError(f"{lead}content looks like {desc}, not {_FORMAT_TEXT[fmt]}", path=path)
+    return desc
+
+
 def _check_fmt(path: Path, fmt: str | None) -> str:
     if fmt is None:
         return detect_format(path)
@@ -55,7 +130,7 @@ def log_format(path: str | Path, fmt: str | None = None) -> str:
 
 
 def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None = None, keep_going: bool = False,
-                    chunk_frames: int = 1_000_000) -> Iterator[Frames]:
+                    chunk_frames: int = 1_000_000, allow_empty: bool = False) -> Iterator[Frames]:
     """Yield the data frames of a CAN log in chunks of at most `chunk_frames` rows.
 
     Error and remote frames are counted in `n_error` / `n_remote`, not stored (the sums over the chunks are
@@ -63,7 +138,9 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
     A fault raises TcalError naming the byte offset or frame/line; with `keep_going` the frames read before
     the fault are yielded, and then PartialDataError is raised (its `partial` is None for iteration;
     `read_log` fills it with everything read before the fault). Bad arguments (unknown suffix or zone, missing
-    file) raise at the call, before iteration.
+    file) and content that is clearly another format (`sniff_format`) raise at the call, before iteration.
+    A log without any frame is a TcalError unless `allow_empty`
+    (`tcal.toolkit.io.decode` also refuses a clock that steps back by more than a second.)
     """
     path = Path(path)
     fmt = _check_fmt(path, fmt)
@@ -71,6 +148,11 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
         raise TcalError("no such file", path=path)
     if chunk_frames < 1:
         raise ValueError("chunk_frames must be >= 1")
+    if check_content(path, fmt) == "empty":
+        if not allow_empty:
+            raise TcalError("empty file (0 bytes): no CAN frames (pass --allow-empty to accept an empty log)",
+                            path=path)
+        return iter([Frames.empty(source=str(path))])
     if fmt == "blf":
         from ._blf import iter_blf as it
     elif fmt == "asc":
@@ -85,17 +167,28 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
         from ._text import zone
 
         zone(tz)  # fail early on an unknown zone name
-    return it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
+    return _guarded(it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames), path, allow_empty)
+
+
+def _guarded(chunks: Iterator[Frames], path: Path, allow_empty: bool) -> Iterator[Frames]:
+    """Pass chunks through; a log that ends without any frame (data, error or remote) is a TcalError."""
+    seen = 0
+    for chunk in chunks:
+        seen += len(chunk) + chunk.n_error + chunk.n_remote
+        yield chunk
+    if seen == 0 and not allow_empty:
+        raise TcalError("no CAN frames in the log (pass --allow-empty to accept an empty log)", path=path)
 
 
 def read_log(path: str | Path, fmt: str | None = None, *, tz: str | None = None, keep_going: bool = False,
-             chunk_frames: int = 1_000_000) -> Frames:
+             chunk_frames: int = 1_000_000, allow_empty: bool = False) -> Frames:
     """Read a whole CAN log into one `Frames` (see `iter_log_chunks` for the options).
 
     With `keep_going=True` a fault part-way raises PartialDataError whose `partial` is a `Frames` holding
     every frame read before the fault (and a note naming it).
     """
-    chunks = iter_log_chunks(path, fmt, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
+    chunks = iter_log_chunks(path, fmt, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames,
+                             allow_empty=allow_empty)
     hint = None
     if _check_fmt(Path(path), fmt) == "blf":
         from ._blf import frame_count_hint
@@ -262,6 +355,22 @@ class _Rows:
                       dlc, data.copy(), fd, self.n_error, self.n_remote, start, source, notes)
 
 
+_TRC_EVENT_TYPES = {"ST", "EC", "ER", "EV", "Warng", "Error", "Err"}
+
+
+def _trc_line_no(path: Path, text: str) -> str:
+    """'line N: ' of the first line of `path` equal to `text` (stripped), or '' if not found."""
+    want = text.strip()
+    try:
+        with open(path, encoding="latin-1") as fh:
+            for i, line in enumerate(fh, 1):
+                if line.strip() == want:
+                    return f"line {i}: "
+    except OSError:
+        pass
+    return ""
+
+
 def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
                      chunk_frames: int) -> Iterator[Frames]:
     """TRC (PCAN-View, 1-based channels on disk → 0-based) and python-can CSV, through python-can readers.
@@ -275,15 +384,30 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
 
     src = str(path)
     warnings: list[str] = []
+    last_line = [""]
+    skipped = [0]
 
     class _Catch(logging.Handler):
         def emit(self, record: logging.LogRecord) -> None:
             text = record.getMessage()
-            if record.levelno >= logging.WARNING and not text.endswith("''"):  # blank lines are harmless
+            if record.levelno == logging.DEBUG:
+                if text.startswith("TRCReader: Parse '"):
+                    last_line[0] = text[len("TRCReader: Parse '"):-1]
+                return
+            if text.startswith("TRCReader: Unsupported type"):
+                kind = text.split("'")[1] if text.count("'") >= 2 else ""
+                if kind in _TRC_EVENT_TYPES:  # status, error counter, events: not frames
+                    skipped[0] += 1
+                else:
+                    warnings.append(f"{_trc_line_no(path, last_line[0])}not a TRC message line "
+                                    f"(type {kind!r}): {last_line[0].strip()[:60]!r}")
+            elif record.levelno >= logging.WARNING and not text.endswith("''"):  # blank lines are harmless
                 warnings.append(text)
 
     log = logging.getLogger("can.io.trc")
     handler = _Catch()
+    old_level = log.level
+    log.setLevel(logging.DEBUG)
     log.addHandler(handler)
     rows = _Rows()
     k = 0  # messages seen (data, error, remote)
@@ -333,8 +457,11 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
         fault = f"{where(k)}: cannot parse ({type(exc).__name__}: {exc})"
     finally:
         log.removeHandler(handler)
+        log.setLevel(old_level)
         if reader is not None:
             reader.stop()
+    if skipped[0]:
+        notes.append(f"{skipped[0]} TRC status/event line(s) skipped (not frames)")
     if fault is not None and not keep_going:
         raise TcalError(fault, path=path)
     out = rows.frames(src, None, notes)
