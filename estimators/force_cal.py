@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
@@ -210,7 +211,10 @@ def calibration_from_dict(d: dict[str, Any], source: str = "<calibration>") -> F
         if feats != FEATURES:
             raise TcalError(f"feature set {feats} is not the one this tcal uses", path=source)
         impl = ImplementParams(**{k: float(v) for k, v in d["implement"].items()})
-        impl.validate()
+        try:
+            impl.validate()
+        except TcalError as exc:
+            raise TcalError(str(exc), path=source) from None
         return ForceCalibration(
             machine_name=str(d["machine_name"]), machine_id=str(d["machine_id"]), implement=impl,
             weights=np.asarray(d["weights"], dtype=float), lam=float(d["lambda"]),
@@ -220,6 +224,37 @@ def calibration_from_dict(d: dict[str, Any], source: str = "<calibration>") -> F
             validation=dict(d["validation"]), noise_gain_ref=float(d.get("noise_gain_ref", 0.0)))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise TcalError(f"malformed force calibration ({type(exc).__name__}: {exc})", path=source) from None
+
+
+def check_calibration(cal: ForceCalibration, source: str) -> ForceCalibration:
+    """TcalError naming the key unless every number is finite and physical: len(weights) = len(features),
+    λ ≥ 0, ranges low ≤ high, filter variances and time constants ≥ 0 (R > 0), 0 ≤ step α < 1."""
+    def bad(key: str, why: str) -> TcalError:
+        return TcalError(f"{key} {why}", path=source)
+
+    w = cal.weights
+    if w.ndim != 1 or w.size != len(cal.feature_names):
+        raise bad("weights", f"must hold {len(cal.feature_names)} numbers, got shape {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise bad("weights", "must be finite")
+    for key, v in (("lambda", cal.lam), ("noise_gain_ref", cal.noise_gain_ref)):
+        if not (math.isfinite(v) and v >= 0):
+            raise bad(key, f"must be finite and >= 0, got {v}")
+    if not all(math.isfinite(c) for c in cal.center):
+        raise bad("center", f"must be finite, got {list(cal.center)}")
+    for k, (lo, hi) in cal.ranges.items():
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise bad(f"ranges.{k}", f"must be finite with low <= high, got [{lo}, {hi}]")
+    f = cal.filter
+    for key in ("meas_var", "accel_psd", "bias_var", "bias_tau", "meas_lag", "step_threshold"):
+        v = float(getattr(f, key))
+        if not (math.isfinite(v) and v >= 0):
+            raise bad(f"filter.{key}", f"must be finite and >= 0, got {v}")
+    if not f.meas_var > 0:
+        raise bad("filter.meas_var", f"must be > 0, got {f.meas_var}")
+    if not 0 <= f.step_alpha < 1:
+        raise bad("filter.step_alpha", f"must be in [0, 1), got {f.step_alpha}")
+    return cal
 
 
 def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implement: ImplementParams
@@ -240,7 +275,7 @@ def load_calibration(path: str | os.PathLike[str]) -> ForceCalibration:
         d = json.loads(p.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise TcalError(f"not valid JSON ({exc})", path=p) from None
-    return calibration_from_dict(d, source=str(p))
+    return check_calibration(calibration_from_dict(d, source=str(p)), str(p))
 
 
 def _range(x: np.ndarray, margin: float) -> tuple[float, float]:

@@ -96,9 +96,16 @@ def curve_from_tir_params(p: LongitudinalMF, fz: float | None = None) -> TireCur
     load = p.fnomin if fz is None else float(fz)
     if not load > 0:
         raise TcalError(f"load must be > 0 N, got {load}", path=p.source)
-    lp = at_load(p, load)
+    with np.errstate(all="ignore"):
+        lp = at_load(p, load)
     if not (math.isfinite(lp.B) and lp.D > 0):
         raise TcalError(f"μx = {lp.D:.6g} at Fz = {load:.6g} N: no friction curve at this load", path=p.source)
+    checks = {"μx (Dx/Fz)": (lp.D, 0.0, 3.0), "Cx": (lp.C, 0.0, 2.0), "SHx": (lp.shx, -0.5, 0.5),
+              "SVx/Fz": (lp.svx_per_fz, -0.5, 0.5), "Ex": (lp.E, -1e3, 1.0), "Ex (braking)": (lp.E_braking, -1e3, 1.0)}
+    for name, (v, lo, hi) in checks.items():
+        if not (math.isfinite(v) and lo < v <= hi):
+            raise TcalError(f"{name} = {v:.6g} at Fz = {load:.6g} N is outside the physical range ({lo:g}, {hi:g}] "
+                            "(check the file's coefficients and scaling factors)", path=p.source)
     kx_star = float(kappa_peak(lp.B, lp.C, lp.E)) if lp.B > 0 else float("nan")
     k_star = kx_star - lp.shx
     m_star = lp.D + lp.svx_per_fz if math.isfinite(kx_star) else lp.D * math.sin(lp.C * math.pi / 2) + lp.svx_per_fz
@@ -216,11 +223,12 @@ def check_fit(fit: dict[str, Any], source: str) -> None:
             raise TcalError("load_model mf61 needs a load_coefficients object", path=source)
         for k, v in lc.items():
             num(f"load_coefficients.{k}", v)
-        if "PDX1" in lc and not 0 < lc["PDX1"] <= 3:
-            raise TcalError(f"load_coefficients.PDX1 = {lc['PDX1']:g} is outside (0, 3]", path=source)
-        if "PEX1" in lc and lc["PEX1"] > 1:
-            raise TcalError(f"load_coefficients.PEX1 = {lc['PEX1']:g} > 1: not a Magic Formula curvature",
-                            path=source)
+        for k, (lo, hi) in {"PCX1": (0.0, 2.0), "PDX1": (0.0, 3.0), "PEX1": (-50.0, 1.0), "PKX1": (0.0, 1e4)}.items():
+            if k not in lc:
+                raise TcalError(f"load_coefficients has no {k}", path=source)
+            if not lo < lc[k] <= hi:
+                raise TcalError(f"load_coefficients.{k} = {lc[k]:g} is outside the physical range ({lo:g}, {hi:g}]",
+                                path=source)
 
 
 def curve_from_fit(fit: dict[str, Any], fz: float | None = None, source: str = "<fit>") -> TireCurve:

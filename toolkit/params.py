@@ -177,6 +177,18 @@ def _check_value(section: str, f: Any, value: Any) -> float:
     return value
 
 
+#: ranges a machine file must respect (wheel loaders of a few hundred kg to a few hundred t, with margin)
+PHYSICAL_RANGES: dict[tuple[str, str], tuple[float, float, str]] = {
+    ("chassis", "mass"): (100.0, 1e6, "kg"),
+    ("chassis", "cg_height"): (0.0, 20.0, "m"),
+    ("chassis", "rolling_resistance"): (0.0, 0.5, ""),
+    ("wheel", "dynamic_radius"): (0.05, 5.0, "m"),
+    ("wheel", "inertia"): (0.0, 1e5, "kg m²"),
+    ("driveline", "diff_ratio"): (0.1, 1000.0, ""),
+    ("brake", "max_pressure"): (0.0, 1e9, "Pa"),
+}
+
+
 def validate(m: MachineParams) -> None:
     """Cross-field checks (each message names the keys)."""
     for section, cls in _sections().items():
@@ -185,6 +197,10 @@ def validate(m: MachineParams) -> None:
             _check_value(section, f, getattr(sec, f.name))
     if m.chassis.wheelbase <= 0:
         raise TcalError("[chassis] cg_to_front + cg_to_rear (wheelbase l1 + l2) must be > 0")
+    for (section, key), (lo, hi, unit) in PHYSICAL_RANGES.items():
+        v = float(getattr(getattr(m, section), key))
+        if not lo <= v <= hi:
+            raise TcalError(f"[{section}] {key} = {v:g} {unit} is outside the physical range {lo:g} … {hi:g} {unit}")
     if hasattr(m.implement, "validate"):
         m.implement.validate()
 

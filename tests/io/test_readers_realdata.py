@@ -314,8 +314,9 @@ def test_truncated_candump(tmp_path: Path):
     with pytest.raises(TcalError, match=r"line 41: not a candump -L line"):
         read_log(p)
     p.write_text("".join(lines[:40]) + lines[40][:46])  # cut inside the data field, even digit count
-    fr = read_log(p)
-    assert len(fr) == 41 and any("line 41 (the last) has no end-of-line" in n for n in fr.notes)
+    fr = read_log(p)  # the cut frame would carry fewer bytes than sent: not read, and said so
+    assert len(fr) == 40 and any("line 41 (the last) has no end-of-line: its frame was not read" in n
+                                 for n in fr.notes)
 
 
 def test_chunks_concatenate_to_the_whole():

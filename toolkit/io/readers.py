@@ -167,17 +167,44 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
         from ._text import zone
 
         zone(tz)  # fail early on an unknown zone name
-    return _guarded(it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames), path, allow_empty)
+    return _guarded(it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames), path, allow_empty, fmt)
 
 
-def _guarded(chunks: Iterator[Frames], path: Path, allow_empty: bool) -> Iterator[Frames]:
-    """Pass chunks through; a log that ends without any frame (data, error or remote) is a TcalError."""
+def _guarded(chunks: Iterator[Frames], path: Path, allow_empty: bool, fmt: str) -> Iterator[Frames]:
+    """Pass chunks through (one behind); a log that ends without any frame (data, error or remote) is a
+    TcalError."""
     seen = 0
-    for chunk in chunks:
-        seen += len(chunk) + chunk.n_error + chunk.n_remote
-        yield chunk
+    prev: Frames | None = None
+    try:
+        for chunk in chunks:
+            seen += len(chunk) + chunk.n_error + chunk.n_remote
+            if prev is not None:
+                yield prev
+            prev = chunk
+    except PartialDataError:
+        if prev is not None:
+            yield prev
+        raise
+    if prev is not None:
+        yield prev
     if seen == 0 and not allow_empty:
         raise TcalError("no CAN frames in the log (pass --allow-empty to accept an empty log)", path=path)
+
+
+def _last_line_unterminated(path: Path) -> bool:
+    """Whether a text file's last line holds something other than blanks and has no end-of-line."""
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(0, 2)
+            size = fh.tell()
+            fh.seek(max(0, size - 4096))
+            tail = fh.read()
+    except OSError:
+        return False
+    if not tail or tail[-1:] in (b"\n", b"\r"):
+        return False
+    last = tail.rsplit(b"\n", 1)[-1].strip()
+    return bool(last) and not last.startswith(b";")
 
 
 def read_log(path: str | Path, fmt: str | None = None, *, tz: str | None = None, keep_going: bool = False,
@@ -334,6 +361,10 @@ class _Rows:
     def __len__(self) -> int:
         return len(self.t)
 
+    def drop_last(self) -> None:
+        for col in (self.t, self.ch, self.id, self.ext, self.fd, self.data):
+            col.pop()
+
     def add(self, t: float, ch: int, can_id: int, ext: bool, fd: bool, data: bytes) -> None:
         self.t.append(t)
         self.ch.append(ch)
@@ -415,6 +446,7 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
     start: float | None = None
     notes: list[str] = []
     fault: str | None = None
+    last_kind = ""  # kind of the last message read: data, error, remote
 
     def where(i: int) -> str:
         return f"line {i + 2}" if fmt == "csv" else f"message {i + 1}"
@@ -436,10 +468,13 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
             k += 1
             if msg.is_error_frame:
                 rows.n_error += 1
+                last_kind = "error"
                 continue
             if msg.is_remote_frame:
                 rows.n_remote += 1
+                last_kind = "remote"
                 continue
+            last_kind = "data"
             d = bytes(msg.data)
             need = (dlc2len(msg.dlc) if msg.is_fd else min(msg.dlc, 8)) if fmt == "trc" else msg.dlc
             if len(d) < need:
@@ -451,6 +486,7 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
                 yield rows.frames(src, None, notes)
                 notes = []
                 rows = _Rows()
+                last_kind = ""  # already yielded
         if fault is None and warnings:
             fault = f"after {where(k - 1) if k else 'the header'}: {warnings[0]}"
     except Exception as exc:  # python-can raises many types on bad input
@@ -462,6 +498,16 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
             reader.stop()
     if skipped[0]:
         notes.append(f"{skipped[0]} TRC status/event line(s) skipped (not frames)")
+    if fault is None and k and last_kind and _last_line_unterminated(path):
+        # a cut inside the last line can leave a wrong value ("0" of "0A", a shortened time): not read
+        if last_kind == "data":
+            rows.drop_last()
+        elif last_kind == "error":
+            rows.n_error -= 1
+        else:
+            rows.n_remote -= 1
+        notes.append(f"the last line ({where(k - 1)}) has no end-of-line: its frame was not read, as the file may "
+                     "have been cut there")
     if fault is not None and not keep_going:
         raise TcalError(fault, path=path)
     out = rows.frames(src, None, notes)
