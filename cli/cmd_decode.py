@@ -86,12 +86,14 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
     if output is None:
         raise click.UsageError("missing -o OUT.parquet|OUT.csv")
     from tcal.toolkit.io.decode import decode_to_file
+    from tcal.toolkit.outputs import check_outputs
 
     if all_signals and mapping is not None:  # a mapping from tcal.toml does not apply to --all-signals
         src = click.get_current_context().get_parameter_source("mapping")
         if src is not click.core.ParameterSource.COMMANDLINE:
             mapping = None
 
+    check_outputs([(output, (".parquet", ".csv"), "output table")], inputs=[log, dbc, mapping])
     with progress("decoding", None, enabled=not as_json):
         result = decode_to_file(log, output, dbc, mapping, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
                                 keep_going=keep_going, allow_empty=allow_empty, all_signals=all_signals,

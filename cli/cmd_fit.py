@@ -54,7 +54,7 @@ def _human(result: dict[str, Any]) -> str:
 @click.option("--plot", "plot", type=click.Path(dir_okay=False), help="Plot data, fit, band, κ*, residuals.")
 @click.option("--loss", type=click.Choice(["linear", "soft_l1", "huber"]), default="linear", show_default=True,
               help="Least-squares loss; soft_l1/huber resist outliers.")
-@click.option("--bootstrap", type=click.IntRange(min=0), default=0, show_default=True,
+@click.option("--bootstrap", type=click.IntRange(min=0, max=100_000), default=0, show_default=True,
               help="Bootstrap resamples for the intervals (0: Jacobian covariance + delta method).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Bootstrap random seed.")
 @click.option("--load-model", type=click.Choice(["none", "mf61"]), default="none", show_default=True,
@@ -80,7 +80,10 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
       tcal fit-tire tyre_test.csv --load-model mf61 --fnomin 9000
     """
     from tcal.fit.tire_io import fit_tire_file
+    from tcal.toolkit.outputs import check_outputs
 
+    check_outputs([*((o, (".json", ".tir"), "fit output") for o in outputs),
+                   (plot, (".png", ".pdf", ".svg"), "plot")], inputs=[data])
     with progress("bootstrap", total=None if not bootstrap else bootstrap, enabled=bootstrap > 0) as advance:
         result = fit_tire_file(data, outputs=outputs, plot=plot, loss=loss, bootstrap=bootstrap, seed=seed,
                                load_model=load_model, fnomin=fnomin, slip_col=slip_col, fx_col=fx_col,

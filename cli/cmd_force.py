@@ -47,7 +47,9 @@ def calibrate_force(cal_log: str, output: str, dbc: str | None, mapping: str | N
       tcal calibrate-force cal_run.parquet -o cal.json --machine my_loader.toml --json
     """
     from tcal.estimators.force import run_calibrate_force
+    from tcal.toolkit.outputs import check_outputs
 
+    check_outputs([(output, (".json",), "calibration file")], inputs=[cal_log, dbc, mapping, machine])
     with progress("calibrating push force", None, enabled=not as_json):
         result = run_calibrate_force(cal_log, output, dbc=dbc, mapping=mapping, machine=machine)
     info(f"wrote {result['output']}")
@@ -78,10 +80,12 @@ def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | Non
       tcal estimate-force run.parquet --cal cal.json --smooth -o force.csv --json
     """
     from tcal.estimators.force import run_estimate_force
+    from tcal.toolkit.outputs import check_outputs
 
     if cal is None:
         raise click.UsageError("missing --cal CAL.json (or `cal` in the log's tcal.toml)")
 
+    check_outputs([(output, (".csv",), "force table")], inputs=[log, cal, dbc, mapping, machine])
     with progress("estimating push force", None, enabled=not as_json):
         result = run_estimate_force(log, cal, output, smooth=smooth, dbc=dbc, mapping=mapping, machine=machine)
     for w in result.get("warnings", []):

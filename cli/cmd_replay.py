@@ -90,15 +90,28 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
     """
     from tcal.replay.pipeline import replay_log
     from tcal.toolkit.atomic import write_text_atomic
+    from tcal.toolkit.outputs import check_outputs
 
     from .common import to_json
 
-    if report_path is not None:
-        from tcal.replay.report_plot import check_report_path
-
-        check_report_path(report_path)  # before the long part
     options = {"dbc": dbc, "map": mapping, "machine": machine, "cal": cal, "tire": tire,
                "setpoint0": setpoint0, "es": es_mode, "push": push_index}
+    rrd: Path | None = None
+    rec_id = ""
+    if not no_rerun:
+        from tcal.replay.recording import recording_id_for
+
+        base = Path(out_path).parent if out_path else Path(log).parent
+        if rrd_path:
+            rrd = Path(rrd_path)
+        elif Path(log).is_file():  # a missing log is replay_log's error
+            rec_id = recording_id_for(log, options)
+            rrd = base / f"{Path(log).stem}.{rec_id[-8:]}.rrd"
+    from tcal.replay.report_plot import REPORT_SUFFIXES
+
+    check_outputs([(out_path, (".json",), "report"), (rrd, (".rrd",), "rerun recording"),
+                   (report_path, REPORT_SUFFIXES, "plot report")],
+                  inputs=[log, dbc, mapping, machine, cal, tire])  # before the long part
     with progress("replay", total=6 + (report_path is not None)) as advance:
         report = replay_log(log, dbc=dbc, mapping=mapping, machine=machine, cal=cal, tire=tire, setpoint0=setpoint0,
                             es_mode=es_mode, progress=advance, push_index=push_index)
@@ -106,9 +119,9 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
         if not no_rerun:
             from tcal.replay.recording import recording_id_for, recording_name_for, write_recording
 
-            rec_id = recording_id_for(log, options)
-            base = Path(out_path).parent if out_path else Path(log).parent
-            rrd = Path(rrd_path) if rrd_path else base / f"{Path(log).stem}.{rec_id[-8:]}.rrd"
+            rec_id = rec_id or recording_id_for(log, options)
+            if rrd is None:
+                rrd = base / f"{Path(log).stem}.{rec_id[-8:]}.rrd"
             write_recording(rrd, report.recording, recording_id=rec_id,
                             recording_name=recording_name_for(log, {k: v for k, v in options.items()
                                                                      if k not in ("setpoint0", "es")}

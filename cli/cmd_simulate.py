@@ -48,9 +48,11 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float 
     """
     from tcal.toolkit.atomic import atomic_path
     from tcal.toolkit.control import ESParams
+    from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import load_machine
     from tcal.toolkit.scenarios import get_scenario, summarize_scenario, summary_frame, with_duration
 
+    check_outputs([(csv_path, (".csv",), "time series"), (plot_path, (".png",), "plot")], inputs=[machine])
     scenario = with_duration(get_scenario(scenario_name), duration)
     summary = summarize_scenario(load_machine(machine), scenario, setpoint=setpoint, es=ESParams(mode=es_mode))
     result = summary.to_dict()

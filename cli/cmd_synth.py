@@ -35,6 +35,7 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
       tcal synth force-calibration -o cal.blf --seed 3 --json
       tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/
     """
+    from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import load_machine
     from tcal.toolkit.synth import synth_fleet, synth_log
 
@@ -48,6 +49,7 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
         return
     if out_path is None:
         raise click.UsageError("missing -o OUT.blf|OUT.asc (or --fleet N DIR)")
+    check_outputs([(out_path, (".blf", ".asc"), "log")], inputs=[machine])
     with progress(f"simulating and encoding {run_name}", None, enabled=not as_json):
         res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine))
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")

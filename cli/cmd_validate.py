@@ -80,7 +80,10 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
       tcal validate run.blf --machine m.toml --fit-params mass,rolling_resistance -o m_cal.toml
     """
     from tcal.fit.validate import validate_log
+    from tcal.toolkit.outputs import check_outputs
 
+    check_outputs([(output, (".toml",), "machine file"), (plot_path, (".png",), "plot")],
+                  inputs=[log, machine, tire, dbc, mapping])
     names = [p for p in fit_params.split(",")] if fit_params is not None else None
     with progress("calibrating", None, enabled=bool(names)) as advance:
         result = validate_log(log, machine=machine, tire=tire, dbc=dbc, mapping=mapping, fit_params=names,

@@ -87,6 +87,7 @@ def _fail(line: str, message: str, code: int, as_json: bool) -> None:
 def main(argv: list[str] | None = None) -> Any:
     """Entry point: run the group, turning bad input into one line on stderr and exit 2."""
     from tcal.toolkit.errors import TcalError
+    from tcal.toolkit.outputs import Terminated, all_or_nothing
 
     args = sys.argv[1:] if argv is None else list(argv)
     as_json = "--json" in args[: args.index("--")] if "--" in args else "--json" in args
@@ -96,10 +97,15 @@ def main(argv: list[str] | None = None) -> Any:
 
     set_compile_notice(spinner)  # "compiling the simulator kernel (first run only)" when the JIT compiles
     try:
-        rv = cli.main(args=args, prog_name="tcal", standalone_mode=False)
+        with all_or_nothing():  # a command's outputs are written when it succeeds, or not at all
+            rv = cli.main(args=args, prog_name="tcal", standalone_mode=False)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
-    except click.Abort:
+    except Terminated:
+        _fail("tcal: terminated (nothing written)", "terminated (nothing written)", 143, as_json)
+    except click.Abort as exc:
+        if isinstance(exc.__context__, KeyboardInterrupt) or isinstance(exc.__cause__, KeyboardInterrupt):
+            _fail("tcal: interrupted (nothing written)", "interrupted (nothing written)", 130, as_json)
         _fail("tcal: aborted", "aborted", 1, as_json)
     except click.UsageError as exc:
         cmd = exc.ctx.command_path if exc.ctx else "tcal"
@@ -108,6 +114,9 @@ def main(argv: list[str] | None = None) -> Any:
         _fail(f"tcal: {exc.format_message()}", exc.format_message(), exc.exit_code if exc.exit_code else 1, as_json)
     except TcalError as exc:
         _fail(f"tcal: error: {exc}", str(exc), 2, as_json)
+    except OSError as exc:  # a file the command opened itself (permission, missing, disk full)
+        where = f"{exc.filename}: " if exc.filename else ""
+        _fail(f"tcal: error: {where}{exc.strerror or exc}", f"{where}{exc.strerror or exc}", 2, as_json)
     except KeyboardInterrupt:
         click.echo("tcal: interrupted", err=True)
         sys.exit(130)

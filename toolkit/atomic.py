@@ -15,32 +15,48 @@ from .errors import TcalError
 
 
 @contextmanager
-def atomic_path(target: str | os.PathLike[str], suffix: str | None = None) -> Iterator[Path]:
+def atomic_path(target: str | os.PathLike[str], suffix: str | None = None, *, immediate: bool = False
+                ) -> Iterator[Path]:
     """Yield a temporary path next to `target`; on success it is renamed onto `target`.
 
-    On any exception the temporary file is removed and `target` is left untouched.
+    On any exception (also SIGTERM inside `tcal.toolkit.outputs.all_or_nothing`) the temporary file is removed
+    and `target` is left untouched. Inside `all_or_nothing` the rename waits for the end of that block (all
+    outputs of a command or none), unless `immediate` (caches). An OS error (permission, disk full, a folder
+    gone) is a TcalError naming `target`.
     """
+    from .outputs import active_transaction
+
     target = Path(target)
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise TcalError("output folder does not exist", path=folder)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix or ".tmp", dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix or ".tmp", dir=folder)
+    except OSError as exc:
+        raise TcalError(f"cannot write: {exc.strerror or exc}", path=target) from None
     os.close(fd)
     tmp_path = Path(tmp)
+    tx = None if immediate else active_transaction()
     try:
         yield tmp_path
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp creates 0600; give the file ordinary permissions
-        os.replace(tmp_path, target)
+        if tx is not None:
+            tx.stage(tmp_path, target)
+        else:
+            os.replace(tmp_path, target)
+    except OSError as exc:
+        tmp_path.unlink(missing_ok=True)
+        raise TcalError(f"cannot write: {exc.strerror or exc}", path=target) from None
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
 
 
-def write_text_atomic(target: str | os.PathLike[str], text: str) -> None:
-    """Write text atomically."""
-    with atomic_path(target) as tmp:
+def write_text_atomic(target: str | os.PathLike[str], text: str, *, immediate: bool = False) -> None:
+    """Write text atomically (see `atomic_path`)."""
+    with atomic_path(target, immediate=immediate) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 

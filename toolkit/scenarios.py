@@ -54,13 +54,28 @@ def run_scenarios(machine: MachineParams, scenario: Scenario, controllers: list[
     return simulate(machine, controllers, inputs, duration or scenario.duration, config)
 
 
+MAX_DURATION_S = 600.0  # s: three 1 ms runs plus the setpoint sweep stay well under 1 GB
+
+
+def check_duration(duration: float, minimum: float, why: str = "", maximum: float = MAX_DURATION_S) -> float:
+    """TcalError unless --duration is a finite number of seconds in (minimum, maximum]."""
+    import math
+
+    if not math.isfinite(duration):
+        raise TcalError(f"--duration must be a finite number of seconds, got {duration}")
+    if duration <= minimum:
+        raise TcalError(f"--duration must exceed {minimum:g} s{why}, got {duration:g}")
+    if duration > maximum:
+        raise TcalError(f"--duration {duration:g} s is more than the {maximum:g} s a run may last (memory grows "
+                        "with the simulated time at the 1 ms step)")
+    return float(duration)
+
+
 def with_duration(scenario: Scenario, duration: float | None) -> Scenario:
     """The scenario with another duration (None keeps it)."""
     if duration is None:
         return scenario
-    if duration <= 1.5:
-        raise TcalError(f"--duration must exceed 1.5 s (pile contact is near t = 1 s), got {duration}")
-    return replace(scenario, duration=duration)
+    return replace(scenario, duration=check_duration(duration, 1.5, " (pile contact is near t = 1 s)"))
 
 
 DEFAULT_PID = PIDParams()

@@ -17,7 +17,7 @@ import numpy as np
 from ..control import NO_TC
 from ..errors import TcalError
 from ..params import MachineParams
-from ..scenarios import get_scenario, run_scenarios, with_duration
+from ..scenarios import check_duration, get_scenario, run_scenarios, with_duration
 from ..simulate import SimConfig, SimInputs, simulate, surfaces_array
 from ..tire import HIGH_MU, MagicFormula
 from ..vehicle import WHEELS
@@ -64,7 +64,7 @@ def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | 
     """Truth table of a drive cycle on the high-μ surface (no pile, no TC): logged torque and foot brake."""
     import pandas as pd
 
-    duration = 30.0 if duration is None else duration
+    duration = 30.0 if duration is None else check_duration(duration, 0.0)
     if duration < 5.0:
         raise TcalError(f"a drive cycle needs at least 5 s, got --duration {duration}")
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
@@ -173,7 +173,7 @@ def calibration_signals(machine: MachineParams, *, seed: int, duration: float | 
     """Truth table of a load-cell calibration run: machine at rest against a load cell, implement working."""
     import pandas as pd
 
-    duration = 60.0 if duration is None else duration
+    duration = 60.0 if duration is None else check_duration(duration, 0.0)
     if duration < 10.0:
         raise TcalError(f"a calibration run needs at least 10 s, got --duration {duration}")
     t = np.arange(0.0, duration + 1e-9, 1.0 / SAMPLE_RATE_HZ)

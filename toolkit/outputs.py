@@ -1,0 +1,157 @@
+"""The output guard: what a command writes is checked before any work starts, and written all or nothing.
+
+- `check_outputs(outputs, inputs)` refuses, with one TcalError naming the path: an output that is an input
+  (same inode, also through a symlink or hard link), a suffix that does not fit what is written, a folder
+  that is missing or not writable, an output that is a folder, two outputs on one path.
+- `all_or_nothing()` makes every `tcal.toolkit.atomic` write inside it go to a temporary file next to its
+  target; the renames onto the targets happen only when the block ends without an exception, so a failed
+  run leaves nothing new and nothing changed. Inside it SIGTERM raises `Terminated` (a SystemExit, code 143)
+  so that the temporary files are removed on the way out.
+
+`tcal.cli.main` wraps every command in `all_or_nothing()`; each command calls `check_outputs` first.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from contextvars import ContextVar
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import TcalError
+
+PathLike = str | os.PathLike[str]
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_output(path: PathLike, suffixes: Sequence[str], what: str = "output",
+                 inputs: Iterable[PathLike | None] = ()) -> Path:
+    """One output (see `check_outputs`); returns it as a Path."""
+    return check_outputs([(path, suffixes, what)], inputs)[0]
+
+
+def check_outputs(outputs: Iterable[tuple[PathLike | None, Sequence[str], str]],
+                  inputs: Iterable[PathLike | None] = ()) -> list[Path]:
+    """Check every (path, allowed suffixes, what it is) output against the command's input files.
+
+    None outputs are skipped. Returns the checked paths in order. Raises TcalError (exit 2) naming the path.
+    """
+    ins = [Path(p) for p in inputs if p is not None and str(p) != ""]
+    ins = [p for p in ins if p.exists()]
+    seen: dict[str, Path] = {}
+    out: list[Path] = []
+    for raw, suffixes, what in outputs:
+        if raw is None:
+            continue
+        path = Path(raw)
+        name = path.name.lower()
+        if suffixes and not any(name.endswith(s.lower()) for s in suffixes):
+            got = path.suffix or "no suffix"
+            raise TcalError(f"{what} must end in {' or '.join(suffixes)} (got {got})", path=path)
+        for inp in ins:
+            if _same_file(path, inp):
+                raise TcalError(f"{what} would overwrite the input {inp}: choose another name", path=path)
+        if path.is_dir():
+            raise TcalError(f"{what} is a folder", path=path)
+        folder = path.parent if str(path.parent) else Path(".")
+        if not folder.is_dir():
+            raise TcalError(f"output folder does not exist (for the {what})", path=folder)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise TcalError(f"output folder is not writable (for the {what})", path=folder)
+        if path.exists() and not os.access(path, os.W_OK):
+            raise TcalError(f"{what} exists and is read-only", path=path)
+        key = os.path.normcase(os.path.abspath(path))
+        if key in seen:
+            raise TcalError(f"two outputs on the same path ({what})", path=path)
+        seen[key] = path
+        out.append(path)
+    return out
+
+
+# --------------------------------------------------------------------------------- all-or-nothing writes
+
+
+class Terminated(SystemExit):
+    """SIGTERM inside `all_or_nothing` (exit status 143 = 128 + 15)."""
+
+    def __init__(self) -> None:
+        super().__init__(143)
+
+
+@dataclass
+class Transaction:
+    """Temporary files waiting to be renamed onto their targets."""
+
+    staged: list[tuple[Path, Path]] = field(default_factory=list)
+
+    def stage(self, tmp: Path, target: Path) -> None:
+        self.staged = [(t, g) for t, g in self.staged if g != target or _drop(t)]  # a second write wins
+        self.staged.append((tmp, target))
+
+    def commit(self) -> None:
+        """Rename every staged file onto its target (in the order written)."""
+        while self.staged:
+            tmp, target = self.staged[0]
+            try:
+                os.replace(tmp, target)
+            except OSError as exc:
+                self.rollback()
+                raise TcalError(f"cannot write: {exc.strerror or exc}", path=target) from None
+            self.staged.pop(0)
+
+    def rollback(self) -> None:
+        """Remove every staged temporary file; the targets stay as they were."""
+        for tmp, _ in self.staged:
+            _drop(tmp)
+        self.staged = []
+
+
+def _drop(tmp: Path) -> bool:
+    try:
+        tmp.unlink(missing_ok=True)
+    except OSError:
+        pass
+    return False
+
+
+_ACTIVE: ContextVar[Transaction | None] = ContextVar("tcal_output_transaction", default=None)
+
+
+def active_transaction() -> Transaction | None:
+    """The innermost `all_or_nothing` transaction, if any (used by tcal.toolkit.atomic)."""
+    return _ACTIVE.get()
+
+
+def _on_sigterm(_signum: int, _frame: object) -> None:
+    raise Terminated()
+
+
+@contextmanager
+def all_or_nothing() -> Iterator[Transaction]:
+    """Defer every atomic write inside the block to its end; commit on success, remove on any exception."""
+    tx = Transaction()
+    token = _ACTIVE.set(tx)
+    old = None
+    try:
+        old = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread: no handler (the temp files are still removed on exceptions)
+        old = None
+    try:
+        yield tx
+        tx.commit()
+    except BaseException:
+        tx.rollback()
+        raise
+    finally:
+        _ACTIVE.reset(token)
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
