@@ -67,10 +67,11 @@ def _load_cal(p: Path) -> None:
 
 
 def _load_mapping(p: Path) -> None:
-    from tcal.toolkit.io.decode import _resolve_inputs, reference_dbc
+    from tcal.toolkit.io.decode import resolve_inputs
     from tcal.toolkit.io.mapping import load_mapping
+    from tcal.toolkit.io.reference import reference_dbc
 
-    plan, _ = _resolve_inputs(reference_dbc(), None)
+    plan, _ = resolve_inputs(reference_dbc(), None)
     mapping = load_mapping(p, plan)
     assert mapping and all(math.isfinite(m.scale) and math.isfinite(m.offset) and m.scale != 0 for m in mapping
                            if hasattr(m, "scale"))

@@ -120,10 +120,12 @@ def test_truncation_is_an_error_or_an_exact_prefix(fmt, data):
         return
     k = len(got)
     assert k <= len(full)
-    np.testing.assert_array_equal(got.time, full.time[:k])
-    np.testing.assert_array_equal(got.arbitration_id, full.arbitration_id[:k])
+    # a last line without end-of-line that still parses (candump "ID#11" of "ID#1122") is kept with a note
+    exact = k - 1 if any("no end-of-line" in n for n in got.notes) else k
+    np.testing.assert_array_equal(got.time[:exact], full.time[:exact])
+    np.testing.assert_array_equal(got.arbitration_id[:exact], full.arbitration_id[:exact])
     w = min(got.data.shape[1], full.data.shape[1])
-    np.testing.assert_array_equal(got.data[:, :w], full.data[:k, :w])
+    np.testing.assert_array_equal(got.data[:exact, :w], full.data[:exact, :w])
     if k < len(full) and not got.notes:
         # only a cut exactly between two frames can pass unremarked
         assert fmt in ("asc", "candump", "trc", "csv") and raw[cut - 1:cut] == b"\n", (fmt, cut)

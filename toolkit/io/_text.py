@@ -320,16 +320,20 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
                     stop = end if nl < 0 else nl + 1
                     lineno += 1
                     text = data[pos:stop].decode("latin-1")
-                    n_before, err_before, rem_before = out.n, out.n_error, out.n_remote
+                    n_before = out.n
                     try:
                         _asc_line(text, lineno, st, out)
                     except (IndexError, ValueError, OverflowError):
                         raise _LineError(lineno, f"cannot parse {text.strip()[:60]!r}") from None
-                    if nl < 0 and (out.n, out.n_error, out.n_remote) != (n_before, err_before, rem_before):
-                        # the last line has no end-of-line: a cut there can leave a wrong last byte ("A" of "AB")
-                        out.n, out.n_error, out.n_remote = n_before, err_before, rem_before
-                        st.notes.append(f"line {lineno} (the last) has no end-of-line: its frame was not read, as "
-                                        "the file may have been cut there")
+                    if nl < 0 and out.n > n_before:
+                        if out.dlc[out.n - 1] > 0 and len(text.split()[-1]) == 1:
+                            # ends in a lone digit: a cut inside a byte ("A" of "AB") would read as a wrong value
+                            out.n = n_before
+                            st.notes.append(f"line {lineno} (the last) has no end-of-line and ends in a lone digit: "
+                                            "its frame was not read, as the file was probably cut there")
+                        else:
+                            st.notes.append(f"line {lineno} (the last) has no end-of-line: if the file was cut "
+                                            "there, its frame may be incomplete")
                     pos = stop
                 rest = data[pos:]
         except _LineError as exc:
@@ -792,10 +796,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
                                 yield out.frames(src, hash_names, names)
                                 out = _CandumpOut(chunk_frames, out.data.shape[1])
                         lineno += 1
-                        n_before = out.n
                         _candump_line(data[pos:stop].decode("latin-1"), lineno, out, hash_names)
-                        if unterminated and out.n > n_before:
-                            out.n = n_before  # a cut there can leave a wrong payload ("ID#" of "ID#0A…"): drop
                         pos = stop
                     else:
                         break
@@ -810,8 +811,8 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     if names.mapping and any(not k.endswith(str(v)) for k, v in names.mapping.items()):
         last.notes.append(names.note())
     if unterminated:
-        last.notes.append(f"line {unterminated} (the last) has no end-of-line: its frame was not read, as the "
-                          "file may have been cut there")
+        last.notes.append(f"line {unterminated} (the last) has no end-of-line: if the file was cut there, "
+                          "its frame may have lost data bytes")
     yield last
     if fault is not None:
         raise PartialDataError(fault, path=path)

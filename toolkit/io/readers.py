@@ -191,8 +191,8 @@ def _guarded(chunks: Iterator[Frames], path: Path, allow_empty: bool, fmt: str) 
         raise TcalError("no CAN frames in the log (pass --allow-empty to accept an empty log)", path=path)
 
 
-def _last_line_unterminated(path: Path) -> bool:
-    """Whether a text file's last line holds something other than blanks and has no end-of-line."""
+def _unterminated_last_line(path: Path) -> str | None:
+    """A text file's last line if it holds something (not a `;` comment) and has no end-of-line, else None."""
     try:
         with open(path, "rb") as fh:
             fh.seek(0, 2)
@@ -200,11 +200,11 @@ def _last_line_unterminated(path: Path) -> bool:
             fh.seek(max(0, size - 4096))
             tail = fh.read()
     except OSError:
-        return False
+        return None
     if not tail or tail[-1:] in (b"\n", b"\r"):
-        return False
+        return None
     last = tail.rsplit(b"\n", 1)[-1].strip()
-    return bool(last) and not last.startswith(b";")
+    return last.decode("latin-1") if last and not last.startswith(b";") else None
 
 
 def read_log(path: str | Path, fmt: str | None = None, *, tz: str | None = None, keep_going: bool = False,
@@ -498,16 +498,16 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
             reader.stop()
     if skipped[0]:
         notes.append(f"{skipped[0]} TRC status/event line(s) skipped (not frames)")
-    if fault is None and k and last_kind and _last_line_unterminated(path):
-        # a cut inside the last line can leave a wrong value ("0" of "0A", a shortened time): not read
-        if last_kind == "data":
+    last = _unterminated_last_line(path) if fault is None and k and last_kind else None
+    if last is not None:
+        if fmt == "trc" and last_kind == "data" and rows.data and rows.data[-1] and len(last.split()[-1]) == 1:
+            # a TRC line ending in a lone digit: a cut inside a byte ("0" of "0A") would read as a wrong value
             rows.drop_last()
-        elif last_kind == "error":
-            rows.n_error -= 1
+            notes.append(f"the last line ({where(k - 1)}) has no end-of-line and ends in a lone digit: its frame "
+                         "was not read, as the file was probably cut there")
         else:
-            rows.n_remote -= 1
-        notes.append(f"the last line ({where(k - 1)}) has no end-of-line: its frame was not read, as the file may "
-                     "have been cut there")
+            notes.append(f"the last line ({where(k - 1)}) has no end-of-line: if the file was cut there, its "
+                         "frame may be incomplete")
     if fault is not None and not keep_going:
         raise TcalError(fault, path=path)
     out = rows.frames(src, None, notes)

@@ -1,0 +1,29 @@
+"""`tcal replay` on a log without brake-pressure frames: no TC was active, so it replays (no traceback)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import can
+
+from tcal.replay.pipeline import replay_log
+from tcal.replay.synth import push_signals
+from tcal.toolkit.params import MachineParams
+
+SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
+BRAKE_PRESSURES = 0x0CFF1327  # BrakePressures in sample_logs/reference_machine.dbc (BO_ 2365526823)
+
+
+def test_replay_of_a_log_without_brake_pressure_frames(tmp_path):
+    log = tmp_path / "no_brakes.blf"
+    kept = 0
+    with can.BLFWriter(str(log)) as w:
+        for m in can.BLFReader(str(SAMPLES / "push_high_mu.blf")):
+            if m.arbitration_id != BRAKE_PRESSURES:
+                w.on_message_received(m)
+                kept += 1
+    assert kept == 7701 - 1000  # the 100 Hz BrakePressures frames are gone
+    _, truth, _, _ = push_signals("paper-high-mu", MachineParams(), seed=0)
+    report = replay_log(log)
+    assert math.isfinite(report.traction_gain) and abs(report.traction_gain - truth["traction_gain_true"]) < 0.08
