@@ -8,8 +8,8 @@ from pathlib import Path
 import can
 
 from tcal.replay.pipeline import replay_log
-from tcal.replay.synth import push_signals
 from tcal.toolkit.params import MachineParams
+from tcal.toolkit.synth.runs import push_signals
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 BRAKE_PRESSURES = 0x0CFF1327  # BrakePressures in sample_logs/reference_machine.dbc (BO_ 2365526823)
