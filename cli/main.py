@@ -5,6 +5,7 @@ This is the only place that maps TcalError to exit code 2 (one line on stderr, n
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import sys
 from typing import Any
@@ -97,7 +98,10 @@ def main(argv: list[str] | None = None) -> Any:
 
     set_compile_notice(spinner)  # "compiling the simulator kernel (first run only)" when the JIT compiles
     try:
-        with all_or_nothing():  # a command's outputs are written when it succeeds, or not at all
+        # a command's outputs are written when it succeeds, or not at all; `batch` keeps its per-log resume
+        # manifests and tables as each log finishes (its own atomic writes), so it is not one transaction
+        guard = contextlib.nullcontext() if args[:1] == ["batch"] else all_or_nothing()
+        with guard:
             rv = cli.main(args=args, prog_name="tcal", standalone_mode=False)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
