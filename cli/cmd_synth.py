@@ -35,13 +35,14 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
       tcal synth force-calibration -o cal.blf --seed 3 --json
       tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/
     """
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.outputs import check_output_folder, check_outputs
     from tcal.toolkit.params import load_machine
     from tcal.toolkit.synth import synth_fleet, synth_log
 
     if fleet is not None:
         if out_path is not None:
             raise click.UsageError("--fleet writes into the folder DIR; -o is for a single log")
+        check_output_folder(run_name, "fleet folder", inputs=[machine])
         with progress(f"simulating a fleet of {fleet} logs", None, enabled=not as_json):
             res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=load_machine(machine))
         info(f"wrote {len(res.logs)} logs under {res.folder} (corrupt on purpose: {res.corrupt})")

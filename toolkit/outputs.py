@@ -8,7 +8,10 @@
   run leaves nothing new and nothing changed. Inside it SIGTERM raises `Terminated` (a SystemExit, code 143)
   so that the temporary files are removed on the way out.
 
-`tcal.cli.main` wraps every command in `all_or_nothing()`; each command calls `check_outputs` first.
+- `check_output_folder(folder, what, inputs)` does the same for a folder a command fills (synth --fleet).
+
+`tcal.cli.main` wraps every command in `all_or_nothing()` (but `batch`, which keeps each finished log);
+each command calls `check_outputs` first.
 """
 
 from __future__ import annotations
@@ -75,6 +78,27 @@ def check_outputs(outputs: Iterable[tuple[PathLike | None, Sequence[str], str]],
         seen[key] = path
         out.append(path)
     return out
+
+
+def check_output_folder(folder: PathLike, what: str, inputs: Iterable[PathLike | None] = ()) -> Path:
+    """Check a folder a command writes into (created if missing): not a file, its nearest existing ancestor
+    writable, and no input file inside it (it could be overwritten). Raises TcalError naming the path."""
+    root = Path(folder)
+    if root.exists() and not root.is_dir():
+        raise TcalError(f"{what} is a file, not a folder", path=root)
+    existing = root
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not os.access(existing if str(existing) else Path("."), os.W_OK | os.X_OK):
+        raise TcalError(f"folder is not writable (for the {what})", path=existing)
+    top = root.resolve()
+    for raw in inputs:
+        if raw is None or str(raw) == "" or not Path(raw).exists():
+            continue
+        if top in Path(raw).resolve().parents:
+            raise TcalError(f"the input {raw} lies inside the {what}, which this command writes into: move it out",
+                            path=root)
+    return root
 
 
 # --------------------------------------------------------------------------------- all-or-nothing writes
@@ -155,3 +179,13 @@ def all_or_nothing() -> Iterator[Transaction]:
         _ACTIVE.reset(token)
         if old is not None:
             signal.signal(signal.SIGTERM, old)
+
+
+@contextmanager
+def immediate_writes() -> Iterator[None]:
+    """Inside the block atomic writes are renamed at once (scratch files a function reads back itself)."""
+    token = _ACTIVE.set(None)
+    try:
+        yield
+    finally:
+        _ACTIVE.reset(token)

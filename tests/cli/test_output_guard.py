@@ -140,6 +140,14 @@ def test_outputs_onto_inputs_or_with_the_wrong_suffix_are_refused(work, capsys):
             "force table must end in .csv")
     refused(["decode", log, "-o", str(work / "report.blf")], capsys, work, "output table must end in .parquet or .csv")
     refused(["synth", "push-high-mu", "-o", str(work / "x.json")], capsys, work, "log must end in .blf or .asc")
+    refused(["replay", log, "--no-rerun", "--report", str(work / "r.json")], capsys, work,
+            "plot report must end in .png or .pdf or .html")
+    refused(["replay", log, "--rerun", log], capsys, work, "rerun recording must end in .rrd")
+    refused(["synth", "--fleet", "3", log], capsys, work, "fleet folder is a file")
+    (work / "fl").mkdir()
+    (work / "fl" / "m.toml").write_bytes((SAMPLE / "reference_machine.toml").read_bytes())
+    refused(["synth", "--fleet", "3", str(work / "fl"), "--machine", str(work / "fl" / "m.toml")], capsys, work,
+            "lies inside the fleet folder")
     refused(["fit-tire", str(work / "tyre.csv"), "-o", str(work / "tyre.csv")], capsys, work,
             "fit output must end in .json or .tir")
     refused(["fit-tire", str(work / "tyre.csv"), "-o", str(work / "f.json"), "--plot", str(work / "tyre.csv")],
@@ -237,3 +245,19 @@ def test_estimate_force_refuses_a_calibration_holding_nan(work, capsys):
 @pytest.mark.parametrize("value,match", [("nan", "finite"), ("inf", "finite"), ("1e7", "more than the 600 s")])
 def test_simulate_duration_is_checked(work, capsys, value, match):
     refused(["simulate", "--scenario", "paper-high-mu", "--duration", value], capsys, work, match)
+
+
+def test_synth_fleet_through_the_cli_writes_every_log_at_the_end(tmp_path, capsys):
+    """Under the all-or-nothing guard the gzip'd and the cut log are built from scratch files and staged."""
+    import gzip
+
+    code, out, err = run(["synth", "--fleet", "5", str(tmp_path / "fl"), "--duration", "2", "--json"], capsys)
+    assert code == 0, err
+    res = json.loads(out)
+    unit = tmp_path / "fl" / "loader-01"
+    assert sorted(p.name for p in unit.iterdir()) == sorted([Path(n).name for n in res["logs"]]
+                                                            + ["reference_machine.toml"])  # no scratch left
+    assert gzip.decompress((unit / "push_004.asc.gz").read_bytes()).startswith(b"date ")
+    whole = tmp_path / "whole.blf"
+    assert run(["synth", "push-high-mu", "-o", str(whole), "--duration", "2"], capsys)[0] == 0
+    assert 0 < (unit / "push_005.blf").stat().st_size < whole.stat().st_size  # the corrupt one is cut

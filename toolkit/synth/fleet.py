@@ -41,11 +41,12 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
     `folder/fleet.json` lists the logs and each one's truth (true gain, κ*).
     """
     import gzip
+    import io
     import json
-    import shutil
     from pathlib import Path
 
-    from ..atomic import write_text_atomic
+    from ..atomic import atomic_path, write_text_atomic
+    from ..outputs import immediate_writes
     from ..params import machine_to_toml
 
     if n < 2:
@@ -71,18 +72,23 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
         suffix = ".asc.gz" if i == 3 else (".asc" if i % 4 == 1 and not last else ".blf")
         name = f"loader-{u + 1:02d}/push_{i + 1:03d}{suffix}"
         target = root / name
-        if suffix == ".asc.gz":
-            plain = target.with_suffix("")  # push_NNN.asc
-            res = synth_log(run, plain, seed=seed * 1000 + i, duration=dur, machine=units[u])
-            with open(plain, "rb") as src, open(target, "wb") as raw, \
-                    gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as dst:  # mtime 0: reproducible bytes
-                shutil.copyfileobj(src, dst)
-            plain.unlink()
+        if suffix == ".asc.gz" or last:  # written to a scratch file, read back, then staged like the others
+            scratch = target.with_name(f".scratch-{target.name.removesuffix('.gz')}")
+            try:
+                with immediate_writes():
+                    res = synth_log(run, scratch, seed=seed * 1000 + i, duration=dur, machine=units[u])
+                data = scratch.read_bytes()
+            finally:
+                scratch.unlink(missing_ok=True)
+            if suffix == ".asc.gz":  # mtime 0 and the target's name in the header: reproducible bytes
+                buf = io.BytesIO()
+                with gzip.GzipFile(filename=target.name, fileobj=buf, mode="wb", mtime=0) as dst:
+                    dst.write(data)
+                data = buf.getvalue()
+            with atomic_path(target) as tmp:
+                tmp.write_bytes(data[: len(data) // 2] if last else data)  # the last, corrupt one: cut in half
         else:
             res = synth_log(run, target, seed=seed * 1000 + i, duration=dur, machine=units[u])
-        if last:
-            data = target.read_bytes()
-            target.write_bytes(data[: len(data) // 2])
         logs.append(name)
         truth[name] = {"run": run, "duration_s": dur, "machine_mass_kg": units[u].chassis.mass,
                        "corrupt": last, **{k: v for k, v in res.truth.items() if isinstance(v, float)}}
