@@ -40,6 +40,7 @@ def refused(argv, capsys, folder: Path, match: str, code: int = 2) -> str:
     before = snapshot(folder)
     got, out, err = run(argv, capsys)
     assert got == code, (got, out, err)
+    err = "\n".join(ln for ln in err.splitlines() if "compiling the simulator kernel" not in ln)  # first run only
     assert len(err.strip().splitlines()) == 1 and match in err, err
     assert "Traceback" not in err and not out
     assert snapshot(folder) == before  # nothing new, nothing changed, no temp file left
