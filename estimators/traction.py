@@ -10,6 +10,11 @@
 They are fused complementarily: ΣF_x = wheel + LPF(chassis − wheel), zero-phase (offline), 0.5 Hz crossover:
 the level comes from the chassis side, the fast part from the wheels. Where the wheel side is invalid, the
 chassis side is used alone.
+
+Normal loads are eqs. 3–4 per wheel plus the implement's vertical force F_v at the cutting edge
+(`tcal.toolkit.vehicle.implement_axle_loads`), when the caller passes it: F_v comes from the same linkage
+statics as F_p (`implement_vertical_load`), so a payload or a bucket lifted into the pile raises ΣF_z to
+m g + F_v and moves load to the front axle instead of reading as a higher μ.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.params import G, MachineParams
 
 FUSION_CROSSOVER_HZ = 0.5
+VERTICAL_LOAD_CUTOFF_HZ = 2.0  # zero-phase low-pass of the static F_v (pressure noise through the statics)
 HELD_WHEEL_SPEED = 0.05  # rad/s: below this with brake pressure applied, the brake torque is unknown
 SLIP_V_FLOOR = 0.02  # m/s, the same floor of eq. 13 as the simulator (tcal.toolkit.simulate.SimConfig)
 
@@ -66,13 +72,48 @@ def relaxation_slip(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, r_d: f
     return out
 
 
+def implement_vertical_load(time: np.ndarray, signals, machine: MachineParams) -> tuple[np.ndarray, np.ndarray]:
+    """(F_v (n,) N, lever d (n,) m): the vertical force at the cutting edge from the cylinder pressures and
+    angles (linkage statics, low-passed at VERTICAL_LOAD_CUTOFF_HZ, zero phase) and the edge's distance ahead of
+    the front axle (`chassis.boom_pivot_x` + the linkage's forward kinematics)."""
+    from tcal.toolkit.implement import edge_ahead_of_axle
+
+    from .linkage import loads_from_pressures
+
+    col = {c: np.asarray(signals[c], dtype=float) for c in ("boom_angle", "bucket_angle", "boom_head_pressure",
+                                                            "boom_rod_pressure", "bucket_head_pressure",
+                                                            "bucket_rod_pressure")}
+    imp = machine.implement
+    _, fv = loads_from_pressures(imp, col["boom_angle"], col["bucket_angle"], col["boom_head_pressure"],
+                                 col["boom_rod_pressure"], col["bucket_head_pressure"], col["bucket_rod_pressure"])
+    fs = 1.0 / float(np.median(np.diff(np.asarray(time, dtype=float))))
+    fv = zero_phase_lowpass(np.asarray(fv, dtype=float), fs, VERTICAL_LOAD_CUTOFF_HZ)
+    lever = edge_ahead_of_axle(imp, col["boom_angle"], col["bucket_angle"], machine.chassis.boom_pivot_x)
+    return fv, zero_phase_lowpass(np.asarray(lever, dtype=float), fs, VERTICAL_LOAD_CUTOFF_HZ)
+
+
+def normal_loads(machine: MachineParams, accel: np.ndarray, push_force: np.ndarray,
+                 vertical_force: np.ndarray | None = None, edge_ahead: np.ndarray | float = 0.0) -> np.ndarray:
+    """Per-wheel normal loads (n, 4): eqs. 3–4 plus the implement's F_v (`implement_axle_loads`)."""
+    ch = machine.chassis
+    fzf, fzr = v.wheel_loads(ch.mass, G, ch.cg_to_front, ch.cg_to_rear, ch.cg_height, machine.pile.force_height,
+                             accel, push_force)
+    if vertical_force is not None:
+        df, dr = v.implement_axle_loads(np.asarray(vertical_force, dtype=float), edge_ahead, ch.cg_to_front,
+                                        ch.cg_to_rear)
+        fzf, fzr = fzf + df, fzr + dr
+    return np.stack([fzf, fzf, fzr, fzr], axis=1)
+
+
 def measure_traction(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, drive_torque: np.ndarray,
                      push_force: np.ndarray, machine: MachineParams, *, accel: np.ndarray | None = None,
-                     brake_pressure: np.ndarray | None = None) -> TractionMeasurement:
+                     brake_pressure: np.ndarray | None = None, vertical_force: np.ndarray | None = None,
+                     edge_ahead: np.ndarray | float = 0.0) -> TractionMeasurement:
     """Slip, wheel loads and fused ΣF_x from measured signals on a uniform time base.
 
     omega (n, 4) rad/s; v_x (n,) m/s; drive_torque (n,) N·m (T_E); push_force (n,) N; accel (n,) m/s² (from
-    v_x when None); brake_pressure (n, 4) Pa at the calipers (None = no braking).
+    v_x when None); brake_pressure (n, 4) Pa at the calipers (None = no braking); vertical_force (n,) N, F_v
+    at the cutting edge, `edge_ahead` m ahead of the front axle (None = eqs. 3–4 alone, ΣF_z = m g).
     """
     t = np.asarray(time, dtype=float)
     dt = float(np.median(np.diff(t)))
@@ -91,9 +132,7 @@ def measure_traction(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, drive
     fx_wheel = (dl.diff_ratio * drive_torque - wh.inertia * wdot.sum(axis=1) - t_brake.sum(axis=1)) / wh.dynamic_radius
     wheel_side = np.where(valid, fx_wheel, fx_chassis)
     fused = wheel_side + zero_phase_lowpass(fx_chassis - wheel_side, 1.0 / dt, FUSION_CROSSOVER_HZ)
-    fzf, fzr = v.wheel_loads(ch.mass, G, ch.cg_to_front, ch.cg_to_rear, ch.cg_height, machine.pile.force_height,
-                             a, push_force)
-    fz = np.stack([fzf, fzf, fzr, fzr], axis=1)
+    fz = normal_loads(machine, a, push_force, vertical_force, edge_ahead)
     kap = relaxation_slip(t, omega, v_x, wh.dynamic_radius, wh.relaxation_length)
     kap_alg = v.slip_algebraic(omega, v_x[:, None], wh.dynamic_radius, 0.1)
     return TractionMeasurement(time=t, kappa=kap, kappa_algebraic=kap_alg, fz=fz, fx_total=fused,

@@ -68,6 +68,13 @@ def edge_height(p: ImplementParams, boom_angle: ArrayLike, bucket_angle: ArrayLi
     return p.pivot_height + posture(p, boom_angle, bucket_angle).P[1]
 
 
+def edge_ahead_of_axle(p: ImplementParams, boom_angle: ArrayLike, bucket_angle: ArrayLike,
+                       pivot_x: float) -> np.ndarray:
+    """Horizontal distance (m) of the cutting edge ahead of the front axle: the lever of F_v in the axle loads
+    (`tcal.toolkit.vehicle.implement_axle_loads`); `pivot_x` is the boom pivot's position ahead of the axle."""
+    return pivot_x + posture(p, boom_angle, bucket_angle).P[0]
+
+
 def cylinder_areas(bore: float, rod: float, count: float = 1.0) -> tuple[float, float]:
     """Head-side and rod-side (annulus) areas (m²) of `count` equal cylinders in parallel."""
     a_head = np.pi / 4.0 * bore**2

@@ -37,6 +37,8 @@ class ChassisParams:
     cg_to_rear: float = _nonneg(default=0.79)  # l2
     cg_height: float = _nonneg(default=0.9)  # h_CG
     rolling_resistance: float = _nonneg(default=0.02)  # coefficient of the weight
+    boom_pivot_x: float = -1.1  # m, boom pivot A ahead of the front axle (negative: behind it); F_v's lever
+    rated_load: float = _nonneg(default=1200.0)  # kg, rated bucket (operating) load
 
     @property
     def wheelbase(self) -> float:

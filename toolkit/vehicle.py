@@ -42,6 +42,18 @@ def wheel_loads(mass, g, l1, l2, h_cg, h_p, a_x, f_pile):
     return f0 + cf * a_x, r0 + cr * a_x
 
 
+def implement_axle_loads(f_vertical, edge_ahead, l1, l2):
+    """Eqs. 3–4 extended by the vertical force at the cutting edge, per wheel (N): (front wheel, rear wheel).
+
+    F_v > 0 (payload weight, pressing down; F_v < 0 is the ground carrying the bucket) acts `edge_ahead` m in
+    front of the front axle. Moments about the other axle's contact, halved per wheel like eqs. 3–4:
+        ΔF_z,front wheel = F_v (l + d) / (2 l),   ΔF_z,rear wheel = −F_v d / (2 l)    (sum: F_v).
+    Not in the paper (it has no implement load); added to `wheel_loads` so ΣF_z = m g + F_v.
+    """
+    wheelbase = l1 + l2
+    return 0.5 * f_vertical * (wheelbase + edge_ahead) / wheelbase, -0.5 * f_vertical * edge_ahead / wheelbase
+
+
 def pile_force(x_into_pile, v, k_p, c_p):
     """Eq. 5, pile force on the machine (N, ≥ 0, opposing forward motion).
 

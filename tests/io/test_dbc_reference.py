@@ -12,7 +12,7 @@ import pytest
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.io.dbc import load_plan
 from tcal.toolkit.io.decode import _resample, decode_log
-from tcal.toolkit.io.mapping import CANONICAL, load_mapping
+from tcal.toolkit.io.mapping import CANONICAL, load_mapping, primary
 from tcal.toolkit.io.reference import reference_dbc, reference_map
 from tcal.toolkit.io.writer import STAGGER_S, write_log
 
@@ -22,7 +22,11 @@ BAR = 1e5
 @pytest.fixture(scope="module")
 def ref():
     plan = load_plan(reference_dbc())
-    return plan, {c.channel: c for c in load_mapping(reference_map(), plan)}
+    return plan, primary(load_mapping(reference_map(), plan))
+
+
+ENGINE_CHANNELS = ("engine_speed", "accelerator_pedal", "engine_torque_demand", "engine_torque_actual")
+NOT_ON_THE_BUS = ("vehicle_speed_est",)  # written by `tcal decode --speed-estimate`, not by a DBC signal
 
 
 def _si_resolution(plan, c) -> float:
@@ -44,7 +48,8 @@ def test_reference_dbc_requirements(ref) -> None:
         "boom_angle": (math.radians(0.001) * 1.000001, True), "bucket_angle": (math.radians(0.001) * 1.000001, True),
         "push_force_ref": (1.0, True), "accel_x": (0.01, True),
     }
-    for ch in CANONICAL:
+    assert set(m) == set(CANONICAL) - set(NOT_ON_THE_BUS)
+    for ch in m:
         c = m[ch]
         msg = plan.message(c.message)
         sig = msg.signal(c.signal)
@@ -55,10 +60,15 @@ def test_reference_dbc_requirements(ref) -> None:
             assert res <= 0.01 * BAR * 1.000001
         elif ch in limits:
             assert res <= limits[ch][0] and sig.signed == limits[ch][1], ch
-        if ch != "engine_speed":
+        if ch not in ENGINE_CHANNELS:
             assert 0xFF00 <= msg.pgn <= 0xFFFF, ch  # Proprietary B
-        if ch != "engine_speed" and not ch.endswith("_angle"):
+        if ch not in ENGINE_CHANNELS and not ch.endswith("_angle"):
             assert msg.cycle_time_s == 0.01, ch  # 100 Hz
+    # the IMU alternative of accel_x (machines without a radar): standard ACCS, 100 Hz, ≤ 0.01 m/s²
+    alt = [c for c in load_mapping(reference_map(), plan) if c.channel == "accel_x"]
+    assert [c.message for c in alt] == ["GroundSpeed", "ACCS"]
+    accs = plan.message("ACCS")
+    assert accs.pgn == 61485 and accs.cycle_time_s == 0.01 and _si_resolution(plan, alt[1]) <= 0.01 + 1e-12
 
 
 def _signals(t: np.ndarray) -> pd.DataFrame:
@@ -76,6 +86,8 @@ def _signals(t: np.ndarray) -> pd.DataFrame:
             df[ch] = 900 * base
         elif ch == "push_force_ref":
             df[ch] = 30000 * base
+        elif CANONICAL[ch] == "dimensionless":  # pedal and percent torques, as fractions
+            df[ch] = 0.5 + 0.4 * base
         else:
             df[ch] = 20 * base
     return df
@@ -130,7 +142,8 @@ def test_writer_clips_to_range_and_sends_nan_as_not_available(tmp_path: Path) ->
     assert np.all(r.series["vehicle_speed"][1] == pytest.approx(32.767))
     # the other wheels' pressures share the message and were not given: J1939 "not available" → NaN
     assert np.all(np.isnan(r.series["brake_pressure_fr"][1]))
-    assert r.stats["channels"] == list(CANONICAL)  # every mapped channel is a column, even if all NaN
+    # every mapped channel is a column, even if all NaN
+    assert r.stats["channels"] == [c for c in CANONICAL if c not in NOT_ON_THE_BUS]
     assert np.all(np.isnan(r.signals["drive_torque"]))
 
 
@@ -188,3 +201,24 @@ def test_plan_cache_gives_the_same_decode(tmp_path: Path, monkeypatch) -> None:
     second = decode_log(out)
     for r in (first, second):
         pd.testing.assert_frame_equal(r.signals, fresh.signals)
+
+
+def test_channel_alternatives_machine_without_radar(tmp_path: Path) -> None:
+    # accel_x is GroundSpeed.AccelX, else ACCS.LongitudinalAcceleration: a machine without the radar message
+    t = np.arange(0.0, 1.0, 0.01)
+    df = pd.DataFrame({"time": t, "accel_x": 0.5 * np.sin(3 * t), "vehicle_speed": 1.0 + t})
+    with_radar, without = tmp_path / "radar.blf", tmp_path / "no_radar.blf"
+    write_log(df, with_radar)
+    write_log(df, without, omit_messages=("GroundSpeed",))
+    a = decode_log(with_radar)
+    b = decode_log(without)
+    ta, va = a.series["accel_x"]
+    tb, vb = b.series["accel_x"]
+    assert ta.size >= 99 and tb.size >= 99  # 1 s at 100 Hz, staggered sends
+    assert np.abs(vb - va[:tb.size]).max() <= 0.01 + 1e-9  # ACCS resolution, same samples
+    assert a.series["vehicle_speed"][0].size == ta.size and b.series["vehicle_speed"][0].size == 0
+    assert any("GroundSpeed (vehicle_speed)" in n for n in b.stats["notes"])
+    assert not any("ACCS" in n for n in a.stats["notes"])  # accel_x came from its first alternative
+    assert b.stats["frames"] == tb.size and a.stats["frames"] == ta.size  # one accelerometer message each
+    with pytest.raises(TcalError, match="Nope"):
+        write_log(df, tmp_path / "x.blf", omit_messages=("Nope",))

@@ -17,7 +17,7 @@ from ..errors import PartialDataError, TcalError
 from . import j1939 as _j1939
 from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
 from .frames import Frames
-from .mapping import ChannelMap, column_units, load_mapping
+from .mapping import ChannelMap, column_units, load_mapping, primary
 from .reference import decode_files, reference_dbc, reference_map
 
 OUTPUT_SUFFIXES = (".parquet", ".csv")
@@ -352,6 +352,8 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     absent: dict[str, list[str]] = {}
     picked: dict[tuple[str, int | None], tuple[np.ndarray, np.ndarray | None]] = {}
     for c in mapping:
+        if c.channel in series and series[c.channel][0].size:
+            continue  # an earlier alternative of this channel is in the log
         if c.message not in per_msg:
             series[c.channel] = (np.zeros(0), np.zeros(0))
             absent.setdefault(c.message, []).append(c.channel)
@@ -376,13 +378,14 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         t, v = _own_samples(t, v, raw_na.get(c.signal), rows_k)
         series[c.channel] = (t, c.to_si(v))
 
+    absent = {k: kept for k, v in absent.items() if (kept := [c for c in v if not series[c][0].size])}
     if absent:
         notes.append("no frames in the log for " + "; ".join(f"{k} ({', '.join(v)})" for k, v in absent.items())
                      + " — these columns are NaN")
     duration = float(rel.max() - rel.min()) if n else 0.0
     stats: dict[str, Any] = {
         "frames": n, "decoded": decoded, "unknown_id": int(unknown.sum()), "errors": int(errors),
-        "duration_s": duration, "channels": [c.channel for c in mapping],
+        "duration_s": duration, "channels": list(primary(mapping)),
         "transport_frames": n_transport, "tp_messages": int(tp.time.size) if tp is not None else 0,
         "frames_in_log": n_total, "error_frames": frames.n_error, "remote_frames": frames.n_remote,
         "unknown_examples": unknown_examples, "error_examples": error_examples[:_MAX_EXAMPLES],
@@ -444,7 +447,7 @@ def _tabulate(series: dict[str, tuple[np.ndarray, np.ndarray]], mapping: list[Ch
               start: float | None, stop: float | None) -> Any:
     import pandas as pd
 
-    names = [c.channel for c in mapping]
+    names = list(primary(mapping))
     if rate is not None:
         if not rate > 0:
             raise TcalError(f"--rate must be > 0, got {rate}")
@@ -460,7 +463,7 @@ def _tabulate(series: dict[str, tuple[np.ndarray, np.ndarray]], mapping: list[Ch
                             "GiB): lower --rate or cut the log with --start/--stop")
         grid = lo + np.arange(int(np.floor((hi - lo) * rate + 1e-9)) + 1) / rate if hi >= lo else np.zeros(0)
         cols = {"time": grid}
-        for c in mapping:
+        for c in primary(mapping).values():
             t, v = series[c.channel]
             cols[c.channel] = _resample(t, v, grid, c.is_enum)
         return pd.DataFrame(cols)

@@ -2,6 +2,8 @@
 
 value_SI = to_SI(decoded_physical × scale + offset, unit), `unit` defaulting to the DBC signal's unit.
 Each canonical channel has a fixed SI unit, so a unit of the wrong dimension is an error naming the channel.
+A channel may list alternatives (a TOML array of specs): decoding uses the first whose message is in the
+log, writing the first whose message is sent (machines of one fleet carry a sensor in different messages).
 """
 
 from __future__ import annotations
@@ -30,6 +32,12 @@ CANONICAL: dict[str, str] = {
     "boom_head_pressure": _P, "boom_rod_pressure": _P, "bucket_head_pressure": _P, "bucket_rod_pressure": _P,
     "boom_angle": "radian", "bucket_angle": "radian",
     "push_force_ref": "newton",
+    # engine state (issue 13): J1939 EEC2 SPN 91, EEC1 SPN 512 / 513, as fractions (100 % → 1.0)
+    "accelerator_pedal": "dimensionless",
+    "engine_torque_demand": "dimensionless",
+    "engine_torque_actual": "dimensionless",
+    # ground speed estimated from the IMU and the wheels when there is no radar (`tcal decode --speed-estimate`)
+    "vehicle_speed_est": "meter / second",
 }
 
 
@@ -116,7 +124,18 @@ def load_mapping(path: str | Path | None, plan: DecodePlan) -> list[ChannelMap]:
     for channel, spec in table.items():
         if channel not in CANONICAL:
             raise TcalError(f"unknown channel {channel!r} (canonical channels: {', '.join(CANONICAL)})", path=path)
-        out.append(_resolve(plan, channel, spec, str(path)))
+        alternatives = spec if isinstance(spec, list) else [spec]
+        if not alternatives:
+            raise TcalError(f"channel {channel!r}: empty list of signals", path=path)
+        out.extend(_resolve(plan, channel, alt, str(path)) for alt in alternatives)
+    return out
+
+
+def primary(mapping: list[ChannelMap]) -> dict[str, ChannelMap]:
+    """channel → its first mapping entry (alternatives after it are fallbacks)."""
+    out: dict[str, ChannelMap] = {}
+    for c in mapping:
+        out.setdefault(c.channel, c)
     return out
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import TcalError
 from .dbc import MessagePlan, SignalPlan
 from .decode import resolve_inputs
-from .mapping import CANONICAL, ChannelMap
+from .mapping import CANONICAL, ChannelMap, primary
 
 STAGGER_S = 0.0005  # s between consecutive messages of one cycle (about one 29-bit frame at 250 kbit/s)
 DEFAULT_CYCLE_S = 0.1
@@ -144,11 +144,13 @@ def _message_columns(m: MessagePlan, idx: np.ndarray, si: dict[str, np.ndarray],
 
 def write_log(signals: Any, path: str | Path, *, dbc: str | Path | None = None,
               mapping: str | Path | None = None, seed: int = 0, noise: dict[str, float] | None = None,
-              start_time: float = 0.0) -> int:
+              start_time: float = 0.0, omit_messages: tuple[str, ...] = ()) -> int:
     """Write `signals` (`time` s + canonical SI channels) as a BLF or ASC log through the DBC; returns frames.
 
     `noise`: channel → standard deviation (SI) of Gaussian noise added before encoding (generator seeded
-    with `seed`). dbc/mapping None → the reference machine's files. Written atomically.
+    with `seed`). dbc/mapping None → the reference machine's files. `omit_messages`: DBC messages not sent (a
+    machine without that sensor); a channel with alternatives in the mapping is written through its first
+    alternative whose message is sent. Written atomically.
     """
     import can
 
@@ -157,6 +159,10 @@ def write_log(signals: Any, path: str | Path, *, dbc: str | Path | None = None,
     path = Path(path)
     t = _check(signals, path, noise)
     plan, channels = resolve_inputs(dbc, mapping)
+    unknown = set(omit_messages) - {m.name for m in plan.messages}
+    if unknown:
+        raise TcalError(f"cannot omit message(s) {', '.join(sorted(unknown))}: not in the DBC", path=path)
+    channels = list(primary([c for c in channels if c.message not in omit_messages]).values())
     rng = np.random.default_rng(seed)
     si: dict[str, np.ndarray] = {}
     for c in channels:
