@@ -34,16 +34,14 @@ def surface(kappa_peak: float, mu_peak: float, C: float = 1.5546) -> MagicFormul
 
 def run_case(machine: MachineParams, surf: MagicFormula, seed: int = 0) -> dict[str, float]:
     from tcal.replay import pipeline as P
-    from tcal.toolkit.control import NO_TC
     from tcal.toolkit.io.writer import write_log
-    from tcal.toolkit.scenarios import Scenario, run_scenarios
+    from tcal.toolkit.scenarios import Scenario
     from tcal.toolkit.simulate import SimConfig
     from tcal.toolkit.synth import runs as S
 
     scenario = Scenario("bias", (surf,) * 4)
     cfg = SimConfig(record_dt=1.0 / S.SAMPLE_RATE_HZ)
-    table, truth, _, _ = S.push_table(machine, scenario, run_scenarios(machine, scenario, [NO_TC], cfg), cfg,
-                                      seed=seed)
+    table, truth, _, _ = S.simulate_push(machine, scenario, cfg, seed=seed)
     table = S.add_sensor_noise(table, seed + 1)
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "p.blf"

@@ -61,16 +61,14 @@ def draw_case(seed: int, nominal: MachineParams | None = None,
 
 def case_log(case: CoverageCase, folder: str | os.PathLike[str]) -> tuple[Path, dict[str, float]]:
     """Simulate the case's push on its true machine, write it as a BLF log; the log's path and the truth."""
-    from tcal.toolkit.control import NO_TC
     from tcal.toolkit.io.writer import write_log
-    from tcal.toolkit.scenarios import Scenario, run_scenarios
+    from tcal.toolkit.scenarios import Scenario
     from tcal.toolkit.simulate import SimConfig
-    from tcal.toolkit.synth.runs import LOG_START_EPOCH, SAMPLE_RATE_HZ, add_sensor_noise, push_table
+    from tcal.toolkit.synth.runs import LOG_START_EPOCH, SAMPLE_RATE_HZ, add_sensor_noise, simulate_push
 
     scenario = Scenario(f"coverage-{case.seed}", (case.surface,) * 4)
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
-    table, truth, _, _ = push_table(case.machine_true, scenario,
-                                    run_scenarios(case.machine_true, scenario, [NO_TC], cfg), cfg, seed=case.seed)
+    table, truth, _, _ = simulate_push(case.machine_true, scenario, cfg, seed=case.seed)  # F_v on the axles
     table = add_sensor_noise(table, case.seed + 1)
     table["drive_torque"] = table["drive_torque"] / (1.0 + case.deltas["drive_torque_scale"])
     path = Path(folder) / f"coverage_{case.seed}.blf"

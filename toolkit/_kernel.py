@@ -59,12 +59,13 @@ valve_gain = njit(_v.valve_gain, inline="always")
 valve = njit(_v.valve_step_gain, inline="always")
 rolling = njit(_v.rolling_resistance, inline="always")
 conv = njit(_v.converter_torque, inline="always")
+conv_e = njit(_v.converter_torque_engine, inline="always")
 pid = njit(_pid_step_py, inline="always")
 es_f = njit(_es_filter_py, inline="always")
 es_u = njit(_es_update_py, inline="always")
 
-def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, dt, rec_every, v_floor,
-              v_stick, g, freq_f, out):
+def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torque_mode, n_steps, dt, rec_every,
+              v_floor, v_stick, g, freq_f, out):
     S = P.shape[0]
     for s in prange(S):
         m, l1, l2, h = P[s, L.P_M], P[s, L.P_L1], P[s, L.P_L2], P[s, L.P_H]
@@ -183,7 +184,7 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, 
             if torque_mode == TORQUE_SERIES:
                 te = torque[s, k]
             else:
-                te = conv(shaft, tstall, wfree)
+                te = conv_e(shaft, tstall, wfree, engine[s, k]) if engine.shape[1] > 1 else conv(shaft, tstall, wfree)
             pfoot = foot[s, k] if foot.shape[1] > 1 else 0.0
             # ---------------- pile (eq. 5), rolling resistance ----------------
             fp = pile(x - xpile, v, kp_, cp_)
@@ -191,6 +192,9 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, torque_mode, n_steps, 
             # ---------------- tyre forces with exact a_x (eqs. 3-4, 10-11) ----------------
             # F_z = static + gain·a_x (wheel_loads) and F_x = μ F_z make eq. 1 linear in a_x: solved exactly
             f0, r0 = static_loads(m, g, l1, l2, hp, fp)
+            if fz_extra.shape[1] > 1:  # the implement's vertical force (vehicle.implement_axle_loads), per wheel
+                f0 += fz_extra[s, k, 0]
+                r0 += fz_extra[s, k, 1]
             num = -fp - froll
             den = m
             for i in range(4):

@@ -19,8 +19,8 @@ HERE = Path(__file__).resolve().parent
 #: every file whose code ends up in the compiled kernel
 SOURCES = ("_kernel.py", "vehicle.py", "tire.py", "control.py", "simulate_layout.py")
 #: the kernel's argument types: simulate() passes every array fresh, writeable and C-contiguous
-SIGNATURE = ("f8[:,:,::1](f8[:,::1], f8[:,::1], f8[:,:,::1], f8[:,::1], f8[:,::1], f8[:,::1], f8[:,::1], i8, "
-             "i8, f8, i8, f8, f8, f8, f8[::1], f8[:,:,::1])")
+SIGNATURE = ("f8[:,:,::1](f8[:,::1], f8[:,::1], f8[:,:,::1], f8[:,::1], f8[:,::1], f8[:,::1], f8[:,::1], "
+             "f8[:,::1], f8[:,:,::1], i8, i8, f8, i8, f8, f8, f8, f8[::1], f8[:,:,::1])")
 
 
 def source_hash(folder: Path = HERE) -> int:

@@ -54,6 +54,10 @@ class SimInputs:
     (inf = no pile). torque: (S, n) or (n,) drive torque T_E (N·m) per step, or None (the machine's converter
     curve). foot: (S, n) or (n,) foot-valve pressure (Pa) per step, or None (0).
     omega0: (S, 4) or (4,) initial wheel speeds (rad/s), or None (rolling at v0). kappa0: initial slip, or None (0).
+    engine_ratio: (S, n) or (n,) engine speed over the reference, ω_e/ω_ref, per step: the converter curve then
+    follows the affinity law (`vehicle.converter_torque_engine`); None: 1.
+    fz_extra: (S, n, 2) or (n, 2) extra normal load (N) per front / rear wheel per step from the implement's
+    vertical force (`vehicle.implement_axle_loads`), or None.
     """
 
     surfaces: np.ndarray
@@ -63,6 +67,8 @@ class SimInputs:
     foot: np.ndarray | None = None
     omega0: np.ndarray | None = None
     kappa0: np.ndarray | None = None
+    engine_ratio: np.ndarray | None = None
+    fz_extra: np.ndarray | None = None
 
 
 @dataclass
@@ -160,6 +166,15 @@ def _kernel(batch: int = 1):
     from ._kernel_build import load_kernel, load_parallel_kernel
 
     return load_parallel_kernel() if batch >= PARALLEL_MIN_BATCH else load_kernel()[0]
+def _loads(a: np.ndarray | None, S: int, n_steps: int) -> np.ndarray:
+    """(S, n, 2) per-step extra wheel loads, checked to cover the simulation ((S, 1, 2) zeros when None)."""
+    if a is None:
+        return np.zeros((S, 1, 2))
+    a = np.asarray(a, dtype=float)
+    a = a[None] if a.ndim == 2 else a
+    if a.shape[1] < n_steps:
+        raise TcalError("vertical-load series shorter than the simulation")
+    return _own(a, (S, a.shape[1], 2))
 
 
 def simulate(machine: MachineParams | Sequence[MachineParams], controller: Controller | Sequence[Controller],
@@ -175,7 +190,7 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     controllers = [controller] if isinstance(controller, Controller) else list(controller)
     counts = [len(machines), len(controllers), _rows(inputs.surfaces, 2), _rows(inputs.v0, 0),
               _rows(inputs.pile_x, 0), _rows(inputs.torque, 1), _rows(inputs.foot, 1), _rows(inputs.omega0, 1),
-              _rows(inputs.kappa0, 1)]
+              _rows(inputs.kappa0, 1), _rows(inputs.engine_ratio, 1), _rows(inputs.fz_extra, 2)]
     S = max(counts)
     if any(n not in (1, S) for n in counts):
         raise TcalError(f"batch sizes differ: machines, controllers and inputs give {counts} scenarios")
@@ -191,6 +206,7 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
     _kernel(S)(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
                _series(inputs.torque, S, n_steps, "torque"), _series(inputs.foot, S, n_steps, "foot-brake"),
+               _series(inputs.engine_ratio, S, n_steps, "engine-speed"), _loads(inputs.fz_extra, S, n_steps),
                L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps, config.dt, rec_every,
                config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
     time = (np.arange(n_rec) + 1) * rec_every * config.dt

@@ -95,6 +95,18 @@ def converter_torque(shaft_speed, stall_torque, free_speed):
     return stall_torque * np.minimum(np.maximum(1.0 - shaft_speed / free_speed, 0.0), 1.0)
 
 
+def converter_torque_engine(shaft_speed, stall_torque, free_speed, engine_ratio):
+    """`converter_torque` at engine speed ω_e = r·ω_ref (N·m), by the torque converter's affinity law.
+
+    A converter with capacity factor K and torque ratio TR(SR), SR = ω_turbine/ω_e, delivers
+    T = TR(SR)·(ω_e/K)². With K constant over the low speed ratios of a push and TR linear in SR, the line
+    T_stall (1 − ω_DS/ω_free) identified at ω_ref becomes r² T_stall (1 − ω_DS/(r ω_free)) at r = ω_e/ω_ref:
+    the stall torque scales with r², the free speed with r. r = 1 is `converter_torque`. Not a paper equation.
+    """
+    r = engine_ratio
+    return r * r * stall_torque * np.minimum(np.maximum(1.0 - shaft_speed / (r * free_speed), 0.0), 1.0)
+
+
 def slip_algebraic(omega, v, r_d, v_min):
     """Eq. 12 with a low-speed guard: κ = (r_d ω − v) / max(|v|, v_min)."""
     return (r_d * omega - v) / np.maximum(np.abs(v), v_min)

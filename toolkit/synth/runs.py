@@ -17,7 +17,7 @@ import numpy as np
 from ..control import NO_TC
 from ..errors import TcalError
 from ..params import MachineParams
-from ..scenarios import check_duration, get_scenario, run_scenarios, with_duration
+from ..scenarios import check_duration, get_scenario, with_duration
 from ..simulate import SimConfig, SimInputs, simulate, surfaces_array
 from ..tire import HIGH_MU, MagicFormula
 from ..vehicle import WHEELS
@@ -113,19 +113,135 @@ def _engine_speed(t_e: np.ndarray, stall_torque: float) -> np.ndarray:
     return 230.0 * (1.0 - 0.15 * np.clip(t_e / stall_torque, 0.0, 1.0))
 
 
-def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, duration: float | None = None):
+ENGINE_HIGH_IDLE = 230.0  # rad/s (2200 rpm): governed engine speed at full pedal
+ENGINE_LOW_IDLE = 85.0  # rad/s (810 rpm): at zero pedal
+
+
+@dataclass(frozen=True)
+class PushOptions:
+    """What makes a synthetic push differ from the plain one (`tcal synth` options).
+
+    throttle_end: the accelerator pedal falls linearly from 1 to this over the last `throttle_lift_s` of the
+    push (None: full pedal throughout); payload_kg: material already in the bucket when the push starts (on top
+    of what the fill adds), carried on the axles; radar: False writes the log without the GroundSpeed message
+    (the accelerometer then goes out in ACCS).
+    """
+
+    throttle_end: float | None = None
+    throttle_lift_s: float = 3.0
+    payload_kg: float = 0.0
+    radar: bool = True
+
+    def __post_init__(self) -> None:
+        if self.throttle_end is not None and not 0.0 <= self.throttle_end <= 1.0:
+            raise TcalError(f"--throttle-lift must be a pedal fraction in [0, 1], got {self.throttle_end}")
+        if not self.throttle_lift_s > 0:
+            raise TcalError(f"the throttle lift must last > 0 s, got {self.throttle_lift_s}")
+        if not self.payload_kg >= 0:
+            raise TcalError(f"--payload must be >= 0 kg, got {self.payload_kg}")
+
+
+# sample_logs/ beyond the plain runs: file stem → (run, options); `tcal synth RUN --… -o sample_logs/STEM.blf`
+SAMPLE_VARIANTS: dict[str, tuple[str, PushOptions]] = {
+    "push_throttle_lift": ("push-high-mu", PushOptions(throttle_end=0.8)),  # pedal 100 → 80 % over the last 3 s
+    "push_heavy_payload": ("push-high-mu", PushOptions(payload_kg=600.0)),  # 50 % of the 1200 kg rated load
+    "push_no_radar": ("push-low-mu", PushOptions(radar=False)),
+}
+
+
+def governed_engine_speed(pedal: np.ndarray) -> np.ndarray:
+    """Engine speed (rad/s) of an isochronous all-speed governor: set by the pedal between low and high idle.
+
+    With the converter's capacity factor constant over a push's low speed ratios the pump's load does not pull
+    the engine down further (docs/replay.md), so the engine speed is the operator's throttle.
+    """
+    return ENGINE_LOW_IDLE + np.clip(pedal, 0.0, 1.0) * (ENGINE_HIGH_IDLE - ENGINE_LOW_IDLE)
+
+
+def pedal_series(t: np.ndarray, duration: float, opts: PushOptions) -> np.ndarray:
+    """Accelerator pedal (fraction) over time: 1, then a linear lift to `throttle_end` at the end."""
+    if opts.throttle_end is None:
+        return np.ones_like(t)
+    t0 = duration - opts.throttle_lift_s
+    return 1.0 - (1.0 - opts.throttle_end) * np.clip((t - t0) / opts.throttle_lift_s, 0.0, 1.0)
+
+
+def _simulate_push(machine: MachineParams, scenario, cfg: SimConfig, pedal=None, fz_extra=None, tc_setpoint=None):
+    """The scenario without TC (or TC at a fixed `tc_setpoint`), with the pedal's engine speed and F_v loads."""
+    from ..control import Controller
+
+    n = int(round(scenario.duration / cfg.dt)) + 1
+    steps = np.arange(n) * cfg.dt
+    ratio = None if pedal is None else governed_engine_speed(pedal(steps)) / ENGINE_HIGH_IDLE
+    inputs = SimInputs(surfaces=surfaces_array(list(scenario.surfaces)), v0=scenario.v0, pile_x=scenario.pile_x,
+                       engine_ratio=ratio, fz_extra=None if fz_extra is None else fz_extra(steps))
+    ctl = NO_TC if tc_setpoint is None else Controller(tc_on=True, setpoint=tc_setpoint)
+    return simulate(machine, ctl, inputs, scenario.duration, cfg)
+
+
+def push_signals(scenario_name: str, machine: MachineParams, *, seed: int, duration: float | None = None,
+                 options: PushOptions | None = None):
     """Truth table (pandas, `time` + canonical SI channels) of a simulated push without TC, and its facts."""
-
-
     scenario = with_duration(get_scenario(scenario_name), duration)
-    cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
-    return push_table(machine, scenario, run_scenarios(machine, scenario, [NO_TC], cfg), cfg, seed=seed)
+    return simulate_push(machine, scenario, SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ), seed=seed, options=options)
 
 
-def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int):
-    """Truth table, facts, surfaces and duration of a simulated push `r` (SimResult, one row) of `scenario`."""
+def simulate_push(machine: MachineParams, scenario, cfg: SimConfig, *, seed: int, options: PushOptions | None = None):
+    """`scenario` simulated without TC with the implement's vertical force F_v on the axles
+    (`vehicle.implement_axle_loads`, the same F_v the cylinder pressures are synthesised from) and the pedal's
+    engine speed; then `push_table`.
+
+    Pass 1 finds pile contact, which the implement's trajectory (and so F_v) starts from; pass 2 carries F_v.
+    """
+    from ..implement import edge_ahead_of_axle
+    from ..params import G
+    from ..vehicle import implement_axle_loads
+
+    opts = options or PushOptions()
+    pedal = None if opts.throttle_end is None else (lambda tt: pedal_series(tt, scenario.duration, opts))
+    r = _simulate_push(machine, scenario, cfg, pedal)
+    t = np.concatenate([[0.0], r.time])
+    f_pile = np.concatenate([[0.0], r["f_pile"][0]])
+    t_contact = _contact(t, f_pile)
+    traj = push_trajectory(t, rng=np.random.default_rng(seed), contact_s=t_contact, peak_force=float(f_pile.max()))
+    f_v = traj["vertical_load"] + opts.payload_kg * G
+    ch = machine.chassis
+    lever = edge_ahead_of_axle(machine.implement, traj["boom_angle"], traj["bucket_angle"], ch.boom_pivot_x)
+    dfz_f, dfz_r = implement_axle_loads(f_v, lever, ch.cg_to_front, ch.cg_to_rear)
+
+    def fz_extra(steps: np.ndarray) -> np.ndarray:  # the record grid's loads at the step times (zero-order)
+        k = np.clip(np.searchsorted(t, steps, side="right") - 1, 0, len(t) - 1)
+        return np.stack([dfz_f[k], dfz_r[k]], axis=1)
+
+    r = _simulate_push(machine, scenario, cfg, pedal, fz_extra)
+    table, truth, surfaces, dur = push_table(machine, scenario, r, cfg, seed=seed, options=opts, t_contact=t_contact)
+    if opts.throttle_end is not None:
+        # with the pedal lifted the drive may not reach Σ μ* F_z: the truth is TC holding κ* under the same pedal
+        tc = _simulate_push(machine, scenario, cfg, pedal, fz_extra, tc_setpoint=truth["kappa_peak_true"])
+        last = tc.time >= tc.time[-1] - 1.0
+        truth["force_tc_at_kappa_peak_N"] = float(tc.total_fx()[0][last].mean())
+        truth["traction_gain_true"] = float(min(truth["force_at_peak_friction_N"], truth["force_tc_at_kappa_peak_N"])
+                                            / truth["baseline_force_true_N"] - 1.0)
+    return table, truth, surfaces, dur
+
+
+def _contact(t: np.ndarray, f_pile: np.ndarray) -> float:
+    contact = np.nonzero(f_pile > 0)[0]
+    return float(t[contact[0]]) if len(contact) else float(t[-1])
+
+
+def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int, options: PushOptions | None = None,
+               t_contact: float | None = None):
+    """Truth table, facts, surfaces and duration of a simulated push `r` (SimResult, one row) of `scenario`.
+
+    The implement channels carry F_v = the trajectory's vertical load + the options' payload; `r` should have
+    carried the same F_v on its axles (`simulate_push`), or the log's loads and its dynamics disagree.
+    """
     import pandas as pd
 
+    from ..params import G
+
+    opts = options or PushOptions()
     t = np.concatenate([[0.0], r.time])
     first = {name: r[name][0] for name in ("t_e", "v", "a_x", "f_pile")}
 
@@ -136,7 +252,8 @@ def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int
     cols: dict[str, np.ndarray] = {"time": t}
     # T_E recorded at the end of step k was applied during step k: stamp it at the step's start.
     cols["drive_torque"] = np.interp(t, r.time - cfg.dt, first["t_e"])
-    cols["engine_speed"] = _engine_speed(cols["drive_torque"], machine.drive.stall_torque)
+    pedal_t = pedal_series(t, scenario.duration, opts)
+    cols["engine_speed"] = governed_engine_speed(pedal_t)
     cols["vehicle_speed"] = col(first["v"], v0)
     cols["accel_x"] = col(first["a_x"], 0.0)
     for i, w in enumerate(WHEELS):
@@ -144,21 +261,27 @@ def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int
         cols[f"brake_pressure_{w}"] = col(r.wheels("p_brake")[0, :, i], 0.0)
         cols[f"tc_valve_command_{w}"] = col(r.wheels("p_cmd")[0, :, i], 0.0)
     cols["foot_brake_pressure"] = np.zeros_like(t)
+    if opts.throttle_end is not None:
+        cols["accelerator_pedal"] = pedal_t
     f_pile = col(first["f_pile"], 0.0)
-    contact = np.nonzero(f_pile > 0)[0]
-    t_contact = float(t[contact[0]]) if len(contact) else float(t[-1])
+    t_contact = _contact(t, f_pile) if t_contact is None else t_contact
     rng = np.random.default_rng(seed)
     traj = push_trajectory(t, rng=rng, contact_s=t_contact, peak_force=float(f_pile.max()))
-    impl = synthesize_implement(t, f_pile, traj["vertical_load"], traj["boom_angle"], traj["bucket_angle"],
+    f_v = traj["vertical_load"] + opts.payload_kg * G
+    impl = synthesize_implement(t, f_pile, f_v, traj["boom_angle"], traj["bucket_angle"],
                                 rng=rng, params=machine.implement)
     cols.update(impl)
+    if not opts.radar:
+        del cols["vehicle_speed"]
     fx = r.total_fx()[0]
     last = r.time >= r.time[-1] - 1.0
     truth = {
         "push_force_series_N": (t, f_pile),  # the simulated pile force (not in the log: no load cell on a push)
+        "vehicle_speed_series_m_s": (t, col(first["v"], v0)),  # the true ground speed (also without a radar)
         "t_contact_s": t_contact,
         "baseline_force_true_N": float(fx[last].mean()),
         "push_force_true_peak_N": float(f_pile.max()),
+        "vertical_load_end_N": float(np.mean(f_v[t >= t[-1] - 1.0])),
     }
     surfaces = list(scenario.surfaces)
     fz = r.wheels("fz")[0][last].mean(axis=0)
@@ -166,6 +289,7 @@ def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int
     truth["force_at_peak_friction_N"] = float(best)
     truth["traction_gain_true"] = float(best / truth["baseline_force_true_N"] - 1.0)
     truth["kappa_peak_true"] = float(surfaces[0].kappa_peak)
+    truth["mu_peak_true"] = float(surfaces[0].mu_peak)
     return pd.DataFrame(cols), truth, surfaces, scenario.duration
 
 
@@ -202,7 +326,8 @@ def add_sensor_noise(table, seed: int):
     return out
 
 
-def synth_table(name: str, *, seed: int = 0, duration: float | None = None, machine: MachineParams | None = None):
+def synth_table(name: str, *, seed: int = 0, duration: float | None = None, machine: MachineParams | None = None,
+                options: PushOptions | None = None):
     """The table that `synth_log` encodes (time + canonical SI channels, sensor noise included), its truth
     (dict), the surfaces (or None) and the duration."""
     if name not in SYNTH_RUNS:
@@ -216,20 +341,27 @@ def synth_table(name: str, *, seed: int = 0, duration: float | None = None, mach
     elif scenario_name is None:
         table, truth, surfaces, dur = calibration_signals(machine, seed=seed, duration=duration)
     else:
-        table, truth, surfaces, dur = push_signals(scenario_name, machine, seed=seed, duration=duration)
+        table, truth, surfaces, dur = push_signals(scenario_name, machine, seed=seed, duration=duration,
+                                                   options=options)
+    if options is not None and options != PushOptions() and scenario_name is None:
+        if options.throttle_end is not None or options.payload_kg:
+            raise TcalError(f"--throttle-lift and --payload apply to pushes, not to {name}")
+        if not options.radar and "vehicle_speed" in table:
+            table = table.drop(columns=["vehicle_speed"])
     return add_sensor_noise(table, seed + 1), truth, surfaces, dur
 
 
 def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, duration: float | None = None,
-              machine: MachineParams | None = None) -> SynthResult:
+              machine: MachineParams | None = None, options: PushOptions | None = None) -> SynthResult:
     """Simulate run `name` (see SYNTH_RUNS) and write it as a BLF or ASC log through the reference DBC."""
     from ..io.writer import write_log
 
     suffix = os.fspath(out_path).lower().rsplit(".", 1)[-1]
     if suffix not in ("blf", "asc"):
         raise TcalError("output must end in .blf or .asc", path=out_path)
-    table, truth, surfaces, dur = synth_table(name, seed=seed, duration=duration, machine=machine)
-    frames = write_log(table, out_path, seed=seed + 1, start_time=LOG_START_EPOCH)
+    table, truth, surfaces, dur = synth_table(name, seed=seed, duration=duration, machine=machine, options=options)
+    omit = () if options is None or options.radar else ("GroundSpeed",)
+    frames = write_log(table, out_path, seed=seed + 1, start_time=LOG_START_EPOCH, omit_messages=omit)
     return SynthResult(name=name, path=os.fspath(out_path), frames=frames, duration_s=float(dur),
                        surfaces=surfaces, truth=truth)
 
@@ -307,8 +439,7 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
     rng = np.random.default_rng(seed)
     for k, surf in enumerate(LOADING_CYCLE):
         sc = Scenario(f"cycle-{k + 1}", (surf,) * 4, duration=CYCLE_PUSH_S)
-        r = run_scenarios(machine, sc, [NO_TC], cfg)
-        table, truth, _, _ = push_table(machine, sc, r, cfg, seed=seed + 10 * k)
+        table, truth, _, _ = simulate_push(machine, sc, cfg, seed=seed + 10 * k)
         table["time"] = table["time"] + offset
         parts.append(table)
         pushes.append({"index": k + 1, "t_start_s": offset, "t_contact_s": offset + truth["t_contact_s"],
