@@ -90,37 +90,52 @@ def find_push(time: np.ndarray, push_force: np.ndarray, *, source: str = "log",
 
 @dataclass(frozen=True)
 class DriveCurve:
-    """T_E(ω_DS) = stall_torque·(1 − ω_DS/free_speed), fitted to the logged torque; `r2` of the fit."""
+    """T_E = r² stall_torque (1 − ω_DS/(r free_speed)), r = ω_e/engine_ref (`vehicle.converter_torque_engine`);
+    `r2` of the fit. engine_ref None: no engine speed was used (r = 1, the plain line)."""
 
     stall_torque: float
     free_speed: float
     r2: float
     identified: bool
     note: str = ""
+    engine_ref: float | None = None  # rad/s, engine speed at which stall_torque / free_speed hold
 
 
-def fit_drive_curve(shaft_speed: np.ndarray, torque: np.ndarray, *, min_r2: float = 0.8) -> DriveCurve:
-    """Least-squares line through (ω_DS, T_E); identified when the torque falls with speed (slope < 0, R² ≥ min_r2).
+def fit_drive_curve(shaft_speed: np.ndarray, torque: np.ndarray, engine_speed: np.ndarray | None = None, *,
+                    min_r2: float = 0.8) -> DriveCurve:
+    """Least squares of the logged T_E on the converter characteristic; identified when the torque falls with
+    speed (slope < 0, R² ≥ min_r2).
 
-    The closed-loop replay needs it: braking a spinning wheel set lowers the driveshaft speed, and a torque
-    converter then delivers more torque — replaying the logged torque instead would cap the force at the
-    logged value.
+    With the engine speed ω_e (the operator's throttle through the governor), the affinity law of a converter
+    with constant capacity factor K and a torque ratio linear in the speed ratio SR = ω_DS/ω_e gives
+    T_E = TR(SR) (ω_e/K)² = c₀ ω_e² + c₁ ω_e ω_DS, linear in (c₀, c₁); at the reference speed ω_ref (the 95th
+    percentile of ω_e: full pedal) T_stall = c₀ ω_ref² and ω_free = −c₀ ω_ref / c₁. Without it the line
+    T_E = T_stall (1 − ω_DS/ω_free). The closed-loop replay needs the curve: braking a spinning wheel set lowers
+    the driveshaft speed, and a converter then delivers more torque — replaying the logged torque instead would
+    cap the force at the logged value; and with the engine speed the replay sees the operator's throttle too.
     """
     w = np.asarray(shaft_speed, dtype=float)
     tq = np.asarray(torque, dtype=float)
-    ok = np.isfinite(w) & np.isfinite(tq)
+    we = None if engine_speed is None else np.asarray(engine_speed, dtype=float)
+    ok = np.isfinite(w) & np.isfinite(tq) & (True if we is None else np.isfinite(we) & (we > 0))
     w, tq = w[ok], tq[ok]
+    if we is not None:
+        we = we[ok]
     if len(w) < 10 or np.ptp(w) < 1.0:
         return DriveCurve(float(np.nanmean(tq)) if len(tq) else 0.0, np.inf, 0.0, False,
                           "driveshaft speed hardly varies: torque–speed curve not identifiable")
-    A = np.stack([np.ones_like(w), w], axis=1)
+    ref = 1.0 if we is None else float(np.percentile(we, 95))
+    r = np.ones_like(w) if we is None else we / ref
+    A = np.stack([r * r, r * w], axis=1)  # T_E = a r² + b r ω_DS; r ≡ 1: the line a + b ω_DS
     (a, b), *_ = np.linalg.lstsq(A, tq, rcond=None)
-    res = tq - (a + b * w)
+    res = tq - A @ np.array([a, b])
     r2 = 1.0 - float(res @ res) / max(float(((tq - tq.mean()) ** 2).sum()), 1e-300)
+    eref = None if we is None else ref
     if b >= 0 or a <= 0 or r2 < min_r2:
         return DriveCurve(float(a), np.inf, r2, False,
-                          f"logged torque does not fall with driveshaft speed (slope {b:.3g} N·m·s, R² {r2:.2f})")
-    return DriveCurve(float(a), float(-a / b), r2, True)
+                          f"logged torque does not fall with driveshaft speed (slope {b:.3g} N·m·s, R² {r2:.2f})",
+                          eref)
+    return DriveCurve(float(a), float(-a / b), r2, True, "", eref)
 
 
 @dataclass(frozen=True)
