@@ -17,9 +17,17 @@ from .common import emit, info, json_option, machine_option, progress
 @click.option("--duration", type=float, default=None,
               help="Length in s (push runs default 10, calibration 60; fleet pushes 7–12 s).")
 @machine_option
+@click.option("--throttle-lift", "throttle_end", type=float, default=None, metavar="PEDAL",
+              help="Pushes: the operator lifts the accelerator pedal to this fraction (e.g. 0.8) at the end.")
+@click.option("--throttle-lift-s", type=float, default=3.0, show_default=True,
+              help="Duration of the throttle lift, ending with the push.")
+@click.option("--payload", "payload_kg", type=float, default=0.0, show_default=True,
+              help="Pushes: kg already in the bucket (carried on the axles) when the push starts.")
+@click.option("--no-radar", is_flag=True, help="Write the log without the radar (GroundSpeed) message.")
 @json_option
 def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, duration: float | None,
-          machine: str | None, as_json: bool) -> None:
+          machine: str | None, throttle_end: float | None, throttle_lift_s: float, payload_kg: float,
+          no_radar: bool, as_json: bool) -> None:
     """Simulate a run and write it as a CAN log (BLF or ASC) through the reference DBC.
 
     RUN is push-high-mu, push-low-mu (pile pushes without traction control), force-calibration (a load-cell
@@ -30,14 +38,21 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     try `tcal batch` on.
 
     \b
+    A push can carry what field logs show: --throttle-lift (the operator lifts the pedal over the last
+    --throttle-lift-s), --payload (material in the bucket from the start), --no-radar (no ground-speed message;
+    the accelerometer goes out in the standard ACCS message).
+
+    \b
     Example:
       tcal synth push-high-mu -o push_high_mu.blf
+      tcal synth push-high-mu --throttle-lift 0.8 -o push_throttle_lift.blf
+      tcal synth push-low-mu --no-radar -o push_no_radar.blf --json
       tcal synth force-calibration -o cal.blf --seed 3 --json
       tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/
     """
     from tcal.toolkit.outputs import check_output_folder, check_outputs
     from tcal.toolkit.params import load_machine
-    from tcal.toolkit.synth import synth_fleet, synth_log
+    from tcal.toolkit.synth import PushOptions, synth_fleet, synth_log
 
     if fleet is not None:
         if out_path is not None:
@@ -51,7 +66,10 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     if out_path is None:
         raise click.UsageError("missing -o OUT.blf|OUT.asc (or --fleet N DIR)")
     check_outputs([(out_path, (".blf", ".asc"), "log")], inputs=[machine])
+    opts = PushOptions(throttle_end=throttle_end, throttle_lift_s=throttle_lift_s, payload_kg=payload_kg,
+                       radar=not no_radar)
     with progress(f"simulating and encoding {run_name}", None, enabled=not as_json):
-        res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine))
+        res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine),
+                        options=opts)
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
     emit(res.to_dict(), as_json)

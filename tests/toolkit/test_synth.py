@@ -8,18 +8,21 @@ import numpy as np
 import pytest
 
 from tcal.toolkit.io.decode import decode_log
-from tcal.toolkit.synth.runs import LOG_START_EPOCH, SYNTH_RUNS, synth_log, synth_table
+from tcal.toolkit.synth.runs import LOG_START_EPOCH, SAMPLE_VARIANTS, SYNTH_RUNS, synth_log, synth_table
 from tcal.toolkit.units import si_factor
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 FILES = {name: SAMPLES / f"{name.replace('-', '_')}.blf" for name in SYNTH_RUNS}
+RUNS = {name: (name, None) for name in SYNTH_RUNS} | {stem: run for stem, run in SAMPLE_VARIANTS.items()}
 
 
-@pytest.mark.parametrize("name", sorted(FILES))
+@pytest.mark.parametrize("name", sorted(RUNS))
 def test_regenerates_identically(name, tmp_path):
-    out = tmp_path / FILES[name].name
-    synth_log(name, out)
-    assert out.read_bytes() == FILES[name].read_bytes(), f"sample_logs/{out.name} is stale: regenerate it"
+    run, options = RUNS[name]
+    shipped = SAMPLES / f"{name.replace('-', '_')}.blf"
+    out = tmp_path / shipped.name
+    synth_log(run, out, options=options)
+    assert out.read_bytes() == shipped.read_bytes(), f"sample_logs/{out.name} is stale: regenerate it"
 
 
 def _resolutions():
@@ -28,6 +31,7 @@ def _resolutions():
     mapping = tomllib.loads((SAMPLES / "reference_map.toml").read_text())["channels"]
     out = {}
     for channel, spec in mapping.items():
+        spec = spec[0] if isinstance(spec, list) else spec  # alternatives: the first is what synth writes
         spec = {"signal": spec} if isinstance(spec, str) else spec
         msg_name, sig_name = spec["signal"].split(".")
         sig = db.get_message_by_name(msg_name).get_signal_by_name(sig_name)

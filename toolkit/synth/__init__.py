@@ -5,7 +5,7 @@ a fleet sample of such logs for `tcal batch` (`fleet`)."""
 from ..lazy import lazy_exports
 
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
-    "runs": ("SYNTH_RUNS", "SynthResult", "synth_log", "synth_table"),
+    "runs": ("SYNTH_RUNS", "SAMPLE_VARIANTS", "PushOptions", "SynthResult", "synth_log", "synth_table"),
     "implement": ("synthesize_implement", "push_trajectory", "calibration_trajectory"),
     "fleet": ("FleetResult", "synth_fleet"),
 })
