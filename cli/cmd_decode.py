@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import config_defaults, dbc_option, emit, info, json_option, map_option, progress
+from .common import config_defaults, dbc_option, emit, info, json_option, machine_option, map_option, progress
 
 
 def _human_list(result: dict[str, Any]) -> str:
@@ -55,11 +55,15 @@ def _human(result: dict[str, Any]) -> str:
 @click.option("--all-signals", is_flag=True,
               help="Every DBC signal as a Message.Signal column (SI where the unit is known); no mapping.")
 @click.option("--absolute-time", is_flag=True, help="Add a UTC `timestamp` column (the log must record its start).")
+@click.option("--speed-estimate", is_flag=True,
+              help="Add vehicle_speed_est: ground speed from accel_x and the wheel speeds (no radar needed).")
+@machine_option
 @json_option
 @config_defaults("log")
 def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | None, rate: float | None,
            start: float | None, stop: float | None, tz: str | None, fmt: str | None, keep_going: bool,
-           allow_empty: bool, list_only: bool, all_signals: bool, absolute_time: bool, as_json: bool) -> None:
+           allow_empty: bool, list_only: bool, all_signals: bool, absolute_time: bool, speed_estimate: bool,
+           machine: str | None, as_json: bool) -> None:
     """Decode a CAN log with a DBC into canonical SI channels.
 
     Writes a wide table: `time` (s from the first frame) and one column per mapped channel, each at its
@@ -74,6 +78,7 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
       tcal decode run.blf --dbc machine.dbc --map machine_map.toml -o run.parquet
       tcal decode run.blf -o run.csv --rate 100 --json
       tcal decode run.MF4 --dbc j1939.dbc --all-signals --absolute-time -o run.parquet
+      tcal decode run.blf -o run.parquet --rate 100 --speed-estimate
       tcal decode --list --dbc machine.dbc
     """
     if list_only:
@@ -93,10 +98,16 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
         if src is not click.core.ParameterSource.COMMANDLINE:
             mapping = None
 
-    check_outputs([(output, (".parquet", ".csv"), "output table")], inputs=[log, dbc, mapping])
+    check_outputs([(output, (".parquet", ".csv"), "output table")], inputs=[log, dbc, mapping, machine])
+    opts = dict(rate=rate, start=start, stop=stop, tz=tz, fmt=fmt, keep_going=keep_going, allow_empty=allow_empty)
     with progress("decoding", None, enabled=not as_json):
-        result = decode_to_file(log, output, dbc, mapping, rate=rate, start=start, stop=stop, tz=tz, fmt=fmt,
-                                keep_going=keep_going, allow_empty=allow_empty, all_signals=all_signals,
-                                absolute_time=absolute_time)
+        if speed_estimate:
+            from tcal.estimators.ground_speed import decode_with_speed_estimate
+            from tcal.toolkit.params import load_machine
+
+            result = decode_with_speed_estimate(log, output, dbc, mapping, machine=load_machine(machine), **opts)
+        else:
+            result = decode_to_file(log, output, dbc, mapping, **opts, all_signals=all_signals,
+                                    absolute_time=absolute_time)
     info(f"wrote {result['output']}")
     emit(result, as_json, _human)

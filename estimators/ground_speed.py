@@ -259,3 +259,24 @@ def estimate_from_signals(signals, machine, *, params: GroundSpeedParams | None 
     meas = np.interp(t_all, grid, est.measured.astype(float)) > 0.5
     return GroundSpeedEstimate(t_all, back(t_all, grid, est.speed), back(t_all, grid, est.speed_std),
                                back(t_all, grid, est.bias), meas, smooth)
+
+
+def decode_with_speed_estimate(log_path, out_path, dbc_path=None, map_path=None, *, machine=None,
+                               **options) -> dict:
+    """`tcal decode --speed-estimate`: decode, add `vehicle_speed_est` (m/s, wheels + IMU) and write atomically.
+
+    Returns the decode stats with `speed_estimate` (measured fraction, longest IMU-only gap, largest 1σ, bias).
+    """
+    from tcal.toolkit.io.decode import check_output, decode_log, write_signals
+    from tcal.toolkit.params import MachineParams
+
+    check_output(out_path)
+    result = decode_log(log_path, dbc_path, map_path, **options)
+    sig = result.signals.copy()
+    est = estimate_from_signals(sig, machine or MachineParams(), source=str(log_path))
+    sig["vehicle_speed_est"] = est.speed
+    write_signals(sig, out_path)
+    stats = dict(result.stats, output=str(out_path), rows=int(len(sig)))
+    stats["channels"] = [*stats["channels"], "vehicle_speed_est"]
+    stats["speed_estimate"] = est.to_dict()
+    return stats

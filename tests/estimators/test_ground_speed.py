@@ -91,3 +91,34 @@ def test_bad_params_and_inputs():
         GroundSpeedParams(accel_noise=0.0)
     with pytest.raises(TcalError, match="finite"):
         estimate_ground_speed(np.arange(3.0), np.full((3, 4), np.nan), np.zeros(3), R_D)
+
+
+def test_decode_writes_speed_estimate(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import pandas as pd
+
+    samples = Path(__file__).resolve().parents[2] / "sample_logs"
+    out = tmp_path / "dc.csv"
+    cmd = [sys.executable, "-m", "tcal.cli.main", "decode", str(samples / "drive_cycle.blf"), "-o", str(out),
+           "--speed-estimate", "--json"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "vehicle_speed_est" in json.loads(p.stdout)["channels"]
+    d = pd.read_csv(out)
+    ok = d["vehicle_speed"].notna()
+    err = d["vehicle_speed_est"][ok] - d["vehicle_speed"][ok]  # drive cycle: accelerations and braked stops
+    assert np.sqrt(np.mean(err ** 2)) < 0.03
+    # a mapping without the accelerometer: one line naming it, exit 2, nothing written
+    lines = (samples / "reference_map.toml").read_text()
+    start = lines.index("accel_x")
+    mp = tmp_path / "no_imu.toml"
+    mp.write_text(lines[:start] + lines[lines.index("]", start) + 1:])
+    out2 = tmp_path / "x.csv"
+    p = subprocess.run(cmd[:6] + [str(out2), "--speed-estimate", "--map", str(mp)], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 2 and "accel_x" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert not out2.exists()

@@ -26,7 +26,7 @@ def ref():
 
 
 ENGINE_CHANNELS = ("engine_speed", "accelerator_pedal", "engine_torque_demand", "engine_torque_actual")
-NOT_ON_THE_BUS = ("vehicle_speed_est",)  # written by `tcal decode --speed-estimate`, not by a DBC signal
+
 
 
 def _si_resolution(plan, c) -> float:
@@ -48,7 +48,7 @@ def test_reference_dbc_requirements(ref) -> None:
         "boom_angle": (math.radians(0.001) * 1.000001, True), "bucket_angle": (math.radians(0.001) * 1.000001, True),
         "push_force_ref": (1.0, True), "accel_x": (0.01, True),
     }
-    assert set(m) == set(CANONICAL) - set(NOT_ON_THE_BUS)
+    assert set(m) == set(CANONICAL)
     for ch in m:
         c = m[ch]
         msg = plan.message(c.message)
@@ -142,8 +142,7 @@ def test_writer_clips_to_range_and_sends_nan_as_not_available(tmp_path: Path) ->
     assert np.all(r.series["vehicle_speed"][1] == pytest.approx(32.767))
     # the other wheels' pressures share the message and were not given: J1939 "not available" → NaN
     assert np.all(np.isnan(r.series["brake_pressure_fr"][1]))
-    # every mapped channel is a column, even if all NaN
-    assert r.stats["channels"] == [c for c in CANONICAL if c not in NOT_ON_THE_BUS]
+    assert r.stats["channels"] == list(CANONICAL)  # every mapped channel is a column, even if all NaN
     assert np.all(np.isnan(r.signals["drive_torque"]))
 
 

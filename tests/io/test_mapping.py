@@ -95,7 +95,7 @@ def test_reference_map_covers_every_canonical_channel() -> None:
 
     plan = load_plan(reference_dbc())
     m = load_mapping(reference_map(), plan)
-    assert {c.channel for c in m} == set(CANONICAL) - {"vehicle_speed_est"}  # the estimate is tcal's own
+    assert {c.channel for c in m} == set(CANONICAL)
     for c in m:
         assert c.unit, c.channel
 

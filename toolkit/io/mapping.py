@@ -36,9 +36,10 @@ CANONICAL: dict[str, str] = {
     "accelerator_pedal": "dimensionless",
     "engine_torque_demand": "dimensionless",
     "engine_torque_actual": "dimensionless",
-    # ground speed estimated from the IMU and the wheels when there is no radar (`tcal decode --speed-estimate`)
-    "vehicle_speed_est": "meter / second",
 }
+#: channels tcal derives (not mapped from a DBC): ground speed from the IMU and the wheels when there is no radar
+#: (`tcal decode --speed-estimate`, estimators/ground_speed.py)
+DERIVED: dict[str, str] = {"vehicle_speed_est": "meter / second"}
 
 
 @dataclass(frozen=True)
