@@ -1,4 +1,4 @@
-"""tcal.estimators: slip, linkage statics, push-force calibration and Kalman filter, tractive force."""
+"""tcal.estimators: slip, linkage statics, push-force calibration and Kalman filter, tractive force, ground speed."""
 
 from tcal.toolkit.lazy import lazy_exports
 
@@ -8,6 +8,7 @@ __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "force_cal": ("ForceCalibration", "load_calibration", "load_calibration_for"),
     "kalman": ("PushForceFilter", "ForceFilterParams"),
     "slip": ("estimate_slip", "wheel_slip", "SlipEstimate"),
-    "traction": ("measure_traction", "TractionMeasurement"),
+    "traction": ("measure_traction", "TractionMeasurement", "normal_loads", "implement_vertical_load"),
+    "ground_speed": ("estimate_ground_speed", "estimate_from_signals", "GroundSpeedEstimate", "GroundSpeedParams"),
     "linkage": ("loads_from_pressures", "static_coefficients"),
 })

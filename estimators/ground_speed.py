@@ -261,17 +261,17 @@ def estimate_from_signals(signals, machine, *, params: GroundSpeedParams | None 
                                back(t_all, grid, est.bias), meas, smooth)
 
 
-def decode_with_speed_estimate(log_path, out_path, dbc_path=None, map_path=None, *, machine=None,
-                               **options) -> dict:
+def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, machine=None, **options) -> dict:
     """`tcal decode --speed-estimate`: decode, add `vehicle_speed_est` (m/s, wheels + IMU) and write atomically.
 
     Returns the decode stats with `speed_estimate` (measured fraction, longest IMU-only gap, largest 1σ, bias).
     """
     from tcal.toolkit.io.decode import check_output, decode_log, write_signals
+    from tcal.toolkit.io.reference import decode_files
     from tcal.toolkit.params import MachineParams
 
     check_output(out_path)
-    result = decode_log(log_path, dbc_path, map_path, **options)
+    result = decode_log(log_path, *decode_files(log_path, dbc, mapping), **options)
     sig = result.signals.copy()
     est = estimate_from_signals(sig, machine or MachineParams(), source=str(log_path))
     sig["vehicle_speed_est"] = est.speed
