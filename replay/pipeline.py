@@ -23,7 +23,7 @@ from tcal.toolkit.errors import TcalError
 from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.params import MachineParams, load_machine
 from tcal.toolkit.tire import MagicFormula
-from tcal.toolkit.vehicle import WHEELS
+from tcal.toolkit.vehicle import WHEELS, implement_axle_loads
 
 from .identify import (
     PUSH_MIN_FORCE_N,
@@ -43,7 +43,7 @@ DRIVE_FIT_LEAD_S = 0.5  # the torque–speed curve is fitted from this long befo
 CROP_BEFORE_S = 5.0  # rows kept before the coarse push start (lead-in, filter settling)
 CROP_AFTER_S = 2.0
 N_DRAWS = 48  # surfaces drawn from the fit's covariance for the gain interval
-REQUIRED = tuple(f"wheel_speed_{w}" for w in WHEELS) + ("vehicle_speed", "drive_torque")
+REQUIRED = tuple(f"wheel_speed_{w}" for w in WHEELS) + ("drive_torque", "engine_speed")
 
 
 def replay_signals(log_path: str | os.PathLike[str], dbc: str | None, mapping: str | None) -> Any:
@@ -58,9 +58,16 @@ def replay_signals(log_path: str | os.PathLike[str], dbc: str | None, mapping: s
     if len(sig) < 2 or float(sig["time"].iloc[-1] - sig["time"].iloc[0]) < 1.0:
         dur = float(sig["time"].iloc[-1] - sig["time"].iloc[0]) if len(sig) else 0.0
         raise TcalError(f"log is only {dur:.2f} s long; replay needs at least 1 s", path=p)
-    missing = [c for c in REQUIRED if c not in sig.columns or not sig[c].notna().any()]
+    def lacks(c: str) -> bool:
+        return c not in sig.columns or not sig[c].notna().any()
+
+    missing = [c for c in REQUIRED if lacks(c)]
+    why = ""
+    if lacks("vehicle_speed") and lacks("accel_x"):
+        missing += ["vehicle_speed", "accel_x"]
+        why = " (no radar and no accelerometer: the ground speed cannot be estimated)"
     if missing:
-        raise TcalError(f"log lacks channel(s) {', '.join(missing)}", path=p)
+        raise TcalError(f"log lacks channel(s) {', '.join(missing)}{why}", path=p)
     return sig.interpolate(limit_direction="both")
 
 
@@ -144,6 +151,43 @@ def identify_surface(kappa: np.ndarray, mu: np.ndarray, *, rng: np.random.Genera
     return SurfaceEstimate(MagicFormula(B, C, D, E), draws, "log", ci, res.rmse, res.r2, res.n, infl)
 
 
+@dataclass
+class SpeedSource:
+    """The ground speed replay uses: the radar's, or the Kalman estimate with its 1σ."""
+
+    speed: np.ndarray
+    std: np.ndarray
+    estimated: bool
+    estimate: Any = None  # GroundSpeedEstimate when estimated
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"source": "estimate" if self.estimated else "radar"}
+        if self.estimate is not None:
+            d.update(self.estimate.to_dict())
+        return d
+
+
+def ground_speed(sig, omega: np.ndarray, accel: np.ndarray | None, torque: np.ndarray, brake: np.ndarray,
+                 est: Any, machine: MachineParams) -> SpeedSource:
+    """The radar's `vehicle_speed`, else the estimate from a_x, the wheels and the pile (eq. 5)."""
+    if "vehicle_speed" in sig and sig["vehicle_speed"].notna().any():
+        v = sig["vehicle_speed"].to_numpy(float)
+        return SpeedSource(v, np.zeros_like(v), False)
+    from tcal.estimators.ground_speed import estimate_ground_speed, pile_speed_measurement, traction_demand
+    from tcal.toolkit.params import G
+
+    t = sig["time"].to_numpy(float)
+    fp = est.push_force
+    peak = float(np.nanmax(fp)) if len(fp) else 0.0
+    contact = fp > max(2000.0, 0.1 * peak)
+    pile = pile_speed_measurement(t, fp, est.push_force_std, accel, machine.pile.stiffness, machine.pile.damping,
+                                  contact)
+    ch, dl, r_d = machine.chassis, machine.driveline, machine.wheel.dynamic_radius
+    demand = traction_demand(torque, accel, dl.diff_ratio, r_d, ch.mass, G)
+    e = estimate_ground_speed(t, omega, accel, r_d, demand=demand, brake_pressure=brake, extra=pile)
+    return SpeedSource(e.speed, e.speed_std, True, e)
+
+
 def surface_from_tire(path: str) -> SurfaceEstimate:
     """`--tire FIT.json|FIT.tir`: the given curve, no interval from the surface."""
     from tcal.fit.tire_io import load_tire, require_traction_peak
@@ -184,6 +228,7 @@ class ReplayReport:
     uncertainty_budget: dict[str, Any] = field(default_factory=dict)
     pushes: list[ReplayReport] = field(default_factory=list)  # every replayed push (on the headline report)
     wheel: WheelFit | None = None  # r_d identified from the push (None with --tire)
+    ground_speed: dict[str, Any] = field(default_factory=dict)  # radar or estimate (and how good)
 
     def push_dict(self) -> dict[str, Any]:
         """The contract's per-push object (`pushes` list)."""
@@ -221,7 +266,8 @@ class ReplayReport:
             "open_loop_fit_pct": {k: v["fit_pct"] for k, v in self.open_loop.items()},
             "open_loop": self.open_loop,
             "drive_curve": {"stall_torque_Nm": self.drive.stall_torque, "free_speed_rad_s": self.drive.free_speed,
-                            "r2": self.drive.r2, "identified": self.drive.identified},
+                            "r2": self.drive.r2, "identified": self.drive.identified,
+                            "engine_speed_ref_rad_s": self.drive.engine_ref},
             "pile": {"stiffness_N_m": self.pile.stiffness, "damping_N_s_m": self.pile.damping,
                      "r2": self.pile.r2, "identified": self.pile.identified},
             "setpoint_path": self.setpoint_path,
@@ -231,6 +277,7 @@ class ReplayReport:
             "summary": self.summary(),
             "warnings": self.warnings,
             "notes": self.notes,
+            "ground_speed": self.ground_speed,
         }
 
     def plot(self, path: str | os.PathLike[str]) -> None:
@@ -283,6 +330,9 @@ class _Log:
     push_force: np.ndarray
     push_force_std: np.ndarray
     source: str
+    engine: np.ndarray | None = None  # rad/s, the operator's throttle through the governor
+    f_v: np.ndarray | None = None  # N, the implement's vertical force at the cutting edge
+    lever: np.ndarray | float = 0.0  # m, the cutting edge ahead of the front axle
 
 
 @dataclass
@@ -307,7 +357,7 @@ def _identify(log: _Log, machine: MachineParams, push: PushPhase | None, near: t
 
     torque = log.torque * torque_scale
     meas = measure_traction(log.t, log.omega, log.v_x, torque, log.push_force, machine, accel=log.accel,
-                            brake_pressure=log.brake)
+                            brake_pressure=log.brake, vertical_force=log.f_v, edge_ahead=log.lever)
     # The pile sees what the tyres push minus inertia and rolling resistance: the fused ΣF_x follows the
     # contact step that the filtered F_p smears over ±0.2 s, so the push phase and eq. 5 use ΣF_x − m a − F_roll.
     f_roll = meas.fx_chassis - machine.chassis.mass * meas.accel - log.push_force
@@ -321,7 +371,7 @@ def _identify(log: _Log, machine: MachineParams, push: PushPhase | None, near: t
         surf = MagicFormula(*map(float, res.theta))
     shaft = 0.25 * machine.driveline.diff_ratio * log.omega.sum(axis=1)
     around = (log.t >= push.t_start - DRIVE_FIT_LEAD_S) & (log.t <= push.t_end)  # the approach and the push
-    drive = fit_drive_curve(shaft[around], torque[around])
+    drive = fit_drive_curve(shaft[around], torque[around], None if log.engine is None else log.engine[around])
     pile = fit_pile(log.t, log.v_x, f_pile, push, (machine.pile.stiffness, machine.pile.damping))
     return _Identified(machine, torque_scale, meas, f_pile, push, surf, drive, pile)
 
@@ -375,7 +425,7 @@ def identify_radius(log: _Log, machine: MachineParams, push: PushPhase, theta0: 
     def objective(u: float) -> float:
         m = machine.with_values({"wheel.dynamic_radius": r0 * (1.0 + ps * u)})
         meas = measure_traction(log.t, log.omega, log.v_x, log.torque, log.push_force, m, accel=log.accel,
-                                brake_pressure=log.brake)
+                                brake_pressure=log.brake, vertical_force=log.f_v, edge_ahead=log.lever)
         _, ssr = refit_mu(meas.kappa_mean[sl], meas.mu[sl], theta0)
         return n_eff * float(np.log(max(ssr / n, 1e-300))) + u * u if np.isfinite(ssr) else 1e12
 
@@ -499,6 +549,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
                 seed: int = 0, es_params: ESParams | None = None, progress: Any = None) -> ReplayReport:
     """Replay one push of a decoded, gap-filled log (`full`); `coarse` locates it (see `coarse_pushes`)."""
     from tcal.estimators.force import estimate_force
+    from tcal.estimators.traction import implement_vertical_load
     from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
 
     step = progress or (lambda _x: None)
@@ -510,15 +561,22 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     est = estimate_force(sig, cal, smooth=True, source=src)
     if len(est.time) != len(t):  # the grid is filled, so the estimator runs on every row
         raise TcalError("push-force estimate is not on the log's time grid", path=src)
+    f_v, lever = implement_vertical_load(t, sig, machine)  # payload / ground reaction on the axles
     log = _Log(t=t, omega=np.stack([sig[f"wheel_speed_{w}"].to_numpy(float) for w in WHEELS], axis=1),
-               v_x=sig["vehicle_speed"].to_numpy(float), torque=sig["drive_torque"].to_numpy(float), foot=foot,
+               v_x=np.zeros_like(t), torque=sig["drive_torque"].to_numpy(float), foot=foot,
                brake=(np.stack([sig[c].to_numpy(float) for c in bp_cols], axis=1) if all(c in sig for c in bp_cols)
                       else np.repeat(foot[:, None], 4, axis=1)),
                accel=sig["accel_x"].to_numpy(float) if "accel_x" in sig else None,
-               push_force=est.push_force, push_force_std=est.push_force_std, source=src)
-    omega, v_x, torque, brake, meas_t = log.omega, log.v_x, log.torque, log.brake, t
+               push_force=est.push_force, push_force_std=est.push_force_std, source=src,
+               engine=sig["engine_speed"].to_numpy(float), f_v=f_v, lever=lever)
     warnings = list(est.warnings)
     notes: list[str] = []
+    speed = ground_speed(sig, log.omega, log.accel, log.torque, log.brake, est, machine)
+    log.v_x = speed.speed
+    if speed.estimated:
+        notes.append(f"no radar: ground speed estimated from a_x and the wheels (Kalman filter; "
+                     f"1σ up to {speed.std.max():.3f} m/s), the interval includes it")
+    omega, v_x, torque, brake, meas_t = log.omega, log.v_x, log.torque, log.brake, t
     base = _identify(log, machine, None, (coarse.t_start, coarse.t_end), fit=False)
     push = replace(base.push, n_pushes=n_pushes)
     sl = slice(push.i_start, push.i_end + 1)
@@ -552,6 +610,10 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
             w_j = identify_radius(log, m_j, push, theta0, first.inflation)
             m_j = m_j.with_values({"wheel.dynamic_radius": w_j.dynamic_radius})
         perturbed.append((key, sign, _identify(log, m_j, push, None, torque_scale=ts, fit=tire is None)))
+    if speed.estimated:  # the estimated ground speed at ±1σ(t) (an integrated accelerometer's error is slow)
+        for sign in (1.0, -1.0):
+            log_s = replace(log, v_x=v_x + sign * speed.std)
+            perturbed.append(("ground_speed", sign, _identify(log_s, machine, push, None, fit=tire is None)))
     for _, _, ident in perturbed:
         if ident.surface is None:
             ident.surface = surface.nominal
@@ -584,11 +646,16 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         k0[2:] = k0[2:].mean()
         return k0
 
+    ch = machine.chassis
+    dfz = np.stack(implement_axle_loads(np.interp(grid, t, f_v), np.interp(grid, t, lever), ch.cg_to_front,
+                                        ch.cg_to_rear), axis=1)
+    engine_ratio = None if drive.engine_ref is None else np.interp(grid, t, log.engine / drive.engine_ref)
+
     def inputs(surfs: list[MagicFormula], kappa0: np.ndarray, torques: np.ndarray | None) -> SimInputs:
         return SimInputs(surfaces=np.stack([surfaces_array(s) for s in surfs]), v0=v_x[i_s],
                          pile_x=max(pile_x, 0.0), omega0=omega0, kappa0=kappa0,
                          torque=None if torques is None else np.stack([np.interp(grid, t, q) for q in torques]),
-                         foot=np.interp(grid, t, foot))
+                         foot=np.interp(grid, t, foot), fz_extra=dfz, engine_ratio=engine_ratio)
 
     k0_nom = kappa_start(meas)
     open_loop = simulate(m_sim, Controller(False, setpoint0, pid), inputs([surface.nominal], k0_nom, torque[None]),
@@ -687,7 +754,8 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         traction_gain_ci95=ci, kappa_setpoint_final=float(k_hat[-1]), surface=surface, push=push,
         open_loop=ol, drive=drive, pile=pile, setpoint_path=path, es_mode=es_mode, setpoint0=setpoint0,
         baseline_std_N=baseline_std, warnings=warnings, notes=notes, index=index,
-        t_contact=_contact_time(t, base.f_pile, push), uncertainty_budget=budget, wheel=wheel)
+        t_contact=_contact_time(t, base.f_pile, push), uncertainty_budget=budget, wheel=wheel,
+        ground_speed=speed.to_dict())
     report.recording = _recording(meas_t, omega, v_x, meas, brake, est.push_force, sim_t, closed, m_sim)
     report.recording = replace(report.recording, **_recording_extras(sig, meas_t, sim_t, fx[1:1 + n_d]))
     return report
