@@ -138,9 +138,13 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
                     t_first_brake = t
                 if es_mode > 0:
                     jn = 0.0
+                    fzs = 0.0
                     for i in range(4):
                         jn += fx[i]
-                    jn = jn / (m * g)
+                        fzs += fz[i]
+                    # J = ΣF_x / ΣF_z: = ΣF_x/(m g) without an implement load; with one (a bucket filling during
+                    # the push) the load's trend would otherwise read as a gradient (docs/model.md, item 10)
+                    jn = jn / (fzs if fzs > 0.5 * m * g else m * g)
                     # updates start `hold` s after the TC first brakes; the HPF state is reset to J then,
                     # so the pile-impact step in J never reaches the integrator
                     if es_mode == 1:
