@@ -15,15 +15,32 @@ from numba import njit, prange
 from . import simulate_layout as L
 from . import tire as _tire
 from . import vehicle as _v
+from .control import es_centre as _es_centre_py
+from .control import es_envelope as _es_envelope_py
 from .control import es_filter_step as _es_filter_py
+from .control import es_log_step as _es_log_step_py
+from .control import es_significant as _es_significant_py
+from .control import es_slip_regress as _es_slip_regress_py
 from .control import es_update as _es_update_py
+from .control import feedback_step as _feedback_step_py
 from .control import pid_step as _pid_step_py
+from .control import pm_normal as _pm_normal_py
+from .control import pm_uniform as _pm_uniform_py
 from .simulate_layout import (
     C_A,
+    C_ADN,
+    C_AREL,
+    C_AUP,
     C_B,
     C_BTHR,
+    C_DEMOD,
     C_DTC,
     C_ESMODE,
+    C_FB,
+    C_FBBIAS,
+    C_FBBTAU,
+    C_FBLAG,
+    C_FBNOISE,
     C_GAIN,
     C_HI,
     C_HOLD,
@@ -36,11 +53,18 @@ from .simulate_layout import (
     C_LPF,
     C_PERWHEEL,
     C_PHASE,
+    C_PREF,
+    C_QFLOOR,
+    C_SEED,
+    C_SIGNIF,
+    C_STEPK,
     C_TAUD,
     C_TAUT,
+    C_TAVG,
     C_TCMODE,
     C_TRACK,
     C_W,
+    DEMOD_SLIP,
     TORQUE_SERIES,
 )
 
@@ -63,6 +87,14 @@ conv_e = njit(_v.converter_torque_engine, inline="always")
 pid = njit(_pid_step_py, inline="always")
 es_f = njit(_es_filter_py, inline="always")
 es_u = njit(_es_update_py, inline="always")
+pm_uniform = njit(_pm_uniform_py, inline="always")
+pm_normal = njit(_pm_normal_py, inline="always")
+es_reg = njit(_es_slip_regress_py, inline="always")
+es_log = njit(_es_log_step_py, inline="always")
+es_ctr = njit(_es_centre_py, inline="always")
+es_env = njit(_es_envelope_py, inline="always")
+es_sig = njit(_es_significant_py, inline="always")
+fb_step = njit(_feedback_step_py, inline="always")
 
 def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torque_mode, n_steps, dt, rec_every,
               v_floor, v_stick, g, freq_f, out):
@@ -84,6 +116,29 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
         dtc = ctl_every * dt
         a_es, w_es = CTL[s, C_A], CTL[s, C_W]
         hold = CTL[s, C_HOLD]
+        # robust augmented ES (slip demodulation) and the feedback model
+        slip_demod = int(CTL[s, C_DEMOD] + 0.5) == DEMOD_SLIP
+        hpf_alpha = 1.0 - np.exp(-CTL[s, C_HPF] * dtc)
+        avg_alpha = 1.0 - np.exp(-dtc / CTL[s, C_TAVG]) if CTL[s, C_TAVG] > 0.0 else 1.0
+        fb_on = CTL[s, C_FB] > 0.5
+        fb_lag_alpha = 1.0 - np.exp(-dtc / CTL[s, C_FBLAG]) if CTL[s, C_FBLAG] > 0.0 else 1.0
+        fb_phi = np.exp(-dtc / CTL[s, C_FBBTAU]) if CTL[s, C_FBBTAU] > 0.0 else 0.0
+        rng = float(int(CTL[s, C_SEED]))
+        for _w in range(3):  # decorrelate small seeds
+            rng, _u = pm_uniform(rng)
+        fb_lag = 0.0
+        fb_bias = 0.0
+        fb_init = False
+        eta_k = 0.0
+        pre_alpha = 1.0 - np.exp(-dtc / CTL[s, C_PREF]) if CTL[s, C_PREF] > 0.0 else 1.0
+        j_pf = 0.0
+        k_pf = 0.0
+        k_env = 0.0
+        env_decay = np.exp(-dtc * w_es / (2.0 * np.pi))
+        pp = 0.0
+        qq = 0.0
+        res_p = 0.0
+        pow_x = 0.0
         # state
         x = 0.0
         v = P[s, L.P_V0]
@@ -145,36 +200,72 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
                     # J = ΣF_x / ΣF_z: = ΣF_x/(m g) without an implement load; with one (a bucket filling during
                     # the push) the load's trend would otherwise read as a gradient (docs/model.md, item 10)
                     jn = jn / (fzs if fzs > 0.5 * m * g else m * g)
+                    if fb_on:  # J as the machine measures it: lag, slow bias, noise (paper §8)
+                        if not fb_init:
+                            fb_lag = jn
+                            fb_init = True
+                        jn, fb_lag, fb_bias, rng = fb_step(jn, fb_lag, fb_bias, rng, fb_lag_alpha, fb_phi,
+                                                           CTL[s, C_FBBIAS], CTL[s, C_FBNOISE])
                     # updates start `hold` s after the TC first brakes; the HPF state is reset to J then,
                     # so the pile-impact step in J never reaches the integrator
                     if es_mode == 1:
                         hold_ok = True  # standard ES (fig. 6): no gating at all, from t = 0
                     else:
                         hold_ok = t_first_brake >= 0.0 and (t - t_first_brake) >= hold
-                    if hold_ok and not eta_init:
-                        eta = jn
-                        eta_init = True
-                    y_hp, eta = es_f(jn, eta, CTL[s, C_HPF], dtc)
-                    n_est = 4 if per_wheel else 1
-                    for i in range(n_est):
-                        wi = w_es * (freq_f[i] if per_wheel else 1.0)
-                        demod = np.sin(wi * t - CTL[s, C_PHASE])
-                        if es_mode == 1:
-                            act = 1.0  # standard ES (fig. 6): always integrates
-                        elif per_wheel:
-                            act = informs[i]  # augmented, per wheel: while this wheel is braked and tracking
-                        else:
-                            act = 1.0 if any_informs else 0.0  # augmented (fig. 8): while a wheel is braked
-                        if not hold_ok:
-                            act = 0.0
-                        if act > 0.0:
-                            khat[i], xi_f[i] = es_u(khat[i], xi_f[i], y_hp, demod, CTL[s, C_LPF],
-                                                    CTL[s, C_GAIN], CTL[s, C_LO], CTL[s, C_HI], 1.0, dtc)
-                    for i in range(4):
-                        j = i if per_wheel else 0
-                        wi = w_es * (freq_f[i] if per_wheel else 1.0)
-                        khat[i] = khat[j]
-                        kref[i] = khat[j] + a_es * np.sin(wi * t)
+                    if slip_demod:
+                        # robust augmented ES: demodulate by the measured slip, log-domain step, anchoring
+                        km = 0.25 * (kap[0] + kap[1] + kap[2] + kap[3])
+                        k_env = es_env(k_env, km, env_decay)
+                        sat = 0.0
+                        for i in range(4):
+                            if pcmd[i] >= 0.999 * pmax:
+                                sat = 1.0
+                        j_pf = j_pf + pre_alpha * (jn - j_pf)  # the same low-pass on J and κ_m (no bias)
+                        k_pf = k_pf + pre_alpha * (km - k_pf)
+                        if hold_ok and not eta_init:
+                            eta = j_pf
+                            eta_k = k_pf
+                            eta_init = True
+                        if hold_ok:
+                            act = 1.0 if any_braked else 0.0
+                            eta, eta_k, pp, qq, res_p, pow_x = es_reg(eta, eta_k, pp, qq, res_p, pow_x, j_pf, k_pf,
+                                                                      hpf_alpha, avg_alpha, act, CTL[s, C_QFLOOR],
+                                                                      0.02, 0.01)
+                            if act > 0.0:  # κ̂ moves only while a wheel is braked (fig. 8)
+                                eps_s = es_sig(pp, res_p, pow_x, avg_alpha, CTL[s, C_QFLOOR], CTL[s, C_SIGNIF])
+                                khat[0] = es_log(khat[0], eps_s, qq, CTL[s, C_STEPK], k_env, km,
+                                                 sat, CTL[s, C_AUP], CTL[s, C_ADN], CTL[s, C_LO], CTL[s, C_HI],
+                                                 dtc)
+                        centre = es_ctr(khat[0], k_env, CTL[s, C_AUP], CTL[s, C_LO])
+                        dith = 1.0 + CTL[s, C_AREL] * np.sin(w_es * t)
+                        for i in range(4):
+                            khat[i] = khat[0]
+                            kref[i] = centre * dith
+                    else:
+                        if hold_ok and not eta_init:
+                            eta = jn
+                            eta_init = True
+                        y_hp, eta = es_f(jn, eta, CTL[s, C_HPF], dtc)
+                        n_est = 4 if per_wheel else 1
+                        for i in range(n_est):
+                            wi = w_es * (freq_f[i] if per_wheel else 1.0)
+                            demod = np.sin(wi * t - CTL[s, C_PHASE])
+                            if es_mode == 1:
+                                act = 1.0  # standard ES (fig. 6): always integrates
+                            elif per_wheel:
+                                act = informs[i]  # augmented, per wheel: while this wheel is braked and tracking
+                            else:
+                                act = 1.0 if any_informs else 0.0  # augmented (fig. 8): while a wheel is braked
+                            if not hold_ok:
+                                act = 0.0
+                            if act > 0.0:
+                                khat[i], xi_f[i] = es_u(khat[i], xi_f[i], y_hp, demod, CTL[s, C_LPF],
+                                                        CTL[s, C_GAIN], CTL[s, C_LO], CTL[s, C_HI], 1.0, dtc)
+                        for i in range(4):
+                            j = i if per_wheel else 0
+                            wi = w_es * (freq_f[i] if per_wheel else 1.0)
+                            khat[i] = khat[j]
+                            kref[i] = khat[j] + a_es * np.sin(wi * t)
                 else:
                     for i in range(4):
                         kref[i] = khat[i]

@@ -13,6 +13,8 @@ import numpy as np
 from .errors import TcalError
 
 ES_MODES = ("off", "standard", "augmented")
+DEMODULATIONS = ("slip", "dither")
+FEEDBACKS = ("ideal", "estimated")
 
 
 @dataclass(frozen=True)
@@ -56,14 +58,23 @@ class ESParams:
     `mode`: "standard" (fig. 6) or "augmented" (fig. 8: κ̂ changes only while a wheel is braked) or "off".
     `per_wheel`: one κ̂ per wheel, dither frequencies frequency·(1, 1.13, 1.27, 1.41) (distinct, not harmonics).
     `brake_threshold`: TC command (Pa) above which a wheel counts as braked.
-    `tracking_tolerance` (augmented only; 0 disables): a braked wheel counts only while its slip is within this
-    of its setpoint — a wheel held at a slip far above κ_ref (wound up at standstill, brakes saturated) is
-    braked but its slip does not follow κ_ref, so J carries no information about κ_ref either.
+    `tracking_tolerance` (augmented, dither demodulation only; 0 disables): a braked wheel counts only while its
+    slip is within this of its setpoint — a wheel held at a slip far above κ_ref (wound up at standstill, brakes
+    saturated) is braked but its slip does not follow κ_ref, so J carries no information about κ_ref either.
+
+    `demodulation`: "slip" (default, augmented with a shared setpoint only) or "dither" (the paper's fig. 6/8:
+    ỹ·sin ωt with `amplitude`, `hpf`, `gain`, `lpf`, `phase`, `tracking_tolerance`). The slip variant:
+    κ_ref = κ_c (1 + `relative_amplitude`·sin ωt), κ_c = `es_centre` (κ̂, not above the measured slip by more
+    than `anchor_above`); ε̂ = d ln J / d ln κ from the high-passed measured slip and J averaged over
+    `average_tau` s (`es_slip_regress`), both first low-passed alike with `prefilter_tau` (noise, no bias),
+    ln κ̂ integrates `step_gain`·ε̂ while a wheel is braked, κ̂ anchored to
+    [κ_m(1 − anchor_below), κ_m(1 + anchor_above)] (`es_log_step`); `excitation_floor` is the relative slip
+    variance below which it hardly moves. Standard mode and per-wheel ES always use the dither variant.
     """
 
     mode: str = "augmented"
     amplitude: float = 0.03
-    frequency: float = 0.3  # Hz
+    frequency: float = 0.6  # Hz (the dither variant was tuned at 0.3 Hz: `ESParams.paper()`)
     hpf: float = 4.0  # rad/s
     gain: float = 60.0
     lpf: float = 0.0  # rad/s, 0 = none
@@ -74,19 +85,85 @@ class ESParams:
     brake_threshold: float = 1.0e4
     hold_after_contact: float = 0.2  # s, augmented only: no updates until this long after the first braking
     tracking_tolerance: float = 0.2  # augmented only: a braked wheel informs κ̂ only while |κ − κ_ref| ≤ this
+    demodulation: str = "slip"  # "slip" (robust, issue 11) or "dither" (the paper's fig. 8)
+    relative_amplitude: float = 0.08  # slip variant: dither amplitude as a fraction of the centre κ_c
+    step_gain: float = 2.0  # 1/s, slip variant: d ln κ̂/dt = step_gain · ε̂
+    average_tau: float = 0.4  # s, slip variant: memory of the gradient estimate (informative samples)
+    excitation_floor: float = 1.0e-4  # slip variant: relative slip variance added to the regression's denominator
+    anchor_above: float = 0.05  # slip variant: κ_c, κ̂ ≤ κ_m (1 + anchor_above)
+    anchor_below: float = 0.15  # slip variant: κ̂ ≥ κ_m (1 − anchor_below) while braked
+    prefilter_tau: float = 0.0  # s, slip variant: first-order low-pass on J and κ_m alike before the HPF (0 = off)
+    significance: float = 1.0  # slip variant: ε̂ is shrunk by this many standard errors before the step
 
     def __post_init__(self) -> None:
         if self.mode not in ES_MODES:
             raise TcalError(f"ES mode must be one of {ES_MODES}, got {self.mode!r}")
+        if self.demodulation not in DEMODULATIONS:
+            raise TcalError(f"ES demodulation must be one of {DEMODULATIONS}, got {self.demodulation!r}")
         if not 0 < self.lower < self.upper:
             raise TcalError("ES bounds must satisfy 0 < lower < upper")
         if self.amplitude < 0 or self.frequency <= 0 or self.hpf < 0 or self.lpf < 0:
             raise TcalError("ES amplitude, frequency, hpf and lpf must be non-negative (frequency > 0)")
+        for name in ("gain", "relative_amplitude", "step_gain", "excitation_floor", "anchor_above", "prefilter_tau",
+                     "significance",
+                     "brake_threshold", "hold_after_contact", "tracking_tolerance"):
+            if getattr(self, name) < 0:
+                raise TcalError(f"ES {name} must be >= 0, got {getattr(self, name)}")
+        if self.average_tau <= 0:
+            raise TcalError(f"ES average_tau must be > 0, got {self.average_tau}")
+        if not 0 <= self.anchor_below < 1:
+            raise TcalError(f"ES anchor_below must be in [0, 1), got {self.anchor_below}")
+
+    @classmethod
+    def paper(cls, **kw: object) -> ESParams:
+        """The paper's augmented ES (fig. 8, dither demodulation) with the values tcal tuned for it before
+        issue 11: a = 0.03, f = 0.3 Hz, h = 4 rad/s, k = 60, tracking tolerance 0.2."""
+        base = dict(demodulation="dither", amplitude=0.03, frequency=0.3, hpf=4.0, gain=60.0,
+                    tracking_tolerance=0.2)
+        base.update(kw)
+        return cls(**base)  # type: ignore[arg-type]
+
+    @property
+    def uses_slip_demodulation(self) -> bool:
+        """True when the simulator runs the slip variant (augmented, shared setpoint, demodulation "slip")."""
+        return self.mode == "augmented" and not self.per_wheel and self.demodulation == "slip"
 
     @property
     def mode_code(self) -> int:
         """0 off, 1 standard, 2 augmented (the simulator's integer code)."""
         return ES_MODES.index(self.mode)
+
+
+@dataclass(frozen=True)
+class FeedbackParams:
+    """What the ES sees as its objective J (ΣF_x / m g).
+
+    `source` "ideal": the simulator's ΣF_x (eq. 14). "estimated": what a machine can measure (paper §8: the
+    pushing force from the cylinder pressures) — ΣF_x through a first-order lag `lag` (s), plus a Gauss–Markov
+    bias of standard deviation `bias` and correlation time `bias_tau` (s), plus white noise `noise` per
+    controller sample; `bias` and `noise` relative to the machine's weight m g. Defaults: the shipped reference
+    force calibration (sample_logs/reference_force_cal.json: meas σ 1.09 kN, lag 27 ms, bias σ 0.18 kN with
+    τ 0.5 s) on the 3.6 t reference machine, rounded up: noise 0.03, bias 0.006, lag 0.03 s, bias_tau 0.5 s.
+    `seed`: the noise generator's seed (runs are deterministic for a seed).
+    """
+
+    source: str = "ideal"
+    noise: float = 0.03
+    lag: float = 0.03
+    bias: float = 0.006
+    bias_tau: float = 0.5
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        if self.source not in FEEDBACKS:
+            raise TcalError(f"feedback must be one of {FEEDBACKS}, got {self.source!r}")
+        for name in ("noise", "lag", "bias"):
+            if getattr(self, name) < 0:
+                raise TcalError(f"feedback {name} must be >= 0, got {getattr(self, name)}")
+        if self.bias_tau <= 0:
+            raise TcalError(f"feedback bias_tau must be > 0, got {self.bias_tau}")
+        if not 1 <= int(self.seed) < 2147483647:
+            raise TcalError(f"feedback seed must be in [1, 2147483646], got {self.seed}")
 
 
 WHEEL_FREQ_FACTORS = np.array([1.0, 1.13, 1.27, 1.41])
@@ -95,12 +172,14 @@ WHEEL_FREQ_FACTORS = np.array([1.0, 1.13, 1.27, 1.41])
 @dataclass(frozen=True)
 class Controller:
     """One run's traction control, as tcal.toolkit.simulate.simulate takes it: TC on or off (off: the brakes
-    see only the foot valve), the slip setpoint κ_ref (with ES: its starting value κ̂(0)), PID and ES settings."""
+    see only the foot valve), the slip setpoint κ_ref (with ES: its starting value κ̂(0)), PID and ES settings,
+    and what the ES sees as its objective (`feedback`: ideal ΣF_x or a force estimate, issue 11)."""
 
     tc_on: bool = True
     setpoint: float = 0.4
     pid: PIDParams = PIDParams()
     es: ESParams = ESParams(mode="off")
+    feedback: FeedbackParams = FeedbackParams()
 
 
 NO_TC = Controller(tc_on=False)
@@ -139,3 +218,127 @@ def es_update(khat, xi_f, y_hp, demod, lpf, gain, lower, upper, active, dt):
     k_new = np.minimum(np.maximum(khat + dt * gain * xi_f, lower), upper)
     khat = active * k_new + (1.0 - active) * khat
     return khat, xi_f
+
+
+# --------------------------------------------------------------------------------------------------------
+# Robust augmented ES (issue 11): demodulation by the measured slip, log-domain step, anchoring on the slip.
+# See docs/model.md "Extremum seeking" for what each piece is for and where it departs from fig. 8.
+# --------------------------------------------------------------------------------------------------------
+def es_slip_regress(eta_j, eta_k, eps, conf, res, pow_x, j, kappa_m, hpf_alpha, avg_alpha, active, q_floor,
+                    j_floor, k_floor):
+    """High-pass J and the measured slip and estimate ε = d ln J / d ln κ from them (fig. 8's HPF and
+    demodulator, with the *measured* slip perturbation as the demodulating signal).
+
+    ỹ = (J − η_J)/η_J and κ̃ = (κ_m − η_κ)/η_κ are relative (≈ logarithmic) deviations; η are first-order
+    low-passes (HPF = identity − LPF). While `active` (1.0/0.0), a normalised-LMS step
+    ε̂ ← ε̂ + α κ̃ (ỹ − ε̂ κ̃)/(κ̃² + q_floor), the confidence c ← c + α (κ̃²/(κ̃² + q_floor) − c), the residual
+    power R ← R + α((ỹ − ε̂κ̃)² − R) and the excitation power X ← X + α(κ̃² − X) update (α = dt/average_tau);
+    otherwise all stay exactly. ε̂ is the slope of the perturbation the wheels actually made — however much of
+    the dither the slip loop passed, and including the slip's own drift — with a memory of `average_tau` of
+    informative samples whatever their size (a pile-impact transient does not dominate it); c ∈ [0, 1] says how
+    much the slip moved lately (no motion, no information); R and X give ε̂'s uncertainty (`es_significant`).
+    Returns (η_J, η_κ, ε̂, c, R, X).
+    """
+    y = (j - eta_j) / max(eta_j, j_floor)
+    x = (kappa_m - eta_k) / max(eta_k, k_floor)
+    w = x * x / (x * x + q_floor)
+    if active > 0.0:
+        r = y - eps * x
+        eps = eps + avg_alpha * x * r / (x * x + q_floor)
+        conf = conf + avg_alpha * (w - conf)
+        res = res + avg_alpha * (r * r - res)
+        pow_x = pow_x + avg_alpha * (x * x - pow_x)
+    eta_j = eta_j + hpf_alpha * (j - eta_j)
+    eta_k = eta_k + hpf_alpha * (kappa_m - eta_k)
+    return eta_j, eta_k, eps, conf, res, pow_x
+
+
+def es_significant(eps, res, pow_x, avg_alpha, q_floor, z):
+    """ε̂ shrunk towards 0 by `z` standard errors (soft threshold): sign(ε̂)·max(|ε̂| − z·σ_ε, 0).
+
+    σ_ε² ≈ R·α/(2(X + q_floor)): the residual power over the excitation power of the ≈ 2/α samples in memory.
+    With exact feedback R is small and ε̂ passes almost unchanged; with a noisy force estimate κ̂ moves only
+    as far as the data are significant — noise makes it wait instead of random-walking (at standstill a slip
+    raised by noise comes down again only at v_floor/B, so a walk costs force).
+    """
+    sd = np.sqrt(res * avg_alpha / (2.0 * (pow_x + q_floor)))
+    mag = abs(eps) - z * sd
+    if mag <= 0.0:
+        return 0.0
+    return mag if eps > 0.0 else -mag
+
+
+def es_log_step(khat, eps, conf, gain, kappa_env, kappa_m, saturated, anchor_above, anchor_below, lower, upper, dt):
+    """Integrator in the log domain: ln κ̂ ← ln κ̂ + dt·k·c·ε̂, ε̂ clipped to [−1, 1], c the confidence.
+
+    Normalised gradient: ε̂ = d ln J / d ln κ does not depend on μ* or the machine's weight, and a relative step
+    makes the speed of approach the same for κ* = 0.12 and 0.6. The confidence c keeps the step small while the
+    slip hardly moves (no information, no motion). Anti-windup on κ̂ (the gradient is
+    measured at the wheels' slip, so it says nothing about a κ̂ far from it): κ̂ ≤ κ_env(1 + anchor_above),
+    κ_env the slip's recent peak (`es_envelope`: a setpoint above the slip the wheels reach is not kept), and,
+    while a brake is saturated (`saturated` 1.0: the slip cannot follow κ_ref down), κ̂ ≥ κ_m(1 − anchor_below);
+    then κ̂ within [lower, upper]. Call only while the gate is open (a wheel braked); otherwise κ̂ is left
+    exactly as it is.
+    """
+    eps = min(max(eps, -1.0), 1.0)
+    k = khat * np.exp(dt * gain * conf * eps)
+    k = min(k, kappa_env * (1.0 + anchor_above))
+    if saturated > 0.0:
+        k = max(k, kappa_m * (1.0 - anchor_below))
+    return min(max(k, lower), upper)
+
+
+def es_envelope(kappa_env, kappa_m, decay):
+    """Peak-hold of the measured slip with exponential decay `decay` per sample (one dither period):
+    κ_env ← max(κ_m, decay·κ_env). It does not fall with the slip during a braked half-wave."""
+    return max(kappa_m, decay * kappa_env)
+
+
+def es_centre(khat, kappa_env, anchor_above, lower):
+    """Centre of the dither: κ̂, but not above the slip's recent peak κ_env by more than `anchor_above`
+    (relative) nor below `lower`. While a setpoint is above the slip the wheels reach (gate shut, no brake),
+    the dither then swings around the *measured* slip and its lower half-wave brakes, which opens the gate:
+    learning re-arms wherever the wheels are, instead of waiting for a slip that never comes. κ̂ is not changed
+    here.
+    """
+    return max(min(khat, kappa_env * (1.0 + anchor_above)), lower)
+
+
+PM_MOD = 2147483647.0  # Park–Miller minimal standard generator (exact in float64)
+PM_MULT = 16807.0
+
+
+def pm_uniform(state):
+    """One step of the Park–Miller generator: (new state, uniform in (0, 1)). Deterministic, float64-exact."""
+    state = (PM_MULT * state) % PM_MOD
+    return state, state / PM_MOD
+
+
+def pm_normal(state):
+    """A standard normal draw (Box–Muller on two Park–Miller uniforms): (new state, z)."""
+    state, u1 = pm_uniform(state)
+    state, u2 = pm_uniform(state)
+    return state, np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+
+
+def feedback_step(j_true, lag_state, bias, rng, lag_alpha, bias_phi, bias_sigma, noise_sigma):
+    """The objective as a machine measures it (paper §8: pushing force from the cylinder pressures):
+    first-order sensor lag, a Gauss–Markov slow bias and white noise, all in units of J (ΣF_x / m g).
+
+    lag ← lag + α(J − lag); b ← φ b + σ_b √(1 − φ²) z₁; J_est = lag + b + σ_n z₂. Returns
+    (J_est, lag, b, rng state).
+    """
+    lag_state = lag_state + lag_alpha * (j_true - lag_state)
+    # two Box–Muller normals from four Park–Miller uniforms (written out: numba inlines no Python calls)
+    rng = (PM_MULT * rng) % PM_MOD
+    u1 = rng / PM_MOD
+    rng = (PM_MULT * rng) % PM_MOD
+    u2 = rng / PM_MOD
+    rng = (PM_MULT * rng) % PM_MOD
+    u3 = rng / PM_MOD
+    rng = (PM_MULT * rng) % PM_MOD
+    u4 = rng / PM_MOD
+    z1 = np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+    z2 = np.sqrt(-2.0 * np.log(u3)) * np.cos(2.0 * np.pi * u4)
+    bias = bias_phi * bias + bias_sigma * np.sqrt(max(1.0 - bias_phi * bias_phi, 0.0)) * z1
+    return lag_state + bias + noise_sigma * z2, lag_state, bias, rng

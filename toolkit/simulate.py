@@ -129,6 +129,14 @@ def _controller_vector(c: Controller) -> np.ndarray:
     v[L.C_LO], v[L.C_HI], v[L.C_PERWHEEL], v[L.C_BTHR] = es.lower, es.upper, float(es.per_wheel), es.brake_threshold
     v[L.C_HOLD] = es.hold_after_contact
     v[L.C_TRACK] = es.tracking_tolerance
+    v[L.C_DEMOD] = L.DEMOD_SLIP if es.uses_slip_demodulation else L.DEMOD_DITHER
+    v[L.C_AREL], v[L.C_STEPK], v[L.C_TAVG], v[L.C_QFLOOR], v[L.C_AUP], v[L.C_ADN] = (
+        es.relative_amplitude, es.step_gain, es.average_tau, es.excitation_floor, es.anchor_above, es.anchor_below)
+    v[L.C_PREF], v[L.C_SIGNIF] = es.prefilter_tau, es.significance
+    fb = c.feedback
+    v[L.C_FB] = 1.0 if fb.source == "estimated" else 0.0
+    v[L.C_FBNOISE], v[L.C_FBLAG], v[L.C_FBBIAS], v[L.C_FBBTAU], v[L.C_SEED] = (
+        fb.noise, fb.lag, fb.bias, fb.bias_tau, float(int(fb.seed)))
     return v
 
 

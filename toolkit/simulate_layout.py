@@ -18,8 +18,12 @@ MACHINE_KEYS = (
 )
 # controller vector layout (per scenario)
 (C_TCMODE, C_K0, C_KP, C_KI, C_KD, C_TAUD, C_TAUT, C_B, C_DTC, C_ESMODE, C_A, C_W, C_HPF, C_GAIN, C_LPF,
- C_PHASE, C_LO, C_HI, C_PERWHEEL, C_BTHR, C_HOLD, C_TRACK) = range(22)
-NCTL = 22
+ C_PHASE, C_LO, C_HI, C_PERWHEEL, C_BTHR, C_HOLD, C_TRACK,
+ # robust augmented ES (demodulation by the measured slip) and the feedback model (issue 11)
+ C_DEMOD, C_AREL, C_STEPK, C_TAVG, C_QFLOOR, C_AUP, C_ADN,
+ C_FB, C_FBNOISE, C_FBLAG, C_FBBIAS, C_FBBTAU, C_SEED, C_PREF, C_SIGNIF) = range(37)
+NCTL = 37
+DEMOD_DITHER, DEMOD_SLIP = 0, 1
 TC_OFF, TC_ON = 0, 1
 TORQUE_CURVE, TORQUE_SERIES = 0, 1
 
