@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from .common import config_defaults, emit, file_option, info, json_option, log_options, progress
+from .controller_opts import controller_option, feedback_option
 
 
 def _human(d: dict) -> str:
@@ -24,7 +25,9 @@ def _human(d: dict) -> str:
         f"baseline ΣF_x (log)     {d['baseline_force_N'] / 1e3:8.2f} kN   (last {d['force_window_s']:g} s of the push)",
         f"predicted ΣF_x          {d['predicted_force_N'] / 1e3:8.2f} kN   (PID + {d['es_mode']} ES)",
         f"traction gain           {d['traction_gain']:+.1%}   (95 % interval {lo:+.1%} … {hi:+.1%})",
-        f"final slip setpoint     {d['kappa_setpoint_final']:.3f}   (from κ0 = {d['setpoint0']:g})",
+        f"final slip setpoint     {d['kappa_setpoint_final']:.3f}   (from κ0 = {d['setpoint0']:g}; ES updating "
+        f"{d['es_active_fraction']:.0%} of the push, {'settled' if d['es_settled'] else 'not settled'}; "
+        f"{d['feedback']} feedback)",
         f"open-loop fit           vehicle speed {ol['vehicle_speed']:.1f} %",
     ]
     budget = d.get("uncertainty_budget", {}).get("traction_gain_1sigma", {})
@@ -53,7 +56,8 @@ def _human(d: dict) -> str:
 @file_option("--cal", "cal", "Force calibration CAL.json from tcal calibrate-force (default: the reference file "
              "next to LOG, else the built-in one).")
 @file_option("--tire", "tire", "FIT.json or .tir to use instead of identifying the surface from the log.")
-@click.option("--setpoint0", type=float, default=0.4, show_default=True, help="Initial slip setpoint κ0 of the ES.")
+@click.option("--setpoint0", type=float, default=None,
+              help="Initial slip setpoint κ0 of the ES (default: the controller file's setpoint0, else 0.4).")
 @click.option("--es", "es_mode", type=click.Choice(["augmented", "standard"]), default="augmented",
               show_default=True, help="Extremum-seeking variant.")
 @click.option("--push", "push_index", type=click.IntRange(min=1), default=None,
@@ -65,11 +69,14 @@ def _human(d: dict) -> str:
 @click.option("--no-rerun", is_flag=True, help="Do not write a rerun recording.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Plot report, one page per push: FILE.png, FILE.pdf or FILE.html (with the report table).")
+@controller_option
+@feedback_option("ideal", "Default: ideal; estimated takes the noise model of the force calibration.")
 @json_option
 @config_defaults("log")
 def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, cal: str | None,
-           tire: str | None, setpoint0: float, es_mode: str, push_index: int | None, out_path: str | None,
-           rrd_path: str | None, no_rerun: bool, report_path: str | None, as_json: bool) -> None:
+           tire: str | None, setpoint0: float | None, es_mode: str, push_index: int | None, out_path: str | None,
+           rrd_path: str | None, no_rerun: bool, report_path: str | None, controller: str | None, feedback: str,
+           as_json: bool) -> None:
     """Replay a field log through PID + augmented ES and predict the traction gain.
 
     Decodes LOG, finds every push against the pile (a loading cycle has many; --push N picks one), estimates
@@ -87,15 +94,21 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
       tcal replay field.blf --dbc machine.dbc --map map.toml --cal cal.json -o report.json --json
       tcal replay sample_logs/loading_cycle.blf --push 2 --report cycle.pdf
       tcal view sample_logs/loading_cycle.*.rrd
+      tcal replay sample_logs/loading_cycle.blf --push 2
+      tcal replay push.blf --setpoint0 0.15 --controller ctl.toml --feedback estimated
+      tcal view replay.rrd
     """
     from tcal.replay.pipeline import replay_log
     from tcal.toolkit.atomic import write_text_atomic
+    from tcal.toolkit.controller_file import load_controller
     from tcal.toolkit.outputs import check_outputs
 
     from .common import to_json
 
+    ctl = load_controller(controller)
+    k0 = setpoint0 if setpoint0 is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
     options = {"dbc": dbc, "map": mapping, "machine": machine, "cal": cal, "tire": tire,
-               "setpoint0": setpoint0, "es": es_mode, "push": push_index}
+               "setpoint0": k0, "es": es_mode, "push": push_index, "controller": controller, "feedback": feedback}
     rrd: Path | None = None
     rec_id = ""
     if not no_rerun:
@@ -111,10 +124,11 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
 
     check_outputs([(out_path, (".json",), "report"), (rrd, (".rrd",), "rerun recording"),
                    (report_path, REPORT_SUFFIXES, "plot report")],
-                  inputs=[log, dbc, mapping, machine, cal, tire])  # before the long part
+                  inputs=[log, dbc, mapping, machine, cal, tire, controller])  # before the long part
     with progress("replay", total=6 + (report_path is not None)) as advance:
-        report = replay_log(log, dbc=dbc, mapping=mapping, machine=machine, cal=cal, tire=tire, setpoint0=setpoint0,
-                            es_mode=es_mode, progress=advance, push_index=push_index)
+        report = replay_log(log, dbc=dbc, mapping=mapping, machine=machine, cal=cal, tire=tire, setpoint0=k0,
+                            es_mode=es_mode, progress=advance, push_index=push_index, controller=ctl,
+                            feedback=feedback)
         result = report.to_dict()
         if not no_rerun:
             from tcal.replay.recording import recording_id_for, recording_name_for, write_recording

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from .common import emit, info, json_option, machine_option
+from .controller_opts import controller_option, feedback_option
 
 
 def _human(d: dict) -> str:
@@ -15,6 +16,8 @@ def _human(d: dict) -> str:
         f"ΣF_x fixed κ_ref  {d['force_fixed_N'] / 1e3:8.2f} kN   (κ_ref = {d['setpoint']:g}, "
         f"gain {d['gain_fixed']:+.1%})",
         f"ΣF_x {d['es_mode']:<9s} ES {d['force_es_N'] / 1e3:8.2f} kN   gain {d['gain_es']:+.1%}",
+        f"ΣF_x at κ_opt     {d['force_opt_N'] / 1e3:8.2f} kN   (ES reaches {d['force_es_of_opt']:.1%} of it; "
+        f"{d['feedback']} feedback)",
         f"κ_opt (sweep)     {d['kappa_opt']:.3f}    κ̂ final {d['kappa_final']:.3f}    converged after {tconv}",
     ])
 
@@ -24,17 +27,21 @@ def _human(d: dict) -> str:
               help="paper-high-mu, paper-low-mu or split-mu.")
 @click.option("--es", "es_mode", type=click.Choice(["augmented", "standard", "off"]), default="augmented",
               show_default=True, help="Extremum-seeking variant for the ES run.")
-@click.option("--setpoint", type=float, default=0.4, show_default=True,
-              help="Fixed slip setpoint, and the ES starting value κ0.")
+@click.option("--setpoint", type=float, default=None,
+              help="Fixed slip setpoint, and the ES starting value κ0 (default: the controller file's setpoint0, "
+                   "else 0.4).")
 @click.option("--duration", type=float, default=None, help="Simulated time in s (default 10).")
 @machine_option
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="Write the three runs' time series (SI units) to this CSV.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write speeds, ΣF_x and the setpoint to this PNG.")
+@controller_option
+@feedback_option(None, "Default: the controller file's, else ideal.")
 @json_option
-def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float | None, machine: str | None,
-             csv_path: str | None, plot_path: str | None, as_json: bool) -> None:
+def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration: float | None, machine: str | None,
+             csv_path: str | None, plot_path: str | None, controller: str | None, feedback: str | None,
+             as_json: bool) -> None:
     """Run a built-in scenario three ways: no TC, fixed setpoint, and ES.
 
     Prints the final pushing force of each (mean ΣF_x over the last second), the traction gain of ES over no
@@ -45,16 +52,23 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float, duration: float 
     Example:
       tcal simulate --scenario paper-high-mu
       tcal simulate --scenario paper-low-mu --es standard --json --plot low.png
+      tcal simulate --scenario paper-high-mu --setpoint 0.15 --feedback estimated --controller ctl.toml
     """
+    from dataclasses import replace
+
     from tcal.toolkit.atomic import atomic_path
-    from tcal.toolkit.control import ESParams
+    from tcal.toolkit.controller_file import load_controller
     from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import load_machine
     from tcal.toolkit.scenarios import get_scenario, summarize_scenario, summary_frame, with_duration
 
     check_outputs([(csv_path, (".csv",), "time series"), (plot_path, (".png",), "plot")], inputs=[machine])
     scenario = with_duration(get_scenario(scenario_name), duration)
-    summary = summarize_scenario(load_machine(machine), scenario, setpoint=setpoint, es=ESParams(mode=es_mode))
+    m = load_machine(machine)
+    ctl = load_controller(controller).with_feedback(feedback)
+    k0 = setpoint if setpoint is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
+    summary = summarize_scenario(m, scenario, setpoint=k0, es=replace(ctl.es, mode=es_mode), pid=ctl.pid,
+                                 feedback=ctl.feedback)
     result = summary.to_dict()
     if csv_path:
         with atomic_path(csv_path, suffix=".csv") as tmp:

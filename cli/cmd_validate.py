@@ -7,6 +7,7 @@ from typing import Any
 import click
 
 from .common import config_defaults, emit, file_option, info, json_option, log_options, progress
+from .controller_opts import controller_option
 
 
 def _fmt(v: Any, spec: str) -> str:
@@ -62,10 +63,12 @@ def _human(d: dict[str, Any]) -> str:
               help="Write measured vs simulated speeds and the inputs to this PNG.")
 @click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
               help="How the logged inputs are put onto the 1 ms simulator grid.")
+@controller_option
 @json_option
 @config_defaults("log")
 def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None, tire: str | None,
-             fit_params: str | None, output: str | None, plot_path: str | None, interp: str, as_json: bool) -> None:
+             fit_params: str | None, output: str | None, plot_path: str | None, interp: str, controller: str | None,
+             as_json: bool) -> None:
     """Drive the vehicle model open loop with a log's torque and brake pressure and compare speeds.
 
     The logged drive torque and brake pressures drive the simulator (no traction control, no pile) from the
@@ -80,15 +83,21 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
       tcal validate run.blf --machine m.toml --fit-params mass,rolling_resistance -o m_cal.toml
     """
     from tcal.fit.validate import validate_log
+    from tcal.toolkit.controller_file import load_controller
     from tcal.toolkit.outputs import check_outputs
 
     check_outputs([(output, (".toml",), "machine file"), (plot_path, (".png",), "plot")],
-                  inputs=[log, machine, tire, dbc, mapping])
+                  inputs=[log, machine, tire, dbc, mapping, controller])
+    load_controller(controller)  # checked like everywhere (a bad file is exit 2) before the long run
     names = [p for p in fit_params.split(",")] if fit_params is not None else None
     with progress("calibrating", None, enabled=bool(names)) as advance:
         result = validate_log(log, machine=machine, tire=tire, dbc=dbc, mapping=mapping, fit_params=names,
                               output=output, plot_path=plot_path, interp=interp, callback=lambda _n: advance(1))
     d = result.to_dict()
+    if controller is not None:
+        d["controller"] = controller
+        d.setdefault("notes", []).append("validate drives the model open loop with the logged brake pressures: "
+                                         "the controller file was checked but its PID/ES do not act")
     if tire is None:
         info("no --tire: using the high-μ reference surface HIGH_MU")
     for w in d["written"]:

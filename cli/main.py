@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "view": ("cmd_view", "view", "Open .rrd recordings in the rerun viewer."),
     "batch": ("cmd_batch", "batch", "Run replay/decode/estimate-force/validate over folders of logs."),
     "config": ("cmd_config", "config", "Show the settings for a log and where each came from (tcal.toml)."),
+    "tune-es": ("cmd_tune", "tune_es", "Tune the ES and PID for a machine by batched simulation."),
 }
 
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from tcal.toolkit.control import Controller, ESParams, PIDParams
+from tcal.toolkit.control import Controller, ESParams, FeedbackParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.params import MachineParams, load_machine
@@ -229,6 +229,9 @@ class ReplayReport:
     pushes: list[ReplayReport] = field(default_factory=list)  # every replayed push (on the headline report)
     wheel: WheelFit | None = None  # r_d identified from the push (None with --tire)
     ground_speed: dict[str, Any] = field(default_factory=dict)  # radar or estimate (and how good)
+    es_active_fraction: float | None = None  # share of the replayed push during which κ̂ was updating
+    es_settled: bool | None = None  # κ̂ stayed within ES_SETTLE_BAND over the end of the push
+    feedback: str = "ideal"  # what the replayed ES maximised: "ideal" ΣF_x or the "estimated" force
 
     def push_dict(self) -> dict[str, Any]:
         """The contract's per-push object (`pushes` list)."""
@@ -238,6 +241,7 @@ class ReplayReport:
                 "traction_gain": self.traction_gain, "traction_gain_ci95": self.traction_gain_ci95,
                 "kappa_setpoint_final": self.kappa_setpoint_final, "surface": self.surface.to_dict(),
                 "largest_uncertainties": self.uncertainty_budget.get("largest", []),
+                "es_active_fraction": self.es_active_fraction, "es_settled": self.es_settled,
                 "warnings": self.warnings}
 
     def summary(self) -> dict[str, Any]:
@@ -258,6 +262,8 @@ class ReplayReport:
             "tire_source": self.surface.source,
             "es_mode": self.es_mode,
             "setpoint0": self.setpoint0,
+            "es_active_fraction": self.es_active_fraction, "es_settled": self.es_settled,
+            "feedback": self.feedback,
             "push": {"index": self.index, "t_start_s": self.push.t_start, "t_end_s": self.push.t_end,
                      "t_contact_s": self.t_contact, "duration_s": self.push.duration,
                      "threshold_N": self.push.threshold_N, "pushes_in_log": self.push.n_pushes},
@@ -495,16 +501,58 @@ def _budget(names: list[str], kap: dict[str, float], gain: dict[str, float], fit
             "largest": list(g_items)[:3], "kappa_peak_largest": list(k_items)[:3]}
 
 
+ES_SETTLE_BAND = 0.03  # κ̂ range over the end of the push below which the ES counts as settled
+ES_FROZEN_WARN = 0.5  # warn when κ̂ was updating for less than this share of the push
+
+
+def feedback_from_calibration(filt: Any, machine: MachineParams, *, seed: int = 1) -> FeedbackParams:
+    """The ES's estimated-feedback model from a force calibration's filter noise model (estimators.kalman
+    ForceFilterParams): white noise √R, sensor lag τ_m, bias σ_b with τ_b, relative to the machine's weight."""
+    w = machine.chassis.mass * 9.81
+    return FeedbackParams(source="estimated", noise=float(np.sqrt(max(filt.meas_var, 0.0))) / w,
+                          lag=float(max(filt.meas_lag, 0.0)), bias=float(np.sqrt(max(filt.bias_var, 0.0))) / w,
+                          bias_tau=float(filt.bias_tau) if filt.bias_tau > 0 else 0.5, seed=int(seed))
+
+
+def es_diagnostics(time: np.ndarray, k_hat: np.ndarray, braked: np.ndarray, hold: float) -> dict[str, Any]:
+    """What the augmented ES did during a replayed push.
+
+    `active_fraction`: share of the push during which κ̂ could update (a wheel braked, past the hold after the
+    first braking); `settled`: κ̂'s range over the last quarter of the push (at least 1 s) ≤ ES_SETTLE_BAND;
+    `warnings` when it never settled or was frozen for most of the push.
+    """
+    any_b = braked.max(axis=1) > 0
+    active = np.zeros(len(time), dtype=bool)
+    if any_b.any():
+        active = any_b & (time >= time[np.argmax(any_b)] + hold - 1e-9)
+    frac = float(active.mean()) if len(time) else 0.0
+    tail = time >= time[-1] - max(1.0, 0.25 * (time[-1] - time[0]))
+    settled = bool(np.ptp(k_hat[tail]) <= ES_SETTLE_BAND) if tail.any() else False
+    warnings = []
+    if frac < ES_FROZEN_WARN:
+        warnings.append(f"the ES setpoint was frozen for {1 - frac:.0%} of the replayed push (no wheel braked): "
+                        "the predicted gain reflects the start setpoint more than the optimum")
+    if not settled:
+        warnings.append(f"the ES setpoint had not settled by the end of the push (κ̂ moved "
+                        f"{np.ptp(k_hat[tail]):.3f} over the last {time[-1] - time[tail][0]:.1f} s)")
+    return {"active_fraction": frac, "settled": settled, "warnings": warnings}
+
+
 def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapping: str | None = None,
                machine: str | MachineParams | None = None, cal: str | None = None, tire: str | None = None,
                setpoint0: float = 0.4, es_mode: str = "augmented", seed: int = 0,
                es_params: ESParams | None = None, progress: Any = None,
-               push_index: int | None = None) -> ReplayReport:
+               push_index: int | None = None, controller: Any = None, feedback: str = "ideal") -> ReplayReport:
     """Run the replay pipeline on every push of a log (see the module docstring), or only push `push_index`
     (1-based). Returns the report of the push with the largest baseline force, carrying all in `.pushes`.
 
     `dbc`, `mapping`, `machine`, `cal`: files (`machine` may also be MachineParams); None → the reference file
     next to the log, else the built-in one.
+    `controller`: a ControllerConfig (PID and ES from a controller file; `es_params` overrides its ES).
+    `feedback`: "ideal" (default) runs the ES on the simulator's ΣF_x; "estimated" through the force
+    estimator's lag, slow bias and noise taken from the log's force calibration (`feedback_from_calibration`).
+    Not yet the default: with the shipped calibration's noise the ES does not settle within a push
+    (docs/model.md, "ES on an estimated force").
     """
     from tcal.estimators.force_cal import load_calibration_for
     from tcal.toolkit.io.reference import reference_file
@@ -514,6 +562,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         raise TcalError(f"--es must be augmented or standard, got {es_mode!r}")
     if not 0.0 < setpoint0 < 1.5:
         raise TcalError(f"--setpoint0 must be in (0, 1.5), got {setpoint0}")
+    if feedback not in ("ideal", "estimated"):
+        raise TcalError(f"--feedback must be ideal or estimated, got {feedback!r}")
     src = str(log_path)
     if not isinstance(machine, MachineParams):
         machine = load_machine(reference_file("machine", log_path, machine))
@@ -535,7 +585,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         step(x * share)
 
     reports = [replay_push(full, c, k, len(coarse), machine=machine, cal=cal_obj, source=src, tire=tire,
-                           setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params, progress=push_step)
+                           setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params, progress=push_step,
+                           controller=controller, feedback=feedback)
                for k, c in chosen]
     head = max(reports, key=lambda r: r.baseline_force_N)
     head.pushes = reports
@@ -546,7 +597,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
 
 def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: MachineParams, cal: Any,
                 source: str, tire: str | None = None, setpoint0: float = 0.4, es_mode: str = "augmented",
-                seed: int = 0, es_params: ESParams | None = None, progress: Any = None) -> ReplayReport:
+                seed: int = 0, es_params: ESParams | None = None, progress: Any = None, controller: Any = None,
+                feedback: str = "ideal") -> ReplayReport:
     """Replay one push of a decoded, gap-filled log (`full`); `coarse` locates it (see `coarse_pushes`)."""
     from tcal.estimators.force import estimate_force
     from tcal.estimators.traction import implement_vertical_load
@@ -630,8 +682,11 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     n_steps = int(round(duration / cfg.dt)) + 2
     grid = t0 + np.arange(n_steps) * cfg.dt
     m_sim = _sim_machine(machine, drive, pile)
-    pid = PIDParams()
-    es = replace(es_params, mode=es_mode) if es_params is not None else ESParams(mode=es_mode)
+    pid = controller.pid if controller is not None else PIDParams()
+    es_base = es_params if es_params is not None else (controller.es if controller is not None else ESParams())
+    es = replace(es_base, mode=es_mode)
+    fb = (feedback_from_calibration(cal.filter, machine, seed=seed + index) if feedback == "estimated"
+          else FeedbackParams())
 
     # Each axle starts with both wheels at their mean speed: past the friction peak the left–right mode of an
     # open differential is unstable (one wheel spins up), and sensor noise in the initial speeds would seed a
@@ -668,7 +723,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     kap0 = np.stack([k0_nom] * (1 + len(surface.draws)) + [kappa_start(i.meas) for _, _, i in perturbed])
     torques = None if drive.identified else np.stack([torque] * (1 + len(surface.draws))
                                                      + [torque * i.torque_scale for _, _, i in perturbed])
-    closed = simulate(rows_m, Controller(True, setpoint0, pid, es), inputs(surfs, kap0, torques), duration, cfg)
+    closed = simulate(rows_m, Controller(True, setpoint0, pid, es, fb), inputs(surfs, kap0, torques), duration, cfg)
     step(1)
 
     # --- compare and report ---------------------------------------------------------------------------------
@@ -747,6 +802,8 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         else:
             notes.append(note)
     k_hat = closed["kappa_hat_fl"][0]
+    es_diag = es_diagnostics(closed.time, k_hat, closed.wheels("braked")[0], es.hold_after_contact)
+    warnings += es_diag.pop("warnings")
     dec = max(1, int(round(0.1 / (closed.time[1] - closed.time[0]))))
     path = {"time_s": [float(x) for x in sim_t[::dec]], "kappa_hat": [float(x) for x in k_hat[::dec]]}
     report = ReplayReport(
@@ -755,7 +812,8 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         open_loop=ol, drive=drive, pile=pile, setpoint_path=path, es_mode=es_mode, setpoint0=setpoint0,
         baseline_std_N=baseline_std, warnings=warnings, notes=notes, index=index,
         t_contact=_contact_time(t, base.f_pile, push), uncertainty_budget=budget, wheel=wheel,
-        ground_speed=speed.to_dict())
+        ground_speed=speed.to_dict(),
+        es_active_fraction=es_diag["active_fraction"], es_settled=es_diag["settled"], feedback=feedback)
     report.recording = _recording(meas_t, omega, v_x, meas, brake, est.push_force, sim_t, closed, m_sim)
     report.recording = replace(report.recording, **_recording_extras(sig, meas_t, sim_t, fx[1:1 + n_d]))
     return report

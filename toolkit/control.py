@@ -93,7 +93,7 @@ class ESParams:
     anchor_above: float = 0.05  # slip variant: κ_c, κ̂ ≤ κ_m (1 + anchor_above)
     anchor_below: float = 0.15  # slip variant: κ̂ ≥ κ_m (1 − anchor_below) while braked
     prefilter_tau: float = 0.0  # s, slip variant: first-order low-pass on J and κ_m alike before the HPF (0 = off)
-    significance: float = 1.0  # slip variant: ε̂ is shrunk by this many standard errors before the step
+    significance: float = 0.0  # slip variant: ε̂ is shrunk by this many standard errors before the step
 
     def __post_init__(self) -> None:
         if self.mode not in ES_MODES:
@@ -257,9 +257,10 @@ def es_significant(eps, res, pow_x, avg_alpha, q_floor, z):
     """ε̂ shrunk towards 0 by `z` standard errors (soft threshold): sign(ε̂)·max(|ε̂| − z·σ_ε, 0).
 
     σ_ε² ≈ R·α/(2(X + q_floor)): the residual power over the excitation power of the ≈ 2/α samples in memory.
-    With exact feedback R is small and ε̂ passes almost unchanged; with a noisy force estimate κ̂ moves only
-    as far as the data are significant — noise makes it wait instead of random-walking (at standstill a slip
-    raised by noise comes down again only at v_floor/B, so a walk costs force).
+    With exact feedback R is small and ε̂ passes almost unchanged; with a noisy force estimate κ̂ moves
+    only as far as the data are significant (at standstill a slip raised by a noise-driven step comes down
+    again only at v_floor/B, docs/model.md item 7). Off by default (z = 0): see docs/model.md for what it does
+    with a noisy force estimate.
     """
     sd = np.sqrt(res * avg_alpha / (2.0 * (pow_x + q_floor)))
     mag = abs(eps) - z * sd

@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .control import Controller, ESParams, PIDParams
+from .control import Controller, ESParams, FeedbackParams, PIDParams
 from .errors import TcalError
 from .params import MachineParams
 from .simulate import SimConfig, SimInputs, SimResult, simulate, surfaces_array
@@ -100,13 +100,20 @@ class ScenarioSummary:
     result: SimResult  # batch rows: 0 no TC, 1 fixed setpoint, 2 ES
     sweep_setpoints: np.ndarray
     sweep_forces: np.ndarray
+    feedback: str = "ideal"
+
+    @property
+    def force_opt_N(self) -> float:
+        """ΣF_x at κ_opt: the best final force of the fixed-setpoint sweep (N)."""
+        return float(np.max(self.sweep_forces))
 
     def to_dict(self) -> dict[str, object]:
         """The JSON object (contract §5 keys first)."""
         return {
             "scenario": self.scenario, "force_no_tc_N": self.force_no_tc_N, "force_fixed_N": self.force_fixed_N,
             "force_es_N": self.force_es_N, "gain_es": self.gain_es, "kappa_opt": self.kappa_opt,
-            "kappa_final": self.kappa_final, "t_converge_s": self.t_converge_s,
+            "kappa_final": self.kappa_final, "t_converge_s": self.t_converge_s, "force_opt_N": self.force_opt_N,
+            "force_es_of_opt": self.force_es_N / self.force_opt_N, "feedback": self.feedback,
             "t_contact_s": self.t_contact_s, "es_mode": self.es_mode, "setpoint": self.setpoint,
             "gain_fixed": self.force_fixed_N / self.force_no_tc_N - 1.0,
             "integrator": self.result.integrator, "dt_s": self.result.dt,
@@ -142,13 +149,18 @@ def sweep_setpoints(machine: MachineParams, scenario: Scenario, pid: PIDParams, 
 
 def summarize_scenario(machine: MachineParams, scenario: Scenario, *, setpoint: float = 0.4,
                        es: ESParams = DEFAULT_ES, pid: PIDParams = DEFAULT_PID,
+                       feedback: FeedbackParams | None = None,
                        config: SimConfig | None = None) -> ScenarioSummary:
-    """Run no TC, the fixed setpoint and ES on `scenario`; find κ_opt by a batch sweep of fixed setpoints."""
+    """Run no TC, the fixed setpoint and ES on `scenario`; find κ_opt by a batch sweep of fixed setpoints.
+
+    `feedback`: what the ES sees as J (default ideal ΣF_x; `FeedbackParams(source="estimated")` for a force
+    estimate with lag, bias and noise)."""
     config = config or SimConfig()
+    feedback = feedback or FeedbackParams()
     if not 0.0 < setpoint < 1.5:
         raise TcalError(f"--setpoint must be in (0, 1.5), got {setpoint}")
     ctls = [Controller(False, setpoint, pid), Controller(True, setpoint, pid),
-            Controller(es.mode != "off", setpoint, pid, es)]
+            Controller(es.mode != "off", setpoint, pid, es, feedback)]
     r = run_scenarios(machine, scenario, ctls, config)
     t1 = scenario.duration
     f = r.window_mean(r.total_fx(), t1 - 1.0, t1)
@@ -162,7 +174,7 @@ def summarize_scenario(machine: MachineParams, scenario: Scenario, *, setpoint: 
         scenario=scenario.name, force_no_tc_N=float(f[0]), force_fixed_N=float(f[1]), force_es_N=float(f[2]),
         gain_es=float(f[2] / f[0] - 1.0), kappa_opt=k_opt, kappa_final=float(k_hat[-1]),
         t_converge_s=t_conv, t_contact_s=t_contact, es_mode=es.mode, setpoint=setpoint, result=r,
-        sweep_setpoints=ks, sweep_forces=fs,
+        sweep_setpoints=ks, sweep_forces=fs, feedback=feedback.source,
     )
 
 

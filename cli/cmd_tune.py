@@ -1,0 +1,83 @@
+"""`tcal tune-es`: choose ES parameters and PID gains for a machine by batched simulation."""
+
+from __future__ import annotations
+
+import click
+
+from .common import emit, info, json_option, progress
+
+
+def _human(d: dict) -> str:
+    def fmt(v: float | None) -> str:
+        return "—" if v is None else f"{v:.2f}"
+
+    def row(name: str, s: dict) -> str:
+        st = s["settle_s"]
+        return (f"{name:<9}{s['pass_share']:>7.1%}{s['worst_force_of_best_fixed']:>9.1%}"
+                f"{s['median_force_of_best_fixed']:>9.1%}{fmt(st['median']):>9}{fmt(st['p90']):>8}{fmt(st['max']):>8}")
+
+    return "\n".join([
+        f"machine   {d['machine']}   ({d['cases']} cases: surfaces × κ0 × {'/'.join(d['feedbacks'])} feedback; "
+        f"{d['candidates']} candidates)",
+        f"{'':<9}{'≥97 %':>7}{'worst':>9}{'median':>9}{'settle':>9}{'p90':>8}{'max':>8}   (force of the best fixed "
+        "setpoint; κ̂ settling s)",
+        row("default", d["default"]), row("tuned", d["tuned"]),
+        f"chosen    {d['description']}",
+        *([f"wrote     {d['output']}"] if d.get("output") else []),
+    ])
+
+
+@click.command("tune-es")
+@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
+              help="Machine TOML (contract §3); default: the reference machine.")
+@click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the chosen controller as a [controller] TOML here.")
+@click.option("--surfaces", "surfaces_path", type=click.Path(dir_okay=False), default=None,
+              help="Your surfaces: CSV with columns B, C, D, E, or a fit-tire FIT.json; default: a seeded family "
+                   "(κ* 0.12–0.6, μ* 0.3–0.9, E −1…0.9).")
+@click.option("--n-surfaces", type=int, default=16, show_default=True, help="Size of the default surface family.")
+@click.option("--candidates", "n_candidates", type=int, default=12, show_default=True,
+              help="Controllers tried (the defaults first).")
+@click.option("--feedback", "feedbacks", type=click.Choice(["ideal", "estimated", "both"]), default="ideal",
+              show_default=True, help="Feedback the cases use.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the family and the candidates.")
+@json_option
+def tune_es(machine_path: str | None, out_path: str | None, surfaces_path: str | None, n_surfaces: int,
+            n_candidates: int, feedbacks: str, seed: int, as_json: bool) -> None:
+    """Tune the extremum seeking (dither, HPF, step, memory, hold) and the PID gains for a machine.
+
+    Every candidate runs on every case (surface × start setpoint 0.15/0.4/0.7 × feedback) in one batched
+    simulation; a case passes when its final ΣF_x reaches 97 % of the best fixed setpoint on that surface. The
+    chosen controller passes at least as many cases as the defaults, with no worse a worst case, and settles
+    fastest (median κ̂ settling time); otherwise the defaults are kept.
+
+    \b
+    Example:
+      tcal tune-es --machine sample_logs/reference_machine.toml -o controller.toml
+      tcal simulate --scenario paper-low-mu --setpoint 0.15 --controller controller.toml
+    """
+    from tcal.toolkit.controller_file import write_controller
+    from tcal.toolkit.errors import TcalError
+    from tcal.toolkit.es_tune import describe_controller, load_surfaces
+    from tcal.toolkit.es_tune import tune_es as run
+    from tcal.toolkit.params import load_machine
+
+    if n_candidates < 1 or n_surfaces < 1:
+        raise TcalError("--candidates and --n-surfaces must be >= 1")
+    machine = load_machine(machine_path)
+    surfaces = load_surfaces(surfaces_path) if surfaces_path else None
+    fbs = ("ideal", "estimated") if feedbacks == "both" else (feedbacks,)
+    with progress("tune-es", total=n_candidates + 1) as advance:
+        res = run(machine, surfaces=surfaces, n_surfaces=n_surfaces, n_candidates=n_candidates, feedbacks=fbs,
+                  seed=seed, progress=advance)
+    d = res.to_dict()
+    d["description"] = describe_controller(res.chosen)
+    if out_path:
+        header = (f"tcal tune-es on machine {machine.name!r} ({d['cases']} cases, seed {seed}): cases reaching 97 % "
+                  f"of the best fixed setpoint {d['tuned']['pass_share']:.1%} (defaults "
+                  f"{d['default']['pass_share']:.1%}), median settling {d['tuned']['settle_s']['median']} s "
+                  f"(defaults {d['default']['settle_s']['median']} s)")
+        write_controller(res.chosen, out_path, header=header)
+        d["output"] = out_path
+        info(f"wrote {out_path}")
+    emit(d, as_json, _human)
