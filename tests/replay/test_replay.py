@@ -170,3 +170,33 @@ def test_log_shorter_than_a_second(tmp_path):
 
 def test_missing_log(tmp_path):
     _expect_error(tmp_path / "nope.blf", "not found", tmp_path)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_gain_from_poor_start_setpoints_within_008_and_es_diagnostics(name):
+    """Issue 11: from κ0 = 0.15 and 0.70 the replayed ES still predicts the gain within 0.08 of the truth, and
+    the report says what the ES did (it updated for most of the push and settled)."""
+    scenario, _ = CASES[name]
+    _, truth, _, _ = push_signals(scenario, MachineParams(), seed=0)
+    for k0 in (0.15, 0.70):
+        report = replay_log(SAMPLES / f"{name}.blf", setpoint0=k0)
+        assert abs(report.traction_gain - truth["traction_gain_true"]) <= 0.08, (k0, report.traction_gain)
+        d = report.to_dict()
+        assert 0.5 < d["es_active_fraction"] <= 1.0
+        assert isinstance(d["es_settled"], bool)
+        frozen = [w for w in d["warnings"] if "frozen" in w]
+        assert not frozen
+
+
+def test_es_diagnostics_warn_when_frozen_or_moving():
+    from tcal.replay.pipeline import es_diagnostics
+
+    t = np.arange(0, 8, 0.01)
+    braked = np.zeros((len(t), 4))
+    braked[t > 6.0, 0] = 1.0  # braked only over the last 2 s
+    d = es_diagnostics(t, np.full(len(t), 0.4), braked, 0.2)
+    assert d["active_fraction"] == pytest.approx((2.0 - 0.2) / 8.0, abs=0.01)
+    assert d["settled"] and any("frozen" in w for w in d["warnings"])
+    d = es_diagnostics(t, 0.3 + 0.02 * t, np.ones((len(t), 4)), 0.2)  # still climbing at the end
+    assert d["active_fraction"] > 0.95 and not d["settled"]
+    assert any("not settled" in w for w in d["warnings"])

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from tcal.toolkit.control import Controller, ESParams, FeedbackParams, PIDParams
-from tcal.toolkit.es_tune import FORCE_SHARE, best_fixed, evaluate, family_cases
 from tcal.toolkit.controller_file import ControllerConfig
+from tcal.toolkit.es_tune import FORCE_SHARE, best_fixed, evaluate, family_cases
 from tcal.toolkit.params import MachineParams, load_machine
 from tcal.toolkit.scenarios import convergence_time, get_scenario, run_scenarios, sweep_setpoints
 
