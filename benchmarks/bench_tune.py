@@ -30,7 +30,7 @@ def main() -> None:
     a = ap.parse_args()
 
     from tcal.toolkit.control import Controller, ESParams, PIDParams
-    from tcal.toolkit.es_tune import PUSH_S, Case, _run, final_force, surface_family, tune_es
+    from tcal.toolkit.es_tune import PUSH_S, Case, final_force, run_cases, surface_family, tune_es
     from tcal.toolkit.params import MachineParams
 
     m = MachineParams()
@@ -38,13 +38,13 @@ def main() -> None:
     surfs = surface_family(a.cases, rng)
     cases = [Case(m, sf, float(k0)) for sf, k0 in zip(surfs, rng.uniform(0.1, 0.8, a.cases), strict=True)]
     ctl = [Controller(True, c.kappa0, PIDParams(), ESParams()) for c in cases]
-    _run([m], [cases[0].surface], [ctl[0]], duration=1.0)  # compile / load the cache
+    run_cases([m], [cases[0].surface], [ctl[0]], duration=1.0)  # compile / load the cache
 
     t = time.perf_counter()
-    batched = final_force(_run([m] * len(cases), [c.surface for c in cases], ctl))
+    batched = final_force(run_cases([m] * len(cases), [c.surface for c in cases], ctl))
     t_batch = time.perf_counter() - t
     t = time.perf_counter()
-    single = np.array([final_force(_run([m], [c.surface], [k]))[0] for c, k in zip(cases, ctl, strict=True)])
+    single = np.array([final_force(run_cases([m], [c.surface], [k]))[0] for c, k in zip(cases, ctl, strict=True)])
     t_single = time.perf_counter() - t
     assert np.allclose(batched, single, rtol=1e-9), "batched and one-by-one runs differ"
     out = {

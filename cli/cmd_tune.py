@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import emit, info, json_option, progress
+from .common import emit, info, json_option, machine_option, progress
 
 
 def _human(d: dict) -> str:
@@ -28,8 +28,7 @@ def _human(d: dict) -> str:
 
 
 @click.command("tune-es")
-@click.option("--machine", "machine_path", type=click.Path(dir_okay=False), default=None,
-              help="Machine TOML (contract §3); default: the reference machine.")
+@machine_option
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Write the chosen controller as a [controller] TOML here.")
 @click.option("--surfaces", "surfaces_path", type=click.Path(dir_okay=False), default=None,
@@ -42,7 +41,7 @@ def _human(d: dict) -> str:
               show_default=True, help="Feedback the cases use.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the family and the candidates.")
 @json_option
-def tune_es(machine_path: str | None, out_path: str | None, surfaces_path: str | None, n_surfaces: int,
+def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None, n_surfaces: int,
             n_candidates: int, feedbacks: str, seed: int, as_json: bool) -> None:
     """Tune the extremum seeking (dither, HPF, step, memory, hold) and the PID gains for a machine.
 
@@ -64,16 +63,16 @@ def tune_es(machine_path: str | None, out_path: str | None, surfaces_path: str |
 
     if n_candidates < 1 or n_surfaces < 1:
         raise TcalError("--candidates and --n-surfaces must be >= 1")
-    machine = load_machine(machine_path)
+    m = load_machine(machine)
     surfaces = load_surfaces(surfaces_path) if surfaces_path else None
     fbs = ("ideal", "estimated") if feedbacks == "both" else (feedbacks,)
     with progress("tune-es", total=n_candidates + 1) as advance:
-        res = run(machine, surfaces=surfaces, n_surfaces=n_surfaces, n_candidates=n_candidates, feedbacks=fbs,
+        res = run(m, surfaces=surfaces, n_surfaces=n_surfaces, n_candidates=n_candidates, feedbacks=fbs,
                   seed=seed, progress=advance)
     d = res.to_dict()
     d["description"] = describe_controller(res.chosen)
     if out_path:
-        header = (f"tcal tune-es on machine {machine.name!r} ({d['cases']} cases, seed {seed}): cases reaching 97 % "
+        header = (f"tcal tune-es on machine {m.name!r} ({d['cases']} cases, seed {seed}): cases reaching 97 % "
                   f"of the best fixed setpoint {d['tuned']['pass_share']:.1%} (defaults "
                   f"{d['default']['pass_share']:.1%}), median settling {d['tuned']['settle_s']['median']} s "
                   f"(defaults {d['default']['settle_s']['median']} s)")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .control import Controller, ESParams, FeedbackParams, PIDParams
+from .control import Controller, PIDParams
 from .controller_file import ControllerConfig
 from .errors import TcalError
 from .params import G, MachineParams
@@ -107,7 +107,7 @@ def family_cases(n: int, seed: int = 0, base: MachineParams | None = None) -> li
 # ---------------------------------------------------------------------------------------------------------
 # Batched evaluation
 # ---------------------------------------------------------------------------------------------------------
-def _run(machines: Sequence[MachineParams], surfaces: Sequence[MagicFormula], controllers: Sequence[Controller],
+def run_cases(machines: Sequence[MachineParams], surfaces: Sequence[MagicFormula], controllers: Sequence[Controller],
          duration: float = PUSH_S, config: SimConfig | None = None) -> SimResult:
     inputs = SimInputs(surfaces=np.stack([surfaces_array(s) for s in surfaces]), v0=V0, pile_x=PILE_X)
     return simulate(list(machines), list(controllers), inputs, duration, config)
@@ -128,7 +128,7 @@ def best_fixed(pairs: Sequence[tuple[MachineParams, MagicFormula]], pid: PIDPara
             ms.append(m)
             ss.append(sf)
             cs.append(Controller(True, float(k), pid))
-    f = final_force(_run(ms, ss, cs)).reshape(len(pairs), len(setpoints))
+    f = final_force(run_cases(ms, ss, cs)).reshape(len(pairs), len(setpoints))
     return f.max(axis=1), setpoints[f.argmax(axis=1)]
 
 
@@ -187,7 +187,7 @@ def evaluate(cases: Sequence[Case], controllers: Sequence[ControllerConfig], bes
                 ss.append(c.surface)
                 feed = replace(cfg.feedback, source=fb, seed=c.feedback_seed)
                 cs.append(Controller(True, c.kappa0, cfg.pid, cfg.es, feed))
-        r = _run(ms, ss, cs)
+        r = run_cases(ms, ss, cs)
         ratio = final_force(r) / np.tile(best, len(feedbacks))
         out.append(Score(ratio=ratio, settle_s=settle_times(r), kappa_final=r["kappa_hat_fl"][:, -1]))
         if progress:
@@ -333,5 +333,5 @@ def describe_controller(cfg: ControllerConfig) -> str:
             f"significance {es.significance:.2f}; PID kp {cfg.pid.kp:.3g} Pa, ki {cfg.pid.ki:.3g} Pa/s")
 
 
-__all__ = ["Case", "Score", "TuneResult", "best_fixed", "evaluate", "family_cases", "load_surfaces",
-           "scaled_machine", "surface_family", "surface_from_peak", "tune_es", "ESParams", "FeedbackParams"]
+__all__ = ["Case", "Score", "TuneResult", "best_fixed", "choose", "evaluate", "family_cases", "load_surfaces",
+           "run_cases", "scaled_machine", "surface_family", "surface_from_peak", "tune_es"]
