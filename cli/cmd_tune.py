@@ -37,8 +37,9 @@ def _human(d: dict) -> str:
 @click.option("--n-surfaces", type=int, default=16, show_default=True, help="Size of the default surface family.")
 @click.option("--candidates", "n_candidates", type=int, default=12, show_default=True,
               help="Controllers tried (the defaults first).")
-@click.option("--feedback", "feedbacks", type=click.Choice(["ideal", "estimated", "both"]), default="ideal",
-              show_default=True, help="Feedback the cases use.")
+@click.option("--feedback", "feedbacks", type=click.Choice(["ideal", "estimated", "both"]), default="both",
+              show_default=True, help="Feedback the cases use (both: every case with ideal ΣF_x and with the "
+                                      "estimated force's lag, bias and noise).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the family and the candidates.")
 @json_option
 def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None, n_surfaces: int,

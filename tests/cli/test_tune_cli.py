@@ -32,7 +32,7 @@ def test_tune_es_cli_writes_a_controller_that_settles_no_slower(tmp_path):
                        timeout=900)
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
-    assert d["cases"] == 9 and d["candidates"] == 3
+    assert d["cases"] == 18 and d["candidates"] == 3 and d["feedbacks"] == ["ideal", "estimated"]
     assert d["tuned"]["pass_share"] >= d["default"]["pass_share"]
     assert d["tuned"]["settle_s"]["median"] <= d["default"]["settle_s"]["median"]
     cfg = load_controller(out)
