@@ -73,7 +73,10 @@ def test_contract_keys(case):
                 "tire_source"):
         assert key in d
     assert d["tire_source"] == "log"
-    assert d["warnings"] == []  # a clean synthetic log: nothing is wrong with it
+    # a clean synthetic log: nothing is wrong with it. The one diagnostic allowed is the ES's own "not settled"
+    # (on these 8 s pushes with the implement's F_v on the axles κ̂ still drifts ≈ 0.05 at the end; docs/replay.md)
+    assert [w for w in d["warnings"] if not w.startswith("the ES setpoint had not settled")] == []
+    assert d["es_active_fraction"] > 0.8
     assert d["traction_gain"] == pytest.approx(d["predicted_force_N"] / d["baseline_force_N"] - 1)
     json.dumps(d, allow_nan=False)
 
