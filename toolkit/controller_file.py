@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -122,13 +121,9 @@ def load_controller(path: str | os.PathLike[str] | None) -> ControllerConfig:
     p = Path(path)
     if not p.is_file():
         raise TcalError("controller file not found", path=p)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise TcalError(f"TOML syntax error: {exc}", path=p) from None
-    except UnicodeDecodeError:
-        raise TcalError("not a UTF-8 text file", path=p) from None
-    return controller_from_dict(data, source=str(p))
+    from .params import read_toml
+
+    return controller_from_dict(read_toml(p), source=str(p))
 
 
 def _toml_value(v: Any) -> str:

@@ -10,6 +10,7 @@ import math
 import os
 import tomllib
 from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
 from typing import Any
 
 from .errors import TcalError, existing_file
@@ -241,13 +242,17 @@ def load_machine(path: str | os.PathLike[str] | None) -> MachineParams:
     if path is None:
         return MachineParams()
     p = existing_file(path, missing="machine file not found")
+    return machine_from_dict(read_toml(p), source=str(p))
+
+
+def read_toml(p: Path) -> dict[str, Any]:
+    """Parse a TOML file; a syntax error or non-UTF-8 text is a TcalError naming the file."""
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        return tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise TcalError(f"TOML syntax error: {exc}", path=p) from None
     except UnicodeDecodeError:
         raise TcalError("not a UTF-8 text file", path=p) from None
-    return machine_from_dict(data, source=str(p))
 
 
 def machine_to_toml(m: MachineParams) -> str:
