@@ -12,7 +12,7 @@
 4. Peak memory (max RSS) of one worker on an hour-long log (bench_replay's hour: 119 drive cycles and a push,
    2.8 M frames), for `batch replay` and `batch decode`. Skipped with --no-memory.
 
-Run: python benchmarks/bench_batch.py [--logs 8] [--duration 8] [--json] [--keep DIR] [--no-memory]
+Run: python benchmarks/bench_batch.py [--logs 24] [--duration 8] [--json] [--keep DIR] [--no-memory]
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def _probe(paths: list[str], out_dir: str) -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--logs", type=int, default=8, help="logs in the fleet (default 8)")
+    ap.add_argument("--logs", type=int, default=24, help="logs in the fleet (default 24)")
     ap.add_argument("--duration", type=float, default=8.0, help="push length in s (default 8)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--keep", type=Path, default=None, help="folder to keep the generated logs in")
