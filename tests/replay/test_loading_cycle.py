@@ -102,3 +102,29 @@ def test_push_option_replays_one(full):
     bad = run_cli("replay", LOG, "--push", 4, "--no-rerun")
     assert bad.returncode == 2 and "--push 4: the log has 3 push(es)" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_second_push_lifts_the_throttle(truth):
+    """Read independently of tcal (python-can + cantools): the pedal falls 100 → 80 % over the last 3 s of push 2
+    and stays at 100 % in pushes 1 and 3 (issue 12: 'a throttle lift in one')."""
+    import can
+    import cantools
+
+    db = cantools.database.load_file(SAMPLES / "reference_machine.dbc")
+    eec2 = db.get_message_by_name("EEC2")
+    pgn = eec2.frame_id & 0x3FFFF00
+    t, pedal = [], []
+    with can.BLFReader(str(LOG)) as reader:
+        for msg in reader:
+            if msg.is_extended_id and (msg.arbitration_id & 0x3FFFF00) == pgn:
+                t.append(msg.timestamp)
+                pedal.append(eec2.decode(msg.data)["AcceleratorPedalPosition1"])
+    t, pedal = np.asarray(t) - t[0], np.asarray(pedal)
+    assert [p["throttle_end"] for p in truth] == [None, 0.8, None]
+    for p in truth:
+        inside = (t > p["t_contact_s"]) & (t < p["t_end_s"] - 3.2)
+        assert np.all(pedal[inside] > 99.0)  # full pedal into the pile
+        last = (t > p["t_end_s"] - 0.15) & (t <= p["t_end_s"])
+        assert last.any()
+        expect = 100.0 * (p["throttle_end"] or 1.0)
+        assert np.median(pedal[last]) == pytest.approx(expect, abs=1.5), p["index"]

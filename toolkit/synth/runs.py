@@ -373,6 +373,11 @@ LOADING_CYCLE = (  # surfaces of the pushes, in order
     MagicFormula(B=4.42, C=1.5546, D=0.35, E=0.0),  # the low-μ surface, κ* 0.36
     MagicFormula(B=6.2, C=1.5546, D=0.48, E=0.0),  # κ* 0.26
 )
+LOADING_CYCLE_OPTIONS = (  # how the operator drives each push: push 2 lifts the pedal 100 → 80 % over its last 3 s
+    PushOptions(),
+    PushOptions(throttle_end=0.8),
+    PushOptions(),
+)
 CYCLE_PUSH_S = 8.0  # each push (approach from 0.95 m before the pile at 1 m/s, then pushing)
 CYCLE_BACKOFF_S = 6.0  # between pushes: wheels stop, reverse 2 m, stop, creep up to the approach speed
 
@@ -421,7 +426,7 @@ def _smooth01(x: np.ndarray) -> np.ndarray:
 
 def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
     """Truth table of a loading cycle (LOADING_CYCLE): each push simulated from its approach like
-    `push-high-mu`, on its own surface; backing off between pushes.
+    `push-high-mu`, on its own surface and with its own pedal (LOADING_CYCLE_OPTIONS); backing off between pushes.
 
     The truth has `pushes`: per push its start and contact time in the log, surface, κ*, baseline force and
     true gain (Σ μ* F_z over the last second / baseline − 1, as for the single pushes).
@@ -437,15 +442,15 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
     pushes = []
     offset = 0.0
     rng = np.random.default_rng(seed)
-    for k, surf in enumerate(LOADING_CYCLE):
+    for k, (surf, opts) in enumerate(zip(LOADING_CYCLE, LOADING_CYCLE_OPTIONS, strict=True)):
         sc = Scenario(f"cycle-{k + 1}", (surf,) * 4, duration=CYCLE_PUSH_S)
-        table, truth, _, _ = simulate_push(machine, sc, cfg, seed=seed + 10 * k)
+        table, truth, _, _ = simulate_push(machine, sc, cfg, seed=seed + 10 * k, options=opts)
         table["time"] = table["time"] + offset
         parts.append(table)
         pushes.append({"index": k + 1, "t_start_s": offset, "t_contact_s": offset + truth["t_contact_s"],
                        "t_end_s": offset + CYCLE_PUSH_S, "kappa_peak_true": surf.kappa_peak,
                        "mu_peak_true": surf.mu_peak, "baseline_force_true_N": truth["baseline_force_true_N"],
-                       "traction_gain_true": truth["traction_gain_true"]})
+                       "traction_gain_true": truth["traction_gain_true"], "throttle_end": opts.throttle_end})
         offset += CYCLE_PUSH_S
         if k < len(LOADING_CYCLE) - 1:
             tb = offset + np.arange(1, int(round(CYCLE_BACKOFF_S * SAMPLE_RATE_HZ)) + 1) / SAMPLE_RATE_HZ
@@ -460,5 +465,9 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
             parts.append(pd.DataFrame({"time": tb, **cols}))
             offset = float(tb[-1]) + 1.0 / SAMPLE_RATE_HZ
     table = pd.concat(parts, ignore_index=True)
+    # the pedal goes out all the time (as on a real bus), not only in the push that lifts it: where a part does
+    # not set it, it is the pedal the governor's engine speed stands for
+    governed = (table["engine_speed"] - ENGINE_LOW_IDLE) / (ENGINE_HIGH_IDLE - ENGINE_LOW_IDLE)
+    table["accelerator_pedal"] = table["accelerator_pedal"].fillna(governed.clip(0.0, 1.0))
     truth = {"pushes": pushes, "n_pushes": len(pushes)}
     return table, truth, list(LOADING_CYCLE), float(table["time"].iloc[-1])
