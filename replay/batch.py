@@ -447,6 +447,20 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
     return d
 
 
+INPUT_OPTIONS = ("dbc", "mapping", "machine", "cal", "tire", "controller")  # options that name input files
+
+
+def _guarded(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
+    """`_run_command` under the output guard (toolkit/outputs.py), as a single-file command runs: no output on an
+    input file, and the log's outputs all written or none (a failure leaves none of them half-done or new)."""
+    from tcal.toolkit.outputs import all_or_nothing, check_outputs
+
+    inputs = [task.path, *(task.options.get(k) for k in INPUT_OPTIONS)]
+    check_outputs([(p, (), f"{task.command} {what}") for what, p in outs.items()], inputs)
+    with all_or_nothing():
+        return _run_command(task, outs)
+
+
 def _limit_threads() -> None:
     """One worker = one core: numba's parallel loops run on one thread inside a batch worker."""
     try:
@@ -492,7 +506,7 @@ def run_task(task: LogTask) -> dict[str, Any]:
         for p in outs.values():
             p.parent.mkdir(parents=True, exist_ok=True)
         row["machine"] = _machine_name(work.path, task.options)
-        result = _run_command(work, outs)
+        result = _guarded(work, outs)
         row.update(headline(task.command, result))
         if task.command == "replay":
             row["pushes"] = push_rows(result)

@@ -10,8 +10,8 @@
 
 - `check_output_folder(folder, what, inputs)` does the same for a folder a command fills (synth --fleet).
 
-`tcal.cli.main` wraps every command in `all_or_nothing()` (but `batch`, which keeps each finished log);
-each command calls `check_outputs` first.
+`tcal.cli.main` wraps every command in `all_or_nothing()` (but `batch`, which keeps each finished log and
+guards each log's outputs on their own: `replay.batch._guarded`); each command calls `check_outputs` first.
 """
 
 from __future__ import annotations

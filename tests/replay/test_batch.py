@@ -202,3 +202,27 @@ def test_replay_headline_reads_the_pushes_list_when_the_report_has_one():
     assert rows[1]["traction_gain_ci95_low"] == 0.0 and rows[1]["traction_gain_ci95_high"] == 0.2
     assert push_rows(single) == rows[:1]
     assert headline("replay", dict(multi, summary={}))["median_gain"] == pytest.approx(0.2)  # from the list
+
+
+def test_per_log_outputs_are_guarded_and_all_or_nothing(fleet, tmp_path, monkeypatch):
+    """Issue 15 for batch: a log's output that is one of its inputs is refused (the input unchanged), and a log
+    that fails after writing part of its outputs leaves none of them (and no temporary files)."""
+    import tcal.replay.batch as batch
+
+    log = fleet / "loader-01" / "push_001.blf"
+    out = tmp_path / "guard"
+    out.mkdir()
+    cal = out / "push_001.blf.json"  # where the report would go
+    cal.write_text('{"kind": "force calibration"}')
+    row = batch.run_task(batch.LogTask("replay", str(log), "push_001.blf", str(out), {"cal": str(cal)}, "k"))
+    assert row["status"] == "failed" and "would overwrite the input" in row["error"] and str(cal) in row["error"]
+    assert cal.read_text() == '{"kind": "force calibration"}'
+    cal.unlink()
+
+    def full_disk(_obj):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(batch, "to_json", full_disk)  # fails after the .rrd has been written
+    row = batch.run_task(batch.LogTask("replay", str(log), "push_001.blf", str(out), {"rerun": True}, "k"))
+    assert row["status"] == "failed" and "No space left" in row["error"]
+    assert sorted(p.name for p in out.rglob("*")) == []
