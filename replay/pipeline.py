@@ -356,10 +356,14 @@ class _Identified:
 
 
 def _identify(log: _Log, machine: MachineParams, push: PushPhase | None, near: tuple[float, float] | None,
-              torque_scale: float = 1.0, fit: bool = True) -> _Identified:
-    """Slip, loads, fused ΣF_x, push phase, surface (nominal fit), drive curve and pile for one machine."""
+              torque_scale: float = 1.0, fit: bool = True, theta0: np.ndarray | None = None) -> _Identified:
+    """Slip, loads, fused ΣF_x, push phase, surface (nominal fit), drive curve and pile for one machine.
+
+    With `theta0` (the nominal surface, for the ±1σ machines) the surface is refitted from it by one
+    least-squares run instead of the multi-start: the perturbed data lie next to the nominal ones, so the
+    multi-start lands in the same basin (it is the fallback if the refit fails) at 10–20× the cost."""
     from tcal.estimators.traction import measure_traction
-    from tcal.fit.magic_formula import fit_mu
+    from tcal.fit.magic_formula import fit_mu, refit_mu
 
     torque = log.torque * torque_scale
     meas = measure_traction(log.t, log.omega, log.v_x, torque, log.push_force, machine, accel=log.accel,
@@ -373,8 +377,10 @@ def _identify(log: _Log, machine: MachineParams, push: PushPhase | None, near: t
     surf = None
     if fit:
         sl = slice(push.i_start, push.i_end + 1)
-        res = fit_mu(meas.kappa_mean[sl], meas.mu[sl], label=log.source)
-        surf = MagicFormula(*map(float, res.theta))
+        th, ssr = (None, np.nan) if theta0 is None else refit_mu(meas.kappa_mean[sl], meas.mu[sl], theta0)
+        if th is None or not np.isfinite(ssr):
+            th = fit_mu(meas.kappa_mean[sl], meas.mu[sl], label=log.source).theta
+        surf = MagicFormula(*map(float, th))
     shaft = 0.25 * machine.driveline.diff_ratio * log.omega.sum(axis=1)
     around = (log.t >= push.t_start - DRIVE_FIT_LEAD_S) & (log.t <= push.t_end)  # the approach and the push
     drive = fit_drive_curve(shaft[around], torque[around], None if log.engine is None else log.engine[around])
@@ -657,15 +663,19 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         warnings.append(f"push lasts {push.duration:.1f} s: extremum seeking needs ≈ 3–5 s to converge")
     # the same push replayed with each uncertain machine parameter at ±1σ (the surface refitted from the log)
     perturbed = []
+    nominal = surface.nominal
+    theta_nom = np.array([nominal.B, nominal.C, nominal.D, nominal.E])
     for key, sign, m_j, ts in _perturbations(machine):
         if key == "relaxation_length" and wheel is not None:  # r_d as this B would have it identified
             w_j = identify_radius(log, m_j, push, theta0, first.inflation)
             m_j = m_j.with_values({"wheel.dynamic_radius": w_j.dynamic_radius})
-        perturbed.append((key, sign, _identify(log, m_j, push, None, torque_scale=ts, fit=tire is None)))
+        perturbed.append((key, sign, _identify(log, m_j, push, None, torque_scale=ts, fit=tire is None,
+                                               theta0=theta_nom)))
     if speed.estimated:  # the estimated ground speed at ±1σ(t) (an integrated accelerometer's error is slow)
         for sign in (1.0, -1.0):
             log_s = replace(log, v_x=v_x + sign * speed.std)
-            perturbed.append(("ground_speed", sign, _identify(log_s, machine, push, None, fit=tire is None)))
+            perturbed.append(("ground_speed", sign, _identify(log_s, machine, push, None, fit=tire is None,
+                                                              theta0=theta_nom)))
     for _, _, ident in perturbed:
         if ident.surface is None:
             ident.surface = surface.nominal
