@@ -361,8 +361,18 @@ def _copy_named(f, name):
     return g
 
 
+def _sources_tag() -> str:
+    """A tag of every source file the kernel inlines (`_kernel_build.SOURCES`). numba's on-disk cache checks
+    only this file's time stamp, so an edit to vehicle.py, tire.py or control.py alone would load a stale
+    compiled kernel; with the tag in the function's name such an edit gets a cache entry of its own."""
+    from ._kernel_build import source_hash
+
+    return f"{source_hash():016x}"[:12]
+
+
 # Sequential: small batches (a replay's 49 surface draws take ~0.1 s), and the variant built ahead of time at
 # install (toolkit/_kernel_build.py; prange is range there). Compiles in ~5 s CPU when JIT-compiled.
-kernel = njit(cache=True, fastmath=False)(_copy_named(step_loop, "kernel"))
+_TAG = _sources_tag()
+kernel = njit(cache=True, fastmath=False)(_copy_named(step_loop, f"kernel_{_TAG}"))
 # Parallel over scenarios (prange): large batches on several cores; JIT only (~14 s CPU on first use).
-kernel_par = njit(cache=True, parallel=True, fastmath=False)(_copy_named(step_loop, "kernel_par"))
+kernel_par = njit(cache=True, parallel=True, fastmath=False)(_copy_named(step_loop, f"kernel_par_{_TAG}"))

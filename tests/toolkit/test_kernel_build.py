@@ -108,3 +108,13 @@ def test_large_batches_run_parallel_with_the_same_numbers(fresh) -> None:
     big = simulate(MachineParams(), ctl, inp, 2.0)
     few = simulate(MachineParams(), ctl, SimInputs(surfaces=surf[:3], v0=np.ones(3), pile_x=np.full(3, 0.8)), 2.0)
     assert np.array_equal(big.rec[:3], few.rec, equal_nan=True)
+
+
+def test_jit_cache_entries_are_keyed_by_every_kernel_source() -> None:
+    """numba's disk cache checks only _kernel.py's time stamp; the JIT kernels carry the hash of all the sources
+    they inline in their names (so their cache files), so an edit to vehicle.py alone cannot load a stale one."""
+    from tcal.toolkit import _kernel
+
+    tag = f"{kb.source_hash():016x}"[:12]
+    assert _kernel.kernel.py_func.__name__ == f"kernel_{tag}"
+    assert _kernel.kernel_par.py_func.__qualname__ == f"kernel_par_{tag}"
