@@ -804,8 +804,9 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     worst_wheel = min(ol[f"wheel_speed_{w}"]["fit_pct"] for w in WHEELS)
     if not worst_wheel >= 50.0:
         gap = float(np.mean(meas.fx_wheel[sl] - meas.fx_chassis[sl]) / np.mean(meas.fx_chassis[sl]))
-        note = (f"open-loop wheel speeds drift from the log (worst fit {worst_wheel:.0f} %): past the friction peak a "
-                "wheel under a prescribed torque has no restoring force, so the open-loop check speaks for the "
+        drift = max(ol[f"wheel_speed_{w}"]["rmse"] for w in WHEELS)
+        note = (f"open-loop wheel speeds drift from the log (RMS error up to {drift:.1f} rad/s): past the friction "
+                "peak a wheel under a prescribed torque has no restoring force, so the open-loop check speaks for the "
                 f"vehicle speed; the logged torque and the chassis-side force agree to {gap:+.1%}")
         if abs(gap) > 0.03:
             warnings.append(note + " — check the drive-torque signal or the force calibration")
