@@ -9,7 +9,8 @@ from typing import Any
 
 import click
 
-from .common import emit, file_option, info, json_option, log_options
+from . import common
+from .common import compose, emit, info, json_option, log_options
 
 _EXAMPLE = """
     \b
@@ -30,23 +31,19 @@ _BATCH_HELP = f"""Run one command over many logs: files, folders (recursive) or 
 {_EXAMPLE}"""
 
 
-def _batch_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    opts = [
-        click.argument("inputs", nargs=-1, required=True),
-        click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
-                     help="Folder for the per-log outputs, batch.parquet and the resume manifests."),
-        click.option("--workers", type=int, default=None, help="Local worker processes (default: the cores)."),
-        click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
-                     help="Run on a Dask distributed scheduler (tcp://host:8786) instead of the local pool."),
-        click.option("--force", is_flag=True, help="Redo every log, even those that are up to date."),
-        click.option("--suffix", "suffixes", multiple=True, metavar=".SUFFIX",
-                     help="Log suffixes a folder search takes (repeatable; default: every known CAN log suffix)."),
-        log_options,
-        json_option,
-    ]
-    for opt in reversed(opts):
-        f = opt(f)
-    return f
+_batch_options = compose(
+    click.argument("inputs", nargs=-1, required=True),
+    click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
+                 help="Folder for the per-log outputs, batch.parquet and the resume manifests."),
+    click.option("--workers", type=int, default=None, help="Local worker processes (default: the cores)."),
+    click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+                 help="Run on a Dask distributed scheduler (tcp://host:8786) instead of the local pool."),
+    click.option("--force", is_flag=True, help="Redo every log, even those that are up to date."),
+    click.option("--suffix", "suffixes", multiple=True, metavar=".SUFFIX",
+                 help="Log suffixes a folder search takes (repeatable; default: every known CAN log suffix)."),
+    log_options,
+    json_option,
+)
 
 
 def _error_line(log: str, error: str) -> str:
@@ -93,7 +90,8 @@ def _human(d: dict[str, Any]) -> str:
 
 
 def _run(command: str, inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None,
-         force: bool, suffixes: tuple[str, ...], as_json: bool, options: dict[str, Any]) -> int:
+         force: bool, suffixes: tuple[str, ...], as_json: bool, **options: Any) -> int:
+    """Run the batch; `options` are the command's own options (its --dbc, --map, --machine among them)."""
     from tcal.replay.batch import run_batch_command
 
     if workers is not None and dask_address is not None:
@@ -128,37 +126,23 @@ def batch() -> None:
 @batch.command("replay", help="Replay every log (tcal replay): OUT_DIR/<log>.json per log, pushes.parquet.\n"
                + _EXAMPLE)
 @_batch_options
-@file_option("--cal", "cal", "Force calibration CAL.json (default: the reference file next to each log, else the "
-             "built-in one).")
-@file_option("--tire", "tire", "FIT.json or .tir to use instead of identifying the surface from each log.")
+@common.cal_option
+@common.replay_tire_option
 @click.option("--setpoint0", type=float, default=0.4, show_default=True, help="Initial slip setpoint κ0.")
-@click.option("--es", "es_mode", type=click.Choice(["augmented", "standard"]), default="augmented",
-              show_default=True, help="Extremum-seeking variant.")
+@common.es_option
 @click.option("--rerun", is_flag=True, help="Also write a rerun recording OUT_DIR/<log>.rrd per log.")
-def batch_replay(inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None, force: bool,
-                 suffixes: tuple[str, ...], dbc: str | None, mapping: str | None, machine: str | None,
-                 as_json: bool, cal: str | None, tire: str | None, setpoint0: float, es_mode: str,
-                 rerun: bool) -> int:
-    opts = {"dbc": dbc, "mapping": mapping, "machine": machine, "cal": cal, "tire": tire, "setpoint0": setpoint0,
-            "es": es_mode, "rerun": rerun}
-    return _run("replay", inputs, out_dir, workers, dask_address, force, suffixes, as_json, opts)
+def batch_replay(es_mode: str, **kw: Any) -> int:
+    return _run("replay", es=es_mode, **kw)
 
 
 @batch.command("decode", help="Decode every log (tcal decode): OUT_DIR/<log>.parquet per log.\n" + _EXAMPLE)
 @_batch_options
-@click.option("--rate", type=float, default=None, help="Resample every channel to this rate (Hz).")
-@click.option("--start", type=float, default=None, help="Start of the window (s from the first frame).")
-@click.option("--stop", type=float, default=None, help="End of the window (s from the first frame).")
-@click.option("--tz", default=None, help="IANA time zone of the logger clock (ASC/BLF local times).")
-@click.option("--keep-going", is_flag=True, help="On a damaged log, keep what was decoded before the fault.")
-@click.option("--csv", "as_csv", is_flag=True, help="Write OUT_DIR/<log>.csv instead of .parquet.")
-def batch_decode(inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None, force: bool,
-                 suffixes: tuple[str, ...], dbc: str | None, mapping: str | None, machine: str | None,
-                 as_json: bool, rate: float | None, start: float | None, stop: float | None, tz: str | None,
-                 keep_going: bool, as_csv: bool) -> int:
-    opts = {"dbc": dbc, "mapping": mapping, "machine": machine, "rate": rate, "start": start, "stop": stop, "tz": tz,
-            "keep_going": keep_going, "table_format": "csv" if as_csv else None}
-    return _run("decode", inputs, out_dir, workers, dask_address, force, suffixes, as_json, opts)
+@common.window_options
+@common.keep_going_option
+@click.option("--csv", "table_format", flag_value="csv", default=None,
+              help="Write OUT_DIR/<log>.csv instead of .parquet.")
+def batch_decode(**kw: Any) -> int:
+    return _run("decode", **kw)
 
 
 @batch.command("estimate-force", help="Estimate the pushing force of every log (tcal estimate-force): "
@@ -166,22 +150,15 @@ def batch_decode(inputs: tuple[str, ...], out_dir: str, workers: int | None, das
 @_batch_options
 @click.option("--cal", required=True, type=click.Path(dir_okay=False), help="CAL.json from calibrate-force.")
 @click.option("--smooth", is_flag=True, help="Rauch–Tung–Striebel smoothing instead of the causal filter.")
-def batch_estimate_force(inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None,
-                         force: bool, suffixes: tuple[str, ...], dbc: str | None, mapping: str | None,
-                         machine: str | None, as_json: bool, cal: str, smooth: bool) -> int:
-    opts = {"dbc": dbc, "mapping": mapping, "machine": machine, "cal": cal, "smooth": smooth}
-    return _run("estimate-force", inputs, out_dir, workers, dask_address, force, suffixes, as_json, opts)
+def batch_estimate_force(**kw: Any) -> int:
+    return _run("estimate-force", **kw)
 
 
 @batch.command("validate", help="Validate the model on every log (tcal validate): OUT_DIR/<log>.json per log.\n"
                + _EXAMPLE)
 @_batch_options
-@file_option("--tire", "tire", "Tyre .tir or FIT.json; default: the high-μ reference surface.")
-@click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
-              help="How the logged inputs are put onto the simulator grid.")
+@common.validate_tire_option
+@common.interp_option
 @click.option("--plot", is_flag=True, help="Also write OUT_DIR/<log>.png (measured vs simulated).")
-def batch_validate(inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None,
-                   force: bool, suffixes: tuple[str, ...], dbc: str | None, mapping: str | None,
-                   machine: str | None, as_json: bool, tire: str | None, interp: str, plot: bool) -> int:
-    opts = {"dbc": dbc, "mapping": mapping, "machine": machine, "tire": tire, "interp": interp, "plot": plot}
-    return _run("validate", inputs, out_dir, workers, dask_address, force, suffixes, as_json, opts)
+def batch_validate(**kw: Any) -> int:
+    return _run("validate", **kw)

@@ -6,6 +6,7 @@ from typing import Any
 
 import click
 
+from . import common
 from .common import config_defaults, dbc_option, emit, info, json_option, machine_option, map_option, progress
 
 
@@ -44,12 +45,9 @@ def _human(result: dict[str, Any]) -> str:
 @dbc_option
 @map_option
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Output table: OUT.parquet or OUT.csv.")
-@click.option("--rate", type=float, help="Resample every channel to this rate (Hz).")
-@click.option("--start", type=float, help="Start of the window (s from the first frame).")
-@click.option("--stop", type=float, help="End of the window (s from the first frame).")
-@click.option("--tz", help="IANA time zone of the logger clock (ASC/BLF local times).")
-@click.option("--format", "fmt", help="Log format if the suffix does not tell (blf, asc, candump, trc, csv, mf4).")
-@click.option("--keep-going", is_flag=True, help="On a damaged log, keep what was decoded before the fault.")
+@common.window_options
+@common.format_option
+@common.keep_going_option
 @click.option("--allow-empty", is_flag=True, help="Accept a log without frames (writes an empty table).")
 @click.option("--list", "list_only", is_flag=True, help="Only list the DBC's messages and signals.")
 @click.option("--all-signals", is_flag=True,

@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import config_defaults, dbc_option, emit, json_option, map_option
+from .common import config_defaults, dbc_option, emit, format_option, json_option, map_option, tz_option
 
 
 def _rate(r: float | None) -> str:
@@ -44,8 +44,8 @@ def _human(d: dict[str, Any]) -> str:
 @click.argument("log", type=click.Path(dir_okay=False))
 @dbc_option
 @map_option
-@click.option("--tz", help="IANA time zone of the logger clock (ASC/BLF local times).")
-@click.option("--format", "fmt", help="Log format if the suffix does not tell (blf, asc, candump, trc, csv, mf4).")
+@tz_option
+@format_option
 @json_option
 @config_defaults("log")
 def info(log: str, dbc: str | None, mapping: str | None, tz: str | None, fmt: str | None, as_json: bool) -> None:

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from .common import config_defaults, emit, file_option, info, json_option, log_options, progress
+from . import common
+from .common import config_defaults, emit, info, json_option, log_options, progress, to_json
 from .controller_opts import controller_option, feedback_option
 
 
@@ -53,13 +54,11 @@ def _human(d: dict) -> str:
 @click.command("replay")
 @click.argument("log", type=click.Path(dir_okay=False))
 @log_options
-@file_option("--cal", "cal", "Force calibration CAL.json from tcal calibrate-force (default: the reference file "
-             "next to LOG, else the built-in one).")
-@file_option("--tire", "tire", "FIT.json or .tir to use instead of identifying the surface from the log.")
+@common.cal_option
+@common.replay_tire_option
 @click.option("--setpoint0", type=float, default=None,
               help="Initial slip setpoint κ0 of the ES (default: the controller file's setpoint0, else 0.4).")
-@click.option("--es", "es_mode", type=click.Choice(["augmented", "standard"]), default="augmented",
-              show_default=True, help="Extremum-seeking variant.")
+@common.es_option
 @click.option("--push", "push_index", type=click.IntRange(min=1), default=None,
               help="Replay only push N (1-based, in time order); default: every push in the log.")
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
@@ -103,8 +102,6 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
     from tcal.toolkit.controller_file import load_controller
     from tcal.toolkit.outputs import check_outputs
 
-    from .common import to_json
-
     ctl = load_controller(controller)
     k0 = setpoint0 if setpoint0 is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
     options = {"dbc": dbc, "map": mapping, "machine": machine, "cal": cal, "tire": tire,
@@ -114,12 +111,10 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
     if not no_rerun:
         from tcal.replay.recording import recording_id_for
 
-        base = Path(out_path).parent if out_path else Path(log).parent
-        if rrd_path:
-            rrd = Path(rrd_path)
-        elif Path(log).is_file():  # a missing log is replay_log's error
+        if Path(log).is_file():  # a missing log is replay_log's error
             rec_id = recording_id_for(log, options)
-            rrd = base / f"{Path(log).stem}.{rec_id[-8:]}.rrd"
+        base = Path(out_path).parent if out_path else Path(log).parent
+        rrd = Path(rrd_path) if rrd_path else (base / f"{Path(log).stem}.{rec_id[-8:]}.rrd" if rec_id else None)
     from tcal.replay.report_plot import REPORT_SUFFIXES
 
     check_outputs([(out_path, (".json",), "report"), (rrd, (".rrd",), "rerun recording"),
@@ -130,12 +125,9 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
                             es_mode=es_mode, progress=advance, push_index=push_index, controller=ctl,
                             feedback=feedback)
         result = report.to_dict()
-        if not no_rerun:
-            from tcal.replay.recording import recording_id_for, recording_name_for, write_recording
+        if rrd is not None:  # only with --no-rerun is it None here (a missing log failed in replay_log)
+            from tcal.replay.recording import recording_name_for, write_recording
 
-            rec_id = rec_id or recording_id_for(log, options)
-            if rrd is None:
-                rrd = base / f"{Path(log).stem}.{rec_id[-8:]}.rrd"
             write_recording(rrd, report.recording, recording_id=rec_id,
                             recording_name=recording_name_for(log, {k: v for k, v in options.items()
                                                                      if k not in ("setpoint0", "es")}

@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import config_defaults, emit, file_option, info, json_option, log_options, progress
+from .common import config_defaults, emit, info, interp_option, json_option, log_options, progress, validate_tire_option
 from .controller_opts import controller_option
 
 
@@ -54,15 +54,14 @@ def _human(d: dict[str, Any]) -> str:
 @click.command("validate")
 @click.argument("log", type=click.Path(dir_okay=False))
 @log_options
-@file_option("--tire", "tire", "Tyre .tir or FIT.json; default: the high-μ reference surface.")
+@validate_tire_option
 @click.option("--fit-params", "fit_params", default=None, metavar="P1,P2,…",
               help="Calibrate these machine parameters (e.g. mass,rolling_resistance) by least squares.")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
               help="Write the calibrated machine TOML here (with --fit-params).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write measured vs simulated speeds and the inputs to this PNG.")
-@click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
-              help="How the logged inputs are put onto the 1 ms simulator grid.")
+@interp_option
 @controller_option
 @json_option
 @config_defaults("log")

@@ -29,9 +29,40 @@ machine_option = file_option("--machine", "machine", "Machine TOML (contract §3
 log_machine_option = file_option("--machine", "machine", f"Machine TOML, contract §3 ({_NEAR}).")
 
 
-def log_options(f: Any) -> Any:
-    """--dbc, --map, --machine: the options of every command that reads a log (contract §5)."""
-    return dbc_option(map_option(log_machine_option(f)))
+def compose(*decorators: Callable[[Any], Any]) -> Callable[[Any], Any]:
+    """Apply click decorators as if stacked in this order (the first one outermost, first in --help)."""
+
+    def apply(f: Any) -> Any:
+        for d in reversed(decorators):
+            f = d(f)
+        return f
+
+    return apply
+
+
+#: --dbc, --map, --machine: the options of every command that reads a log (contract §5)
+log_options = compose(dbc_option, map_option, log_machine_option)
+tz_option = click.option("--tz", help="IANA time zone of the logger clock (ASC/BLF local times).")
+format_option = click.option("--format", "fmt", help="Log format if the suffix does not tell (blf, asc, candump, "
+                             "trc, csv, mf4).")
+keep_going_option = click.option("--keep-going", is_flag=True,
+                                 help="On a damaged log, keep what was decoded before the fault.")
+#: --rate, --start, --stop, --tz of the decoders
+window_options = compose(
+    click.option("--rate", type=float, help="Resample every channel to this rate (Hz)."),
+    click.option("--start", type=float, help="Start of the window (s from the first frame)."),
+    click.option("--stop", type=float, help="End of the window (s from the first frame)."),
+    tz_option,
+)
+cal_option = file_option("--cal", "cal", "Force calibration CAL.json from tcal calibrate-force (default: the "
+                         "reference file next to the log, else the built-in one).")
+replay_tire_option = file_option("--tire", "tire", "FIT.json or .tir to use instead of identifying the surface "
+                                 "from the log.")
+validate_tire_option = file_option("--tire", "tire", "Tyre .tir or FIT.json; default: the high-μ reference surface.")
+es_option = click.option("--es", "es_mode", type=click.Choice(["augmented", "standard"]), default="augmented",
+                         show_default=True, help="Extremum-seeking variant.")
+interp_option = click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
+                             help="How the logged inputs are put onto the 1 ms simulator grid.")
 
 
 #: option dest → tcal.toml [defaults] key

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from tcal.toolkit.atomic import json_safe, to_json
 from tcal.toolkit.errors import TcalError
 
 COMMANDS = ("replay", "decode", "estimate-force", "validate")
@@ -215,26 +216,6 @@ def file_digest(path: str | os.PathLike[str], chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def _json_safe(obj: Any) -> Any:
-    """numpy scalars/arrays → Python, NaN/inf → None, paths → str (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    if hasattr(obj, "tolist") and not isinstance(obj, str):
-        return _json_safe(obj.tolist())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    return obj
-
-
-def to_json(obj: Any) -> str:
-    """Strict JSON text of a result (the same cleaning as the CLI's --json)."""
-    return json.dumps(_json_safe(obj), indent=2, allow_nan=False)
-
-
 def options_key(command: str, options: dict[str, Any]) -> str:
     """Hash of the command and its options; a file option contributes its content, not only its path."""
     if command not in COMMANDS:
@@ -250,7 +231,7 @@ def options_key(command: str, options: dict[str, Any]) -> str:
             norm[k] = {"path": str(p.resolve()), "sha256": file_digest(p)}
         else:
             norm[k] = v
-    text = json.dumps({"command": command, "options": _json_safe(norm)}, sort_keys=True)
+    text = json.dumps({"command": command, "options": json_safe(norm)}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 

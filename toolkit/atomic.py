@@ -61,11 +61,13 @@ def write_text_atomic(target: str | os.PathLike[str], text: str, *, immediate: b
 
 
 def json_safe(obj: Any) -> Any:
-    """Make an object JSON-safe: numpy scalars and arrays → Python numbers and lists, NaN/inf → None."""
+    """Make an object JSON-safe: numpy scalars and arrays → Python numbers and lists, NaN/inf → None, paths → str."""
     if isinstance(obj, dict):
         return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
         return [json_safe(v) for v in obj]
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
     if hasattr(obj, "tolist") and not isinstance(obj, str):
         return json_safe(obj.tolist())
     if isinstance(obj, float):
