@@ -64,17 +64,6 @@ def pages_from_report(report: Any) -> list[ReportPage]:
     return [ReportPage(report.recording, report.to_dict())]
 
 
-def check_report_path(path: str | os.PathLike[str]) -> Path:
-    """TcalError unless the suffix is .png, .pdf or .html and the folder exists."""
-    p = Path(path)
-    if p.suffix.lower() not in REPORT_SUFFIXES:
-        raise TcalError(f"report must end in {', '.join(REPORT_SUFFIXES)}, got {p.suffix!r}", path=p)
-    folder = p.parent if str(p.parent) else Path(".")
-    if not folder.is_dir():
-        raise TcalError("report folder does not exist", path=folder)
-    return p
-
-
 def _shade(ax: Any, page: ReportPage) -> None:
     s = page.summary["push"]
     ax.axvspan(s["t_start_s"], s["t_end_s"], color="0.5", alpha=0.08, lw=0)
@@ -222,8 +211,9 @@ def _html(pages: list[ReportPage]) -> str:
 def write_report(path: str | os.PathLike[str], pages: list[ReportPage], *, dpi: int = 110) -> Path:
     """Write the report atomically as PNG, PDF (one page per push) or HTML, by suffix; returns the path."""
     from tcal.toolkit.atomic import atomic_path
+    from tcal.toolkit.outputs import check_output
 
-    p = check_report_path(path)
+    p = check_output(path, REPORT_SUFFIXES, "report")
     if not pages:
         raise TcalError("no push to report", path=p)
     kind = p.suffix.lower()

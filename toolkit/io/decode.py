@@ -17,6 +17,7 @@ from ..errors import PartialDataError, TcalError
 from . import j1939 as _j1939
 from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
 from .frames import Frames
+from .info import iso_utc
 from .mapping import ChannelMap, column_units, load_mapping, primary
 from .reference import decode_files, reference_dbc, reference_map
 
@@ -392,7 +393,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         "notes": notes, "start_time": None if frames.start_time is None else float(frames.start_time),
         "time_offset_s": t0,
         "matched_frames": int(n - unknown.sum()),
-        "start_time_utc": None if frames.start_time is None or not n_total else _iso_utc(t0),
+        "start_time_utc": None if frames.start_time is None or not n_total else iso_utc(t0),
         "units": column_units(mapping),
     }
     if rate is not None and not rate > 0:
@@ -538,20 +539,10 @@ def check_window(rate: float | None, start: float | None, stop: float | None) ->
 
 
 def check_output(path: str | Path) -> Path:
-    """TcalError unless `path` ends in .parquet or .csv and its folder exists."""
-    path = Path(path)
-    if path.suffix.lower() not in OUTPUT_SUFFIXES:
-        raise TcalError(f"output must end in {' or '.join(OUTPUT_SUFFIXES)}, got {path.suffix!r}", path=path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise TcalError("output folder does not exist", path=folder)
-    return path
+    """TcalError unless `path` ends in .parquet or .csv and can be written (`outputs.check_output`)."""
+    from ..outputs import check_output as check
 
-
-def _iso_utc(epoch_s: float) -> str:
-    from datetime import UTC, datetime
-
-    return datetime.fromtimestamp(float(epoch_s), UTC).isoformat(timespec="microseconds")
+    return check(path, OUTPUT_SUFFIXES, "output table")
 
 
 def add_timestamp(signals: Any, start_time_utc: str | None, path: str | Path | None = None) -> Any:
