@@ -70,19 +70,21 @@ def predict(model: Model, theta: np.ndarray, kappa: np.ndarray, dfz: np.ndarray 
     return mf_mu(kappa, b, c, d, e)
 
 
-def jacobian(model: Model, theta: np.ndarray, kappa: np.ndarray, dfz: np.ndarray | float = 0.0) -> np.ndarray:
-    """Analytic ∂μ/∂θ of eq. 10 (n × p), chain rule through B(θ), D(θ) for the mf61 model."""
-    b, c, d, e = _bcde(model, theta, dfz)
+def _eq10_partials(b: Any, c: Any, d: Any, e: Any, kappa: np.ndarray) -> tuple[Any, tuple[Any, Any, Any, Any]]:
+    """μ of eq. 10 and its analytic partial derivatives (∂μ/∂B, ∂μ/∂C, ∂μ/∂D, ∂μ/∂E), broadcast."""
     bk = b * kappa
     atbk = np.arctan(bk)
     phi = bk - e * (bk - atbk)
     at = np.arctan(phi)
     s, co = np.sin(c * at), np.cos(c * at)
     g = d * co * c / (1.0 + phi * phi)
-    dmu_db = g * kappa * ((1.0 - e) + e / (1.0 + bk * bk))
-    dmu_dc = d * co * at
-    dmu_dd = s
-    dmu_de = -g * (bk - atbk)
+    return d * s, (g * kappa * ((1.0 - e) + e / (1.0 + bk * bk)), d * co * at, s, -g * (bk - atbk))
+
+
+def jacobian(model: Model, theta: np.ndarray, kappa: np.ndarray, dfz: np.ndarray | float = 0.0) -> np.ndarray:
+    """Analytic ∂μ/∂θ of eq. 10 (n × p), chain rule through B(θ), D(θ) for the mf61 model."""
+    b, c, d, e = _bcde(model, theta, dfz)
+    _, (dmu_db, dmu_dc, dmu_dd, dmu_de) = _eq10_partials(b, c, d, e, kappa)
     if model is CONSTANT:
         return np.column_stack([dmu_db, dmu_dc, dmu_dd, dmu_de])
     _, _, _, _, pk1, pk2, pk3 = theta
@@ -343,15 +345,8 @@ def _theta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -
 
 def _jac_batch(theta: np.ndarray, kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """μ and ∂μ/∂(B, C, D, E) of eq. 10 for m parameter rows against m κ rows: (m, n) and (m, n, 4)."""
-    b, c, d, e = (theta[:, j:j + 1] for j in range(4))
-    bk = b * kappa
-    atbk = np.arctan(bk)
-    phi = bk - e * (bk - atbk)
-    at = np.arctan(phi)
-    s, co = np.sin(c * at), np.cos(c * at)
-    g = d * co * c / (1.0 + phi * phi)
-    jac = np.stack([g * kappa * ((1.0 - e) + e / (1.0 + bk * bk)), d * co * at, s, -g * (bk - atbk)], axis=-1)
-    return d * s, jac
+    mu, partials = _eq10_partials(*(theta[:, j:j + 1] for j in range(4)), kappa)
+    return mu, np.stack(partials, axis=-1)
 
 
 def solve_batch(theta0: np.ndarray, kappa: np.ndarray, mu: np.ndarray, iters: int = 100,
