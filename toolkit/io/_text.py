@@ -6,11 +6,13 @@ parsed here because python-can skips malformed lines of them silently and loses 
 
 from __future__ import annotations
 
+import copy
 import gzip
 import re
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any, Self
 
 import numpy as np
 
@@ -216,39 +218,54 @@ def _scan_asc(buf, pos, end, n, t_out, ch_out, id_out, ext_out, dlc_out, data_ou
 _ASC_DLC2LEN = np.array(_DLC2LEN, np.int64)
 
 
-class _Cols:
-    """Growable output columns of one chunk (ASC): compiled and Python paths write the same arrays."""
+class _Chunk:
+    """Growable output columns of one chunk of a text log: the compiled scanner and the Python parser write the
+    same arrays (COLUMNS of length `cap`, and `data`, cap × 8 or × 64 bytes); the first `n` rows are filled."""
+
+    COLUMNS: dict[str, Any] = {}
 
     def __init__(self, cap: int, width: int = 8) -> None:
         self.cap, self.n = cap, 0
-        self.t = np.empty(cap)
-        self.ch = np.empty(cap, np.int16)
-        self.id = np.empty(cap, np.uint32)
-        self.ext = np.empty(cap, bool)
-        self.dlc = np.empty(cap, np.uint8)
+        for name, dtype in self.COLUMNS.items():
+            setattr(self, name, np.empty(cap, dtype))
         self.data = np.zeros((cap, width), np.uint8)
-        self.fd = np.empty(cap, bool)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def grown(self, limit: int) -> Self:
+        """A copy with 4× the capacity (at most `limit`), the filled rows and the counters kept."""
+        g = copy.copy(self)
+        g.cap = min(limit, self.cap * 4)
+        for name in (*self.COLUMNS, "data"):
+            old = getattr(self, name)
+            new = np.zeros((g.cap, *old.shape[1:]), old.dtype)
+            new[: self.n] = old[: self.n]
+            setattr(g, name, new)
+        return g
+
+    def widen(self) -> None:
+        """Room for CAN FD payloads (64 bytes a row)."""
+        data = np.zeros((self.cap, 64), np.uint8)
+        data[:, : self.data.shape[1]] = self.data
+        self.data = data
+
+
+class _Cols(_Chunk):
+    """Output columns of one chunk of ASC lines, with the counts of the frames that are not data."""
+
+    COLUMNS = {"t": np.float64, "ch": np.int16, "id": np.uint32, "ext": bool, "dlc": np.uint8, "fd": bool}
+
+    def __init__(self, cap: int, width: int = 8) -> None:
+        super().__init__(cap, width)
         self.n_error = 0
         self.n_remote = 0
         self.n_fd_classic = 0  # classic lines with DLC code 9–15 and the full CAN FD payload
         self.n_dlc8 = 0  # classic lines with DLC code 9–15 and 8 data bytes
 
-    def __len__(self) -> int:
-        return self.n
-
-    def grown(self, limit: int) -> _Cols:
-        g = _Cols(min(limit, self.cap * 4), self.data.shape[1])
-        for name in ("t", "ch", "id", "ext", "dlc", "fd", "data"):
-            getattr(g, name)[: self.n] = getattr(self, name)[: self.n]
-        g.n, g.n_error, g.n_remote = self.n, self.n_error, self.n_remote
-        g.n_fd_classic, g.n_dlc8 = self.n_fd_classic, self.n_dlc8
-        return g
-
     def add(self, t: float, ch: int, can_id: int, ext: bool, fd: bool, payload: bytes) -> None:
         if (fd or len(payload) > 8) and self.data.shape[1] < 64:
-            data = np.zeros((self.cap, 64), np.uint8)
-            data[:, : self.data.shape[1]] = self.data
-            self.data = data
+            self.widen()
         i = self.n
         self.t[i], self.ch[i], self.id[i], self.ext[i], self.fd[i], self.dlc[i] = t, ch, can_id, ext, fd, len(payload)
         self.data[i, :] = 0
@@ -648,33 +665,15 @@ def _scan_candump(buf, pos, end, n, t_out, h_out, hpos_out, id_out, ext_out, dlc
 
 
 
-class _CandumpOut:
+class _CandumpOut(_Chunk):
     """Output columns of one chunk of candump rows (interface names as hashes until the chunk is emitted)."""
 
+    COLUMNS = {"t": np.float64, "h": np.uint64, "hpos": np.int64, "id": np.uint32, "ext": bool, "dlc": np.uint8,
+               "fd": bool}
+
     def __init__(self, cap: int, width: int = 8) -> None:
-        self.cap, self.n = cap, 0
-        self.t = np.empty(cap)
-        self.h = np.empty(cap, np.uint64)
-        self.hpos = np.empty(cap, np.int64)
-        self.id = np.empty(cap, np.uint32)
-        self.ext = np.empty(cap, bool)
-        self.dlc = np.empty(cap, np.uint8)
-        self.data = np.zeros((cap, width), np.uint8)
-        self.fd = np.empty(cap, bool)
-        self.cnt = np.zeros(2, np.int64)
-
-    def grown(self, limit: int) -> _CandumpOut:
-        """A copy with 4× the capacity (at most `limit`)."""
-        g = _CandumpOut(min(limit, self.cap * 4), self.data.shape[1])
-        for name in ("t", "h", "hpos", "id", "ext", "dlc", "fd", "data"):
-            getattr(g, name)[: self.n] = getattr(self, name)[: self.n]
-        g.n, g.cnt = self.n, self.cnt
-        return g
-
-    def widen(self) -> None:
-        data = np.zeros((self.cap, 64), np.uint8)
-        data[:, : self.data.shape[1]] = self.data
-        self.data = data
+        super().__init__(cap, width)
+        self.cnt = np.zeros(2, np.int64)  # error and remote frames (the compiled scanner counts into it)
 
     def add(self, t: float, name: bytes, can_id: int, ext: bool, fd: bool, payload: bytes) -> int:
         """Append one row parsed in Python; returns its interface hash."""
