@@ -94,7 +94,7 @@ class _AscState:
         return not self.in_header and self.base == 16 and not self.relative
 
 
-def _asc_line(line: str, lineno: int, st: _AscState, out: _Cols) -> None:
+def _asc_line(line: str, lineno: int, st: _AscState, out: FrameColumns) -> None:
     """One ASC line in Python: header lines, CANFD, error and remote frames, events; raises _LineError."""
     tok = line.split()
     if not tok:
@@ -251,8 +251,9 @@ class _Chunk:
         self.data = data
 
 
-class _Cols(_Chunk):
-    """Output columns of one chunk of ASC lines, with the counts of the frames that are not data."""
+class FrameColumns(_Chunk):
+    """Output columns of one chunk of frames (ASC lines, python-can's TRC/CSV messages), with the counts of the
+    frames that are not data."""
 
     COLUMNS = {"t": np.float64, "ch": np.int16, "id": np.uint32, "ext": bool, "dlc": np.uint8, "fd": bool}
 
@@ -299,7 +300,7 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
     compile_scanners()
     src = str(path)
     st = _AscState(tz)
-    out = _Cols(min(chunk_frames, 65536))
+    out = FrameColumns(min(chunk_frames, 65536))
     fault: str | None = None
     lineno = 0
     opener = gzip.open if path.name.lower().endswith(".gz") else open
@@ -329,7 +330,7 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
                         else:
                             yield out.frames(src, st.start, st.notes if first else [])
                             first = False
-                            out = _Cols(chunk_frames, out.data.shape[1])
+                            out = FrameColumns(chunk_frames, out.data.shape[1])
                         continue
                     if status != 2:
                         break
@@ -389,7 +390,7 @@ def _asc_id(text: str, base: int, lineno: int) -> tuple[int, bool]:
     return v & 0x1FFFFFFF, ext
 
 
-def _asc_classic(tok: list[str], t: float, base: int, rows: _Cols, lineno: int) -> None:
+def _asc_classic(tok: list[str], t: float, base: int, rows: FrameColumns, lineno: int) -> None:
     # <time> <ch> <id> <Rx|Tx> d <dlc> <bytes...> [Length = ...]   |   <time> <ch> ErrorFrame ...
     if len(tok) < 3:
         raise _LineError(lineno, "frame line ends after the channel")
@@ -432,7 +433,7 @@ def _asc_classic(tok: list[str], t: float, base: int, rows: _Cols, lineno: int) 
     rows.add(t, ch, can_id, ext, fd, _hex_bytes(data_tok, base, lineno))
 
 
-def _asc_fd(tok: list[str], t: float, base: int, rows: _Cols, lineno: int) -> None:
+def _asc_fd(tok: list[str], t: float, base: int, rows: FrameColumns, lineno: int) -> None:
     # <time> CANFD <ch> <Rx|Tx> <id> [name] <brs> <esi> <dlc> <data_length> <bytes...> <duration> ...
     if len(tok) < 5:
         raise _LineError(lineno, "CANFD line too short")

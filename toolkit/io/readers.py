@@ -345,47 +345,6 @@ def _utc_shift(start_read_as_utc: float | None, tz: str | None) -> float:
     return naive.replace(tzinfo=zone(tz)).timestamp() - start_read_as_utc
 
 
-class _Rows:
-    """Frames of one chunk collected row by row."""
-
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.ch: list[int] = []
-        self.id: list[int] = []
-        self.ext: list[bool] = []
-        self.fd: list[bool] = []
-        self.data: list[bytes] = []
-        self.n_error = 0
-        self.n_remote = 0
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-    def drop_last(self) -> None:
-        for col in (self.t, self.ch, self.id, self.ext, self.fd, self.data):
-            col.pop()
-
-    def add(self, t: float, ch: int, can_id: int, ext: bool, fd: bool, data: bytes) -> None:
-        self.t.append(t)
-        self.ch.append(ch)
-        self.id.append(can_id)
-        self.ext.append(ext)
-        self.fd.append(fd)
-        self.data.append(data)
-
-    def frames(self, source: str, start: float | None, notes: list[str]) -> Frames:
-        n = len(self.t)
-        dlc = np.fromiter((len(d) for d in self.data), np.uint8, n)
-        fd = np.array(self.fd, bool)
-        width = 64 if n and (fd.any() or int(dlc.max()) > 8) else 8
-        data = np.frombuffer(b"".join(d.ljust(width, b"\0") for d in self.data), np.uint8).reshape(n, width)
-        t = np.array(self.t, np.float64)
-        if start is not None:
-            t = t + start
-        return Frames(t, np.array(self.ch, np.int16), np.array(self.id, np.uint32), np.array(self.ext, bool),
-                      dlc, data.copy(), fd, self.n_error, self.n_remote, start, source, notes)
-
-
 _TRC_EVENT_TYPES = {"ST", "EC", "ER", "EV", "Warng", "Error", "Err"}
 
 
@@ -412,6 +371,8 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
 
     import can
     from can.util import dlc2len
+
+    from ._text import FrameColumns
 
     src = str(path)
     warnings: list[str] = []
@@ -440,7 +401,7 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
     old_level = log.level
     log.setLevel(logging.DEBUG)
     log.addHandler(handler)
-    rows = _Rows()
+    rows = FrameColumns(min(chunk_frames, 65536))
     k = 0  # messages seen (data, error, remote)
     shift: float | None = None
     start: float | None = None
@@ -482,10 +443,12 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
                 break
             ch = int(msg.channel) - 1 if fmt == "trc" and msg.channel is not None else 0
             rows.add(msg.timestamp + shift, ch, msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_fd), d)
-            if len(rows) >= chunk_frames:
+            if len(rows) >= rows.cap and rows.cap < chunk_frames:
+                rows = rows.grown(chunk_frames)
+            elif len(rows) >= chunk_frames:
                 yield rows.frames(src, None, notes)
                 notes = []
-                rows = _Rows()
+                rows = FrameColumns(chunk_frames, rows.data.shape[1])
                 last_kind = ""  # already yielded
         if fault is None and warnings:
             fault = f"after {where(k - 1) if k else 'the header'}: {warnings[0]}"
@@ -500,9 +463,10 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
         notes.append(f"{skipped[0]} TRC status/event line(s) skipped (not frames)")
     last = _unterminated_last_line(path) if fault is None and k and last_kind else None
     if last is not None:
-        if fmt == "trc" and last_kind == "data" and rows.data and rows.data[-1] and len(last.split()[-1]) == 1:
+        cut_byte = len(rows) and rows.dlc[len(rows) - 1] and len(last.split()[-1]) == 1
+        if fmt == "trc" and last_kind == "data" and cut_byte:
             # a TRC line ending in a lone digit: a cut inside a byte ("0" of "0A") would read as a wrong value
-            rows.drop_last()
+            rows.n -= 1  # drop that frame
             notes.append(f"the last line ({where(k - 1)}) has no end-of-line and ends in a lone digit: its frame "
                          "was not read, as the file was probably cut there")
         else:
