@@ -287,10 +287,11 @@ class ReplayReport:
         }
 
     def plot(self, path: str | os.PathLike[str]) -> None:
-        """Log vs replay (speed, ΣF_x, slips and κ̂) to a PNG, written atomically."""
-        from .plot import plot_replay
+        """The plot report of `tcal replay --report` (log vs replay per push: speeds, slips, brake pressures,
+        ΣF_x; the paper's figs. 10–12) to a .png, .pdf or .html, written atomically."""
+        from .report_plot import pages_from_report, write_report
 
-        plot_replay(path, self)
+        write_report(path, pages_from_report(self))
 
 
 def fit_metrics(y: np.ndarray, yhat: np.ndarray, t: np.ndarray) -> dict[str, float]:
