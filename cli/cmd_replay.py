@@ -8,7 +8,6 @@ import click
 
 from . import common
 from .common import config_defaults, emit, info, json_option, log_options, progress, to_json
-from .controller_opts import controller_option, feedback_option
 
 
 def _human(d: dict) -> str:
@@ -68,8 +67,8 @@ def _human(d: dict) -> str:
 @click.option("--no-rerun", is_flag=True, help="Do not write a rerun recording.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Plot report, one page per push: FILE.png, FILE.pdf or FILE.html (with the report table).")
-@controller_option
-@feedback_option("ideal", "Default: ideal; estimated takes the noise model of the force calibration.")
+@common.controller_option
+@common.feedback_option("ideal", "Default: ideal; estimated takes the noise model of the force calibration.")
 @json_option
 @config_defaults("log")
 def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, cal: str | None,

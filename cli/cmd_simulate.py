@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import emit, info, json_option, machine_option
-from .controller_opts import controller_option, feedback_option
+from .common import controller_option, emit, feedback_option, info, json_option, machine_option
 
 
 def _human(d: dict) -> str:

@@ -6,8 +6,8 @@ from typing import Any
 
 import click
 
-from .common import config_defaults, emit, info, interp_option, json_option, log_options, progress, validate_tire_option
-from .controller_opts import controller_option
+from . import common
+from .common import config_defaults, emit, info, json_option, log_options, progress
 
 
 def _fmt(v: Any, spec: str) -> str:
@@ -54,15 +54,15 @@ def _human(d: dict[str, Any]) -> str:
 @click.command("validate")
 @click.argument("log", type=click.Path(dir_okay=False))
 @log_options
-@validate_tire_option
+@common.validate_tire_option
 @click.option("--fit-params", "fit_params", default=None, metavar="P1,P2,…",
               help="Calibrate these machine parameters (e.g. mass,rolling_resistance) by least squares.")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
               help="Write the calibrated machine TOML here (with --fit-params).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write measured vs simulated speeds and the inputs to this PNG.")
-@interp_option
-@controller_option
+@common.interp_option
+@common.controller_option
 @json_option
 @config_defaults("log")
 def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None, tire: str | None,

@@ -64,6 +64,17 @@ es_option = click.option("--es", "es_mode", type=click.Choice(["augmented", "sta
 interp_option = click.option("--interp", type=click.Choice(["linear", "zoh"]), default="linear", show_default=True,
                              help="How the logged inputs are put onto the 1 ms simulator grid.")
 
+controller_option = file_option("--controller", "controller", "Controller TOML ([controller] with pid/es/feedback "
+                                "tables, as `tcal tune-es` writes it); default: the built-in PID and ES.")
+
+
+def feedback_option(default: str | None, what: str) -> Callable[[Any], Any]:
+    """--feedback: the signal the ES maximises (ideal ΣF_x, or the force estimate with lag, bias and noise)."""
+    return click.option(
+        "--feedback", type=click.Choice(["ideal", "estimated"]), default=default,
+        help=f"What the ES sees as J: the simulator's ΣF_x (ideal) or a pushing-force estimate with the force "
+             f"estimator's lag, slow bias and noise (estimated). {what}")
+
 
 #: option dest → tcal.toml [defaults] key
 CONFIG_DESTS = {"dbc": "dbc", "mapping": "map", "machine": "machine", "cal": "cal", "tire": "tire",
