@@ -67,7 +67,7 @@ def sniff_format(path: str | Path) -> tuple[str | None, str]:
         return None, f"unreadable ({exc})"
     if not head:
         return None, "empty"
-    if head[:4] == b"LOGG":
+    if head[:4] == b"LOGG" or (len(head) < 4 and b"LOGG".startswith(head)):  # (a BLF cut inside its signature)
         return "blf", _FORMAT_TEXT["blf"]
     if head[:8] in (b"MDF     ", b"UnFinMF "):
         return "mf4", _FORMAT_TEXT["mf4"]
