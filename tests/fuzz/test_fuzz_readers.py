@@ -4,7 +4,9 @@ A reader either raises TcalError (one line for the CLI) or returns frames that h
 lengths within the row width, zero padding past each length, at least one frame. A truncated log that still
 reads must be an exact prefix of the whole one, and a shorter one must say so in a note unless the cut fell
 on a frame boundary that no format can tell from a shorter recording (a line end, an MF4 record end).
-A sample goes through `tcal decode` itself: exit 0 or 2, never a traceback.
+A sample goes through `tcal decode` itself: exit 0 or 2, never a traceback. MF4 is also fuzzed on a
+deflate-compressed file (python-can's writer): a flipped bit inside a DZ block's compressed data must be an
+error (zlib's checksum) or, in the padding bits deflate ignores, read the same frames — never other data.
 """
 
 from __future__ import annotations
@@ -135,11 +137,6 @@ def test_truncation_is_an_error_or_an_exact_prefix(fmt, data):
 @SETTINGS
 @given(data=st.data())
 def test_bit_flips(fmt, data):
-    if fmt == "mf4":
-        # asammdf's native block parser can segfault on a bit-flipped MF4 (seen in CI: SIGSEGV inside MDF());
-        # a crash takes the whole test process down, so MF4 is fuzzed by truncation and random bytes only
-        # until the reader validates the block chain itself (docs/io.md, known limits)
-        pytest.skip("MF4 bit flips can crash asammdf's native parser")
     raw = bytearray(seeds()[fmt])
     for _ in range(data.draw(st.integers(1, 8))):
         i = data.draw(st.integers(0, len(raw) - 1))
@@ -152,8 +149,6 @@ def test_bit_flips(fmt, data):
 def test_decode_cli_exits_0_or_2_in_one_line(capsys, fmt, data):
     raw = bytearray(seeds()[fmt])
     kind = data.draw(st.sampled_from(["cut", "flip", "random"]))
-    if fmt == "mf4" and kind == "flip":
-        kind = "cut"  # see test_bit_flips: asammdf can segfault on bit-flipped MF4
     if kind == "cut":
         raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
     elif kind == "flip":
@@ -177,3 +172,50 @@ def test_decode_cli_exits_0_or_2_in_one_line(capsys, fmt, data):
             assert len(err.strip().splitlines()) == 1 and not out.exists()
         else:
             assert out.exists()
+
+
+@functools.cache
+def mf4_dz_seed() -> tuple[bytes, list[tuple[int, int]]]:
+    """A transposed-deflate MF4 from python-can's writer, and the (start, end) file bytes of its compressed data."""
+    import struct
+
+    import can
+
+    d = Path(tempfile.mkdtemp(prefix="tcal-fuzz-dz-"))
+    p = d / "dz.mf4"
+    w = can.MF4Writer(str(p), compression_level=2)
+    for m in _messages(120):
+        w.on_message_received(m)
+    w.stop()
+    raw = p.read_bytes()
+    spans = []
+    at = raw.find(b"##DZ")
+    while at >= 0:
+        zlen = struct.unpack_from("<Q", raw, at + 24 + 16)[0]
+        spans.append((at + 48, at + 48 + zlen))
+        at = raw.find(b"##DZ", at + 4)
+    assert spans and len(read_log(p)) == 120
+    return raw, spans
+
+
+@SETTINGS
+@given(data=st.data())
+def test_mf4_deflate_bit_flips_and_cuts(data):
+    raw, spans = mf4_dz_seed()
+    b = bytearray(raw)
+    if data.draw(st.booleans()):
+        lo, hi = spans[data.draw(st.integers(0, len(spans) - 1))]
+        i = data.draw(st.integers(lo, hi - 1))
+        b[i] ^= 1 << data.draw(st.integers(0, 7))
+        got = _read(bytes(b), "mf4")
+        if got is not None:  # checksummed: only a flip in the ignored padding bits of the last deflate byte reads
+            full = _read(raw, "mf4")
+            np.testing.assert_array_equal(got.data, full.data)
+            np.testing.assert_array_equal(got.time, full.time)
+        return
+    if data.draw(st.booleans()):
+        for _ in range(data.draw(st.integers(1, 8))):
+            b[data.draw(st.integers(0, len(b) - 1))] ^= 1 << data.draw(st.integers(0, 7))
+        _read(bytes(b), "mf4")
+    else:
+        _read(bytes(b[: data.draw(st.integers(0, len(b) - 1))]), "mf4")
