@@ -511,3 +511,15 @@ def test_a_fault_in_one_chunk_keeps_the_chunks_before_it(tmp_path: Path):
     with pytest.raises(PartialDataError) as exc:
         read_log(ub, keep_going=True, chunk_frames=64)
     assert len(exc.value.partial) == 200
+
+
+@needs_real
+def test_reading_mf4_imports_neither_asammdf_nor_numba():
+    import subprocess
+    import sys
+
+    code = ("import sys; from tcal.toolkit.io.readers import read_log; "
+            f"assert len(read_log({str(REAL[0])!r})) > 0; "
+            "print(sorted(m for m in ('asammdf', 'numba', 'can', 'cantools') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
