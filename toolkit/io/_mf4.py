@@ -746,23 +746,26 @@ def _child(ch: _Chan, key: str) -> _Chan | None:
     return None
 
 
-def _check_field(c: _Chan, rec_bytes: int, gi: int) -> None:
+def _check_field(c: _Chan, rec_bytes: int, gi: int, *, payload: bool = False) -> None:
+    """A channel tcal reads from the records: a layout it decodes, inside the record. `payload`: DataBytes
+    (bytes in the record, or a VLSD offset)."""
     where = f"channel {c.name!r} (CN block at file byte {c.at}) of group {gi}"
     if c.array:
-        raise _Bad(f"{where}: array channels (CA) are not supported here")
-    if c.dtype > 5 and c.dtype != 10:
-        raise _Bad(f"{where}: data type {c.dtype} is not supported")
-    if c.dtype == 10 or c.ctype == 1:
+        raise _Unsupported(f"{where}: array channels (CA) are not supported here")
+    if payload:
+        if c.ctype not in (0, 1) or c.bit or c.bits % 8 or not c.bits:
+            raise _Unsupported(f"{where}: DataBytes of channel type {c.ctype}, {c.bits} bits at bit {c.bit} are "
+                               f"not supported")
+        if c.ctype == 1 and c.bits not in (32, 64):
+            raise _Unsupported(f"{where}: a VLSD offset of {c.bits} bits is not supported")
         nbytes = c.bits // 8
-        if c.bit or c.bits % 8 or c.bits == 0:
-            raise _Bad(f"{where}: byte array of {c.bits} bits at bit {c.bit} is not supported")
-        if c.ctype == 1 and c.bits != 64 and c.bits != 32:
-            raise _Bad(f"{where}: VLSD offset of {c.bits} bits is not supported")
     else:
-        if not 1 <= c.bits <= 64 or c.bit + c.bits > 64:
-            raise _Bad(f"{where}: {c.bits} bits at bit offset {c.bit} are not supported")
+        if c.ctype not in (0, 2) or c.dtype > 5:
+            raise _Unsupported(f"{where}: channel type {c.ctype} / data type {c.dtype} is not supported here")
+        if not 1 <= c.bits <= 64 or c.bit > 7 or c.bit + c.bits > 64:
+            raise _Unsupported(f"{where}: {c.bits} bits at bit offset {c.bit} are not supported")
         if c.dtype in (4, 5) and (c.bits not in (32, 64) or c.bit):
-            raise _Bad(f"{where}: a {c.bits}-bit float at bit {c.bit} is not supported")
+            raise _Unsupported(f"{where}: a {c.bits}-bit float at bit {c.bit} is not supported")
         nbytes = (c.bit + c.bits + 7) // 8
     if c.byte + nbytes > rec_bytes:
         raise _Bad(f"{where}: bytes {c.byte}..{c.byte + nbytes - 1} lie outside its {rec_bytes}-byte record")
@@ -829,9 +832,9 @@ class _DataGroupReader:
         if fields["ID"] is None or fields["DataBytes"] is None:
             raise TcalError(f"CAN_DataFrame group {g.gi} has no ID/DataBytes channels", path=f.path)
         try:
-            for c in fields.values():
+            for key, c in fields.items():
                 if c is not None:
-                    _check_field(c, g.data_bytes, g.gi)
+                    _check_field(c, g.data_bytes, g.gi, payload=key == "DataBytes")
             self.time = self._master(g)
             self.vlsd = self._vlsd(f, lay, fields["DataBytes"], vlsd_recs) if fields["DataBytes"].ctype == 1 else None
         except _Bad as exc:
