@@ -181,20 +181,21 @@ def mf4_dz_seed() -> tuple[bytes, list[tuple[int, int]]]:
 
     import can
 
-    d = Path(tempfile.mkdtemp(prefix="tcal-fuzz-dz-"))
-    p = d / "dz.mf4"
-    w = can.MF4Writer(str(p), compression_level=2)
-    for m in _messages(120):
-        w.on_message_received(m)
-    w.stop()
-    raw = p.read_bytes()
+    with tempfile.TemporaryDirectory(prefix="tcal-fuzz-dz-") as d:
+        p = Path(d) / "dz.mf4"
+        w = can.MF4Writer(str(p), compression_level=2)
+        for m in _messages(120):
+            w.on_message_received(m)
+        w.stop()
+        raw = p.read_bytes()
+        assert len(read_log(p)) == 120
     spans = []
     at = raw.find(b"##DZ")
     while at >= 0:
         zlen = struct.unpack_from("<Q", raw, at + 24 + 16)[0]
         spans.append((at + 48, at + 48 + zlen))
         at = raw.find(b"##DZ", at + 4)
-    assert spans and len(read_log(p)) == 120
+    assert spans
     return raw, spans
 
 
