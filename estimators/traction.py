@@ -60,16 +60,33 @@ class TractionMeasurement:
 
 def relaxation_slip(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, r_d: float, relax_len: float,
                     v_floor: float = SLIP_V_FLOOR, kappa0: np.ndarray | float = 0.0) -> np.ndarray:
-    """Eq. 13 integrated along measured wheel speeds (n, 4) and vehicle speed (n,), same scheme as the simulator."""
+    """Eq. 13 integrated along measured wheel speeds (n, 4) and vehicle speed (n,), same scheme as the simulator.
+
+    The implicit step (`vehicle.slip_step`) is the linear recursion κ_i = a_i κ_{i−1} + a_i c_i with
+    a_i = 1 / (1 + dt |v|_floor / B) and c_i = dt (r_d ω_i − v_i) / B, solved in closed form block by block:
+    κ_i = P_i (κ_s + Σ_{j≤i} a_j c_j / P_j) with P_i = Π a_j from the block start s. A block ends before P
+    would fall below e^−RELAX_LOG_SPAN (for the smallest a over the wheels, so for every wheel), far from
+    underflow; the result equals the step-by-step loop to rounding (tests/estimators/test_traction.py)."""
+    omega = np.asarray(omega, dtype=float)
     n = len(time)
     out = np.empty((n, omega.shape[1]))
-    k = np.broadcast_to(np.asarray(kappa0, dtype=float), (omega.shape[1],)).copy()
-    out[0] = k
-    dt = np.diff(time)
-    for i in range(1, n):
-        k = v.slip_step(k, omega[i], v_x[i], r_d, relax_len, v_floor, dt[i - 1])
-        out[i] = k
+    out[0] = np.broadcast_to(np.asarray(kappa0, dtype=float), (omega.shape[1],))
+    dt = np.diff(np.asarray(time, dtype=float))[:, None]
+    vx = np.asarray(v_x, dtype=float)[1:, None]
+    a = 1.0 / (1.0 + dt * v.slip_speed(vx, v_floor) / relax_len)
+    b = a * dt * (r_d * omega[1:] - vx) / relax_len
+    drop = -np.cumsum(np.log(a.min(axis=1)))  # non-decreasing: how far the smallest P has fallen (log)
+    lo = 0
+    while lo < n - 1:
+        start = drop[lo - 1] if lo else 0.0
+        hi = max(lo + 1, int(np.searchsorted(drop, start + RELAX_LOG_SPAN, side="right")))
+        p = np.exp(np.cumsum(np.log(a[lo:hi]), axis=0))
+        out[lo + 1:hi + 1] = p * (out[lo] + np.cumsum(b[lo:hi] / p, axis=0))
+        lo = hi
     return out
+
+
+RELAX_LOG_SPAN = 500.0  # a closed-form block of relaxation_slip spans P from 1 down to e^−500 at most
 
 
 def implement_vertical_load(time: np.ndarray, signals, machine: MachineParams) -> tuple[np.ndarray, np.ndarray]:
