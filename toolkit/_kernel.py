@@ -23,9 +23,12 @@ from .control import es_significant as _es_significant_py
 from .control import es_slip_regress as _es_slip_regress_py
 from .control import es_update as _es_update_py
 from .control import feedback_step as _feedback_step_py
+from .control import fusion_step as _fusion_py
 from .control import pid_step as _pid_step_py
 from .control import pm_normal as _pm_normal_py
 from .control import pm_uniform as _pm_uniform_py
+from .control import sensor_reading as _sensor_py
+from .control import torque_balance_force as _torque_balance_py
 from .simulate_layout import (
     C_A,
     C_ADN,
@@ -65,6 +68,9 @@ from .simulate_layout import (
     C_TRACK,
     C_W,
     DEMOD_SLIP,
+    FB_ESTIMATED,
+    FB_PRESSURE,
+    FB_TORQUE,
     TORQUE_SERIES,
 )
 
@@ -95,6 +101,9 @@ es_ctr = njit(_es_centre_py, inline="always")
 es_env = njit(_es_envelope_py, inline="always")
 es_sig = njit(_es_significant_py, inline="always")
 fb_step = njit(_feedback_step_py, inline="always")
+sensor = njit(_sensor_py, inline="always")
+torque_balance = njit(_torque_balance_py, inline="always")
+fuse = njit(_fusion_py, inline="always")
 
 def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torque_mode, n_steps, dt, rec_every,
               v_floor, v_stick, g, freq_f, out):
@@ -120,7 +129,10 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
         slip_demod = int(CTL[s, C_DEMOD] + 0.5) == DEMOD_SLIP
         hpf_alpha = 1.0 - np.exp(-CTL[s, C_HPF] * dtc)
         avg_alpha = 1.0 - np.exp(-dtc / CTL[s, C_TAVG]) if CTL[s, C_TAVG] > 0.0 else 1.0
-        fb_on = CTL[s, C_FB] > 0.5
+        fb_src = int(CTL[s, C_FB] + 0.5)
+        fb_on = fb_src > 0
+        p_on = fb_src == FB_ESTIMATED or fb_src == FB_PRESSURE  # the pressure-based force estimate
+        tb_on = fb_src == FB_ESTIMATED or fb_src == FB_TORQUE  # the wheels' torque balance
         fb_lag_alpha = 1.0 - np.exp(-dtc / CTL[s, C_FBLAG]) if CTL[s, C_FBLAG] > 0.0 else 1.0
         fb_phi = np.exp(-dtc / CTL[s, C_FBBTAU]) if CTL[s, C_FBBTAU] > 0.0 else 0.0
         rng = float(int(CTL[s, C_SEED]))
@@ -129,6 +141,39 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
         fb_lag = 0.0
         fb_bias = 0.0
         fb_init = False
+        # torque-balance feedback: constant errors of this run (seeded), sensor states
+        tq_gain = 0.0
+        tq_off = 0.0
+        iw_gain = 0.0
+        rd_gain = 0.0
+        bk_gain = np.zeros(4)
+        w_meas_prev = np.zeros(4)
+        if tb_on:
+            rng, z = pm_normal(rng)
+            tq_gain = CTL[s, L.C_TQSCALE] * z
+            rng, z = pm_normal(rng)
+            tq_off = CTL[s, L.C_TQOFF] * tstall * z
+            for i in range(4):
+                rng, z = pm_normal(rng)
+                bk_gain[i] = CTL[s, L.C_BGERR] * z
+            rng, z = pm_normal(rng)
+            iw_gain = CTL[s, L.C_IWERR] * z
+            rng, z = pm_normal(rng)
+            rd_gain = CTL[s, L.C_RDERR] * z
+        tq_alpha = 1.0 - np.exp(-dtc / CTL[s, L.C_TQLAG]) if CTL[s, L.C_TQLAG] > 0.0 else 1.0
+        x_alpha = 1.0 - np.exp(-dtc / CTL[s, L.C_FBXTAU]) if CTL[s, L.C_FBXTAU] > 0.0 else 1.0
+        tq_lag = 0.0
+        x_diff = 0.0
+        x_init = False
+        j_fused = 0.0
+        was_moving = True
+        j_now = 0.0
+        moving = True
+        h_alpha = 1.0 - np.exp(-dtc / CTL[s, L.C_HTAU]) if CTL[s, L.C_HTAU] > 0.0 else 1.0
+        tb_init = False
+        j_tb_last = 0.0
+        te = 0.0  # drive torque and foot-valve pressure of the last step (what the sensors see at a sample)
+        pfoot = 0.0
         eta_k = 0.0
         pre_alpha = 1.0 - np.exp(-dtc / CTL[s, C_PREF]) if CTL[s, C_PREF] > 0.0 else 1.0
         j_pf = 0.0
@@ -199,13 +244,61 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
                         fzs += fz[i]
                     # J = ΣF_x / ΣF_z: = ΣF_x/(m g) without an implement load; with one (a bucket filling during
                     # the push) the load's trend would otherwise read as a gradient (docs/model.md, item 10)
-                    jn = jn / (fzs if fzs > 0.5 * m * g else m * g)
-                    if fb_on:  # J as the machine measures it: lag, slow bias, noise (paper §8)
-                        if not fb_init:
-                            fb_lag = jn
-                            fb_init = True
-                        jn, fb_lag, fb_bias, rng = fb_step(jn, fb_lag, fb_bias, rng, fb_lag_alpha, fb_phi,
-                                                           CTL[s, C_FBBIAS], CTL[s, C_FBNOISE])
+                    jden = fzs if fzs > 0.5 * m * g else m * g
+                    jn = jn / jden
+                    if fb_on:  # J as the machine measures it (FeedbackParams)
+                        j_p = jn
+                        j_t = jn
+                        if p_on:  # pushing force from the cylinder pressures (paper §8): lag, slow bias, noise
+                            if not fb_init:
+                                fb_lag = jn
+                                fb_init = True
+                            j_p, fb_lag, fb_bias, rng = fb_step(jn, fb_lag, fb_bias, rng, fb_lag_alpha, fb_phi,
+                                                                CTL[s, C_FBBIAS], CTL[s, C_FBNOISE])
+                        if tb_on:  # the wheels' torque balance (eq. 2) from measured T_E, pressures, speeds
+                            if not tb_init:
+                                tq_lag = te
+                            rng, z = pm_normal(rng)
+                            te_m, tq_lag = sensor(te, tq_lag, tq_alpha, tq_gain, tq_off,
+                                                  CTL[s, L.C_TQNOISE] * tstall, z, CTL[s, L.C_TQQ] * tstall)
+                            tb_sum = 0.0
+                            wd_sum = 0.0
+                            moving = True
+                            for i in range(4):
+                                rng, z = pm_normal(rng)
+                                p_m, _pl = sensor(caliper(pfoot, ptc[i]), 0.0, 1.0, 0.0, 0.0,
+                                                  CTL[s, L.C_BPNOISE] * pmax, z, CTL[s, L.C_BPQ] * pmax)
+                                tb_sum += kb * (1.0 + bk_gain[i]) * p_m
+                                rng, z = pm_normal(rng)
+                                w_m, _wl = sensor(w[i], 0.0, 1.0, 0.0, 0.0, CTL[s, L.C_WSNOISE], z,
+                                                  CTL[s, L.C_WSQ])
+                                if tb_init:
+                                    wd_sum += (w_m - w_meas_prev[i]) / dtc
+                                w_meas_prev[i] = w_m
+                                if w_m < CTL[s, L.C_WSTOP]:
+                                    moving = False
+                            # a wheel its brake holds at rest takes less than k_b·p: the balance says nothing
+                            # about its force then, and the estimate keeps its last value (FeedbackParams)
+                            j_now = torque_balance(te_m, rd, tb_sum, iw * (1.0 + iw_gain), wd_sum,
+                                                   r * (1.0 + rd_gain)) / jden
+                            if moving or not tb_init:
+                                j_tb_last = j_now
+                            tb_init = True
+                            j_t = j_tb_last
+                        if fb_src == FB_ESTIMATED:  # complementary: pressure below the crossover, torque above
+                            if not x_init:
+                                x_diff = j_p - j_t
+                                j_fused = j_p
+                                was_moving = True
+                                x_init = True
+                            j_fused, x_diff = fuse(j_p, j_now, moving, was_moving, j_fused, x_diff, x_alpha,
+                                                   h_alpha)
+                            was_moving = moving
+                            jn = j_fused
+                        elif fb_src == FB_TORQUE:
+                            jn = j_t
+                        else:
+                            jn = j_p
                     # updates start `hold` s after the TC first brakes; the HPF state is reset to J then,
                     # so the pile-impact step in J never reaches the integrator
                     if es_mode == 1:
@@ -228,8 +321,11 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
                             eta_init = True
                         if hold_ok:
                             act = 1.0 if any_braked else 0.0
+                            # estimated feedback: a held wheel leaves only the noisy pressure-based force
+                            w_fb = CTL[s, L.C_HWEIGHT] if (fb_src == FB_ESTIMATED and not moving) else 1.0
+                            a_reg = avg_alpha * w_fb
                             eta, eta_k, pp, qq, res_p, pow_x = es_reg(eta, eta_k, pp, qq, res_p, pow_x, j_pf, k_pf,
-                                                                      hpf_alpha, avg_alpha, act, CTL[s, C_QFLOOR],
+                                                                      hpf_alpha, a_reg, act, CTL[s, C_QFLOOR],
                                                                       0.02, 0.01)
                             if act > 0.0:  # κ̂ moves only while a wheel is braked (fig. 8)
                                 eps_s = es_sig(pp, res_p, pow_x, avg_alpha, CTL[s, C_QFLOOR], CTL[s, C_SIGNIF])

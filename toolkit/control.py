@@ -14,7 +14,7 @@ from .errors import TcalError
 
 ES_MODES = ("off", "standard", "augmented")
 DEMODULATIONS = ("slip", "dither")
-FEEDBACKS = ("ideal", "estimated")
+FEEDBACKS = ("ideal", "estimated", "pressure", "torque")
 
 
 @dataclass(frozen=True)
@@ -136,14 +136,37 @@ class ESParams:
 
 @dataclass(frozen=True)
 class FeedbackParams:
-    """What the ES sees as its objective J (ΣF_x / m g).
+    """What the ES sees as its objective J (ΣF_x / ΣF_z).
 
-    `source` "ideal": the simulator's ΣF_x (eq. 14). "estimated": what a machine can measure (paper §8: the
-    pushing force from the cylinder pressures) — ΣF_x through a first-order lag `lag` (s), plus a Gauss–Markov
-    bias of standard deviation `bias` and correlation time `bias_tau` (s), plus white noise `noise` per
-    controller sample; `bias` and `noise` relative to the machine's weight m g. Defaults: the shipped reference
-    force calibration (sample_logs/reference_force_cal.json: meas σ 1.09 kN, lag 27 ms, bias σ 0.18 kN with
-    τ 0.5 s) on the 3.6 t reference machine, rounded up: noise 0.03, bias 0.006, lag 0.03 s, bias_tau 0.5 s.
+    `source`:
+    - "ideal": the simulator's ΣF_x (eq. 14).
+    - "pressure": the pushing force from the cylinder pressures alone (paper §8) — ΣF_x through a first-order lag
+      `lag` (s), plus a Gauss–Markov bias of standard deviation `bias` and correlation time `bias_tau` (s), plus
+      white noise `noise` per controller sample; `bias` and `noise` relative to the machine's weight m g.
+      Defaults: the shipped reference force calibration (sample_logs/reference_force_cal.json: meas σ 1.09 kN,
+      lag 27 ms, bias σ 0.18 kN with τ 0.5 s) on the 3.6 t reference machine, rounded up: noise 0.03, bias
+      0.006, lag 0.03 s, bias_tau 0.5 s. (Called "estimated" before the torque balance was added.)
+    - "torque": ΣF_x from the four wheels' torque balance (eq. 2 summed, with eqs. 6, 8–9:
+      Σ T_drive,i = R_diff T_E), computed from modelled sensor readings of the drive torque T_E, the caliper
+      pressures and the wheel speeds (`torque_balance_force`). Errors, seeded, the constant ones drawn per run:
+      a scale error of T_E (σ `torque_scale`: converter/engine torque model and driveline efficiency), an offset
+      (σ `torque_offset` × the machine's stall torque), white noise (`torque_noise` × stall torque per sample),
+      a lag behind the pressures `torque_lag` (s) and a resolution `torque_quantum` × stall torque; per wheel a
+      brake-gain error (σ `brake_gain_error`, relative), pressure-sensor noise and resolution
+      (`brake_pressure_noise`, `brake_pressure_quantum` × the maximum pressure); wheel-speed noise and
+      resolution (`wheel_speed_noise`, `wheel_speed_quantum`, rad/s) that the inertia term differentiates;
+      errors of the wheel inertia (σ `inertia_error`) and rolling radius (σ `radius_error`), relative. The brake
+      torque is taken as k̂_b·p̂ (kinetic friction, forward rotation); a wheel the brake holds at rest takes
+      less, so while any wheel reads slower than `stop_speed` (rad/s) the estimate keeps its last value.
+      Defaults: UncertaintyParams' brake gain, inertia and radius σ; 5 % on the torque scale (the 3 % of the
+      torque signal plus driveline efficiency); sensor noise and resolution a little worse than the sample
+      logs'. Alone it is worse than "pressure" on the ES family: at standstill the brakes hold the wheels at
+      rest most of the time (docs/model.md, "ES on an estimated force").
+    - "estimated" (what a machine has; `replay`'s default): the two fused (`fusion_step`): while every wheel
+      turns, J = J_torque + LPF_τc(J_pressure − J_torque) (crossover `crossover_tau`: the level from the
+      pressures, the dither band from the torque balance); while a wheel is held, the pressure-based force
+      low-passed with `held_tau`, and the ES's regression step is weighted by `held_weight` (the objective is
+      then the noisy one).
     `seed`: the noise generator's seed (runs are deterministic for a seed).
     """
 
@@ -153,17 +176,43 @@ class FeedbackParams:
     bias: float = 0.006
     bias_tau: float = 0.5
     seed: int = 1
+    crossover_tau: float = 1.0  # s, "estimated": the pressure-based force below, the torque balance above
+    torque_scale: float = 0.05  # σ of a constant relative scale error of R_diff·T_E
+    torque_offset: float = 0.02  # σ of a constant offset, × stall torque
+    torque_noise: float = 0.005  # white σ per controller sample, × stall torque
+    torque_lag: float = 0.01  # s, first-order lag of the drive-torque signal behind the pressures
+    torque_quantum: float = 0.001  # resolution, × stall torque
+    brake_gain_error: float = 0.15  # σ of each wheel's constant relative brake-gain error
+    brake_pressure_noise: float = 0.002  # white σ per sample, × the brakes' maximum pressure
+    brake_pressure_quantum: float = 1.0e-4  # resolution, × the maximum pressure (0.01 bar of 120 bar ≈ 1e-4)
+    wheel_speed_noise: float = 0.005  # rad/s, white σ per sample
+    wheel_speed_quantum: float = 0.001  # rad/s (0.01 rpm)
+    inertia_error: float = 0.15  # σ of the wheel inertia's constant relative error
+    radius_error: float = 0.015  # σ of the rolling radius's constant relative error
+    stop_speed: float = 0.02  # rad/s: a wheel measured slower is taken as held by its brake (estimate held)
+    held_tau: float = 0.1  # s, "estimated": low-pass on the pressure-based force while a wheel is held
+    held_weight: float = 0.3  # "estimated": weight of the ES's regression step while a wheel is held
 
     def __post_init__(self) -> None:
         if self.source not in FEEDBACKS:
             raise TcalError(f"feedback must be one of {FEEDBACKS}, got {self.source!r}")
-        for name in ("noise", "lag", "bias"):
+        for name in ("noise", "lag", "bias", "torque_scale", "torque_offset", "torque_noise", "torque_lag",
+                     "torque_quantum", "brake_gain_error", "brake_pressure_noise", "brake_pressure_quantum",
+                     "wheel_speed_noise", "wheel_speed_quantum", "inertia_error", "radius_error", "stop_speed",
+                     "held_weight"):
             if getattr(self, name) < 0:
                 raise TcalError(f"feedback {name} must be >= 0, got {getattr(self, name)}")
-        if self.bias_tau <= 0:
-            raise TcalError(f"feedback bias_tau must be > 0, got {self.bias_tau}")
+        for name in ("bias_tau", "crossover_tau", "held_tau"):
+            if getattr(self, name) <= 0:
+                raise TcalError(f"feedback {name} must be > 0, got {getattr(self, name)}")
         if not 1 <= int(self.seed) < 2147483647:
             raise TcalError(f"feedback seed must be in [1, 2147483646], got {self.seed}")
+
+    @property
+    def source_code(self) -> int:
+        """The simulator's integer code of `source` (index in FEEDBACKS: 0 ideal, 1 estimated, 2 pressure,
+        3 torque)."""
+        return FEEDBACKS.index(self.source)
 
 
 WHEEL_FREQ_FACTORS = np.array([1.0, 1.13, 1.27, 1.41])
@@ -316,9 +365,12 @@ def pm_uniform(state):
 
 
 def pm_normal(state):
-    """A standard normal draw (Box–Muller on two Park–Miller uniforms): (new state, z)."""
-    state, u1 = pm_uniform(state)
-    state, u2 = pm_uniform(state)
+    """A standard normal draw (Box–Muller on two Park–Miller uniforms): (new state, z). Written out (no call
+    to `pm_uniform`) so that numba compiles it inside the simulator."""
+    state = (PM_MULT * state) % PM_MOD
+    u1 = state / PM_MOD
+    state = (PM_MULT * state) % PM_MOD
+    u2 = state / PM_MOD
     return state, np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
 
 
@@ -343,3 +395,43 @@ def feedback_step(j_true, lag_state, bias, rng, lag_alpha, bias_phi, bias_sigma,
     z2 = np.sqrt(-2.0 * np.log(u3)) * np.cos(2.0 * np.pi * u4)
     bias = bias_phi * bias + bias_sigma * np.sqrt(max(1.0 - bias_phi * bias_phi, 0.0)) * z1
     return lag_state + bias + noise_sigma * z2, lag_state, bias, rng
+
+
+def sensor_reading(x, lag_state, lag_alpha, gain, offset, sigma, z, quantum):
+    """A sensor's sample of `x`: first-order lag (α = 1 − e^(−dt/τ); 1 = none), constant gain and offset
+    errors, white noise σ·z (z standard normal) and resolution `quantum` (0 = none):
+    l ← l + α(x − l);  y = round_q((1 + gain)·l + offset + σ z). Returns (y, l)."""
+    lag_state = lag_state + lag_alpha * (x - lag_state)
+    y = (1.0 + gain) * lag_state + offset + sigma * z
+    if quantum > 0.0:
+        y = np.floor(y / quantum + 0.5) * quantum
+    return y, lag_state
+
+
+def torque_balance_force(t_drive, r_diff, brake_torque_sum, inertia, wheel_accel_sum, radius):
+    """ΣF_x from the wheels' torque balance: eq. 2 (I_w ω̇ = T_drive − T_B − r_d F_x) summed over the four
+    wheels, with eqs. 6 and 8–9 giving Σ T_drive,i = R_diff (T_DS,F + T_DS,R) = R_diff T_E whatever the shaft
+    twist: ΣF_x = (R_diff T_E − Σ T_B,i − I_w Σ ω̇_i) / r_d (N). Used with *measured* T_E, brake torques k̂_b p̂
+    and differentiated wheel speeds as the ES's feedback (`FeedbackParams(source="torque")`)."""
+    return (r_diff * t_drive - brake_torque_sum - inertia * wheel_accel_sum) / radius
+
+
+def complementary_step(j_low, j_high, diff_state, alpha):
+    """Complementary fusion: J = J_high + LPF(J_low − J_high), the LPF first order with α = 1 − e^(−dt/τc):
+    J_low (the pressure-based force: no level error) below 1/(2π τc), J_high (the torque balance: little noise
+    in the dither band) above. Returns (J, new state)."""
+    diff_state = diff_state + alpha * ((j_low - j_high) - diff_state)
+    return j_high + diff_state, diff_state
+
+
+def fusion_step(j_low, j_high, valid, was_valid, j_fused, diff_state, alpha, alpha_held):
+    """`complementary_step` while the torque balance is valid (every wheel turning: `valid` True); while a brake
+    holds a wheel at rest (the balance says nothing then) J follows the pressure-based force through a
+    first-order low-pass (α_held = 1 − e^(−dt/τ_held)); when the balance becomes valid again the level
+    correction is re-based so that J continues without a jump. Returns (J, new level-correction state)."""
+    if valid:
+        if not was_valid:
+            diff_state = j_fused - j_high
+        diff_state = diff_state + alpha * ((j_low - j_high) - diff_state)  # complementary_step, written out
+        return j_high + diff_state, diff_state
+    return j_fused + alpha_held * (j_low - j_fused), diff_state

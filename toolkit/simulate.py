@@ -134,9 +134,15 @@ def _controller_vector(c: Controller) -> np.ndarray:
         es.relative_amplitude, es.step_gain, es.average_tau, es.excitation_floor, es.anchor_above, es.anchor_below)
     v[L.C_PREF], v[L.C_SIGNIF] = es.prefilter_tau, es.significance
     fb = c.feedback
-    v[L.C_FB] = 1.0 if fb.source == "estimated" else 0.0
+    v[L.C_FB] = fb.source_code
     v[L.C_FBNOISE], v[L.C_FBLAG], v[L.C_FBBIAS], v[L.C_FBBTAU], v[L.C_SEED] = (
         fb.noise, fb.lag, fb.bias, fb.bias_tau, float(int(fb.seed)))
+    v[L.C_FBXTAU], v[L.C_TQSCALE], v[L.C_TQOFF], v[L.C_TQNOISE], v[L.C_TQLAG], v[L.C_TQQ] = (
+        fb.crossover_tau, fb.torque_scale, fb.torque_offset, fb.torque_noise, fb.torque_lag, fb.torque_quantum)
+    v[L.C_BGERR], v[L.C_BPNOISE], v[L.C_BPQ], v[L.C_WSNOISE], v[L.C_WSQ], v[L.C_IWERR], v[L.C_RDERR] = (
+        fb.brake_gain_error, fb.brake_pressure_noise, fb.brake_pressure_quantum, fb.wheel_speed_noise,
+        fb.wheel_speed_quantum, fb.inertia_error, fb.radius_error)
+    v[L.C_WSTOP], v[L.C_HTAU], v[L.C_HWEIGHT] = fb.stop_speed, fb.held_tau, fb.held_weight
     return v
 
 

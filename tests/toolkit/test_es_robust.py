@@ -20,27 +20,36 @@ MACHINES = {"reference 3.6 t": MachineParams(), "3.2 t": load_machine(DATA / "ma
             "4.5 t": load_machine(DATA / "machine_4.5t.toml")}
 SCENARIOS = ("paper-high-mu", "paper-low-mu")
 STARTS = (0.15, 0.75)
+FEEDBACKS = ("ideal", "estimated")  # estimated: pressure-based force fused with the wheels' torque balance
+RUNS = [(fb, k0) for fb in FEEDBACKS for k0 in STARTS]  # rows of each batch
 
 
 @pytest.fixture(scope="module")
 def paper_runs():
-    """Per (machine, scenario): κ_opt from the 161-point sweep, and the ES runs from κ0 = 0.15 and 0.75."""
+    """Per (machine, scenario): κ_opt from the 161-point sweep, and the ES runs from κ0 = 0.15 and 0.75 with
+    ideal and with estimated feedback (one batch)."""
     out = {}
     for mname, m in MACHINES.items():
         for sname in SCENARIOS:
             sc = get_scenario(sname)
             ks, fs = sweep_setpoints(m, sc, PIDParams(), None)
-            r = run_scenarios(m, sc, [Controller(True, k0, PIDParams(), ESParams()) for k0 in STARTS])
+            r = run_scenarios(m, sc, [Controller(True, k0, PIDParams(), ESParams(), FeedbackParams(source=fb))
+                                      for fb, k0 in RUNS])
             out[mname, sname] = (float(ks[np.argmax(fs)]), r)
     return out
 
 
+@pytest.mark.parametrize("feedback", ["ideal", pytest.param("estimated", marks=pytest.mark.xfail(
+    strict=True, reason="issue 11 criterion unmet with estimated feedback: κ̂ ends within 0.05 of κ_opt and "
+    "within 0.03 from 6 s in none of the six (machine, scenario) pairs from both starts (docs/model.md)"))])
 @pytest.mark.parametrize("machine", list(MACHINES))
 @pytest.mark.parametrize("scenario", SCENARIOS)
-def test_paper_scenarios_converge_from_poor_starts(paper_runs, machine, scenario):
+def test_paper_scenarios_converge_from_poor_starts(paper_runs, machine, scenario, feedback):
     k_opt, r = paper_runs[machine, scenario]
     contact = r.time[np.nonzero(r["f_pile"][0] > 0)[0][0]]
-    for i, k0 in enumerate(STARTS):
+    for i, (fb, k0) in enumerate(RUNS):
+        if fb != feedback:
+            continue
         k_hat = r["kappa_hat_fl"][i]
         assert abs(k_hat[-1] - k_opt) <= 0.05, (k0, k_hat[-1], k_opt)
         t_conv = convergence_time(r.time, k_hat, k_opt, contact)
@@ -53,7 +62,7 @@ def test_augmented_property_holds_from_poor_starts(paper_runs):
         braked = r.wheels("braked").max(axis=2) > 0
         k_hat = r["kappa_hat_fl"]
         free = ~braked[:, 1:] & ~braked[:, :-1]
-        assert free.sum() > 50 * len(STARTS)
+        assert free.sum() > 50 * len(RUNS)
         assert np.all(np.diff(k_hat, axis=1)[free] == 0.0)
 
 
@@ -75,10 +84,85 @@ def test_family_grid_reaches_97_percent_of_best_fixed(family):
     assert paper.pass_share < score.pass_share - 0.2
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11 criterion unmet: with the shipped force calibration's noise "
-                   "(1.1 kN white, 0.18 kN bias at 0.5 s) about 86 % of the grid reaches 97 % (docs/model.md)")
-def test_family_grid_with_estimated_feedback(family):
+@pytest.fixture(scope="module")
+def family_feedback(family):
+    """The family's scores with the pressure-based force alone and with it fused with the torque balance."""
     cases, best, _ = family
-    (score,) = evaluate(cases, [ControllerConfig(feedback=FeedbackParams(source="estimated"))], best,
-                        feedbacks=("estimated",))
-    assert score.pass_share >= FORCE_SHARE
+    return {fb: evaluate(cases, [ControllerConfig(feedback=FeedbackParams(source=fb))], best, feedbacks=(fb,))[0]
+            for fb in ("estimated", "pressure")}
+
+
+@pytest.mark.xfail(strict=True, reason="issue 11 criterion unmet: with the pressure-based force fused with the "
+                   "wheels' torque balance 180/200 = 90 % of the grid reach 97 % (pressure alone 167/200): the "
+                   "brakes hold the wheels at rest most of a stalled push, where the balance says nothing "
+                   "(docs/model.md)")
+def test_family_grid_with_estimated_feedback(family_feedback):
+    assert family_feedback["estimated"].pass_share >= FORCE_SHARE
+
+
+def test_torque_balance_fusion_improves_on_the_pressure_based_force(family_feedback):
+    """Fusing the wheels' torque balance into the pressure-based force (the paper's §8 objective alone) lifts the
+    worst case of the family (measured 0.90 vs 0.78 of the best fixed force) and does not pass fewer cases."""
+    est, pres = family_feedback["estimated"], family_feedback["pressure"]
+    assert est.pass_share >= pres.pass_share
+    assert est.worst_ratio > pres.worst_ratio + 0.05
+
+
+def test_torque_balance_recovers_total_force_while_the_wheels_turn():
+    """Eq. 2 summed over the wheels with Σ T_drive = R_diff T_E (eqs. 6, 8–9) gives ΣF_x from the simulator's drive
+    torque, brake pressures and wheel speeds while every wheel turns; a wheel its brake holds at rest takes less
+    than k_b·p, so there the balance underestimates (why the estimated feedback holds it)."""
+    from tcal.toolkit.control import torque_balance_force
+    from tcal.toolkit.simulate import SimConfig
+
+    m = MachineParams()
+    r = run_scenarios(m, get_scenario("paper-high-mu"), [Controller(True, 0.4, PIDParams(), ESParams())],
+                      SimConfig(record_dt=0.001))
+    w, fx = r.wheels("omega")[0], r.total_fx()[0]
+    w_dot = np.gradient(w, r.time, axis=0).sum(axis=1)
+    brake = m.brake.torque_per_pressure * r.wheels("p_brake")[0].sum(axis=1)
+    fx_tb = torque_balance_force(r["t_e"][0], m.driveline.diff_ratio, brake, m.wheel.inertia, w_dot,
+                                 m.wheel.dynamic_radius)
+    pushing = (r["f_pile"][0] > 0) & (fx > 1000.0)
+    turning = pushing & (w > 0.02).all(axis=1)
+    held = pushing & (np.abs(w) < 1e-6).all(axis=1)
+    assert turning.sum() > 1000 and held.sum() > 1000
+    rel = np.abs(fx_tb[turning] - fx[turning]) / fx[turning]
+    assert np.median(rel) < 0.002 and np.percentile(rel, 95) < 0.01
+    assert np.all(fx_tb[held] < fx[held]) and np.median(1.0 - fx_tb[held] / fx[held]) > 0.2
+
+
+def test_sensor_reading_lag_gain_offset_noise_and_resolution():
+    from tcal.toolkit.control import sensor_reading
+
+    a = 1.0 - np.exp(-0.01 / 0.05)
+    lag = 0.0
+    for _ in range(10):  # a unit step through the first-order lag: 1 − (1 − α)^n after n samples
+        y, lag = sensor_reading(1.0, lag, a, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert y == pytest.approx(1.0 - (1.0 - a) ** 10, rel=1e-12)
+    y, _ = sensor_reading(100.0, 0.0, 1.0, 0.05, 2.0, 4.0, 0.5, 0.0)  # (1 + gain)·x + offset + σ z
+    assert y == pytest.approx(105.0 + 2.0 + 2.0, rel=1e-12)
+    assert sensor_reading(1.26, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.1)[0] == pytest.approx(1.3)
+    assert sensor_reading(-1.24, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.1)[0] == pytest.approx(-1.2)
+
+
+def test_complementary_fusion_level_from_low_dither_band_from_high():
+    """J = J_high + LPF(J_low − J_high): the level of the unbiased but noisy J_low, the dither-band motion of the
+    scaled and offset but quiet J_high (its scale error only scales the gradient)."""
+    from tcal.toolkit.control import complementary_step
+
+    dt, tau = 0.01, 3.0
+    alpha = 1.0 - np.exp(-dt / tau)
+    t = np.arange(0.0, 40.0, dt)
+    dither = np.sin(2 * np.pi * 0.6 * t)
+    truth = 0.5 + 0.01 * dither
+    low = truth + 0.03 * np.random.default_rng(3).standard_normal(len(t))
+    high = 1.5 * truth - 0.08
+    out = np.empty(len(t))
+    d = low[0] - high[0]
+    for k in range(len(t)):
+        out[k], d = complementary_step(low[k], high[k], d, alpha)
+    late = t > 15.0
+    assert abs(out[late].mean() - 0.5) < 0.003  # J_high alone: 0.67
+    amp = np.dot(out[late] - out[late].mean(), dither[late]) / np.dot(dither[late], dither[late])
+    assert amp == pytest.approx(0.015, abs=0.0015)  # J_low alone: 0.010
