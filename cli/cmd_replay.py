@@ -68,7 +68,8 @@ def _human(d: dict) -> str:
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Plot report, one page per push: FILE.png, FILE.pdf or FILE.html (with the report table).")
 @common.controller_option
-@common.feedback_option("ideal", "Default: ideal; estimated takes the noise model of the force calibration.")
+@common.feedback_option("estimated", "Default: estimated, with the errors of the log's force calibration, its "
+                        "channels and the machine file's [uncertainty].")
 @json_option
 @config_defaults("log")
 def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, cal: str | None,

@@ -69,11 +69,13 @@ controller_option = file_option("--controller", "controller", "Controller TOML (
 
 
 def feedback_option(default: str | None, what: str) -> Callable[[Any], Any]:
-    """--feedback: the signal the ES maximises (ideal ΣF_x, or the force estimate with lag, bias and noise)."""
+    """--feedback: the signal the ES maximises (ideal ΣF_x, or an estimate of it with its sensors' errors)."""
     return click.option(
-        "--feedback", type=click.Choice(["ideal", "estimated"]), default=default,
-        help=f"What the ES sees as J: the simulator's ΣF_x (ideal) or a pushing-force estimate with the force "
-             f"estimator's lag, slow bias and noise (estimated). {what}")
+        "--feedback", type=click.Choice(["ideal", "estimated", "pressure", "torque"]), default=default,
+        help=f"What the ES sees as J: the simulator's ΣF_x (ideal); what a machine can measure (estimated): the "
+             f"pushing force from the cylinder pressures (lag, slow bias, noise) fused with the wheels' torque "
+             f"balance from drive torque, brake pressures and wheel speeds (their errors); either alone "
+             f"(pressure, torque). {what}")
 
 
 #: option dest → tcal.toml [defaults] key

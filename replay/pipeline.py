@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from tcal.toolkit.control import Controller, ESParams, FeedbackParams, PIDParams
+from tcal.toolkit.control import FEEDBACKS, Controller, ESParams, FeedbackParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.params import MachineParams, load_machine
@@ -231,7 +231,7 @@ class ReplayReport:
     ground_speed: dict[str, Any] = field(default_factory=dict)  # radar or estimate (and how good)
     es_active_fraction: float | None = None  # share of the replayed push during which κ̂ was updating
     es_settled: bool | None = None  # κ̂ stayed within ES_SETTLE_BAND over the end of the push
-    feedback: str = "ideal"  # what the replayed ES maximised: "ideal" ΣF_x or the "estimated" force
+    feedback: str = "estimated"  # what the replayed ES maximised (control.FEEDBACKS): ΣF_x or an estimate of it
 
     def push_dict(self) -> dict[str, Any]:
         """The contract's per-push object (`pushes` list)."""
@@ -512,13 +512,69 @@ ES_SETTLE_BAND = 0.03  # κ̂ range over the end of the push below which the ES 
 ES_FROZEN_WARN = 0.5  # warn when κ̂ was updating for less than this share of the push
 
 
-def feedback_from_calibration(filt: Any, machine: MachineParams, *, seed: int = 1) -> FeedbackParams:
-    """The ES's estimated-feedback model from a force calibration's filter noise model (estimators.kalman
-    ForceFilterParams): white noise √R, sensor lag τ_m, bias σ_b with τ_b, relative to the machine's weight."""
+def feedback_from_calibration(filt: Any, machine: MachineParams, *, seed: int = 1,
+                              source: str = "pressure") -> FeedbackParams:
+    """The pressure-based part of the ES's feedback model from a force calibration's filter noise model
+    (estimators.kalman ForceFilterParams): white noise √R, sensor lag τ_m, bias σ_b with τ_b, relative to the
+    machine's weight."""
     w = machine.chassis.mass * 9.81
-    return FeedbackParams(source="estimated", noise=float(np.sqrt(max(filt.meas_var, 0.0))) / w,
+    return FeedbackParams(source=source, noise=float(np.sqrt(max(filt.meas_var, 0.0))) / w,
                           lag=float(max(filt.meas_lag, 0.0)), bias=float(np.sqrt(max(filt.bias_var, 0.0))) / w,
                           bias_tau=float(filt.bias_tau) if filt.bias_tau > 0 else 0.5, seed=int(seed))
+
+
+def channel_noise(x: np.ndarray) -> tuple[float, float]:
+    """(white-noise σ, resolution) of a logged channel sampled on a uniform grid: σ from the median absolute
+    second difference (a second difference of white noise has variance 6σ²; a push's signals change little
+    within 20 ms), the resolution as the smallest non-zero step between samples. NaN, NaN for < 20 samples."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) < 20:
+        return float("nan"), float("nan")
+    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+    sigma = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6.0)
+    steps = np.abs(np.diff(x))
+    steps = steps[steps > 1e-12 * max(float(np.max(np.abs(x))), 1.0)]
+    return sigma, float(steps.min()) if len(steps) else 0.0
+
+
+def feedback_from_log(filt: Any, machine: MachineParams, sig: Any, *, stall_torque: float, source: str = "estimated",
+                      seed: int = 1) -> FeedbackParams:
+    """The ES's feedback model for a replay (`FeedbackParams`): the pressure-based force's noise, lag and bias
+    from the log's force calibration (`feedback_from_calibration`); the torque balance's constant errors from
+    the machine file's [uncertainty] (drive-torque scale, brake gain, wheel inertia, dynamic radius, 1σ); its
+    sensor noise and resolution from the log's own drive-torque, brake-pressure and wheel-speed channels
+    (`channel_noise`; brake pressures only over rows with pressure, else the default). `stall_torque`: the
+    replayed machine's (N·m), which the simulator scales the torque errors by."""
+    fb = feedback_from_calibration(filt, machine, seed=seed, source=source)
+    u = machine.uncertainty
+    kw: dict[str, float] = {"torque_scale": u.drive_torque_scale, "brake_gain_error": u.brake_gain,
+                            "inertia_error": u.wheel_inertia, "radius_error": u.dynamic_radius}
+    if "drive_torque" in sig:
+        s_t, q_t = channel_noise(sig["drive_torque"].to_numpy(float))
+        if np.isfinite(s_t) and stall_torque > 0:
+            kw["torque_noise"], kw["torque_quantum"] = s_t / stall_torque, q_t / stall_torque
+    pmax = machine.brake.max_pressure
+    sp, qp = [], []
+    for w in WHEELS:
+        if f"brake_pressure_{w}" in sig:
+            p = sig[f"brake_pressure_{w}"].to_numpy(float)
+            on = p > 0.01 * pmax
+            if on.sum() >= 50:
+                a, b = channel_noise(p[on])
+                sp.append(a)
+                qp.append(b)
+    if sp and np.all(np.isfinite(sp)):
+        kw["brake_pressure_noise"], kw["brake_pressure_quantum"] = float(np.median(sp)) / pmax, min(qp) / pmax
+    sw, qw = [], []
+    for w in WHEELS:
+        if f"wheel_speed_{w}" in sig:
+            a, b = channel_noise(sig[f"wheel_speed_{w}"].to_numpy(float))
+            sw.append(a)
+            qw.append(b)
+    if sw and np.all(np.isfinite(sw)):
+        kw["wheel_speed_noise"], kw["wheel_speed_quantum"] = float(np.median(sw)), min(qw)
+    return replace(fb, **kw)
 
 
 def es_diagnostics(time: np.ndarray, k_hat: np.ndarray, braked: np.ndarray, hold: float) -> dict[str, Any]:
@@ -549,17 +605,17 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
                machine: str | MachineParams | None = None, cal: str | None = None, tire: str | None = None,
                setpoint0: float = 0.4, es_mode: str = "augmented", seed: int = 0,
                es_params: ESParams | None = None, progress: Any = None,
-               push_index: int | None = None, controller: Any = None, feedback: str = "ideal") -> ReplayReport:
+               push_index: int | None = None, controller: Any = None, feedback: str = "estimated") -> ReplayReport:
     """Run the replay pipeline on every push of a log (see the module docstring), or only push `push_index`
     (1-based). Returns the report of the push with the largest baseline force, carrying all in `.pushes`.
 
     `dbc`, `mapping`, `machine`, `cal`: files (`machine` may also be MachineParams); None → the reference file
     next to the log, else the built-in one.
     `controller`: a ControllerConfig (PID and ES from a controller file; `es_params` overrides its ES).
-    `feedback`: "ideal" (default) runs the ES on the simulator's ΣF_x; "estimated" through the force
-    estimator's lag, slow bias and noise taken from the log's force calibration (`feedback_from_calibration`).
-    Not yet the default: with the shipped calibration's noise the ES does not settle within a push
-    (docs/model.md, "ES on an estimated force").
+    `feedback`: what the replayed ES maximises (`FeedbackParams.source`): "estimated" (default) the pushing force
+    from the cylinder pressures fused with the wheels' torque balance, "pressure" or "torque" either alone —
+    with the errors of the log's force calibration, its channels and the machine file's [uncertainty]
+    (`feedback_from_log`) — or "ideal", the simulator's ΣF_x (docs/model.md, "ES on an estimated force").
     """
     from tcal.estimators.force_cal import load_calibration_for
     from tcal.toolkit.io.reference import reference_file
@@ -569,8 +625,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         raise TcalError(f"--es must be augmented or standard, got {es_mode!r}")
     if not 0.0 < setpoint0 < 1.5:
         raise TcalError(f"--setpoint0 must be in (0, 1.5), got {setpoint0}")
-    if feedback not in ("ideal", "estimated"):
-        raise TcalError(f"--feedback must be ideal or estimated, got {feedback!r}")
+    if feedback not in FEEDBACKS:
+        raise TcalError(f"--feedback must be one of {', '.join(FEEDBACKS)}, got {feedback!r}")
     src = str(log_path)
     if not isinstance(machine, MachineParams):
         machine = load_machine(reference_file("machine", log_path, machine))
@@ -605,7 +661,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
 def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: MachineParams, cal: Any,
                 source: str, tire: str | None = None, setpoint0: float = 0.4, es_mode: str = "augmented",
                 seed: int = 0, es_params: ESParams | None = None, progress: Any = None, controller: Any = None,
-                feedback: str = "ideal") -> ReplayReport:
+                feedback: str = "estimated") -> ReplayReport:
     """Replay one push of a decoded, gap-filled log (`full`); `coarse` locates it (see `coarse_pushes`)."""
     from tcal.estimators.force import estimate_force
     from tcal.estimators.traction import implement_vertical_load
@@ -696,8 +752,9 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     pid = controller.pid if controller is not None else PIDParams()
     es_base = es_params if es_params is not None else (controller.es if controller is not None else ESParams())
     es = replace(es_base, mode=es_mode)
-    fb = (feedback_from_calibration(cal.filter, machine, seed=seed + index) if feedback == "estimated"
-          else FeedbackParams())
+    fb = (FeedbackParams() if feedback == "ideal" else
+          feedback_from_log(cal.filter, machine, sig, stall_torque=m_sim.drive.stall_torque, source=feedback,
+                            seed=seed + index))
 
     # Each axle starts with both wheels at their mean speed: past the friction peak the left–right mode of an
     # open differential is unstable (one wheel spins up), and sensor noise in the initial speeds would seed a

@@ -11,7 +11,7 @@ setpoint0 = 0.4            # optional: the ES start κ0 (a command's --setpoint/
 kp = 6.0e7
 [controller.es]            # ESParams: mode, demodulation, relative_amplitude, frequency (Hz), hpf (rad/s), …
 step_gain = 1.0
-[controller.feedback]      # FeedbackParams: source ("ideal"/"estimated"), noise, lag (s), bias, bias_tau, seed
+[controller.feedback]      # FeedbackParams: source ("ideal"/"estimated"/"pressure"/"torque"), noise, … (README)
 source = "estimated"
 ```
 

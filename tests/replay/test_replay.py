@@ -47,7 +47,11 @@ def test_report_plot_writes_a_png_and_to_dict_is_json(case, tmp_path):
 
 
 def test_final_setpoint_near_surface_optimum(case):
-    _, surface, _, report = case
+    """On the ideal ΣF_x the replayed ES ends near the surface's optimum; on the estimated force (the default)
+    κ̂ still wanders at the end of these 8 s pushes (docs/model.md, "ES on an estimated force")."""
+    name, surface, _, _ = case
+    report = replay_log(SAMPLES / f"{name}.blf", feedback="ideal")
+    assert report.feedback == "ideal"
     assert abs(report.kappa_setpoint_final - surface.kappa_peak) <= 0.05
 
 
@@ -85,7 +89,8 @@ def test_true_tire_gives_gain_within_003(tmp_path):
     fit = tmp_path / "true_high.json"
     fit.write_text(json.dumps(HIGH_MU.to_dict()))
     _, truth, _, _ = push_signals("paper-high-mu", MachineParams(), seed=0)
-    report = replay_log(SAMPLES / "push_high_mu.blf", tire=str(fit))
+    # the pipeline's own bias with the true tyre: on the ideal ΣF_x (the estimated force's noise adds its own)
+    report = replay_log(SAMPLES / "push_high_mu.blf", tire=str(fit), feedback="ideal")
     assert report.surface.source == str(fit)
     assert abs(report.traction_gain - truth["traction_gain_true"]) <= 0.03
 
@@ -177,12 +182,14 @@ def test_missing_log(tmp_path):
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_gain_from_poor_start_setpoints_within_008_and_es_diagnostics(name):
-    """Issue 11: from κ0 = 0.15 and 0.70 the replayed ES still predicts the gain within 0.08 of the truth, and
-    the report says what the ES did (it updated for most of the push and settled)."""
+    """Issue 11: from κ0 = 0.15, 0.4 and 0.70 the replayed ES — on the estimated force, replay's default — still
+    predicts the gain within 0.08 of the truth, and the report says what the ES did (it updated for most of the
+    push and settled)."""
     scenario, _ = CASES[name]
     _, truth, _, _ = push_signals(scenario, MachineParams(), seed=0)
-    for k0 in (0.15, 0.70):
+    for k0 in (0.15, 0.4, 0.70):
         report = replay_log(SAMPLES / f"{name}.blf", setpoint0=k0)
+        assert report.feedback == "estimated"
         assert abs(report.traction_gain - truth["traction_gain_true"]) <= 0.08, (k0, report.traction_gain)
         d = report.to_dict()
         assert 0.5 < d["es_active_fraction"] <= 1.0
