@@ -6,33 +6,24 @@ import json
 from pathlib import Path
 
 import pytest
+from helpers import run_cli
 
 from tcal.cli.common import human_table
-from tcal.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "sample_logs"
 
 
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return int(code or 0), out, err
-
-
 def test_decode_wrote_goes_to_stderr(tmp_path: Path, capsys) -> None:
     out = tmp_path / "d.csv"
-    code, stdout, stderr = run(["decode", str(SAMPLES / "push_high_mu.blf"), "-o", str(out)], capsys)
+    code, stdout, stderr = run_cli(["decode", str(SAMPLES / "push_high_mu.blf"), "-o", str(out)], capsys)
     assert code == 0 and f"wrote {out}" in stderr and "wrote" not in stdout
     assert "frames 7701" in stdout
 
 
 def test_fit_tire_wrote_goes_to_stderr(tmp_path: Path, capsys) -> None:
     fit = tmp_path / "fit.json"
-    code, stdout, stderr = run(["fit-tire", str(SAMPLES / "tyre_test.csv"), "-o", str(fit)], capsys)
+    code, stdout, stderr = run_cli(["fit-tire", str(SAMPLES / "tyre_test.csv"), "-o", str(fit)], capsys)
     assert code == 0 and f"wrote {fit}" in stderr and "wrote" not in stdout
     assert "surface high_mu" in stdout and "{" not in stdout  # no raw dict
 
@@ -46,7 +37,7 @@ def test_fit_tire_wrote_goes_to_stderr(tmp_path: Path, capsys) -> None:
 def test_json_errors_are_one_object_on_stdout(argv: list[str], needle: str, capsys, tmp_path: Path,
                                               monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
-    code, stdout, stderr = run(argv, capsys)
+    code, stdout, stderr = run_cli(argv, capsys)
     d = json.loads(stdout)  # exactly one object, nothing else
     assert code == 2 and d["exit_code"] == 2 and needle in d["error"]
     assert len(stderr.strip().splitlines()) == 1 and needle in stderr
@@ -54,7 +45,7 @@ def test_json_errors_are_one_object_on_stdout(argv: list[str], needle: str, caps
 
 def test_error_without_json_keeps_stdout_empty(capsys, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
-    code, stdout, stderr = run(["info", "missing.blf"], capsys)
+    code, stdout, stderr = run_cli(["info", "missing.blf"], capsys)
     assert code == 2 and stdout == "" and "no such file" in stderr
 
 

@@ -9,8 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from helpers import run_cli
 
-from tcal.cli.main import cli, main
+from tcal.cli.main import cli
 from tcal.toolkit.io.mapping import CANONICAL
 from tcal.toolkit.io.writer import write_log
 
@@ -27,15 +28,6 @@ def blf(tmp_path_factory) -> Path:
     p = tmp_path_factory.mktemp("logs") / "run.blf"
     write_log(df, p)
     return p
-
-
-def _run_main(argv: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return int(code or 0), out, err
 
 
 def test_decode_csv_json_keys(blf: Path, tmp_path: Path) -> None:
@@ -106,7 +98,7 @@ def _bad_files(tmp_path: Path, blf: Path) -> dict[str, list[str]]:
 
 def test_bad_input_is_one_line_exit_2(blf: Path, tmp_path: Path, capsys) -> None:
     for needle, args in _bad_files(tmp_path, blf).items():
-        code, out, err = _run_main(["decode", *args], capsys)
+        code, out, err = run_cli(["decode", *args], capsys)
         assert code == 2, (needle, err)
         lines = err.strip().splitlines()
         assert len(lines) == 1 and needle in lines[0], (needle, err)
@@ -116,7 +108,7 @@ def test_bad_input_is_one_line_exit_2(blf: Path, tmp_path: Path, capsys) -> None
 
 def test_keep_going_keeps_data_before_the_fault(blf: Path, tmp_path: Path, capsys) -> None:
     args = _bad_files(tmp_path, blf)["trunc"]
-    code, out, err = _run_main(["decode", *args, "--keep-going", "--json"], capsys)
+    code, out, err = run_cli(["decode", *args, "--keep-going", "--json"], capsys)
     assert code == 0, err
     js = json.loads(out)
     assert 0 < js["decoded"] < 600 and js["errors"] == 0
@@ -129,7 +121,7 @@ def test_real_bad_message_length_dbc_is_one_line(capsys) -> None:
     bad = ROOT / ".." / "shared" / "realdata" / "can" / "cantools" / "bad_message_length.dbc"
     if not bad.exists():
         pytest.skip("realdata not available")
-    code, out, err = _run_main(["decode", "--list", "--dbc", str(bad)], capsys)
+    code, out, err = run_cli(["decode", "--list", "--dbc", str(bad)], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "bad_message_length.dbc" in err and "does not fit" in err
 

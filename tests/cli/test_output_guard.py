@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import run_cli
 
-from tcal.cli.main import main
 from tcal.toolkit.atomic import atomic_path, write_text_atomic
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.outputs import Terminated, all_or_nothing, check_outputs
@@ -23,22 +23,13 @@ ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "sample_logs"
 
 
-def run(argv, capsys):
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return int(code or 0), out, err
-
-
 def snapshot(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
 def refused(argv, capsys, folder: Path, match: str, code: int = 2) -> str:
     before = snapshot(folder)
-    got, out, err = run(argv, capsys)
+    got, out, err = run_cli(argv, capsys)
     assert got == code, (got, out, err)
     err = "\n".join(ln for ln in err.splitlines() if "compiling the simulator kernel" not in ln)  # first run only
     assert len(err.strip().splitlines()) == 1 and match in err, err
@@ -252,7 +243,7 @@ def test_synth_fleet_through_the_cli_writes_every_log_at_the_end(tmp_path, capsy
     """Under the all-or-nothing guard the gzip'd and the cut log are built from scratch files and staged."""
     import gzip
 
-    code, out, err = run(["synth", "--fleet", "5", str(tmp_path / "fl"), "--duration", "2", "--json"], capsys)
+    code, out, err = run_cli(["synth", "--fleet", "5", str(tmp_path / "fl"), "--duration", "2", "--json"], capsys)
     assert code == 0, err
     res = json.loads(out)
     unit = tmp_path / "fl" / "loader-01"
@@ -260,5 +251,5 @@ def test_synth_fleet_through_the_cli_writes_every_log_at_the_end(tmp_path, capsy
                                                             + ["reference_machine.toml"])  # no scratch left
     assert gzip.decompress((unit / "push_004.asc.gz").read_bytes()).startswith(b"date ")
     whole = tmp_path / "whole.blf"
-    assert run(["synth", "push-high-mu", "-o", str(whole), "--duration", "2"], capsys)[0] == 0
+    assert run_cli(["synth", "push-high-mu", "-o", str(whole), "--duration", "2"], capsys)[0] == 0
     assert 0 < (unit / "push_005.blf").stat().st_size < whole.stat().st_size  # the corrupt one is cut

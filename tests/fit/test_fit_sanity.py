@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import run_cli
 
-from tcal.cli.main import main
 from tcal.fit.magic_formula import CONSTANT, _solve, fit_mu, solve_batch
 
 
@@ -18,15 +18,6 @@ def mf(k, B, C, D, E):
     """Eq. 10 written out here (not via tcal) for generating data."""
     bk = B * k
     return D * np.sin(C * np.arctan(bk - E * (bk - np.arctan(bk))))
-
-
-def run_main(argv, capsys):
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return int(code or 0), out, err
 
 
 def tyre_csv(path, swap=False, percent=False, flip=False, lo=-0.2, hi=1.0, n=300, seed=1):
@@ -50,7 +41,7 @@ def test_data_that_cannot_be_friction_are_refused_naming_the_cause(tmp_path, cap
     data = tyre_csv(tmp_path / "t.csv", **{kind: True})
     before = data.read_bytes()
     out_json, out_png = tmp_path / "fit.json", tmp_path / "fit.png"
-    code, out, err = run_main(["fit-tire", str(data), "-o", str(out_json), "--plot", str(out_png)], capsys)
+    code, out, err = run_cli(["fit-tire", str(data), "-o", str(out_json), "--plot", str(out_png)], capsys)
     assert code == 2 and cause in err and len(err.strip().splitlines()) == 1 and not out
     assert data.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["t.csv"]
 
@@ -58,13 +49,13 @@ def test_data_that_cannot_be_friction_are_refused_naming_the_cause(tmp_path, cap
 def test_peak_not_in_the_data_has_no_upper_bound_and_no_headline_number(tmp_path, capsys):
     """Data stopping at κ = 0.08, well before κ* ≈ 0.17: no number is the peak, the intervals are open."""
     data = tyre_csv(tmp_path / "t.csv", lo=0.0, hi=0.08)
-    code, out, err = run_main(["fit-tire", str(data), "--json"], capsys)
+    code, out, err = run_cli(["fit-tire", str(data), "--json"], capsys)
     assert code == 0
     d = json.loads(out)
     assert d["peak_in_data"] is False and d["kappa_peak"] is None and d["mu_peak"] is None
     assert d["ci95"]["kappa_peak"][1] is None and d["ci95"]["mu_peak"][1] is None  # +inf → null in JSON
     assert "no peak within the measured slip range" in err
-    code, out, err = run_main(["fit-tire", str(data)], capsys)
+    code, out, err = run_cli(["fit-tire", str(data)], capsys)
     assert "kappa_peak: none: no peak within the measured slip range" in out
     rng = np.random.default_rng(4)
     k = rng.uniform(0.0, 1.0, 300)  # the same curve measured past its peak

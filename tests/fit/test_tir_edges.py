@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from helpers import run_cli
 
-from tcal.cli.main import cli, main
+from tcal.cli.main import cli
 from tcal.fit.tir import load_tir
 from tcal.fit.tire_io import load_tire, require_traction_peak, tire_info
 from tcal.toolkit.errors import TcalError
@@ -20,15 +21,6 @@ DATA = Path(__file__).resolve().parents[1] / "data"
 CAR = DATA / "car_mf61_matlab.tir"
 REAL = Path("/work/shared/realdata/tir")
 needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="shared real .tir files not present")
-
-
-def run_main(argv: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return int(code or 0), out, err
 
 
 def plain(path: Path) -> dict[str, float]:
@@ -119,7 +111,7 @@ def test_fit_json_numbers_are_checked_on_load(tmp_path, capsys, field, value, ms
     before = p.read_bytes()
     with pytest.raises(TcalError, match=msg):
         load_tire(p)
-    code, out, err = run_main(["tire-info", str(p)], capsys)
+    code, out, err = run_cli(["tire-info", str(p)], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and msg.split(" ")[0] in err and not out
     assert p.read_bytes() == before
 

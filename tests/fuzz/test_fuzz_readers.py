@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tcal.cli.main import main
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.io.frames import Frames
 from tcal.toolkit.io.readers import read_log
@@ -160,13 +160,9 @@ def test_decode_cli_exits_0_or_2_in_one_line(capsys, fmt, data):
         p = Path(d) / f"x{SUFFIX[fmt]}"
         p.write_bytes(bytes(raw))
         out = Path(d) / "o.csv"
-        try:
-            code = main(["decode", str(p), "-o", str(out)])
-        except SystemExit as exc:
-            code = exc.code
-        stdout, err = capsys.readouterr()
+        code, stdout, err = run_cli(["decode", str(p), "-o", str(out)], capsys)
         assert p.read_bytes() == bytes(raw)
-        assert code in (0, 2, None), (code, err)
+        assert code in (0, 2), (code, err)
         assert "Traceback" not in err and "Traceback" not in stdout
         if code == 2:
             assert len(err.strip().splitlines()) == 1 and not out.exists()

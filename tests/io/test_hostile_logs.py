@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from tcal.cli.main import main
+from helpers import run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 PUSH = ROOT / "sample_logs" / "push_high_mu.blf"
@@ -18,21 +17,12 @@ CAN = ROOT / ".." / "shared" / "realdata" / "can"
 needs_real = pytest.mark.skipif(not CAN.is_dir(), reason="shared/realdata is absent")
 
 
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return int(code or 0), out, err
-
-
 def refused(argv: list[str], capsys, inputs: list[Path], out_dir: Path, *, match: str) -> str:
     """Run; assert exit 2, one stderr line containing `match`, nothing on stdout, inputs unchanged and no new
     file in out_dir. Returns the message."""
     before = {p: p.read_bytes() for p in inputs}
     listing = sorted(out_dir.iterdir())
-    code, out, err = run(argv, capsys)
+    code, out, err = run_cli(argv, capsys)
     assert code == 2, (code, out, err)
     assert len(err.strip().splitlines()) == 1 and match in err, err
     assert "Traceback" not in err and not out
@@ -46,7 +36,7 @@ def test_empty_asc_is_refused_unless_allow_empty(tmp_path, capsys):
     log.write_bytes(b"")
     out = tmp_path / "o.csv"
     refused(["decode", str(log), "-o", str(out)], capsys, [log], tmp_path, match="empty file (0 bytes)")
-    code, stdout, _ = run(["decode", str(log), "-o", str(out), "--allow-empty", "--json"], capsys)
+    code, stdout, _ = run_cli(["decode", str(log), "-o", str(out), "--allow-empty", "--json"], capsys)
     assert code == 0 and json.loads(stdout)["rows"] == 0 and "the log has no data frames" in json.loads(stdout)["notes"]
 
 
@@ -91,7 +81,7 @@ def test_mf4_cut_at_half_names_the_byte_and_keep_going_keeps_the_prefix(tmp_path
     log = tmp_path / "cut.mf4"
     log.write_bytes(raw[: len(raw) // 2])
     refused(["decode", str(log), "-o", str(tmp_path / "o.csv")], capsys, [log], tmp_path, match="is cut")
-    code, out, _ = run(["decode", str(log), "-o", str(tmp_path / "o.csv"), "--keep-going", "--json"], capsys)
+    code, out, _ = run_cli(["decode", str(log), "-o", str(tmp_path / "o.csv"), "--keep-going", "--json"], capsys)
     d = json.loads(out)
     assert code == 0 and 0 < d["frames"] < 1815 and any("is cut" in n for n in d["notes"])
 
@@ -178,7 +168,7 @@ def test_blf_clock_jumping_back_is_refused_or_cut_not_silently_overwritten(tmp_p
     half = _jumped_blf(PUSH, log, 5.0)
     refused(["decode", str(log), "-o", str(tmp_path / "o.csv")], capsys, [log], tmp_path,
             match=f"frame {half + 1}: the clock jumps back 4.99")  # 5 s less one 6 ms frame gap
-    code, out, _ = run(["decode", str(log), "-o", str(tmp_path / "o.csv"), "--keep-going", "--json"], capsys)
+    code, out, _ = run_cli(["decode", str(log), "-o", str(tmp_path / "o.csv"), "--keep-going", "--json"], capsys)
     d = json.loads(out)
     assert code == 0 and d["frames"] == half and any("clock jumps back" in n for n in d["notes"])
     import pandas as pd
@@ -191,14 +181,14 @@ def test_an_altered_plan_cache_is_rebuilt_not_used(tmp_path, capsys, monkeypatch
     monkeypatch.setenv("TCAL_CACHE_DIR", str(tmp_path / "cache"))
     log = tmp_path / "push.blf"
     log.write_bytes(PUSH.read_bytes())
-    code, out, _ = run(["decode", str(log), "-o", str(tmp_path / "a.csv"), "--json"], capsys)
+    code, out, _ = run_cli(["decode", str(log), "-o", str(tmp_path / "a.csv"), "--json"], capsys)
     assert code == 0
     first = json.loads(out)
     (cache,) = (tmp_path / "cache").rglob("*.json")
     doc = json.loads(cache.read_text())
     doc["plan"]["messages"] = doc["plan"]["messages"][:1]  # valid JSON, most of the plan gone
     cache.write_text(json.dumps(doc))
-    code, out, _ = run(["decode", str(log), "-o", str(tmp_path / "b.csv"), "--json"], capsys)
+    code, out, _ = run_cli(["decode", str(log), "-o", str(tmp_path / "b.csv"), "--json"], capsys)
     again = json.loads(out)
     assert code == 0 and again["rows"] == first["rows"] and again["decoded"] == first["decoded"] == 7701
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()

@@ -14,8 +14,8 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from helpers import run_cli
 
-from tcal.cli.main import main
 from tcal.toolkit.io.decode import decode_log, decode_to_file
 from tcal.toolkit.io.info import log_info
 
@@ -161,12 +161,8 @@ def test_dbc_matching_nothing_is_one_line_exit_2(tmp_path: Path, capsys) -> None
     if not (REAL / "cantools" / "motohawk.dbc").is_file():
         pytest.skip("realdata not present")
     out = tmp_path / "o.parquet"
-    try:
-        code = main(["decode", str(ROOT / "sample_logs" / "push_high_mu.blf"), "--dbc",
-                     str(REAL / "cantools" / "motohawk.dbc"), "--all-signals", "-o", str(out)])
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err
+    code, _, err = run_cli(["decode", str(ROOT / "sample_logs" / "push_high_mu.blf"), "--dbc",
+                            str(REAL / "cantools" / "motohawk.dbc"), "--all-signals", "-o", str(out)], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "no frame matches" in err
     assert not out.exists()
 

@@ -10,8 +10,8 @@ import can
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import run_cli
 
-from tcal.cli.main import main
 from tcal.replay.batch import collect_logs
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.io.decode import decode_log
@@ -29,12 +29,8 @@ def fleet(tmp_path_factory) -> Path:
 
 
 def _run(argv: list[str], capsys) -> tuple[int, dict | None, str]:
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return int(code or 0), (json.loads(out) if out.strip().startswith("{") else None), err
+    code, out, err = run_cli(argv, capsys)
+    return code, (json.loads(out) if out.strip().startswith("{") else None), err
 
 
 def _table(out: Path) -> pd.DataFrame:

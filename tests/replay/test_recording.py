@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -236,16 +237,6 @@ def test_geometry_follows_machine_params() -> None:
 
 # --- tcal view ---------------------------------------------------------------------------------------------
 
-def run_main(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    from tcal.cli.main import main
-
-    try:
-        code = main(args)
-    except SystemExit as exc:
-        code = exc.code
-    out, err = capsys.readouterr()
-    return int(code or 0), out, err
-
 
 def test_view_dry_run_json_names_file_command_and_views(rrd: Path, capsys: pytest.CaptureFixture[str],
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
@@ -256,7 +247,7 @@ def test_view_dry_run_json_names_file_command_and_views(rrd: Path, capsys: pytes
 
     monkeypatch.setattr(subprocess, "Popen", no_gui)
     monkeypatch.setattr(subprocess, "run", no_gui)
-    code, out, _ = run_main(["view", str(rrd), "--dry-run", "--json"], capsys)
+    code, out, _ = run_cli(["view", str(rrd), "--dry-run", "--json"], capsys)
     assert code == 0
     res = json.loads(out)
     assert res["spawned"] is False and res["command"][-1] == str(rrd.resolve())
@@ -301,7 +292,7 @@ def test_view_reports_a_viewer_that_dies_at_start(rrd: Path, monkeypatch: pytest
     monkeypatch.setattr(subprocess, "Popen", FakePopen)
     monkeypatch.setattr(FakePopen, "code", 3)
     monkeypatch.setenv("DISPLAY", ":0")
-    code, out, err = run_main(["view", str(rrd)], capsys)
+    code, out, err = run_cli(["view", str(rrd)], capsys)
     assert code == 1 and "opened" in out and "exited with code 3" in err
 
 
@@ -313,7 +304,7 @@ def test_view_without_display_suggests_web(rrd: Path, monkeypatch: pytest.Monkey
     for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
         monkeypatch.delenv(var, raising=False)
     monkeypatch.setattr(recmod.sys, "platform", "linux")
-    code, out, err = run_main(["view", str(rrd)], capsys)
+    code, out, err = run_cli(["view", str(rrd)], capsys)
     assert code == 2 and out == "" and "--web" in err and err.count("\n") == 1
 
 
@@ -340,7 +331,7 @@ def test_view_bad_file_exits_2_with_one_line(tmp_path: Path, capsys: pytest.Capt
         path.write_bytes(b"")
     elif make == "folder":
         path.mkdir()
-    code, out, err = run_main(["view", str(path), "--dry-run"], capsys)
+    code, out, err = run_cli(["view", str(path), "--dry-run"], capsys)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and str(path) in err and "Traceback" not in err
 
