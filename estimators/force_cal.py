@@ -18,7 +18,6 @@ The machine identity (`machine_identity`) is a hash of the machine name and the 
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import os
 from dataclasses import asdict, dataclass, field, fields
@@ -26,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from tcal.toolkit.errors import TcalError, existing_file
+from tcal.toolkit.errors import TcalError, existing_file, read_json
 from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.implement import cylinder_forces, cylinder_lengths, first_order_lag
 from tcal.toolkit.implement_params import ImplementParams
@@ -271,10 +270,7 @@ def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implem
 def load_calibration(path: str | os.PathLike[str]) -> ForceCalibration:
     """Read CAL.json written by `tcal calibrate-force`."""
     p = existing_file(path, missing="calibration file not found")
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise TcalError(f"not valid JSON ({exc})", path=p) from None
+    d = read_json(p)
     return check_calibration(calibration_from_dict(d, source=str(p)), str(p))
 
 

@@ -3,7 +3,6 @@ library ends of `tcal fit-tire` (`fit_tire_file`) and `tcal tire-info` (`tire_in
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Callable
@@ -14,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from tcal.toolkit.errors import TcalError, existing_file
+from tcal.toolkit.errors import TcalError, existing_file, read_json
 from tcal.toolkit.tire import MagicFormula, kappa_peak, mf_mu
 
 from .tir import LongitudinalMF, at_load, fx0, load_tir
@@ -259,12 +258,7 @@ def load_tire(path: str | os.PathLike[str], fz: float | None = None, surface: st
     p = existing_file(path)
     if p.suffix.lower() == ".tir":
         return curve_from_tir_params(load_tir(p), fz)
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TcalError(f"cannot read: {exc}", path=p) from None
-    except json.JSONDecodeError as exc:
-        raise TcalError(f"not JSON (and not a .tir): {exc.msg}", path=p, where=f"line {exc.lineno}") from None
+    doc = read_json(p)
     if not isinstance(doc, dict):
         raise TcalError("a FIT.json must hold a JSON object", path=p)
     fit, name = _select_fit(doc, str(p), surface)
@@ -380,14 +374,13 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
 
     Returns the contract §5 result (top-level fit keys, or `fits` by surface) with `dropped` counts.
     """
+    from tcal.toolkit.outputs import check_outputs
+
     from .magic_formula import fit_mu
     from .tir import write_tir
 
-    for out in outputs:
-        if Path(out).suffix.lower() not in (".json", ".tir"):
-            raise TcalError("output must end in .json or .tir", path=out)
-    if plot is not None and Path(plot).suffix.lower() not in (".png", ".pdf", ".svg"):
-        raise TcalError("plot must end in .png, .pdf or .svg", path=plot)
+    check_outputs([*((o, (".json", ".tir"), "fit output") for o in outputs), (plot, (".png", ".pdf", ".svg"), "plot")],
+                  inputs=[path])
     data = read_tire_data(path, slip_col=slip_col, fx_col=fx_col, fz_col=fz_col, mu_col=mu_col)
     groups: list[tuple[str | None, np.ndarray]]
     if data.surface is None:

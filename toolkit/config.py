@@ -20,12 +20,11 @@ log, else the built-in reference machine). `TCAL_NO_CONFIG=1` disables the looku
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import TcalError
+from .errors import TcalError, read_toml
 
 CONFIG_NAME = "tcal.toml"
 #: [defaults] keys (contract §5) → whether the value is a file path (resolved against the config's folder)
@@ -68,12 +67,7 @@ def load_config(path: str | os.PathLike[str]) -> dict[str, str]:
     a file path that does not exist is an error too (the run would fail later with a less clear message).
     """
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TcalError(f"cannot read: {exc}", path=path) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise TcalError(f"cannot parse: {exc}", path=path) from None
+    doc = read_toml(path)
     extra = set(doc) - {"defaults"}
     if extra:
         raise TcalError(f"unknown table(s) {', '.join(sorted(extra))}; tcal.toml has only [defaults]", path=path)

@@ -121,7 +121,7 @@ def load_controller(path: str | os.PathLike[str] | None) -> ControllerConfig:
     p = Path(path)
     if not p.is_file():
         raise TcalError("controller file not found", path=p)
-    from .params import read_toml
+    from .errors import read_toml
 
     return controller_from_dict(read_toml(p), source=str(p))
 

@@ -1,4 +1,4 @@
-"""Error types shared by every room of tcal.
+"""Error types shared by every room of tcal, and the checked file readers every loader uses.
 
 `TcalError` means *bad input*: the CLI prints its message as one line on stderr and exits 2.
 Anything else escaping a command is an internal error (exit 1).
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 
 class TcalError(Exception):
@@ -40,3 +41,34 @@ def existing_file(path: str | os.PathLike[str], suffix: str | None = None, *, ki
     if suffix is not None and p.suffix.lower() != suffix:
         raise TcalError(f"expected a {suffix} {kind}, got suffix {p.suffix!r}", path=p)
     return p
+
+
+def _read_text(p: Path) -> str:
+    try:
+        return p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise TcalError("not a UTF-8 text file", path=p) from None
+    except OSError as exc:
+        raise TcalError(f"cannot read: {exc.strerror or exc}", path=p) from None
+
+
+def read_toml(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Parse a TOML file; unreadable or non-UTF-8 text or a syntax error is a TcalError naming the file."""
+    import tomllib
+
+    p = Path(path)
+    try:
+        return tomllib.loads(_read_text(p))
+    except tomllib.TOMLDecodeError as exc:
+        raise TcalError(f"cannot parse: TOML syntax error: {exc}", path=p) from None
+
+
+def read_json(path: str | os.PathLike[str]) -> Any:
+    """Parse a JSON file; unreadable or non-UTF-8 text or a syntax error is a TcalError naming the file and line."""
+    import json
+
+    p = Path(path)
+    try:
+        return json.loads(_read_text(p))
+    except json.JSONDecodeError as exc:
+        raise TcalError(f"not valid JSON: {exc.msg}", path=p, where=f"line {exc.lineno}") from None

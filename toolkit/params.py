@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, fields, is_dataclass, replace
-from pathlib import Path
 from typing import Any
 
-from .errors import TcalError, existing_file
+from .errors import TcalError, existing_file, read_toml
 from .implement_params import ImplementParams
 
 G = 9.81  # m/s², standard gravity used throughout the model
@@ -243,16 +241,6 @@ def load_machine(path: str | os.PathLike[str] | None) -> MachineParams:
         return MachineParams()
     p = existing_file(path, missing="machine file not found")
     return machine_from_dict(read_toml(p), source=str(p))
-
-
-def read_toml(p: Path) -> dict[str, Any]:
-    """Parse a TOML file; a syntax error or non-UTF-8 text is a TcalError naming the file."""
-    try:
-        return tomllib.loads(p.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise TcalError(f"TOML syntax error: {exc}", path=p) from None
-    except UnicodeDecodeError:
-        raise TcalError("not a UTF-8 text file", path=p) from None
 
 
 def machine_to_toml(m: MachineParams) -> str:

@@ -8,12 +8,11 @@ log, writing the first whose message is sent (machines of one fleet carry a sens
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import TcalError, existing_file
+from ..errors import TcalError, existing_file, read_toml
 from ..units import is_angle, si_factor
 from .dbc import DecodePlan
 
@@ -114,10 +113,7 @@ def load_mapping(path: str | Path | None, plan: DecodePlan) -> list[ChannelMap]:
     if path is None:
         return default_mapping(plan)
     path = existing_file(path, ".toml", kind="mapping file")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise TcalError(f"cannot parse mapping: {exc}", path=path) from None
+    doc = read_toml(path)
     table = doc.get("channels")
     if not isinstance(table, dict) or not table:
         raise TcalError("mapping has no [channels] table", path=path)
