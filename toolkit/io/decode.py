@@ -18,7 +18,7 @@ from . import j1939 as _j1939
 from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
 from .frames import Frames
 from .info import iso_utc
-from .mapping import ChannelMap, column_units, load_mapping, primary
+from .mapping import ChannelMap, all_signals_mapping, column_units, load_mapping, primary
 from .reference import decode_files, reference_dbc, reference_map
 
 OUTPUT_SUFFIXES = (".parquet", ".csv")
@@ -131,47 +131,29 @@ def resolve_inputs(dbc: str | Path | None, mapping: str | Path | None,
     Cached by file contents, so a repeat run needs neither cantools nor pint. `all_signals`: every DBC signal
     as a `Message.Signal` channel (no mapping file allowed then).
     """
-    if all_signals:
-        if mapping is not None:
-            raise TcalError("give either a mapping (--map) or --all-signals, not both", path=mapping)
-        return _resolve_all(reference_dbc() if dbc is None else Path(dbc))
+    if all_signals and mapping is not None:
+        raise TcalError("give either a mapping (--map) or --all-signals, not both", path=mapping)
     if dbc is None:
         dbc = reference_dbc()
-        if mapping is None:
+        if mapping is None and not all_signals:
             mapping = reference_map()
     dbc = Path(dbc)
+    cache = None
     if dbc.is_file() and dbc.suffix.lower() == ".dbc" and (
             mapping is None or (Path(mapping).is_file() and Path(mapping).suffix.lower() == ".toml")):
         dbc_bytes = dbc.read_bytes()
-        if mapping is None and dbc_bytes == reference_dbc().read_bytes():
+        if mapping is None and not all_signals and dbc_bytes == reference_dbc().read_bytes():
             mapping = reference_map()
-        cache = _cache_file(dbc_bytes, None if mapping is None else Path(mapping).read_bytes())
+        map_key = b"<all-signals>" if all_signals else None if mapping is None else Path(mapping).read_bytes()
+        cache = _cache_file(dbc_bytes, map_key)
         hit = _load_cached(cache, dbc)
         if hit is not None:
             return hit
-    else:
-        cache = None
     plan = load_plan(dbc)
-    channels = load_mapping(mapping, plan)
+    channels = all_signals_mapping(plan) if all_signals else load_mapping(mapping, plan)
     if not channels:
-        raise TcalError("no DBC signal is named like a canonical channel; give a mapping file (--map)", path=dbc)
-    _store_cached(cache, plan, channels)
-    return plan, channels
-
-
-def _resolve_all(dbc_path: Path) -> tuple[DecodePlan, list[ChannelMap]]:
-    from .mapping import all_signals_mapping
-
-    cache = None
-    if dbc_path.is_file() and dbc_path.suffix.lower() == ".dbc":
-        cache = _cache_file(dbc_path.read_bytes(), b"<all-signals>")
-        hit = _load_cached(cache, dbc_path)
-        if hit is not None:
-            return hit
-    plan = load_plan(dbc_path)
-    channels = all_signals_mapping(plan)
-    if not channels:
-        raise TcalError("the DBC has no signals", path=dbc_path)
+        raise TcalError("the DBC has no signals" if all_signals else "no DBC signal is named like a canonical "
+                        "channel; give a mapping file (--map)", path=dbc)
     _store_cached(cache, plan, channels)
     return plan, channels
 
@@ -189,8 +171,9 @@ def _table(pairs: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
     return k, np.array([pairs[int(x)] for x in k], dtype=np.int32)
 
 
-def _match(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray, from_tp: np.ndarray | None = None) -> np.ndarray:
-    """Message index of every frame (-1: unknown).
+def match_messages(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray,
+                   from_tp: np.ndarray | None = None) -> np.ndarray:
+    """Index into `plan.messages` of the message each frame decodes as (-1: unknown).
 
     An exact identifier match wins; otherwise extended frames match J1939 messages by PGN, and messages
     reassembled from J1939 transport (`from_tp`) match any extended DBC message by PGN.
@@ -216,12 +199,6 @@ def _match(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray, from_tp: np
                 found[tp_rows] = _lookup(*_table(any_pgn), pgn[tp_rows])
             idx[rest] = found
     return idx
-
-
-def match_messages(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray,
-                   from_tp: np.ndarray | None = None) -> np.ndarray:
-    """Index into `plan.messages` of the message each frame decodes as (-1: unknown); see `_match`."""
-    return _match(plan, can_id, is_ext, from_tp)
 
 
 @dataclass
@@ -310,7 +287,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         from_tp = None
     n_transport = int(tp.consumed.sum()) if tp is not None else 0
 
-    msg_idx = _match(plan, rows.can_id, rows.is_ext, from_tp)
+    msg_idx = match_messages(plan, rows.can_id, rows.is_ext, from_tp)
     unknown = msg_idx < 0
     unknown_examples: list[str] = []
     if unknown.any():
