@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -502,14 +501,13 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
     from tcal.toolkit.atomic import write_text_atomic
     from tcal.toolkit.io.load import load_log
     from tcal.toolkit.io.reference import builtin_file, reference_file
+    from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import load_machine, machine_to_toml
 
     if output is not None and not fit_params:
         raise TcalError("-o writes the calibrated machine: give --fit-params too")
     keys = fit_keys(fit_params) if fit_params else None  # check before the (slow) decode and run
-    for target in (output, plot_path):
-        if target is not None and not Path(target).parent.is_dir():
-            raise TcalError("output folder does not exist", path=Path(target).parent)
+    check_outputs([(output, (), "machine file"), (plot_path, (), "plot")], inputs=[log_path, machine, tire])
     machine_file = reference_file("machine", log_path, machine)
     machine_source = (os.fspath(machine) if machine is not None else "reference (built-in)"
                       if machine_file == builtin_file("machine") else f"{machine_file} (next to the log)")
