@@ -24,6 +24,7 @@ import hashlib
 import json
 import math
 import os
+import statistics
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
@@ -302,10 +303,9 @@ def _first_line(exc: BaseException) -> str:
 
 def _num(x: Any) -> float:
     try:
-        v = float(x)
+        return float(x)
     except (TypeError, ValueError):
         return float("nan")
-    return v
 
 
 def replay_pushes(d: dict[str, Any]) -> list[dict[str, Any]]:
@@ -327,51 +327,41 @@ def _ci(x: Any) -> tuple[float, float]:
     return float("nan"), float("nan")
 
 
+def _push_numbers(p: dict[str, Any]) -> dict[str, float]:
+    """Forces, gain and its interval, κ*, μ* and the final setpoint of one push entry (or of a whole report)."""
+    lo, hi = _ci(p.get("traction_gain_ci95"))
+    s = p.get("surface") or {}
+    keys = ("baseline_force_N", "predicted_force_N", "traction_gain", "kappa_setpoint_final")
+    return {**{k: _num(p.get(k)) for k in keys}, "traction_gain_ci95_low": lo, "traction_gain_ci95_high": hi,
+            "kappa_peak": _num(s.get("kappa_peak")), "mu_peak": _num(s.get("mu_peak"))}
+
+
 def push_rows(d: dict[str, Any]) -> list[dict[str, Any]]:
     """One flat row per push (gain, interval, κ*, final setpoint, forces) for pushes.parquet."""
-    rows = []
-    for i, p in enumerate(replay_pushes(d)):
-        lo, hi = _ci(p.get("traction_gain_ci95"))
-        s = p.get("surface") or {}
-        rows.append({"index": int(p.get("index", i) if p.get("index") is not None else i),
-                     "t_start_s": _num(p.get("t_start_s")), "t_end_s": _num(p.get("t_end_s")),
-                     "baseline_force_N": _num(p.get("baseline_force_N")),
-                     "predicted_force_N": _num(p.get("predicted_force_N")),
-                     "traction_gain": _num(p.get("traction_gain")), "traction_gain_ci95_low": lo,
-                     "traction_gain_ci95_high": hi, "kappa_peak": _num(s.get("kappa_peak")),
-                     "mu_peak": _num(s.get("mu_peak")), "kappa_setpoint_final": _num(p.get("kappa_setpoint_final"))})
-    return rows
+    return [{"index": int(p["index"]) if p.get("index") is not None else i, "t_start_s": _num(p.get("t_start_s")),
+             "t_end_s": _num(p.get("t_end_s")), **_push_numbers(p)} for i, p in enumerate(replay_pushes(d))]
 
 
 def headline(command: str, d: dict[str, Any]) -> dict[str, Any]:
     """The command's headline numbers from its result dict (the JSON the single-file command prints)."""
+    n_warnings = float(len(d.get("warnings") or []))
     if command == "replay":
         pushes = push_rows(d)
-        lo, hi = _ci(d.get("traction_gain_ci95"))
-        s = d.get("surface") or {}
         summary = d.get("summary") or {}
-        gains = sorted(p["traction_gain"] for p in pushes if math.isfinite(p["traction_gain"]))
         median = summary.get("median_gain")
-        if median is None and gains:
-            median = gains[len(gains) // 2] if len(gains) % 2 else 0.5 * (gains[len(gains) // 2 - 1]
-                                                                            + gains[len(gains) // 2])
+        if median is None:
+            gains = [p["traction_gain"] for p in pushes if math.isfinite(p["traction_gain"])]
+            median = statistics.median(gains) if gains else None
         push = d.get("push") or {}
-        return {"n_pushes": float(summary.get("n_pushes", len(pushes))), "traction_gain": _num(d.get("traction_gain")),
-                "traction_gain_ci95_low": lo, "traction_gain_ci95_high": hi, "kappa_peak": _num(s.get("kappa_peak")),
-                "mu_peak": _num(s.get("mu_peak")), "kappa_setpoint_final": _num(d.get("kappa_setpoint_final")),
-                "baseline_force_N": _num(d.get("baseline_force_N")),
-                "predicted_force_N": _num(d.get("predicted_force_N")), "median_gain": _num(median),
-                "push_t_start_s": _num(push.get("t_start_s")), "push_t_end_s": _num(push.get("t_end_s")),
-                "n_warnings": float(len(d.get("warnings") or []))}
+        return {"n_pushes": float(summary.get("n_pushes", len(pushes))), **_push_numbers(d),
+                "median_gain": _num(median), "push_t_start_s": _num(push.get("t_start_s")),
+                "push_t_end_s": _num(push.get("t_end_s")), "n_warnings": n_warnings}
     if command == "decode":
-        return {"frames": _num(d.get("frames")), "decoded": _num(d.get("decoded")),
-                "unknown_id": _num(d.get("unknown_id")), "errors": _num(d.get("errors")),
-                "log_duration_s": _num(d.get("duration_s")), "rows": _num(d.get("rows")),
-                "n_channels": float(len(d.get("channels") or []))}
+        return {**{k: _num(d.get(k)) for k in ("frames", "decoded", "unknown_id", "errors", "rows")},
+                "log_duration_s": _num(d.get("duration_s")), "n_channels": float(len(d.get("channels") or []))}
     if command == "estimate-force":
-        return {"n": _num(d.get("n")), "push_force_max_N": _num(d.get("push_force_max_N")),
-                "rmse_N": _num(d.get("rmse_N")), "sigma_coverage": _num(d.get("sigma_coverage")),
-                "n_warnings": float(len(d.get("warnings") or []))}
+        return {**{k: _num(d.get(k)) for k in ("n", "push_force_max_N", "rmse_N", "sigma_coverage")},
+                "n_warnings": n_warnings}
     o = d.get("overall") or {}
     vs = (d.get("channels") or {}).get("vehicle_speed") or {}
     return {"log_duration_s": _num(d.get("duration_s")), "fit_pct_mean": _num(o.get("fit_pct_mean")),
