@@ -84,7 +84,8 @@ def _wander(rng: np.random.Generator, t: np.ndarray, bounds: tuple[float, float]
     return bounds[0] + (bounds[1] - bounds[0]) * x
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """3x² − 2x³ on x clipped to [0, 1]: a 0 → 1 ramp with zero slope at both ends."""
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
@@ -105,12 +106,12 @@ def push_trajectory(time: np.ndarray, *, rng: np.random.Generator, peak_force: f
     dt = float(np.median(np.diff(t)))
     end = t[-1] if release_s is None else release_s
     rel = end - 0.8 if release_s is None else release_s
-    up = _smoothstep((t - contact_s) / 1.2)
-    down = 1.0 - _smoothstep((t - rel) / 0.6)
+    up = smoothstep((t - contact_s) / 1.2)
+    down = 1.0 - smoothstep((t - rel) / 0.6)
     envelope = up * down
     wobble = 1.0 + 0.08 * _smooth_noise(rng, len(t), dt, 0.7) + 0.04 * np.sin(2 * np.pi * 0.4 * t)
     fp = peak_force * envelope * wobble
-    prog = _smoothstep((t - contact_s) / max(rel - contact_s, 1e-3))
+    prog = smoothstep((t - contact_s) / max(rel - contact_s, 1e-3))
     fill = prog
     fv = payload_kg * G * fill - 4000.0 * up * (1.0 - prog) + 300.0 * _smooth_noise(rng, len(t), dt, 1.0) * envelope
     return {"push_force": fp, "vertical_load": fv, "boom_angle": boom_start + boom_rise * prog,
@@ -137,7 +138,7 @@ def calibration_trajectory(time: np.ndarray, *, rng: np.random.Generator, n_push
         lo, hi = edges[i], edges[i + 1]
         m = (t >= lo) & (t <= hi) if i == n - 1 else (t >= lo) & (t < hi)
         tau = (t[m] - lo) / (hi - lo)
-        env = _smoothstep((tau - 0.08) / 0.2) * (1.0 - _smoothstep((tau - 0.78) / 0.17))
+        env = smoothstep((tau - 0.08) / 0.2) * (1.0 - smoothstep((tau - 0.78) / 0.17))
         peak = rng.uniform(*force_range)
         fp[m] = peak * env
         payload = rng.uniform(*payload_range)

@@ -21,7 +21,7 @@ from ..scenarios import check_duration, get_scenario, with_duration
 from ..simulate import SimConfig, SimInputs, simulate, surfaces_array
 from ..tire import HIGH_MU, MagicFormula
 from ..vehicle import WHEELS
-from .implement import calibration_trajectory, push_trajectory, synthesize_implement
+from .implement import calibration_trajectory, push_trajectory, smoothstep, synthesize_implement
 
 LOG_START_EPOCH = 1_767_225_600.0  # 2026-01-01T00:00:00Z, fixed so the logs are reproducible
 SAMPLE_RATE_HZ = 200.0  # simulator output rate fed to the DBC scheduler (faster than any message)
@@ -400,9 +400,9 @@ def _backoff(machine: MachineParams, t: np.ndarray, end: dict[str, float], v_nex
     rev = (tau > 0.8) & (tau < 3.8)
     v[rev] = -1.33 * np.sin(np.pi * (tau[rev] - 0.8) / 3.0) ** 2  # 2 m back
     fwd = tau >= T - 1.5
-    v[fwd] = v_next * _smooth01((tau[fwd] - (T - 1.5)) / 1.5)
+    v[fwd] = v_next * smoothstep((tau[fwd] - (T - 1.5)) / 1.5)
     a = np.gradient(v, t)
-    fade = 1.0 - _smooth01(tau / 0.6)
+    fade = 1.0 - smoothstep(tau / 0.6)
     omega = np.stack([end[f"wheel_speed_{w}"] * fade + v / wh.dynamic_radius * (1.0 - fade) for w in WHEELS], axis=1)
     need = wh.dynamic_radius * (ch.mass * a + rolling_resistance(ch.rolling_resistance, ch.mass, G, v, 0.01)) \
         + wh.inertia * np.gradient(omega, t, axis=0).sum(axis=1)  # net wheel torque the motion takes
@@ -417,11 +417,6 @@ def _backoff(machine: MachineParams, t: np.ndarray, end: dict[str, float], v_nex
         cols[f"brake_pressure_{w}"] = foot  # no TC: the calipers see the foot valve
         cols[f"tc_valve_command_{w}"] = np.zeros_like(t)
     return cols
-
-
-def _smooth01(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
 def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
@@ -457,7 +452,7 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
             end = table.iloc[-1]
             cols = _backoff(machine, tb, end, 1.0)
             last_impl = {c: end[c] for c in ("boom_angle", "bucket_angle")}
-            x = _smooth01((tb - tb[0]) / 2.0)
+            x = smoothstep((tb - tb[0]) / 2.0)
             boom = last_impl["boom_angle"] * (1 - x) + parts[0]["boom_angle"].iloc[0] * x
             bucket = last_impl["bucket_angle"] * (1 - x) + parts[0]["bucket_angle"].iloc[0] * x
             cols.update(synthesize_implement(tb, np.zeros_like(tb), np.zeros_like(tb), boom, bucket, rng=rng,
