@@ -10,7 +10,6 @@ same resamples), with times, ratios (tcal / peer) and both κ*.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 from _timing import best_of
@@ -49,17 +48,14 @@ def main() -> None:
           f"[{res.ci95['kappa_peak'][0]:.5f}, {res.ci95['kappa_peak'][1]:.5f}]   curve_fit {k_peer:.5f}")
 
     seed = 1
-    t0 = time.perf_counter()
-    boot = fit_mu(k, mu, bootstrap=args.resamples, seed=seed)
-    t_tb = time.perf_counter() - t0
+    t_tb, _, boot = best_of(lambda: fit_mu(k, mu, bootstrap=args.resamples, seed=seed), 1)
     r = np.random.default_rng(seed)
-    peer_k = []
-    t0 = time.perf_counter()
-    for _ in range(args.resamples):
-        idx = r.integers(0, args.n, args.n)
-        p = peer_fit(k[idx], mu[idx])
-        peer_k.append(float(kappa_peak(p[0], p[1], p[3])))
-    t_pb = time.perf_counter() - t0
+
+    def peer_bootstrap() -> list[float]:
+        fits = (peer_fit(k[idx], mu[idx]) for idx in (r.integers(0, args.n, args.n) for _ in range(args.resamples)))
+        return [float(kappa_peak(p[0], p[1], p[3])) for p in fits]
+
+    t_pb, _, peer_k = best_of(peer_bootstrap, 1)
     lo, hi = np.percentile(peer_k, [2.5, 97.5])
     print(f"bootstrap, {args.resamples} resamples of {args.n}:  tcal {t_tb:6.2f} s   curve_fit loop {t_pb:6.2f} s   "
           f"ratio {t_tb / t_pb:5.2f}")

@@ -20,6 +20,7 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+from _timing import best_of
 
 
 def make_blf(path: Path, n: int, seed: int = 1) -> None:
@@ -71,12 +72,8 @@ def bench_fd(folder: Path, n: int) -> None:
                 k = lengths[i % 8] if fd else 8
                 w.on_message_received(can.Message(timestamp=1.7e9 + i * 1e-4, arbitration_id=0x100 + i % 30,
                                                   is_fd=fd, data=payload[i % 512, :k].tobytes(), channel=i % 2))
-    t0 = time.perf_counter()
-    fr = read_log(path)
-    t_ours = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    m = sum(1 for _ in can.BLFReader(str(path)))
-    t_pc = time.perf_counter() - t0
+    t_ours, _, fr = best_of(lambda: read_log(path), 1)
+    t_pc, _, m = best_of(lambda: sum(1 for _ in can.BLFReader(str(path))), 1)
     assert m == len(fr)
     print(f"BLF CAN FD {n} frames ({path.stat().st_size / 1e6:.1f} MB): tcal {t_ours:.2f} s "
           f"({n / t_ours / 1e6:.2f} M frames/s), python-can {t_pc:.2f} s ({n / t_pc / 1e6:.2f} M frames/s), "
@@ -111,12 +108,8 @@ def bench_text(folder: Path, n: int) -> None:
                                                   is_extended_id=False, data=payload[i % 1024].tobytes(),
                                                   channel=i % 2))
             w.stop()
-        t0 = time.perf_counter()
-        k = len(read_log(path))
-        t_ours = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        m = sum(1 for _ in readers[suffix](str(path)))
-        t_pc = time.perf_counter() - t0
+        t_ours, _, k = best_of(lambda: len(read_log(path)), 1)  # noqa: B023 (called at once)
+        t_pc, _, m = best_of(lambda: sum(1 for _ in readers[suffix](str(path))), 1)  # noqa: B023
         assert k == m, (suffix, k, m)
         print(f"{suffix:>4} {n} frames: tcal {t_ours:6.2f} s ({n / t_ours / 1e3:5.0f} k/s), python-can "
               f"{t_pc:6.2f} s ({n / t_pc / 1e3:5.0f} k/s), ratio {t_pc / t_ours:4.1f}")
