@@ -41,10 +41,13 @@ def _human(result: dict[str, Any]) -> str:
         text = "\n".join(f"surface {name}:\n{_human_fit(d)}" for name, d in result["fits"].items())
     else:
         text = _human_fit(result)
+    return f"{text}\ndropped: {_dropped(result)}"
+
+
+def _dropped(result: dict[str, Any]) -> str:
     dr = result["dropped"]
-    text += (f"\ndropped: {result['n_dropped']} rows ({dr['nan']} NaN, {dr['slip_out_of_range']} |slip| > 1.5, "
-             f"{dr['fz_nonpositive']} fz <= 0)")
-    return text
+    return (f"{result['n_dropped']} rows ({dr['nan']} with NaN, {dr['slip_out_of_range']} with |slip| > 1.5, "
+            f"{dr['fz_nonpositive']} with fz <= 0)")
 
 
 @click.command("fit-tire")
@@ -89,9 +92,7 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
                                load_model=load_model, fnomin=fnomin, slip_col=slip_col, fx_col=fx_col,
                                fz_col=fz_col, mu_col=mu_col, progress=advance)
     if result["n_dropped"]:
-        dr = result["dropped"]
-        info(f"tcal fit-tire: dropped {result['n_dropped']} rows ({dr['nan']} with NaN, {dr['slip_out_of_range']} "
-             f"with |slip| > 1.5, {dr['fz_nonpositive']} with fz <= 0)")
+        info(f"tcal fit-tire: dropped {_dropped(result)}")
     for w in result.get("written", []):
         info(f"wrote {w}")
     for name, fit in (result["fits"].items() if "fits" in result else [(None, result)]):
