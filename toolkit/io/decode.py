@@ -235,6 +235,7 @@ def _pick_source(m: MessagePlan, sa: np.ndarray, cmap: ChannelMap, notes: list[s
 def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *, rate: float | None = None,
                   start: float | None = None, stop: float | None = None) -> DecodeResult:
     """Decode `frames` with `plan` and `mapping` (see `decode_log`)."""
+    check_window(rate, start, stop)
     n_total = len(frames)
     notes = list(frames.notes)
     if n_total == 0:
@@ -373,8 +374,6 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         "start_time_utc": None if frames.start_time is None or not n_total else iso_utc(t0),
         "units": column_units(mapping),
     }
-    if rate is not None and not rate > 0:
-        raise TcalError(f"rate must be > 0 Hz, got {rate}")
     return DecodeResult(stats, series, lambda: _tabulate(series, mapping, rate, start, stop))
 
 
@@ -427,8 +426,6 @@ def _tabulate(series: dict[str, tuple[np.ndarray, np.ndarray]], mapping: list[Ch
 
     names = list(primary(mapping))
     if rate is not None:
-        if not rate > 0:
-            raise TcalError(f"--rate must be > 0, got {rate}")
         ends = [s[0][-1] for s in series.values() if s[0].size]
         begins = [s[0][0] for s in series.values() if s[0].size]
         lo = start if start is not None else (min(begins) if begins else 0.0)
