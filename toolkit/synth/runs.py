@@ -72,16 +72,13 @@ def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | 
     r = simulate(machine, NO_TC, SimInputs(surfaces=surfaces_array(HIGH_MU), torque=torque, foot=foot), duration, cfg)
     t = np.concatenate([[0.0], r.time])
 
-    def col(values: np.ndarray, initial: float = 0.0) -> np.ndarray:
-        return np.concatenate([[initial], values])
-
     grid = np.arange(len(torque)) * cfg.dt  # the inputs as applied, on their own step times
     cols: dict[str, np.ndarray] = {"time": t, "drive_torque": np.interp(t, grid, torque)}
     cols["engine_speed"] = _engine_speed(cols["drive_torque"], machine.drive.stall_torque)
-    cols["vehicle_speed"] = col(r["v"][0])
-    cols["accel_x"] = col(r["a_x"][0])
+    cols["vehicle_speed"] = _col(r["v"][0])
+    cols["accel_x"] = _col(r["a_x"][0])
     for i, w in enumerate(WHEELS):
-        cols[f"wheel_speed_{w}"] = col(r.wheels("omega")[0, :, i])
+        cols[f"wheel_speed_{w}"] = _col(r.wheels("omega")[0, :, i])
         cols[f"brake_pressure_{w}"] = np.interp(t, grid, foot)  # no TC: the caliper sees the foot valve
     cols["foot_brake_pressure"] = np.interp(t, grid, foot)
     return pd.DataFrame(cols), {"max_speed_m_s": float(r["v"][0].max())}, [HIGH_MU] * 4, duration
@@ -106,6 +103,11 @@ class SynthResult:
             d["surface"] = self.surfaces[0].to_dict()
         d.update({k: v for k, v in self.truth.items() if not isinstance(v, tuple)})
         return d
+
+
+def _col(values: np.ndarray, initial: float = 0.0) -> np.ndarray:
+    """A recorded series with its initial value in front (the record starts one step after t = 0)."""
+    return np.concatenate([[initial], values])
 
 
 def _engine_speed(t_e: np.ndarray, stall_torque: float) -> np.ndarray:
@@ -245,25 +247,22 @@ def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int
     t = np.concatenate([[0.0], r.time])
     first = {name: r[name][0] for name in ("t_e", "v", "a_x", "f_pile")}
 
-    def col(values: np.ndarray, initial: float) -> np.ndarray:
-        return np.concatenate([[initial], values])
-
     v0 = scenario.v0
     cols: dict[str, np.ndarray] = {"time": t}
     # T_E recorded at the end of step k was applied during step k: stamp it at the step's start.
     cols["drive_torque"] = np.interp(t, r.time - cfg.dt, first["t_e"])
     pedal_t = pedal_series(t, scenario.duration, opts)
     cols["engine_speed"] = governed_engine_speed(pedal_t)
-    cols["vehicle_speed"] = col(first["v"], v0)
-    cols["accel_x"] = col(first["a_x"], 0.0)
+    cols["vehicle_speed"] = _col(first["v"], v0)
+    cols["accel_x"] = _col(first["a_x"], 0.0)
     for i, w in enumerate(WHEELS):
-        cols[f"wheel_speed_{w}"] = col(r.wheels("omega")[0, :, i], v0 / machine.wheel.dynamic_radius)
-        cols[f"brake_pressure_{w}"] = col(r.wheels("p_brake")[0, :, i], 0.0)
-        cols[f"tc_valve_command_{w}"] = col(r.wheels("p_cmd")[0, :, i], 0.0)
+        cols[f"wheel_speed_{w}"] = _col(r.wheels("omega")[0, :, i], v0 / machine.wheel.dynamic_radius)
+        cols[f"brake_pressure_{w}"] = _col(r.wheels("p_brake")[0, :, i], 0.0)
+        cols[f"tc_valve_command_{w}"] = _col(r.wheels("p_cmd")[0, :, i], 0.0)
     cols["foot_brake_pressure"] = np.zeros_like(t)
     if opts.throttle_end is not None:
         cols["accelerator_pedal"] = pedal_t
-    f_pile = col(first["f_pile"], 0.0)
+    f_pile = _col(first["f_pile"], 0.0)
     t_contact = _contact(t, f_pile) if t_contact is None else t_contact
     rng = np.random.default_rng(seed)
     traj = push_trajectory(t, rng=rng, contact_s=t_contact, peak_force=float(f_pile.max()))
@@ -277,7 +276,7 @@ def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int
     last = r.time >= r.time[-1] - 1.0
     truth = {
         "push_force_series_N": (t, f_pile),  # the simulated pile force (not in the log: no load cell on a push)
-        "vehicle_speed_series_m_s": (t, col(first["v"], v0)),  # the true ground speed (also without a radar)
+        "vehicle_speed_series_m_s": (t, _col(first["v"], v0)),  # the true ground speed (also without a radar)
         "t_contact_s": t_contact,
         "baseline_force_true_N": float(fx[last].mean()),
         "push_force_true_peak_N": float(f_pile.max()),
