@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import TcalError
+from ..outputs import check_output
 from .dbc import MessagePlan, SignalPlan
 from .decode import resolve_inputs
 from .mapping import CANONICAL, ChannelMap, primary
@@ -45,8 +46,7 @@ def _limits(sig: SignalPlan) -> tuple[float, float]:
 
 
 def _check(signals: Any, path: Path, noise: dict[str, float] | None) -> np.ndarray:
-    if path.suffix.lower() not in LOG_SUFFIXES:
-        raise TcalError(f"log output must end in {' or '.join(LOG_SUFFIXES)}, got {path.suffix!r}", path=path)
+    check_output(path, LOG_SUFFIXES, "log output")
     if "time" not in signals.columns:
         raise TcalError("signals table has no 'time' column", path=path)
     t = np.asarray(signals["time"], dtype=float)
