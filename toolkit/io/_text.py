@@ -303,66 +303,84 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
     out = FrameColumns(min(chunk_frames, 65536))
     fault: str | None = None
     lineno = 0
-    opener = gzip.open if path.name.lower().endswith(".gz") else open
     first = True
-    with opener(path, "rb") as fh:
-        try:
-            rest = b""
-            eof = False
-            while not eof:
-                more = fh.read(8 << 20)
-                eof = not more
-                data = rest + more
-                buf = np.frombuffer(data, np.uint8)
-                pos, end = 0, len(data)
-                while True:
-                    if st.fast:
-                        status, pos, out.n, lines = _scan_asc(buf, pos, end, out.n, out.t, out.ch, out.id, out.ext,
-                                                              out.dlc, out.data, out.fd, _ASC_DLC2LEN)
-                        lineno += lines
+    blocks = _TextBlocks(path)
+    try:
+        for data in blocks:
+            buf = np.frombuffer(data, np.uint8)
+            pos, end = 0, len(data)
+            while True:
+                if st.fast:
+                    status, pos, out.n, lines = _scan_asc(buf, pos, end, out.n, out.t, out.ch, out.id, out.ext,
+                                                          out.dlc, out.data, out.fd, _ASC_DLC2LEN)
+                    lineno += lines
+                else:
+                    status = 2 if pos < end and data.find(b"\n", pos) >= 0 else 0
+                if status == 0 and blocks.eof and pos < end:
+                    status = 2  # the unterminated last line
+                if status == 1 or (status == 2 and out.n >= out.cap):
+                    if out.cap < chunk_frames:
+                        out = out.grown(chunk_frames)
                     else:
-                        status = 2 if pos < end and data.find(b"\n", pos) >= 0 else 0
-                    if status == 0 and eof and pos < end:
-                        status = 2  # the unterminated last line
-                    if status == 1 or (status == 2 and out.n >= out.cap):
-                        if out.cap < chunk_frames:
-                            out = out.grown(chunk_frames)
-                        else:
-                            yield out.frames(src, st.start, st.notes if first else [])
-                            first = False
-                            out = FrameColumns(chunk_frames, out.data.shape[1])
-                        continue
-                    if status != 2:
-                        break
-                    nl = data.find(b"\n", pos)
-                    stop = end if nl < 0 else nl + 1
-                    lineno += 1
-                    text = data[pos:stop].decode("latin-1")
-                    n_before = out.n
-                    try:
-                        _asc_line(text, lineno, st, out)
-                    except (IndexError, ValueError, OverflowError):
-                        raise _LineError(lineno, f"cannot parse {text.strip()[:60]!r}") from None
-                    if nl < 0 and out.n > n_before:
-                        if out.dlc[out.n - 1] > 0 and len(text.split()[-1]) == 1:
-                            # ends in a lone digit: a cut inside a byte ("A" of "AB") would read as a wrong value
-                            out.n = n_before
-                            st.notes.append(f"line {lineno} (the last) has no end-of-line and ends in a lone digit: "
-                                            "its frame was not read, as the file was probably cut there")
-                        else:
-                            st.notes.append(f"line {lineno} (the last) has no end-of-line: if the file was cut "
-                                            "there, its frame may be incomplete")
-                    pos = stop
-                rest = data[pos:]
-        except _LineError as exc:
-            fault = f"line {exc.lineno}: {exc.msg}"
-        except (EOFError, OSError, gzip.BadGzipFile) as exc:
-            fault = f"after line {lineno}: cannot read: {exc}"
-    if fault is not None and not keep_going:
-        raise TcalError(fault, path=path)
+                        yield out.frames(src, st.start, st.notes if first else [])
+                        first = False
+                        out = FrameColumns(chunk_frames, out.data.shape[1])
+                    continue
+                if status != 2:
+                    break
+                nl = data.find(b"\n", pos)
+                stop = end if nl < 0 else nl + 1
+                lineno += 1
+                text = data[pos:stop].decode("latin-1")
+                n_before = out.n
+                try:
+                    _asc_line(text, lineno, st, out)
+                except (IndexError, ValueError, OverflowError):
+                    raise _LineError(lineno, f"cannot parse {text.strip()[:60]!r}") from None
+                if nl < 0 and out.n > n_before:
+                    if out.dlc[out.n - 1] > 0 and len(text.split()[-1]) == 1:
+                        # ends in a lone digit: a cut inside a byte ("A" of "AB") would read as a wrong value
+                        out.n = n_before
+                        st.notes.append(f"line {lineno} (the last) has no end-of-line and ends in a lone digit: "
+                                        "its frame was not read, as the file was probably cut there")
+                    else:
+                        st.notes.append(f"line {lineno} (the last) has no end-of-line: if the file was cut "
+                                        "there, its frame may be incomplete")
+                pos = stop
+            blocks.rest = data[pos:]
+    except (_LineError, EOFError, OSError, gzip.BadGzipFile) as exc:
+        fault = _fault(exc, lineno, path, keep_going)
     yield out.frames(src, st.start, st.notes if first else [])
     if fault is not None:
         raise PartialDataError(fault, path=path)
+
+
+class _TextBlocks:
+    """A text log (gunzipped for .gz) in blocks of `size` bytes; each block begins with what the reader left
+    unparsed of the one before (it sets `rest` before taking the next); `eof` is set with the last block."""
+
+    def __init__(self, path: Path, size: int = 8 << 20) -> None:
+        self.fh = (gzip.open if path.name.lower().endswith(".gz") else open)(path, "rb")
+        self.size, self.rest, self.eof = size, b"", False
+
+    def __iter__(self) -> Iterator[bytes]:
+        with self.fh:
+            while not self.eof:
+                more = self.fh.read(self.size)
+                self.eof = not more
+                yield self.rest + more
+
+
+def _fault(exc: Exception, lineno: int, path: Path, keep_going: bool) -> str:
+    """What stopped a text reader (a line it cannot parse, or a read error after line `lineno`): a TcalError,
+    or with `keep_going` the message of the PartialDataError raised after the frames read before it."""
+    if isinstance(exc, _LineError):
+        fault = f"line {exc.lineno}: {exc.msg}"
+    else:
+        fault = f"after line {lineno}: cannot read: {exc}"
+    if not keep_going:
+        raise TcalError(fault, path=path) from None
+    return fault
 
 
 class _LineError(Exception):
@@ -749,64 +767,53 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     fault: str | None = None
     lineno = 0
     out = _CandumpOut(min(chunk_frames, 65536))
-    block = 8 << 20
-    opener = gzip.open if path.name.lower().endswith(".gz") else open
-    with opener(path, "rb") as fh:
-        try:
-            rest = b""
-            eof = False
-            while not eof:
-                more = fh.read(block)
-                eof = not more
-                data = rest + more
-                buf = np.frombuffer(data, np.uint8)
-                pos, end = 0, len(data)
-                while True:
-                    n0 = out.n
-                    with np.errstate(over="ignore"):  # FNV hashing wraps on purpose (plain-Python fallback)
-                        status, pos, out.n, lines = _scan_candump(buf, pos, end, out.n, out.t, out.h, out.hpos,
-                                                                  out.id, out.ext, out.dlc, out.data, out.fd, out.cnt)
-                    lineno += lines
-                    if out.n > n0:  # names of interfaces first seen in this block
-                        hs, idx = np.unique(out.h[n0:out.n], return_index=True)
-                        for hv, i in zip(hs.tolist(), idx.tolist(), strict=True):
-                            if hv not in hash_names:
-                                s0 = int(out.hpos[n0 + i])
-                                s1 = s0
-                                while s1 < end and data[s1] not in b" \t\r\n":
-                                    s1 += 1
-                                hash_names[hv] = data[s0:s1].decode("latin-1")
-                    if status == 3:
-                        out.widen()
-                    elif status == 1:
+    blocks = _TextBlocks(path)
+    try:
+        for data in blocks:
+            buf = np.frombuffer(data, np.uint8)
+            pos, end = 0, len(data)
+            while True:
+                n0 = out.n
+                with np.errstate(over="ignore"):  # FNV hashing wraps on purpose (plain-Python fallback)
+                    status, pos, out.n, lines = _scan_candump(buf, pos, end, out.n, out.t, out.h, out.hpos,
+                                                              out.id, out.ext, out.dlc, out.data, out.fd, out.cnt)
+                lineno += lines
+                if out.n > n0:  # names of interfaces first seen in this block
+                    hs, idx = np.unique(out.h[n0:out.n], return_index=True)
+                    for hv, i in zip(hs.tolist(), idx.tolist(), strict=True):
+                        if hv not in hash_names:
+                            s0 = int(out.hpos[n0 + i])
+                            s1 = s0
+                            while s1 < end and data[s1] not in b" \t\r\n":
+                                s1 += 1
+                            hash_names[hv] = data[s0:s1].decode("latin-1")
+                if status == 3:
+                    out.widen()
+                elif status == 1:
+                    if out.cap < chunk_frames:
+                        out = out.grown(chunk_frames)
+                        continue
+                    yield out.frames(src, hash_names, names)
+                    out = _CandumpOut(chunk_frames, out.data.shape[1])
+                elif status == 2 or (status == 0 and blocks.eof and pos < end):
+                    nl = data.find(b"\n", pos)
+                    stop = end if nl < 0 else nl + 1
+                    if nl < 0 and data[pos:stop].strip():
+                        unterminated = lineno + 1
+                    if out.n >= out.cap:
                         if out.cap < chunk_frames:
                             out = out.grown(chunk_frames)
-                            continue
-                        yield out.frames(src, hash_names, names)
-                        out = _CandumpOut(chunk_frames, out.data.shape[1])
-                    elif status == 2 or (status == 0 and eof and pos < end):
-                        nl = data.find(b"\n", pos)
-                        stop = end if nl < 0 else nl + 1
-                        if nl < 0 and data[pos:stop].strip():
-                            unterminated = lineno + 1
-                        if out.n >= out.cap:
-                            if out.cap < chunk_frames:
-                                out = out.grown(chunk_frames)
-                            else:
-                                yield out.frames(src, hash_names, names)
-                                out = _CandumpOut(chunk_frames, out.data.shape[1])
-                        lineno += 1
-                        _candump_line(data[pos:stop].decode("latin-1"), lineno, out, hash_names)
-                        pos = stop
-                    else:
-                        break
-                rest = data[pos:]
-        except _LineError as exc:
-            fault = f"line {exc.lineno}: {exc.msg}"
-        except (EOFError, OSError, gzip.BadGzipFile) as exc:
-            fault = f"after line {lineno}: cannot read: {exc}"
-    if fault is not None and not keep_going:
-        raise TcalError(fault, path=path)
+                        else:
+                            yield out.frames(src, hash_names, names)
+                            out = _CandumpOut(chunk_frames, out.data.shape[1])
+                    lineno += 1
+                    _candump_line(data[pos:stop].decode("latin-1"), lineno, out, hash_names)
+                    pos = stop
+                else:
+                    break
+            blocks.rest = data[pos:]
+    except (_LineError, EOFError, OSError, gzip.BadGzipFile) as exc:
+        fault = _fault(exc, lineno, path, keep_going)
     last = out.frames(src, hash_names, names)
     if names.mapping and any(not k.endswith(str(v)) for k, v in names.mapping.items()):
         last.notes.append(names.note())
