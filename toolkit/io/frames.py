@@ -41,32 +41,18 @@ class Frames:
         return int(self.time.shape[0])
 
     @classmethod
+    def allocate(cls, n: int, width: int = 8, **meta: object) -> Frames:
+        """`n` rows to fill in place (payload zeroed); `meta`: counts, start_time, source, notes."""
+        return cls(np.empty(n), np.empty(n, np.int16), np.empty(n, np.uint32), np.empty(n, bool),
+                   np.empty(n, np.uint8), np.zeros((n, width), np.uint8), np.empty(n, bool), **meta)
+
+    @classmethod
     def empty(cls, width: int = 8, source: str = "") -> Frames:
         """A log with no frames."""
-        return cls(
-            time=np.zeros(0), channel=np.zeros(0, np.int16), arbitration_id=np.zeros(0, np.uint32),
-            is_extended=np.zeros(0, bool), dlc=np.zeros(0, np.uint8), data=np.zeros((0, width), np.uint8),
-            is_fd=np.zeros(0, bool), source=source,
-        )
+        return cls.allocate(0, width, source=source)
 
     def select(self, mask: np.ndarray) -> Frames:
         """Rows where `mask` is true (counts and metadata kept)."""
         return Frames(self.time[mask], self.channel[mask], self.arbitration_id[mask], self.is_extended[mask],
                       self.dlc[mask], self.data[mask], self.is_fd[mask], self.n_error, self.n_remote,
                       self.start_time, self.source, list(self.notes))
-
-    @staticmethod
-    def concat(parts: list[Frames]) -> Frames:
-        """Join chunks (widths are padded to the widest)."""
-        if not parts:
-            return Frames.empty()
-        width = max(p.data.shape[1] for p in parts)
-        datas = [np.pad(p.data, ((0, 0), (0, width - p.data.shape[1]))) for p in parts]
-        f0 = parts[0]
-        return Frames(
-            np.concatenate([p.time for p in parts]), np.concatenate([p.channel for p in parts]),
-            np.concatenate([p.arbitration_id for p in parts]), np.concatenate([p.is_extended for p in parts]),
-            np.concatenate([p.dlc for p in parts]), np.concatenate(datas), np.concatenate([p.is_fd for p in parts]),
-            sum(p.n_error for p in parts), sum(p.n_remote for p in parts), f0.start_time, f0.source,
-            [n for p in parts for n in p.notes],
-        )

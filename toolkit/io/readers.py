@@ -275,9 +275,7 @@ class _Accumulator:
             return
         if self.buf is None:
             h = self.hint
-            self.buf = Frames(np.empty(h), np.empty(h, np.int16), np.empty(h, np.uint32), np.empty(h, bool),
-                              np.empty(h, np.uint8), np.zeros((h, chunk.data.shape[1]), np.uint8),
-                              np.empty(h, bool), 0, 0, chunk.start_time, chunk.source, [])
+            self.buf = Frames.allocate(h, chunk.data.shape[1], start_time=chunk.start_time, source=chunk.source)
         b = self.buf
         if chunk.data.shape[1] > b.data.shape[1]:
             wide = np.zeros((self.hint, chunk.data.shape[1]), np.uint8)
@@ -310,14 +308,12 @@ class _Accumulator:
 
 
 def _concat_consuming(parts: list[Frames]) -> Frames:
-    """Frames.concat that frees each chunk once copied (peak ≈ result + one chunk, not twice the log)."""
-    n = sum(len(p) for p in parts)
-    width = max(p.data.shape[1] for p in parts)
-    f0 = parts[0]
-    out = Frames(np.empty(n), np.empty(n, np.int16), np.empty(n, np.uint32), np.empty(n, bool),
-                 np.empty(n, np.uint8), np.zeros((n, width), np.uint8), np.empty(n, bool),
-                 sum(p.n_error for p in parts), sum(p.n_remote for p in parts), f0.start_time, f0.source,
-                 [note for p in parts for note in p.notes])
+    """Join chunks (payloads padded to the widest), freeing each once copied (peak ≈ result + one chunk, not
+    twice the log)."""
+    out = Frames.allocate(sum(len(p) for p in parts), max(p.data.shape[1] for p in parts),
+                          n_error=sum(p.n_error for p in parts), n_remote=sum(p.n_remote for p in parts),
+                          start_time=parts[0].start_time, source=parts[0].source,
+                          notes=[note for p in parts for note in p.notes])
     row = 0
     while parts:
         p = parts.pop(0)
