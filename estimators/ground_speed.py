@@ -266,11 +266,12 @@ def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, ma
 
     Returns the decode stats with `speed_estimate` (measured fraction, longest IMU-only gap, largest 1σ, bias).
     """
-    from tcal.toolkit.io.decode import check_output, decode_log, write_signals
+    from tcal.toolkit.io.decode import OUTPUT_SUFFIXES, decode_log, write_signals
     from tcal.toolkit.io.reference import decode_files
+    from tcal.toolkit.outputs import check_output
     from tcal.toolkit.params import MachineParams
 
-    check_output(out_path)
+    check_output(out_path, OUTPUT_SUFFIXES, "output table")
     result = decode_log(log_path, *decode_files(log_path, dbc, mapping), **options)
     sig = result.signals.copy()
     est = estimate_from_signals(sig, machine or MachineParams(), source=str(log_path))

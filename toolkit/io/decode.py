@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import PartialDataError, TcalError
+from ..outputs import check_output
 from . import j1939 as _j1939
 from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
 from .frames import Frames
@@ -512,13 +513,6 @@ def check_window(rate: float | None, start: float | None, stop: float | None) ->
         raise TcalError(f"--start ({start:g} s) must be before --stop ({stop:g} s)")
 
 
-def check_output(path: str | Path) -> Path:
-    """TcalError unless `path` ends in .parquet or .csv and can be written (`outputs.check_output`)."""
-    from ..outputs import check_output as check
-
-    return check(path, OUTPUT_SUFFIXES, "output table")
-
-
 def add_timestamp(signals: Any, start_time_utc: str | None, path: str | Path | None = None) -> Any:
     """`signals` with a `timestamp` column (UTC, pandas datetime64[ns, UTC]) = start + `time`, after `time`."""
     import pandas as pd
@@ -545,7 +539,7 @@ def write_signals(signals: Any, path: str | Path, *, units: dict[str, str] | Non
 
     from ..atomic import atomic_path, write_text_atomic
 
-    path = check_output(path)
+    path = check_output(path, OUTPUT_SUFFIXES, "output table")
     meta = {k: v for k, v in (("start_time", start_time_utc), ("source", source)) if v is not None}
     with atomic_path(path) as tmp:
         if path.suffix.lower() == ".parquet":
@@ -608,7 +602,7 @@ def decode_to_file(log_path: str | Path, out_path: str | Path, dbc: str | Path |
     A log none of whose frames the DBC knows is a TcalError (no empty file). `absolute_time` adds a UTC
     `timestamp` column (TcalError if the log records no absolute start).
     """
-    check_output(out_path)
+    check_output(out_path, OUTPUT_SUFFIXES, "output table")
     dbc_p, map_p = decode_files(log_path, dbc, mapping)
     if all_signals:
         map_p = mapping  # no reference mapping with --all-signals
