@@ -91,15 +91,11 @@ def load_config(path: str | os.PathLike[str]) -> dict[str, str]:
 
 
 def _reference_default(kind: str, log_path: str | os.PathLike[str] | None) -> Setting:
-    from importlib.resources import files
+    from .io.reference import builtin_file, reference_file
 
-    names = {"dbc": "reference_machine.dbc", "map": "reference_map.toml", "machine": "reference_machine.toml",
-             "cal": "reference_force_cal.json"}
-    if log_path is not None:
-        near = Path(log_path).resolve().parent / names[kind]
-        if near.is_file():
-            return Setting(kind, str(near), "next to the log")
-    return Setting(kind, str(Path(str(files("tcal.toolkit") / "data" / names[kind]))), "built in")
+    ref = "mapping" if kind == "map" else kind
+    path = reference_file(ref, log_path, None)
+    return Setting(kind, str(path), "built in" if path == builtin_file(ref) else "next to the log")
 
 
 def resolve_settings(log_path: str | os.PathLike[str] | None, flags: dict[str, Any] | None = None, *,
