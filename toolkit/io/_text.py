@@ -306,8 +306,7 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
     first = True
     blocks = _TextBlocks(path)
     try:
-        for data in blocks:
-            buf = np.frombuffer(data, np.uint8)
+        for data, buf in blocks:
             pos, end = 0, len(data)
             while True:
                 if st.fast:
@@ -356,19 +355,21 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
 
 
 class _TextBlocks:
-    """A text log (gunzipped for .gz) in blocks of `size` bytes; each block begins with what the reader left
-    unparsed of the one before (it sets `rest` before taking the next); `eof` is set with the last block."""
+    """A text log (gunzipped for .gz) in blocks of `size` bytes, each as bytes and as a uint8 array; each block
+    begins with what the reader left unparsed of the one before (it sets `rest` before taking the next); `eof`
+    is set with the last block."""
 
     def __init__(self, path: Path, size: int = 8 << 20) -> None:
         self.fh = (gzip.open if path.name.lower().endswith(".gz") else open)(path, "rb")
         self.size, self.rest, self.eof = size, b"", False
 
-    def __iter__(self) -> Iterator[bytes]:
+    def __iter__(self) -> Iterator[tuple[bytes, np.ndarray]]:
         with self.fh:
             while not self.eof:
                 more = self.fh.read(self.size)
                 self.eof = not more
-                yield self.rest + more
+                data = self.rest + more
+                yield data, np.frombuffer(data, np.uint8)
 
 
 def _fault(exc: Exception, lineno: int, path: Path, keep_going: bool) -> str:
@@ -769,8 +770,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     out = _CandumpOut(min(chunk_frames, 65536))
     blocks = _TextBlocks(path)
     try:
-        for data in blocks:
-            buf = np.frombuffer(data, np.uint8)
+        for data, buf in blocks:
             pos, end = 0, len(data)
             while True:
                 n0 = out.n
