@@ -26,7 +26,7 @@ from __future__ import annotations
 import mmap
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -196,26 +196,16 @@ def _layout(f: _File) -> _Layout:
     start_ns, _tz, _dst, time_flags = struct.unpack_from("<QhhB", f.buf, hd.data)
     groups: list[_Group] = []
     dgs = []
-    seen_dg: set[int] = set()
-    dg_at = f.link(hd, 0, "first DG")
     seen_cn: set[int] = set()
-    while dg_at:
-        if dg_at in seen_dg:
-            raise _Bad(f"the DG chain loops back to file byte {dg_at}")
-        seen_dg.add(dg_at)
-        dg = f.block(dg_at, (b"DG",), f"DG chain (data group {len(dgs)})")
+    for dg_at, dg in _chain(f, f.link(hd, 0, "first DG"), b"DG", "the DG chain",
+                            lambda: f"DG chain (data group {len(dgs)})"):
         f.need(dg, 1)
         rid_size = f.buf[dg.data]
         if rid_size not in (0, 1, 2, 4, 8):
             raise _Bad(f"##DG block at file byte {dg_at}: record id size {rid_size} (must be 0, 1, 2, 4 or 8)")
-        cg_at = f.link(dg, 1, "first CG")
         mine: list[_Group] = []
-        seen_cg: set[int] = set()
-        while cg_at:
-            if cg_at in seen_cg:
-                raise _Bad(f"the CG chain of the DG block at file byte {dg_at} loops back to file byte {cg_at}")
-            seen_cg.add(cg_at)
-            cg = f.block(cg_at, (b"CG",), f"CG chain of the DG block at file byte {dg_at}")
+        cg_what = f"CG chain of the DG block at file byte {dg_at}"
+        for cg_at, cg in _chain(f, f.link(dg, 1, "first CG"), b"CG", f"the {cg_what}", cg_what):
             f.need(cg, 32)
             rid, cycles, flags, _sep, nbytes, ninval = struct.unpack_from("<QQHH4xII", f.buf, cg.data)
             if flags & _CG_REMOTE_MASTER:
@@ -227,13 +217,24 @@ def _layout(f: _File) -> _Layout:
             g.kind = "vlsd" if flags & _CG_VLSD else _bus_kind(chans)
             groups.append(g)
             mine.append(g)
-            cg_at = f.link(cg, 0, "next CG")
         if rid_size == 0 and len(mine) > 1:
             raise _Bad(f"##DG block at file byte {dg_at}: {len(mine)} channel groups in a sorted data group "
                        f"(record id size 0)")
         dgs.append((dg_at, int(rid_size), f.link(dg, 2, "data"), mine))
-        dg_at = f.link(dg, 0, "next DG")
     return _Layout(ver, unfinished, int(unfin_flags), int(start_ns), bool(time_flags & 1), groups, dgs)
+
+
+def _chain(f: _File, at: int, kind: bytes, chain: str, what: str | Callable[[], str]) -> Iterator[tuple[int, _Block]]:
+    """(file byte, block) of each block of a linked list of `kind` blocks (link 0 = the next one), checked by
+    `f.block` (`what`, or what it returns, names the place); a list that loops back is an error naming the byte."""
+    seen: set[int] = set()
+    while at:
+        if at in seen:
+            raise _Bad(f"{chain} loops back to file byte {at}")
+        seen.add(at)
+        blk = f.block(at, (kind,), what() if callable(what) else what)
+        yield at, blk
+        at = f.link(blk, 0, f"next {kind.decode()}")
 
 
 def _chan_chain(f: _File, at: int, seen: set[int], depth: int) -> list[_Chan]:

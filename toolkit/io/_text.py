@@ -409,16 +409,31 @@ def _asc_id(text: str, base: int, lineno: int) -> tuple[int, bool]:
     return v & 0x1FFFFFFF, ext
 
 
+def _asc_error_frame(tok: list[str], at: int, rows: FrameColumns, lineno: int, short: str) -> bool:
+    """True (and counted) if the line is an ErrorFrame at token `at`; a line that ends before it is `short`."""
+    if len(tok) <= at:
+        raise _LineError(lineno, short)
+    if tok[at].lower() != "errorframe":
+        return False
+    rows.n_error += 1
+    return True
+
+
+def _asc_channel(text: str, lineno: int) -> int:
+    """ASC's 1-based channel number → 0-based."""
+    try:
+        return int(text) - 1
+    except ValueError:
+        raise _LineError(lineno, f"bad channel {text!r}") from None
+
+
 def _asc_classic(tok: list[str], t: float, base: int, rows: FrameColumns, lineno: int) -> None:
     # <time> <ch> <id> <Rx|Tx> d <dlc> <bytes...> [Length = ...]   |   <time> <ch> ErrorFrame ...
-    if len(tok) < 3:
-        raise _LineError(lineno, "frame line ends after the channel")
-    if tok[2].lower() == "errorframe":
-        rows.n_error += 1
+    if _asc_error_frame(tok, 2, rows, lineno, "frame line ends after the channel"):
         return
     if len(tok) < 4 or tok[3] not in ("Rx", "Tx"):
         return  # Statistic:, J1939TP and other events
-    ch = int(tok[1]) - 1
+    ch = _asc_channel(tok[1], lineno)
     if len(tok) < 5:
         raise _LineError(lineno, "frame line ends after the direction")
     if tok[4][:1].lower() == "r":
@@ -454,15 +469,9 @@ def _asc_classic(tok: list[str], t: float, base: int, rows: FrameColumns, lineno
 
 def _asc_fd(tok: list[str], t: float, base: int, rows: FrameColumns, lineno: int) -> None:
     # <time> CANFD <ch> <Rx|Tx> <id> [name] <brs> <esi> <dlc> <data_length> <bytes...> <duration> ...
-    if len(tok) < 5:
-        raise _LineError(lineno, "CANFD line too short")
-    if tok[4].lower() == "errorframe":
-        rows.n_error += 1
+    if _asc_error_frame(tok, 4, rows, lineno, "CANFD line too short"):
         return
-    try:
-        ch = int(tok[2]) - 1
-    except ValueError:
-        raise _LineError(lineno, f"bad channel {tok[2]!r}") from None
+    ch = _asc_channel(tok[2], lineno)
     can_id, ext = _asc_id(tok[4], base, lineno)
     i = 5 if len(tok) > 5 and tok[5].isdigit() else 6
     if len(tok) < i + 4:
