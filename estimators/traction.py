@@ -66,7 +66,7 @@ def relaxation_slip(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, r_d: f
     a_i = 1 / (1 + dt |v|_floor / B) and c_i = dt (r_d ω_i − v_i) / B, solved in closed form block by block:
     κ_i = P_i (κ_s + Σ_{j≤i} a_j c_j / P_j) with P_i = Π a_j from the block start s. A block ends before P
     would fall below e^−RELAX_LOG_SPAN (for the smallest a over the wheels, so for every wheel), far from
-    underflow; the result equals the step-by-step loop to rounding (tests/estimators/test_traction.py)."""
+    underflow; the result equals the step-by-step loop to rounding (tests/estimators/test_relaxation_slip.py)."""
     omega = np.asarray(omega, dtype=float)
     n = len(time)
     out = np.empty((n, omega.shape[1]))
