@@ -148,6 +148,9 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
         rd_gain = 0.0
         bk_gain = np.zeros(4)
         w_meas_prev = np.zeros(4)
+        p_al = np.zeros(4)  # the estimator's aligning filter on the pressure and wheel-speed readings
+        w_al = np.zeros(4)
+        al_alpha = 1.0 - np.exp(-dtc / CTL[s, L.C_ALIGN]) if CTL[s, L.C_ALIGN] > 0.0 else 1.0
         if tb_on:
             rng, z = pm_normal(rng)
             tq_gain = CTL[s, L.C_TQSCALE] * z
@@ -268,13 +271,21 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
                                 rng, z = pm_normal(rng)
                                 p_m, _pl = sensor(caliper(pfoot, ptc[i]), 0.0, 1.0, 0.0, 0.0,
                                                   CTL[s, L.C_BPNOISE] * pmax, z, CTL[s, L.C_BPQ] * pmax)
-                                tb_sum += kb * (1.0 + bk_gain[i]) * p_m
                                 rng, z = pm_normal(rng)
                                 w_m, _wl = sensor(w[i], 0.0, 1.0, 0.0, 0.0, CTL[s, L.C_WSNOISE], z,
                                                   CTL[s, L.C_WSQ])
+                                if not tb_init:
+                                    p_al[i] = p_m
+                                    w_al[i] = w_m
+                                # the estimator filters these readings like the drive-torque signal's lag, so
+                                # every term of the balance is equally late (a lag between the large terms of a
+                                # small difference biases the gradient)
+                                p_al[i] += al_alpha * (p_m - p_al[i])
+                                w_al[i] += al_alpha * (w_m - w_al[i])
+                                tb_sum += kb * (1.0 + bk_gain[i]) * p_al[i]
                                 if tb_init:
-                                    wd_sum += (w_m - w_meas_prev[i]) / dtc
-                                w_meas_prev[i] = w_m
+                                    wd_sum += (w_al[i] - w_meas_prev[i]) / dtc
+                                w_meas_prev[i] = w_al[i]
                                 if w_m < CTL[s, L.C_WSTOP]:
                                     moving = False
                             # a wheel its brake holds at rest takes less than k_b·p: the balance says nothing

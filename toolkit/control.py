@@ -155,6 +155,9 @@ class FeedbackParams:
       brake-gain error (σ `brake_gain_error`, relative), pressure-sensor noise and resolution
       (`brake_pressure_noise`, `brake_pressure_quantum` × the maximum pressure); wheel-speed noise and
       resolution (`wheel_speed_noise`, `wheel_speed_quantum`, rad/s) that the inertia term differentiates;
+      the estimator passes the pressure and wheel-speed readings through a first-order filter `align_tau` (s;
+      default = the torque lag) so that every term of the balance is equally late — a 10 ms lag of T_E alone
+      biased κ̂ low by 0.05 (docs/model.md);
       errors of the wheel inertia (σ `inertia_error`) and rolling radius (σ `radius_error`), relative. The brake
       torque is taken as k̂_b·p̂ (kinetic friction, forward rotation); a wheel the brake holds at rest takes
       less, so while any wheel reads slower than `stop_speed` (rad/s) the estimate keeps its last value.
@@ -192,6 +195,7 @@ class FeedbackParams:
     stop_speed: float = 0.02  # rad/s: a wheel measured slower is taken as held by its brake (estimate held)
     held_tau: float = 0.1  # s, "estimated": low-pass on the pressure-based force while a wheel is held
     held_weight: float = 0.3  # "estimated": weight of the ES's regression step while a wheel is held
+    align_tau: float = 0.01  # s, torque balance: first-order filter on the pressure and wheel-speed readings
 
     def __post_init__(self) -> None:
         if self.source not in FEEDBACKS:
@@ -199,7 +203,7 @@ class FeedbackParams:
         for name in ("noise", "lag", "bias", "torque_scale", "torque_offset", "torque_noise", "torque_lag",
                      "torque_quantum", "brake_gain_error", "brake_pressure_noise", "brake_pressure_quantum",
                      "wheel_speed_noise", "wheel_speed_quantum", "inertia_error", "radius_error", "stop_speed",
-                     "held_weight"):
+                     "held_weight", "align_tau"):
             if getattr(self, name) < 0:
                 raise TcalError(f"feedback {name} must be >= 0, got {getattr(self, name)}")
         for name in ("bias_tau", "crossover_tau", "held_tau"):

@@ -24,8 +24,8 @@ MACHINE_KEYS = (
  C_FB, C_FBNOISE, C_FBLAG, C_FBBIAS, C_FBBTAU, C_SEED, C_PREF, C_SIGNIF,
  # the torque-balance feedback and its fusion with the pressure-based force (FeedbackParams)
  C_FBXTAU, C_TQSCALE, C_TQOFF, C_TQNOISE, C_TQLAG, C_TQQ, C_BGERR, C_BPNOISE, C_BPQ, C_WSNOISE, C_WSQ, C_IWERR,
- C_RDERR, C_WSTOP, C_HTAU, C_HWEIGHT) = range(53)
-NCTL = 53
+ C_RDERR, C_WSTOP, C_HTAU, C_HWEIGHT, C_ALIGN) = range(54)
+NCTL = 54
 # C_FB: the feedback source, control.FEEDBACKS.index(source)
 FB_IDEAL, FB_ESTIMATED, FB_PRESSURE, FB_TORQUE = 0, 1, 2, 3
 DEMOD_DITHER, DEMOD_SLIP = 0, 1

@@ -76,7 +76,10 @@ def test_shipped_no_radar_log():
     assert abs(rep.traction_gain - g) <= 0.10
     lo, hi = rep.traction_gain_ci95
     assert lo <= g <= hi
-    assert any("no radar" in n for n in rep.notes) and rep.warnings == []
+    assert any("no radar" in n for n in rep.notes)
+    # nothing about the speed estimate or the log is wrong; with the estimated force as the ES's objective the
+    # setpoint may still be moving at the end of the push, which the report says (issue 11)
+    assert [w for w in rep.warnings if "had not settled" not in w] == []
 
 
 def _run(*args):

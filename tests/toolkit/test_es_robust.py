@@ -93,7 +93,7 @@ def family_feedback(family):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 11 criterion unmet: with the pressure-based force fused with the "
-                   "wheels' torque balance 180/200 = 90 % of the grid reach 97 % (pressure alone 167/200): the "
+                   "wheels' torque balance 182/200 = 91 % of the grid reach 97 % (pressure alone 167/200): the "
                    "brakes hold the wheels at rest most of a stalled push, where the balance says nothing "
                    "(docs/model.md)")
 def test_family_grid_with_estimated_feedback(family_feedback):
@@ -102,7 +102,7 @@ def test_family_grid_with_estimated_feedback(family_feedback):
 
 def test_torque_balance_fusion_improves_on_the_pressure_based_force(family_feedback):
     """Fusing the wheels' torque balance into the pressure-based force (the paper's §8 objective alone) lifts the
-    worst case of the family (measured 0.90 vs 0.78 of the best fixed force) and does not pass fewer cases."""
+    worst case of the family (measured 0.87 vs 0.78 of the best fixed force) and does not pass fewer cases."""
     est, pres = family_feedback["estimated"], family_feedback["pressure"]
     assert est.pass_share >= pres.pass_share
     assert est.worst_ratio > pres.worst_ratio + 0.05
@@ -166,3 +166,26 @@ def test_complementary_fusion_level_from_low_dither_band_from_high():
     assert abs(out[late].mean() - 0.5) < 0.003  # J_high alone: 0.67
     amp = np.dot(out[late] - out[late].mean(), dither[late]) / np.dot(dither[late], dither[late])
     assert amp == pytest.approx(0.015, abs=0.0015)  # J_low alone: 0.010
+
+
+EXACT_BALANCE = dict(noise=0.0, bias=0.0, lag=0.0, torque_scale=0.0, torque_offset=0.0, torque_noise=0.0,
+                     torque_lag=0.0, torque_quantum=0.0, brake_gain_error=0.0, brake_pressure_noise=0.0,
+                     brake_pressure_quantum=0.0, wheel_speed_noise=0.0, wheel_speed_quantum=0.0, inertia_error=0.0,
+                     radius_error=0.0)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_aligning_the_balance_removes_the_drive_torque_lag_bias(scenario):
+    """With every other error zero, a 10 ms lag of the drive-torque signal alone biases κ̂ low (the converter's
+    torque swings with each spin-up, and ΣF_x is the small difference of the lagged T_E and the unlagged brake
+    torques); filtering the pressure and wheel-speed readings with the same lag (`align_tau`) makes every term of
+    the balance equally late, and κ̂ ends where it ends with no error at all. (A filter without the lag biases
+    it the other way: the alignment must match the signal chain's lag.)"""
+    fbs = [FeedbackParams(source="estimated", **EXACT_BALANCE, align_tau=0.0),
+           FeedbackParams(source="estimated", **{**EXACT_BALANCE, "torque_lag": 0.01}, align_tau=0.01),
+           FeedbackParams(source="estimated", **{**EXACT_BALANCE, "torque_lag": 0.01}, align_tau=0.0)]
+    r = run_scenarios(MachineParams(), get_scenario(scenario), [Controller(True, 0.4, PIDParams(), ESParams(), f)
+                                                                for f in fbs])
+    exact, aligned, unaligned = r["kappa_hat_fl"][:, -1]
+    assert abs(aligned - exact) <= 0.01, (aligned, exact)
+    assert unaligned < exact - 0.03, (unaligned, exact)
