@@ -131,88 +131,67 @@ def _asc_line(line: str, lineno: int, st: _AscState, out: FrameColumns) -> None:
     # else: "CAN 1 Status:...", "Start of measurement", other buses and events
 
 
-def _scan_asc(buf, pos, end, n, t_out, ch_out, id_out, ext_out, dlc_out, data_out, fd_out, dlc2len):
-    """Compiled path for the common ASC line `<time> <ch> <id>[x] Rx|Tx d <dlc> <bytes...> [anything]`
-    (hex base). Returns (status, pos, n, lines) like _scan_candump (2: the line needs the Python parser)."""
-    cap = t_out.shape[0]
-    lines = 0
-    while pos < end:
-        e, le, p = _line(buf, pos, end)
-        if e >= end:
-            return 0, pos, n, lines
-        mant, nd, p, _ = _digits(buf, p, le, np.int64(0), 0)
-        if nd == 0 or p >= le or buf[p] != 46:
-            return 2, pos, n, lines
-        mant, nd, p, k = _digits(buf, p + 1, le, mant, nd)
-        if k == 0 or nd > 18 or mant > 9007199254740992 or p >= le or not _is_ws(buf[p]):
-            return 2, pos, n, lines
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        chn = 0
-        cd = 0
-        while p < le and 48 <= buf[p] <= 57 and cd < 6:
-            chn = chn * 10 + (buf[p] - 48)
-            cd += 1
-            p += 1
-        if cd == 0 or p >= le or not _is_ws(buf[p]):
-            return 2, pos, n, lines
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        cid, idn, p = _hex_int(buf, p, le)
-        if idn == 0 or idn > 8:
-            return 2, pos, n, lines
-        ext = False
-        if p < le and (buf[p] == 120 or buf[p] == 88):  # x / X
-            ext = True
-            p += 1
-        if p >= le or not _is_ws(buf[p]):
-            return 2, pos, n, lines
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        if p + 2 > le or not ((buf[p] == 82 or buf[p] == 84) and buf[p + 1] == 120):  # "Rx" / "Tx"
-            return 2, pos, n, lines
+def _asc_row(buf, p, le, n, cols):
+    """Compiled path for the common ASC line `<time> <ch> <id>[x] Rx|Tx d <dlc> <bytes...> [anything]` (hex
+    base), p at its first non-blank: (status, n) as _scan's line step takes it (2: the Python parser's line)."""
+    mant, nd, p, _ = _digits(buf, p, le, np.int64(0), 0)
+    if nd == 0 or p >= le or buf[p] != 46:
+        return 2, n
+    mant, nd, p, k = _digits(buf, p + 1, le, mant, nd)
+    p = _gap(buf, p, le)
+    if k == 0 or nd > 18 or mant > 9007199254740992 or p < 0:
+        return 2, n
+    chn = 0
+    cd = 0
+    while p < le and 48 <= buf[p] <= 57 and cd < 6:
+        chn = chn * 10 + (buf[p] - 48)
+        cd += 1
+        p += 1
+    p = _gap(buf, p, le)
+    if cd == 0 or p < 0:
+        return 2, n
+    cid, idn, p = _hex_int(buf, p, le)
+    if idn == 0 or idn > 8:
+        return 2, n
+    ext = False
+    if p < le and (buf[p] == 120 or buf[p] == 88):  # x / X
+        ext = True
+        p += 1
+    p = _gap(buf, p, le)
+    if p < 0:
+        return 2, n
+    if p + 2 > le or not ((buf[p] == 82 or buf[p] == 84) and buf[p + 1] == 120):  # "Rx" / "Tx"
+        return 2, n
+    p += 2
+    p = _gap(buf, p, le)
+    if p < 0:
+        return 2, n
+    if p + 1 >= le or buf[p] != 100 or not _is_ws(buf[p + 1]):  # "d"
+        return 2, n
+    p = _skip_ws(buf, p + 1, le)
+    if p >= le or _hexval(buf[p]) < 0 or (p + 1 < le and not _is_ws(buf[p + 1])):
+        return 2, n
+    nb = _ASC_DLC2LEN[_hexval(buf[p])]
+    if nb > 8:  # DLC code 9–15 on a classic line (CAN FD exported that way, or ISO's "8 bytes"): Python
+        return 2, n
+    p += 1
+    data_out = cols[4]
+    if n >= data_out.shape[0]:
+        return 1, n
+    for j in range(nb):
+        p = _gap(buf, p, le)
+        if p < 0 or p + 2 > le:
+            return 2, n
+        hi = _hexval(buf[p])
+        lo = _hexval(buf[p + 1])
+        if hi < 0 or lo < 0 or (p + 2 < le and not _is_ws(buf[p + 2])):
+            return 2, n
+        data_out[n, j] = hi * 16 + lo
         p += 2
-        if p >= le or not _is_ws(buf[p]):
-            return 2, pos, n, lines
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        if p + 1 >= le or buf[p] != 100 or not _is_ws(buf[p + 1]):  # "d"
-            return 2, pos, n, lines
-        p += 1
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        if p >= le or _hexval(buf[p]) < 0 or (p + 1 < le and not _is_ws(buf[p + 1])):
-            return 2, pos, n, lines
-        nb = dlc2len[_hexval(buf[p])]
-        if nb > 8:  # DLC code 9–15 on a classic line (CAN FD exported that way, or ISO's "8 bytes"): Python
-            return 2, pos, n, lines
-        p += 1
-        if n >= cap:
-            return 1, pos, n, lines
-        for j in range(nb):
-            q = p
-            while p < le and _is_ws(buf[p]):
-                p += 1
-            if p == q or p + 2 > le:
-                return 2, pos, n, lines
-            hi = _hexval(buf[p])
-            lo = _hexval(buf[p + 1])
-            if hi < 0 or lo < 0 or (p + 2 < le and not _is_ws(buf[p + 2])):
-                return 2, pos, n, lines
-            data_out[n, j] = hi * 16 + lo
-            p += 2
-        for j in range(nb, data_out.shape[1]):
-            data_out[n, j] = 0
-        t_out[n] = np.float64(mant) / (10.0 ** k)
-        ch_out[n] = chn - 1
-        id_out[n] = cid & 0x1FFFFFFF
-        ext_out[n] = ext
-        dlc_out[n] = nb
-        fd_out[n] = False
-        n += 1
-        pos = e + 1
-        lines += 1
-    return 0, pos, n, lines
+    for j in range(nb, data_out.shape[1]):
+        data_out[n, j] = 0
+    cols[6][n] = chn - 1
+    return 0, _put(cols, n, mant, k, cid, ext, nb, False)
 
 
 _ASC_DLC2LEN = np.array(_DLC2LEN, np.int64)
@@ -310,8 +289,8 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
             pos, end = 0, len(data)
             while True:
                 if st.fast:
-                    status, pos, out.n, lines = _scan_asc(buf, pos, end, out.n, out.t, out.ch, out.id, out.ext,
-                                                          out.dlc, out.data, out.fd, _ASC_DLC2LEN)
+                    status, pos, out.n, lines = _scan(buf, pos, end, out.n, (out.t, out.id, out.ext, out.dlc,
+                                                                             out.data, out.fd, out.ch))
                     lineno += lines
                 else:
                     status = 2 if pos < end and data.find(b"\n", pos) >= 0 else 0
@@ -552,6 +531,19 @@ def _is_ws(c):
     return c == 32 or c == 9
 
 
+def _skip_ws(buf, p, le):
+    """The position of the first non-blank at or after p (le if none)."""
+    while p < le and _is_ws(buf[p]):
+        p += 1
+    return p
+
+
+def _gap(buf, p, le):
+    """The position after the blanks at p, or -1 if there is no blank at p (a field must end in one)."""
+    q = _skip_ws(buf, p, le)
+    return q if q > p else -1
+
+
 def _line(buf, pos, end):
     """(e, le, p) of the line at pos: its newline (end if none yet), its end without a CR, its first non-blank."""
     e = pos
@@ -560,10 +552,7 @@ def _line(buf, pos, end):
     le = e
     if le > pos and buf[le - 1] == 13:
         le -= 1
-    p = pos
-    while p < le and _is_ws(buf[p]):
-        p += 1
-    return e, le, p
+    return e, le, _skip_ws(buf, pos, le)
 
 
 def _digits(buf, p, le, mant, nd):
@@ -589,109 +578,115 @@ def _hex_int(buf, p, le):
     return v, c, p
 
 
-def _scan_candump(buf, pos, end, n, t_out, h_out, hpos_out, id_out, ext_out, dlc_out, data_out, fd_out, cnt):
-    """Parse strict candump -L lines of buf[pos:end] into rows n...
+def _put(cols, n, mant, k, cid, ext, nb, fd):
+    """Row n of the columns both scanners store: time mant / 10**k (an exact integer mantissa < 2**53 over 10**k
+    is the correctly rounded value, as float() gives), identifier, extended flag, length, FD flag; returns n + 1."""
+    cols[0][n] = np.float64(mant) / (10.0 ** k)
+    cols[1][n] = cid & 0x1FFFFFFF
+    cols[2][n] = ext
+    cols[3][n] = nb
+    cols[5][n] = fd
+    return n + 1
+
+
+def _scan(buf, pos, end, n, cols):
+    """Parse the strict lines of buf[pos:end] into rows n... of `cols` (t, id, ext, dlc, data, fd, then the
+    format's own: ASC `ch` → `_asc_row` parses each line; candump `h`, `hpos`, `cnt` → `_candump_row`).
 
     Returns (status, pos, n, lines): 0 → every complete line consumed (pos at an unterminated rest), 1 → output
     full, 2 → the line at pos needs the Python parser, 3 → a CAN FD frame needs 64-wide rows. `lines` counts the
     lines consumed.
     """
-    cap = t_out.shape[0]
     lines = 0
     while pos < end:
         e, le, p = _line(buf, pos, end)
         if e >= end:
-            return 0, pos, n, lines
-        if p == le:
-            pos = e + 1
-            lines += 1
-            continue
-        if buf[p] != 40:  # "("
-            return 2, pos, n, lines
-        p += 1
-        mant, nd, p, _ = _digits(buf, p, le, np.int64(0), 0)
-        if nd == 0:
-            return 2, pos, n, lines
-        k = 0
-        if p < le and buf[p] == 46:  # "."
-            mant, nd, p, k = _digits(buf, p + 1, le, mant, nd)
-        # exact integer mantissa (< 2**53) / 10**k is the correctly rounded value, as float() gives
-        if nd > 18 or mant > 9007199254740992 or p >= le or buf[p] != 41:  # ")"
-            return 2, pos, n, lines
-        p += 1
-        q = p
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        if p == q:
-            return 2, pos, n, lines
-        h = np.uint64(_FNV_OFFSET)
-        s0 = p
-        while p < le and not _is_ws(buf[p]):
-            h = (h ^ np.uint64(buf[p])) * np.uint64(_FNV_PRIME)
-            p += 1
-        s1 = p
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        if p == s1:
-            return 2, pos, n, lines
-        cid, idn, p = _hex_int(buf, p, le)
-        if idn == 0 or idn > 8 or p >= le or buf[p] != 35:  # "#"
-            return 2, pos, n, lines
-        p += 1
-        isfd = False
-        remote = False
-        if p < le and buf[p] == 35:
-            isfd = True
-            p += 1
-            if p >= le or _hexval(buf[p]) < 0:
-                return 2, pos, n, lines
-            p += 1
-        elif p < le and buf[p] == 82:  # "R"
-            remote = True
-            p += 1
-            while p < le and 48 <= buf[p] <= 57:
-                p += 1
-        ds = p
-        if not remote:
-            while p < le and _hexval(buf[p]) >= 0:
-                p += 1
-        nh = p - ds
-        if nh % 2 == 1 or nh > (128 if isfd else 16):
-            return 2, pos, n, lines
-        q = p
-        while p < le and _is_ws(buf[p]):
-            p += 1
-        if p < le and p > q and (buf[p] == 82 or buf[p] == 84):  # direction R / T
-            p += 1
-            while p < le and _is_ws(buf[p]):
-                p += 1
-        if p != le:
-            return 2, pos, n, lines
-        if idn > 3 and (cid & 0x20000000) != 0:
-            cnt[0] += 1
-        elif remote:
-            cnt[1] += 1
+            break
+        # a tuple's length is a compile-time constant: numba keeps one branch in each specialisation
+        if len(cols) == 7:
+            status, n = _asc_row(buf, p, le, n, cols)
         else:
-            if n >= cap:
-                return 1, pos, n, lines
-            if isfd and data_out.shape[1] < 64:
-                return 3, pos, n, lines
-            nb = nh // 2
-            for j in range(nb):
-                data_out[n, j] = _hexval(buf[ds + 2 * j]) * 16 + _hexval(buf[ds + 2 * j + 1])
-            t_out[n] = np.float64(mant) / (10.0 ** k)
-            h_out[n] = h
-            hpos_out[n] = s0
-            id_out[n] = cid & 0x1FFFFFFF
-            ext_out[n] = idn > 3
-            dlc_out[n] = nb
-            fd_out[n] = isfd
-            n += 1
+            status, n = _candump_row(buf, p, le, n, cols)
+        if status != 0:
+            return status, pos, n, lines
         pos = e + 1
         lines += 1
     return 0, pos, n, lines
 
 
+def _candump_row(buf, p, le, n, cols):
+    """A strict candump -L line, p at its first non-blank: (status, n) as _scan's line step takes it."""
+    if p == le:
+        return 0, n
+    if buf[p] != 40:  # "("
+        return 2, n
+    p += 1
+    mant, nd, p, _ = _digits(buf, p, le, np.int64(0), 0)
+    if nd == 0:
+        return 2, n
+    k = 0
+    if p < le and buf[p] == 46:  # "."
+        mant, nd, p, k = _digits(buf, p + 1, le, mant, nd)
+    if nd > 18 or mant > 9007199254740992 or p >= le or buf[p] != 41:  # ")"
+        return 2, n
+    p = _gap(buf, p + 1, le)
+    if p < 0:
+        return 2, n
+    h = np.uint64(_FNV_OFFSET)
+    s0 = p
+    while p < le and not _is_ws(buf[p]):
+        h = (h ^ np.uint64(buf[p])) * np.uint64(_FNV_PRIME)
+        p += 1
+    p = _gap(buf, p, le)
+    if p < 0:
+        return 2, n
+    cid, idn, p = _hex_int(buf, p, le)
+    if idn == 0 or idn > 8 or p >= le or buf[p] != 35:  # "#"
+        return 2, n
+    p += 1
+    isfd = False
+    remote = False
+    if p < le and buf[p] == 35:
+        isfd = True
+        p += 1
+        if p >= le or _hexval(buf[p]) < 0:
+            return 2, n
+        p += 1
+    elif p < le and buf[p] == 82:  # "R"
+        remote = True
+        p += 1
+        while p < le and 48 <= buf[p] <= 57:
+            p += 1
+    ds = p
+    if not remote:
+        while p < le and _hexval(buf[p]) >= 0:
+            p += 1
+    nh = p - ds
+    if nh % 2 == 1 or nh > (128 if isfd else 16):
+        return 2, n
+    q = p
+    p = _skip_ws(buf, p, le)
+    if p < le and p > q and (buf[p] == 82 or buf[p] == 84):  # direction R / T
+        p = _skip_ws(buf, p + 1, le)
+    if p != le:
+        return 2, n
+    data_out, cnt = cols[4], cols[8]
+    if idn > 3 and (cid & 0x20000000) != 0:
+        cnt[0] += 1
+        return 0, n
+    if remote:
+        cnt[1] += 1
+        return 0, n
+    if n >= data_out.shape[0]:
+        return 1, n
+    if isfd and data_out.shape[1] < 64:
+        return 3, n
+    nb = nh // 2
+    for j in range(nb):
+        data_out[n, j] = _hexval(buf[ds + 2 * j]) * 16 + _hexval(buf[ds + 2 * j + 1])
+    cols[6][n] = h
+    cols[7][n] = s0
+    return 0, _put(cols, n, mant, k, cid, idn > 3, nb, isfd)
 
 
 class _CandumpOut(_Chunk):
@@ -784,8 +779,9 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
             while True:
                 n0 = out.n
                 with np.errstate(over="ignore"):  # FNV hashing wraps on purpose (plain-Python fallback)
-                    status, pos, out.n, lines = _scan_candump(buf, pos, end, out.n, out.t, out.h, out.hpos,
-                                                              out.id, out.ext, out.dlc, out.data, out.fd, out.cnt)
+                    status, pos, out.n, lines = _scan(buf, pos, end, out.n, (out.t, out.id, out.ext, out.dlc,
+                                                                             out.data, out.fd, out.h, out.hpos,
+                                                                             out.cnt))
                 lineno += lines
                 if out.n > n0:  # names of interfaces first seen in this block
                     hs, idx = np.unique(out.h[n0:out.n], return_index=True)
@@ -837,8 +833,10 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
 _COMPILED = False
 
 
-JIT_HELPERS = ("_hexval", "_is_ws", "_line", "_digits", "_hex_int")  # inlined into the scanners
-JIT_SCANNERS = ("_scan_candump", "_scan_asc")
+# inlined into the scanner
+JIT_HELPERS = ("_hexval", "_is_ws", "_skip_ws", "_gap", "_line", "_digits", "_hex_int", "_put", "_asc_row",
+               "_candump_row")
+JIT_SCANNERS = ("_scan",)
 
 
 def compile_scanners() -> bool:
@@ -856,6 +854,8 @@ def compile_scanners() -> bool:
     for name in JIT_HELPERS:
         g[name] = numba.njit(cache=True, inline="always")(g[name])
     for name in JIT_SCANNERS:
-        g[name] = numba.njit(cache=True, nogil=True)(g[name])
+        # _nrt=False: the scanner allocates nothing, and without numba's reference counting taking a column out of
+        # the `cols` tuple on every line is free (with it, the atomic increments cost the scanners ~20 %)
+        g[name] = numba.njit(cache=True, nogil=True, _nrt=False)(g[name])
     _COMPILED = True
     return True
