@@ -146,7 +146,7 @@ def _page_title(page: ReportPage, k: int, n: int) -> str:
             f"gain {s['traction_gain']:+.1%} (95 % {lo:+.1%} … {hi:+.1%})   κ_final {s['kappa_setpoint_final']:.3f}")
 
 
-def report_figure(pages: list[ReportPage], *, columns: bool = True) -> Any:
+def report_figure(pages: list[ReportPage]) -> Any:
     """A matplotlib Figure: 4 panel rows × one column per page (sharing x within a column)."""
     from matplotlib.figure import Figure
 

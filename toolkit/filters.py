@@ -24,16 +24,8 @@ def hold_last(values: np.ndarray, fill: float = 0.0) -> np.ndarray:
 
     Leading gaps take the first finite sample; a column with none takes `fill`.
     """
-    v = np.array(values, dtype=np.float64, copy=True)
-    flat = v.reshape(v.shape[0], -1)
-    for j in range(flat.shape[1]):
-        col = flat[:, j]
-        ok = np.isfinite(col)
-        if not ok.any():
-            col[:] = fill
-            continue
-        idx = np.where(ok, np.arange(col.size), 0)
-        np.maximum.accumulate(idx, out=idx)
-        idx[: int(np.argmax(ok))] = int(np.argmax(ok))
-        col[:] = col[idx]
-    return v
+    import pandas as pd
+
+    v = np.asarray(values, dtype=np.float64)
+    flat = pd.DataFrame(np.where(np.isfinite(v), v, np.nan).reshape(v.shape[0], -1))
+    return flat.ffill().bfill().fillna(fill).to_numpy().reshape(v.shape)

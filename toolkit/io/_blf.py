@@ -228,8 +228,8 @@ def _walk_slow(data: bytes, start: int, n: int) -> tuple[np.ndarray, int, str | 
         pos = q + size
 
 
-def parse_block(data: bytes, n: int, starts: np.ndarray, cnt: np.ndarray) -> tuple[dict[str, np.ndarray], str | None]:
-    """Data-frame columns of the objects at `starts` (all complete, inside data[:n]; data is padded).
+def parse_block(data: bytes, starts: np.ndarray, cnt: np.ndarray) -> tuple[dict[str, np.ndarray], str | None]:
+    """Data-frame columns of the objects at `starts` (all complete; data is padded).
 
     Error / remote / unknown objects update `cnt`. Returns (columns, problem) where problem names an object
     too short for its type (the columns then hold the frames before it).
@@ -551,7 +551,7 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
                     end = n
                     starts, stop, problem = _walk(padded, at, end)
                 if starts.size:
-                    cols, short = parse_block(padded, end, starts, cnt)
+                    cols, short = parse_block(padded, starts, cnt)
                     asm.add(cols)
                     problem = problem if short is None else short
                 at = stop

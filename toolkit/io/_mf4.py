@@ -365,20 +365,14 @@ def _list_refs(f: _File, head: _Block, what: str) -> list[int]:
         f.need(head, 3)
         at = f.link(head, 0, "first DL")
     refs: list[int] = []
-    seen: set[int] = set()
-    while at:
-        if at in seen:
-            raise _Bad(f"{what}: the DL chain loops back to file byte {at}")
-        seen.add(at)
-        dl = f.block(at, (b"DL",), what)
+    for dl_at, dl in _chain(f, at, b"DL", f"{what}: the DL chain", what):
         f.need(dl, 8)
         count = struct.unpack_from("<I", f.buf, dl.data + 4)[0]
         if count > len(dl.links) - 1:
-            raise _Bad(f"##DL block at file byte {at}: {count} data blocks listed, {len(dl.links) - 1} links")
+            raise _Bad(f"##DL block at file byte {dl_at}: {count} data blocks listed, {len(dl.links) - 1} links")
         refs.extend(x for x in dl.links[1:1 + count] if x)
-        at = dl.links[0]
         if len(refs) > f.size // 24:
-            raise _Bad(f"##DL block at file byte {at}: more data blocks listed than the file can hold")
+            raise _Bad(f"##DL block at file byte {dl_at}: more data blocks listed than the file can hold")
     return refs
 
 
@@ -1025,24 +1019,6 @@ def _start_time(lay: _Layout, tz: str | None, path: Path) -> tuple[float, list[s
     except (OverflowError, ValueError, OSError):
         raise TcalError(f"cannot open MF4 file: header (file byte 64) start time {lay.start_ns} ns is out of range",
                         path=path) from None
-
-
-def unfinished_tail(path: Path) -> str | None:
-    """For an unfinalized MF4, where the walk of a data group's records stops short (a record cut at the end
-    of the file, or an unknown record id), as a message naming the file byte; None if every group ends on a
-    record (or the file is not an unfinalized MF4 whose structure reads)."""
-    try:
-        f = _open(Path(path))
-        lay = _layout(f)
-        if not lay.unfinished:
-            return None
-        for dgi in range(len(lay.dgs)):
-            for r in _dg_records(f, lay, dgi).values():
-                if r.fault:
-                    return r.fault
-    except (_Bad, OSError, TcalError):
-        return None
-    return None
 
 
 def iter_mf4(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:

@@ -20,8 +20,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-TP_CM = 0xEC00
-TP_DT = 0xEB00
 PF_PDU2 = 240
 
 

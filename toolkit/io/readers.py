@@ -167,26 +167,15 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
         from ._text import zone
 
         zone(tz)  # fail early on an unknown zone name
-    return _guarded(it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames), path, allow_empty, fmt)
+    return _guarded(it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames), path, allow_empty)
 
 
-def _guarded(chunks: Iterator[Frames], path: Path, allow_empty: bool, fmt: str) -> Iterator[Frames]:
-    """Pass chunks through (one behind); a log that ends without any frame (data, error or remote) is a
-    TcalError."""
+def _guarded(chunks: Iterator[Frames], path: Path, allow_empty: bool) -> Iterator[Frames]:
+    """Pass chunks through; a log that ends without any frame (data, error or remote) is a TcalError."""
     seen = 0
-    prev: Frames | None = None
-    try:
-        for chunk in chunks:
-            seen += len(chunk) + chunk.n_error + chunk.n_remote
-            if prev is not None:
-                yield prev
-            prev = chunk
-    except PartialDataError:
-        if prev is not None:
-            yield prev
-        raise
-    if prev is not None:
-        yield prev
+    for chunk in chunks:
+        seen += len(chunk) + chunk.n_error + chunk.n_remote
+        yield chunk
     if seen == 0 and not allow_empty:
         raise TcalError("no CAN frames in the log (pass --allow-empty to accept an empty log)", path=path)
 
