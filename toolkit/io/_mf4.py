@@ -224,10 +224,12 @@ def _layout(f: _File) -> _Layout:
     return _Layout(ver, unfinished, int(unfin_flags), int(start_ns), bool(time_flags & 1), groups, dgs)
 
 
-def _chain(f: _File, at: int, kind: bytes, chain: str, what: str | Callable[[], str]) -> Iterator[tuple[int, _Block]]:
+def _chain(f: _File, at: int, kind: bytes, chain: str, what: str | Callable[[], str],
+           seen: set[int] | None = None) -> Iterator[tuple[int, _Block]]:
     """(file byte, block) of each block of a linked list of `kind` blocks (link 0 = the next one), checked by
-    `f.block` (`what`, or what it returns, names the place); a list that loops back is an error naming the byte."""
-    seen: set[int] = set()
+    `f.block` (`what`, or what it returns, names the place); a list that loops back is an error naming the byte
+    (`seen`: the blocks already met, shared by nested lists)."""
+    seen = set() if seen is None else seen
     while at:
         if at in seen:
             raise _Bad(f"{chain} loops back to file byte {at}")
@@ -237,13 +239,9 @@ def _chain(f: _File, at: int, kind: bytes, chain: str, what: str | Callable[[], 
         at = f.link(blk, 0, f"next {kind.decode()}")
 
 
-def _chan_chain(f: _File, at: int, seen: set[int], depth: int) -> list[_Chan]:
+def _chan_chain(f: _File, first: int, seen: set[int], depth: int) -> list[_Chan]:
     out: list[_Chan] = []
-    while at:
-        if at in seen:
-            raise _Bad(f"the CN chain loops back to file byte {at}")
-        seen.add(at)
-        cn = f.block(at, (b"CN",), "CN chain")
+    for at, cn in _chain(f, first, b"CN", "the CN chain", "CN chain", seen):
         f.need(cn, 24)
         ctype, sync, dtype, bit, byte, bits = struct.unpack_from("<BBBBII", f.buf, cn.data)
         name = f.text(f.link(cn, 2, "name"), f"name of the CN block at file byte {at}")
@@ -259,7 +257,6 @@ def _chan_chain(f: _File, at: int, seen: set[int], depth: int) -> list[_Chan]:
             else:
                 ch.array = True
         out.append(ch)
-        at = f.link(cn, 0, "next CN")
     return out
 
 
