@@ -367,10 +367,6 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
     class _Catch(logging.Handler):
         def emit(self, record: logging.LogRecord) -> None:
             text = record.getMessage()
-            if record.levelno == logging.DEBUG:
-                if text.startswith("TRCReader: Parse '"):
-                    last_line[0] = text[len("TRCReader: Parse '"):-1]
-                return
             if text.startswith("TRCReader: Unsupported type"):
                 kind = text.split("'")[1] if text.count("'") >= 2 else ""
                 if kind in _TRC_EVENT_TYPES:  # status, error counter, events: not frames
@@ -384,7 +380,7 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
     log = logging.getLogger("can.io.trc")
     handler = _Catch()
     old_level = log.level
-    log.setLevel(logging.DEBUG)
+    log.setLevel(logging.INFO)  # python-can reports skipped lines at INFO; not DEBUG: a record per line, 8x slower
     log.addHandler(handler)
     rows = FrameColumns(min(chunk_frames, 65536))
     k = 0  # messages seen (data, error, remote)
@@ -400,6 +396,14 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
     reader = None
     try:
         reader = can.TRCReader(src) if fmt == "trc" else can.CSVReader(src)
+        if fmt == "trc":  # remember the line being parsed, to name it in the error of a line python-can skips
+            parse = reader._parse_line
+
+            def _tracked(line: str) -> can.Message | None:
+                last_line[0] = line
+                return parse(line)
+
+            reader._parse_line = _tracked  # type: ignore[method-assign]
         for msg in reader:
             if warnings:
                 break
