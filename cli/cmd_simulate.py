@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import click
 
-from .common import controller_option, emit, feedback_option, info, json_option, machine_option
+from .common import controller_option, emit, feedback_cal_option, feedback_option, info, json_option, machine_option
 
 
 def _human(d: dict) -> str:
     tconv = "never" if d["t_converge_s"] is None else f"{d['t_converge_s']:.2f} s"
+    fm = d.get("feedback_model")
+    model = [] if not fm else [
+        f"J model           pressure-based force: noise {fm['noise']:.2%} m g per sample, lag "
+        f"{fm['lag_s'] * 1e3:.0f} ms, bias {fm['bias']:.2%} m g (τ {fm['bias_tau_s']:g} s); held weight "
+        f"{fm['held_weight']:.2f}"]
     return "\n".join([
         f"scenario          {d['scenario']}   ({d['integrator']}, dt = {d['dt_s'] * 1e3:g} ms)",
         f"ΣF_x no TC        {d['force_no_tc_N'] / 1e3:8.2f} kN   (mean over the last second)",
@@ -18,6 +23,7 @@ def _human(d: dict) -> str:
         f"ΣF_x at κ_opt     {d['force_opt_N'] / 1e3:8.2f} kN   (ES reaches {d['force_es_of_opt']:.1%} of it; "
         f"{d['feedback']} feedback)",
         f"κ_opt (sweep)     {d['kappa_opt']:.3f}    κ̂ final {d['kappa_final']:.3f}    converged after {tconv}",
+        *model,
     ])
 
 
@@ -37,10 +43,11 @@ def _human(d: dict) -> str:
               help="Write speeds, ΣF_x and the setpoint to this PNG.")
 @controller_option
 @feedback_option(None, "Default: the controller file's, else ideal.")
+@feedback_cal_option
 @json_option
 def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration: float | None, machine: str | None,
              csv_path: str | None, plot_path: str | None, controller: str | None, feedback: str | None,
-             as_json: bool) -> None:
+             cal: str | None, as_json: bool) -> None:
     """Run a built-in scenario three ways: no TC, fixed setpoint, and ES.
 
     Prints the final pushing force of each (mean ΣF_x over the last second), the traction gain of ES over no
@@ -52,6 +59,7 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
       tcal simulate --scenario paper-high-mu
       tcal simulate --scenario paper-low-mu --es standard --json --plot low.png
       tcal simulate --scenario paper-high-mu --setpoint 0.15 --feedback estimated --controller ctl.toml
+      tcal simulate --scenario paper-low-mu --feedback estimated --cal sample_logs/reference_force_cal.json
     """
     from dataclasses import replace
 
@@ -61,10 +69,15 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
     from tcal.toolkit.params import load_machine
     from tcal.toolkit.scenarios import get_scenario, summarize_scenario, summary_frame, with_duration
 
-    check_outputs([(csv_path, (".csv",), "time series"), (plot_path, (".png",), "plot")], inputs=[machine])
+    check_outputs([(csv_path, (".csv",), "time series"), (plot_path, (".png",), "plot")],
+                  inputs=[machine, controller, cal])
     scenario = with_duration(get_scenario(scenario_name), duration)
     m = load_machine(machine)
     ctl = load_controller(controller).with_feedback(feedback)
+    if cal is not None:
+        from tcal.estimators.force_cal import load_feedback
+
+        ctl = replace(ctl, feedback=load_feedback(cal, m, ctl.feedback))
     k0 = setpoint if setpoint is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
     summary = summarize_scenario(m, scenario, setpoint=k0, es=replace(ctl.es, mode=es_mode), pid=ctl.pid,
                                  feedback=ctl.feedback)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import emit, info, json_option, machine_option, progress
+from .common import emit, feedback_cal_option, info, json_option, machine_option, progress
 
 
 def _human(d: dict) -> str:
@@ -41,9 +41,10 @@ def _human(d: dict) -> str:
               show_default=True, help="Feedback the cases use (both: every case with ideal ΣF_x and with the "
                                       "estimated force's lag, bias and noise).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the family and the candidates.")
+@feedback_cal_option
 @json_option
 def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None, n_surfaces: int,
-            n_candidates: int, feedbacks: str, seed: int, as_json: bool) -> None:
+            n_candidates: int, feedbacks: str, seed: int, cal: str | None, as_json: bool) -> None:
     """Tune the extremum seeking (dither, HPF, step, memory, hold) and the PID gains for a machine.
 
     Every candidate runs on every case (surface × start setpoint 0.15/0.4/0.7 × feedback) in one batched
@@ -55,21 +56,29 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
     Example:
       tcal tune-es --machine sample_logs/reference_machine.toml -o controller.toml
       tcal simulate --scenario paper-low-mu --setpoint 0.15 --controller controller.toml
+      tcal tune-es --feedback estimated --cal sample_logs/reference_force_cal.json -o ctl.toml
     """
-    from tcal.toolkit.controller_file import write_controller
+    from tcal.toolkit.controller_file import ControllerConfig, write_controller
     from tcal.toolkit.errors import TcalError
     from tcal.toolkit.es_tune import describe_controller, load_surfaces
     from tcal.toolkit.es_tune import tune_es as run
+    from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import load_machine
 
     if n_candidates < 1 or n_surfaces < 1:
         raise TcalError("--candidates and --n-surfaces must be >= 1")
+    check_outputs([(out_path, (".toml",), "controller file")], inputs=[machine, surfaces_path, cal])
     m = load_machine(machine)
+    base = None
+    if cal is not None:
+        from tcal.estimators.force_cal import load_feedback
+
+        base = ControllerConfig(feedback=load_feedback(cal, m))
     surfaces = load_surfaces(surfaces_path) if surfaces_path else None
     fbs = ("ideal", "estimated") if feedbacks == "both" else (feedbacks,)
     with progress("tune-es", total=n_candidates + 1) as advance:
         res = run(m, surfaces=surfaces, n_surfaces=n_surfaces, n_candidates=n_candidates, feedbacks=fbs,
-                  seed=seed, progress=advance)
+                  seed=seed, base=base, progress=advance)
     d = res.to_dict()
     d["description"] = describe_controller(res.chosen)
     if out_path:

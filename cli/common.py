@@ -56,6 +56,9 @@ window_options = compose(
 )
 cal_option = file_option("--cal", "cal", "Force calibration CAL.json from tcal calibrate-force (default: the "
                          "reference file next to the log, else the built-in one).")
+feedback_cal_option = file_option("--cal", "cal", "Force calibration CAL.json (tcal calibrate-force) of the machine: "
+                                  "the estimated and pressure feedback's noise, lag and bias of the pressure-based "
+                                  "force from it (default: the controller file's, else the documented defaults).")
 replay_tire_option = file_option("--tire", "tire", "FIT.json or .tir to use instead of identifying the surface "
                                  "from the log.")
 validate_tire_option = file_option("--tire", "tire", "Tyre .tir or FIT.json; default: the high-μ reference surface.")

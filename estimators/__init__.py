@@ -5,7 +5,8 @@ from tcal.toolkit.lazy import lazy_exports
 __all__, __getattr__, __dir__ = lazy_exports(__name__, {
     "force": ("calibrate_force", "estimate_force", "static_estimate", "ForceEstimate", "run_calibrate_force",
               "run_estimate_force"),
-    "force_cal": ("ForceCalibration", "load_calibration", "load_calibration_for"),
+    "force_cal": ("ForceCalibration", "load_calibration", "load_calibration_for", "feedback_from_calibration",
+                  "load_feedback"),
     "kalman": ("PushForceFilter", "ForceFilterParams"),
     "slip": ("estimate_slip", "wheel_slip", "SlipEstimate"),
     "traction": ("measure_traction", "TractionMeasurement", "normal_loads", "implement_vertical_load"),

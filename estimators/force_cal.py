@@ -20,15 +20,17 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 
+from tcal.toolkit.control import FeedbackParams
 from tcal.toolkit.errors import TcalError, existing_file, read_json
 from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.implement import cylinder_forces, cylinder_lengths, first_order_lag
 from tcal.toolkit.implement_params import ImplementParams
+from tcal.toolkit.params import G, MachineParams
 
 from . import linkage
 from .kalman import ForceFilterParams, PushForceFilter, estimate_noise
@@ -265,6 +267,25 @@ def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implem
         raise TcalError(f"calibrated for machine {cal.machine_name!r} (id {cal.machine_id}), but this machine is "
                         f"{machine_name!r} (id {mid}); recalibrate or pass the right --machine", path=path)
     return cal
+
+
+def feedback_from_calibration(filt: ForceFilterParams, machine: MachineParams,
+                              base: FeedbackParams | None = None) -> FeedbackParams:
+    """The pressure-based part of the ES's feedback model (`FeedbackParams` noise, lag, bias, bias_tau) from a
+    force calibration's filter noise model: white noise √R, sensor lag τ_m, bias σ_b with correlation time τ_b,
+    the forces relative to the machine's weight m g. Every other field comes from `base` (default: the defaults;
+    `held_weight` "auto" then follows the calibration's noise)."""
+    w = machine.chassis.mass * G
+    return replace(base or FeedbackParams(), noise=float(np.sqrt(max(filt.meas_var, 0.0))) / w,
+                   lag=float(max(filt.meas_lag, 0.0)), bias=float(np.sqrt(max(filt.bias_var, 0.0))) / w,
+                   bias_tau=float(filt.bias_tau) if filt.bias_tau > 0 else 0.5)
+
+
+def load_feedback(path: str | os.PathLike[str], machine: MachineParams,
+                  base: FeedbackParams | None = None) -> FeedbackParams:
+    """`feedback_from_calibration` of the calibration file at `path`, which must be `machine`'s."""
+    return feedback_from_calibration(load_calibration_for(path, machine.name, machine.implement).filter, machine,
+                                     base)
 
 
 def load_calibration(path: str | os.PathLike[str]) -> ForceCalibration:

@@ -512,17 +512,6 @@ ES_SETTLE_BAND = 0.03  # κ̂ range over the end of the push below which the ES 
 ES_FROZEN_WARN = 0.5  # warn when κ̂ was updating for less than this share of the push
 
 
-def feedback_from_calibration(filt: Any, machine: MachineParams, *, seed: int = 1,
-                              source: str = "pressure") -> FeedbackParams:
-    """The pressure-based part of the ES's feedback model from a force calibration's filter noise model
-    (estimators.kalman ForceFilterParams): white noise √R, sensor lag τ_m, bias σ_b with τ_b, relative to the
-    machine's weight."""
-    w = machine.chassis.mass * 9.81
-    return FeedbackParams(source=source, noise=float(np.sqrt(max(filt.meas_var, 0.0))) / w,
-                          lag=float(max(filt.meas_lag, 0.0)), bias=float(np.sqrt(max(filt.bias_var, 0.0))) / w,
-                          bias_tau=float(filt.bias_tau) if filt.bias_tau > 0 else 0.5, seed=int(seed))
-
-
 def channel_noise(x: np.ndarray) -> tuple[float, float]:
     """(white-noise σ, resolution) of a logged channel sampled on a uniform grid: σ from the median absolute
     second difference (a second difference of white noise has variance 6σ²; a push's signals change little
@@ -546,7 +535,9 @@ def feedback_from_log(filt: Any, machine: MachineParams, sig: Any, *, stall_torq
     sensor noise and resolution from the log's own drive-torque, brake-pressure and wheel-speed channels
     (`channel_noise`; brake pressures only over rows with pressure, else the default). `stall_torque`: the
     replayed machine's (N·m), which the simulator scales the torque errors by."""
-    fb = feedback_from_calibration(filt, machine, seed=seed, source=source)
+    from tcal.estimators.force_cal import feedback_from_calibration
+
+    fb = feedback_from_calibration(filt, machine, FeedbackParams(source=source, seed=seed))
     u = machine.uncertainty
     kw: dict[str, float] = {"torque_scale": u.drive_torque_scale, "brake_gain_error": u.brake_gain,
                             "inertia_error": u.wheel_inertia, "radius_error": u.dynamic_radius}

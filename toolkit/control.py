@@ -169,7 +169,8 @@ class FeedbackParams:
       turns, J = J_torque + LPF_τc(J_pressure − J_torque) (crossover `crossover_tau`: the level from the
       pressures, the dither band from the torque balance); while a wheel is held, the pressure-based force
       low-passed with `held_tau`, and the ES's regression step is weighted by `held_weight` (the objective is
-      then the noisy one).
+      then the noisy one): "auto" (default) `held_weight_for(noise)`, 0.31 at the default noise, → 1 for a quiet
+      force estimate; or a number ≥ 0.
     `seed`: the noise generator's seed (runs are deterministic for a seed).
     """
 
@@ -194,7 +195,7 @@ class FeedbackParams:
     radius_error: float = 0.015  # σ of the rolling radius's constant relative error
     stop_speed: float = 0.02  # rad/s: a wheel measured slower is taken as held by its brake (estimate held)
     held_tau: float = 0.1  # s, "estimated": low-pass on the pressure-based force while a wheel is held
-    held_weight: float = 0.3  # "estimated": weight of the ES's regression step while a wheel is held
+    held_weight: float | str = "auto"  # "estimated": weight of the ES's step while a wheel is held ("auto": from noise)
     align_tau: float = 0.01  # s, torque balance: first-order filter on the pressure and wheel-speed readings
 
     def __post_init__(self) -> None:
@@ -203,9 +204,13 @@ class FeedbackParams:
         for name in ("noise", "lag", "bias", "torque_scale", "torque_offset", "torque_noise", "torque_lag",
                      "torque_quantum", "brake_gain_error", "brake_pressure_noise", "brake_pressure_quantum",
                      "wheel_speed_noise", "wheel_speed_quantum", "inertia_error", "radius_error", "stop_speed",
-                     "held_weight", "align_tau"):
+                     "align_tau"):
             if getattr(self, name) < 0:
                 raise TcalError(f"feedback {name} must be >= 0, got {getattr(self, name)}")
+        hw = self.held_weight
+        ok = hw == "auto" if isinstance(hw, str) else not isinstance(hw, bool) and hw >= 0
+        if not ok:
+            raise TcalError(f'feedback held_weight must be "auto" or a number >= 0, got {hw!r}')
         for name in ("bias_tau", "crossover_tau", "held_tau"):
             if getattr(self, name) <= 0:
                 raise TcalError(f"feedback {name} must be > 0, got {getattr(self, name)}")
@@ -217,6 +222,26 @@ class FeedbackParams:
         """The simulator's integer code of `source` (index in FEEDBACKS: 0 ideal, 1 estimated, 2 pressure,
         3 torque)."""
         return FEEDBACKS.index(self.source)
+
+    @property
+    def held_weight_value(self) -> float:
+        """`held_weight` as the simulator uses it ("auto" → `held_weight_for(noise)`)."""
+        return held_weight_for(self.noise) if self.held_weight == "auto" else float(self.held_weight)
+
+
+HELD_NOISE_REF = 0.02  # × m g per sample: the pressure-based force's white noise at which held phases weigh ½
+
+
+def held_weight_for(noise: float, ref: float = HELD_NOISE_REF) -> float:
+    """Weight of the ES's regression step while a brake holds a wheel ("estimated" feedback, `fusion_step`):
+    1/(1 + (noise/ref)²), `noise` the pressure-based force's white noise per controller sample (× m g).
+
+    While a wheel is held J is the pressure-based force alone, so its step is worth less the noisier that force
+    is (an inverse-variance weight against the torque balance's phases). `ref` 0.02 and the form are measured, not
+    derived: on the seeded family the best fixed weight was ≈ 1 for a tenth to half of the shipped calibration's
+    errors, ≈ 0.5 at three quarters and 0.3 at the calibration's own 0.03 (docs/model.md, "What the criterion
+    needs from the force estimate")."""
+    return 1.0 / (1.0 + (max(float(noise), 0.0) / ref) ** 2)
 
 
 WHEEL_FREQ_FACTORS = np.array([1.0, 1.13, 1.27, 1.41])

@@ -55,6 +55,12 @@ def _typed(where: str, default: Any, value: Any) -> Any:
         if not isinstance(value, bool):
             raise TcalError(f"{where} must be true or false, got {value!r}")
         return value
+    if default == "auto":  # a key that is "auto" or a number (FeedbackParams.held_weight)
+        if value == "auto":
+            return value
+        if isinstance(value, str):
+            raise TcalError(f'{where} must be "auto" or a number, got {value!r}')
+        return _typed(where, 0.0, value)
     if isinstance(default, str):
         if not isinstance(value, str):
             raise TcalError(f"{where} must be a string, got {type(value).__name__} {value!r}")

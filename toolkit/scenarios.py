@@ -101,6 +101,7 @@ class ScenarioSummary:
     sweep_setpoints: np.ndarray
     sweep_forces: np.ndarray
     feedback: str = "ideal"
+    feedback_model: dict[str, float] | None = None  # the pressure-based force's errors (non-ideal feedback)
 
     @property
     def force_opt_N(self) -> float:
@@ -114,6 +115,7 @@ class ScenarioSummary:
             "force_es_N": self.force_es_N, "gain_es": self.gain_es, "kappa_opt": self.kappa_opt,
             "kappa_final": self.kappa_final, "t_converge_s": self.t_converge_s, "force_opt_N": self.force_opt_N,
             "force_es_of_opt": self.force_es_N / self.force_opt_N, "feedback": self.feedback,
+            "feedback_model": self.feedback_model,
             "t_contact_s": self.t_contact_s, "es_mode": self.es_mode, "setpoint": self.setpoint,
             "gain_fixed": self.force_fixed_N / self.force_no_tc_N - 1.0,
             "integrator": self.result.integrator, "dt_s": self.result.dt,
@@ -175,7 +177,14 @@ def summarize_scenario(machine: MachineParams, scenario: Scenario, *, setpoint: 
         gain_es=float(f[2] / f[0] - 1.0), kappa_opt=k_opt, kappa_final=float(k_hat[-1]),
         t_converge_s=t_conv, t_contact_s=t_contact, es_mode=es.mode, setpoint=setpoint, result=r,
         sweep_setpoints=ks, sweep_forces=fs, feedback=feedback.source,
+        feedback_model=None if feedback.source == "ideal" else feedback_model(feedback),
     )
+
+
+def feedback_model(fb: FeedbackParams) -> dict[str, float]:
+    """The pressure-based force's error model as `simulate --json` reports it (relative to m g, s)."""
+    return {"noise": fb.noise, "lag_s": fb.lag, "bias": fb.bias, "bias_tau_s": fb.bias_tau,
+            "held_weight": fb.held_weight_value}
 
 
 def summary_frame(summary: ScenarioSummary):

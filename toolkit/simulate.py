@@ -142,7 +142,7 @@ def _controller_vector(c: Controller) -> np.ndarray:
     v[L.C_BGERR], v[L.C_BPNOISE], v[L.C_BPQ], v[L.C_WSNOISE], v[L.C_WSQ], v[L.C_IWERR], v[L.C_RDERR] = (
         fb.brake_gain_error, fb.brake_pressure_noise, fb.brake_pressure_quantum, fb.wheel_speed_noise,
         fb.wheel_speed_quantum, fb.inertia_error, fb.radius_error)
-    v[L.C_WSTOP], v[L.C_HTAU], v[L.C_HWEIGHT] = fb.stop_speed, fb.held_tau, fb.held_weight
+    v[L.C_WSTOP], v[L.C_HTAU], v[L.C_HWEIGHT] = fb.stop_speed, fb.held_tau, fb.held_weight_value
     v[L.C_ALIGN] = fb.align_tau
     return v
 

@@ -54,3 +54,33 @@ def test_help_lists_commands_fast():
     assert p.returncode == 0
     for name in ("simulate", "decode", "fit-tire", "replay"):
         assert name in p.stdout
+
+
+def test_cal_sets_the_pressure_based_force_errors_from_the_calibration():
+    """--cal: the estimated feedback's noise, lag and bias are the calibration's filter noise model relative to the
+    machine's weight (read here from the JSON and the machine TOML, not through tcal)."""
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "sample_logs"
+    filt = json.loads((root / "reference_force_cal.json").read_text())["filter"]
+    mass = tomllib.loads((root / "reference_machine.toml").read_text())["chassis"]["mass"]
+    p = run("simulate", "--scenario", "paper-low-mu", "--duration", "3", "--feedback", "estimated", "--machine",
+            str(root / "reference_machine.toml"), "--cal", str(root / "reference_force_cal.json"), "--json")
+    assert p.returncode == 0, p.stderr
+    fm = json.loads(p.stdout)["feedback_model"]
+    w = mass * 9.81
+    assert fm["noise"] == pytest.approx(filt["meas_var"] ** 0.5 / w, rel=1e-9)
+    assert fm["bias"] == pytest.approx(filt["bias_var"] ** 0.5 / w, rel=1e-9)
+    assert fm["lag_s"] == pytest.approx(filt["meas_lag"]) and fm["bias_tau_s"] == pytest.approx(filt["bias_tau"])
+    assert fm["held_weight"] == pytest.approx(1.0 / (1.0 + (fm["noise"] / 0.02) ** 2))
+
+
+def test_cal_of_another_machine_one_line_exit_2():
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parents[1]
+    p = run("simulate", "--scenario", "paper-high-mu", "--machine", str(here / "toolkit/data/machine_3.2t.toml"),
+            "--cal", str(here.parent / "sample_logs/reference_force_cal.json"))
+    assert p.returncode == 2 and "calibrated for machine 'reference'" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1

@@ -123,6 +123,9 @@ def test_controller_file_round_trip(tmp_path):
     ({"controller": {"feedback": {"seed": 1.5}}}, "must be an integer"),
     ({"controller": {"feedback": {"source": "oracle"}}}, "feedback must be one of"),
     ({"controller": {"plant": {}}}, "unknown key [controller] plant"),
+    ({"controller": {"feedback": {"held_weight": "often"}}}, 'held_weight must be "auto" or a number'),
+    ({"controller": {"feedback": {"held_weight": -0.5}}}, 'held_weight must be "auto" or a number >= 0'),
+    ({"controller": {"feedback": {"held_weight": True}}}, "held_weight must be a number"),
     ({"tcal": {}}, "unknown top-level key"),
 ])
 def test_bad_controller_files_name_the_key(body, words):
@@ -146,6 +149,22 @@ def test_cli_bad_controller_one_line_exit_2(tmp_path):
         lines = p.stderr.strip().splitlines()
         assert len(lines) == 1 and "kp must be >= 0" in lines[0] and "bad.toml" in lines[0], p.stderr
     assert main is not None
+
+
+def test_held_weight_auto_round_trips_and_follows_the_noise(tmp_path):
+    """"auto" survives the controller file; the weight is 1 for an exact pressure-based force, ½ at the reference
+    noise, falls with the noise; a number is taken as it is."""
+    from tcal.toolkit.control import HELD_NOISE_REF, held_weight_for
+
+    cfg = controller_from_dict({"controller": {"feedback": {"held_weight": "auto", "noise": 0.01}}})
+    path = tmp_path / "c.toml"
+    write_controller(cfg, path)
+    back = load_controller(path)
+    assert back.feedback.held_weight == "auto" and back == cfg
+    assert held_weight_for(0.0) == 1.0 and held_weight_for(HELD_NOISE_REF) == pytest.approx(0.5)
+    w = [FeedbackParams(noise=n).held_weight_value for n in (0.0, 0.01, 0.02, 0.03, 0.06)]
+    assert all(a > b for a, b in zip(w, w[1:])) and 0.0 < w[-1] < 0.15
+    assert controller_from_dict({"controller": {"feedback": {"held_weight": 1}}}).feedback.held_weight_value == 1.0
 
 
 def test_feedback_params_validation():

@@ -100,6 +100,23 @@ def test_family_grid_with_estimated_feedback(family_feedback):
     assert family_feedback["estimated"].pass_share >= FORCE_SHARE
 
 
+def test_family_grid_with_a_quieter_pushing_force_estimate(family):
+    """What the estimated criterion needs: with the pressure-based force's white noise and bias at a tenth of the
+    shipped calibration's (every torque-balance error as by default) the grid reaches 97 % — with the held phases
+    weighted by that force's noise (`held_weight` "auto"), not with the fixed 0.3 that suits the calibration's own
+    noise (docs/model.md, "What the criterion needs from the force estimate")."""
+    from dataclasses import replace
+
+    cases, best, _ = family
+    d = FeedbackParams()
+    quiet = FeedbackParams(source="estimated", noise=0.1 * d.noise, bias=0.1 * d.bias)
+    auto, fixed = evaluate(cases, [ControllerConfig(feedback=quiet),
+                                   ControllerConfig(feedback=replace(quiet, held_weight=0.3))], best,
+                           feedbacks=("estimated",))
+    assert auto.pass_share >= FORCE_SHARE, sorted(auto.ratio)[:8]
+    assert fixed.pass_share < auto.pass_share
+
+
 def test_torque_balance_fusion_improves_on_the_pressure_based_force(family_feedback):
     """Fusing the wheels' torque balance into the pressure-based force (the paper's §8 objective alone) lifts the
     worst case of the family (measured 0.87 vs 0.78 of the best fixed force) and does not pass fewer cases."""
@@ -171,7 +188,7 @@ def test_complementary_fusion_level_from_low_dither_band_from_high():
 EXACT_BALANCE = dict(noise=0.0, bias=0.0, lag=0.0, torque_scale=0.0, torque_offset=0.0, torque_noise=0.0,
                      torque_lag=0.0, torque_quantum=0.0, brake_gain_error=0.0, brake_pressure_noise=0.0,
                      brake_pressure_quantum=0.0, wheel_speed_noise=0.0, wheel_speed_quantum=0.0, inertia_error=0.0,
-                     radius_error=0.0)
+                     radius_error=0.0, held_weight=0.3)  # the weight of the calibration's noise ("auto" would be 1)
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
