@@ -163,7 +163,7 @@ def test_held_weight_auto_round_trips_and_follows_the_noise(tmp_path):
     assert back.feedback.held_weight == "auto" and back == cfg
     assert held_weight_for(0.0) == 1.0 and held_weight_for(HELD_NOISE_REF) == pytest.approx(0.5)
     w = [FeedbackParams(noise=n).held_weight_value for n in (0.0, 0.01, 0.02, 0.03, 0.06)]
-    assert all(a > b for a, b in zip(w, w[1:])) and 0.0 < w[-1] < 0.15
+    assert np.all(np.diff(w) < 0) and 0.0 < w[-1] < 0.15
     assert controller_from_dict({"controller": {"feedback": {"held_weight": 1}}}).feedback.held_weight_value == 1.0
 
 

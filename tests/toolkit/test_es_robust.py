@@ -93,7 +93,7 @@ def family_feedback(family):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 11 criterion unmet: with the pressure-based force fused with the "
-                   "wheels' torque balance 182/200 = 91 % of the grid reach 97 % (pressure alone 167/200): the "
+                   "wheels' torque balance 183/200 = 91.5 % of the grid reach 97 % (pressure alone 167/200): the "
                    "brakes hold the wheels at rest most of a stalled push, where the balance says nothing "
                    "(docs/model.md)")
 def test_family_grid_with_estimated_feedback(family_feedback):
