@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from tcal.toolkit.control import FEEDBACKS, Controller, ESParams, FeedbackParams, PIDParams
+from tcal.toolkit.control import FEEDBACKS, SETTLING_NOISE, Controller, ESParams, FeedbackParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.filters import zero_phase_lowpass
 from tcal.toolkit.params import MachineParams, load_machine
@@ -568,12 +568,14 @@ def feedback_from_log(filt: Any, machine: MachineParams, sig: Any, *, stall_torq
     return replace(fb, **kw)
 
 
-def es_diagnostics(time: np.ndarray, k_hat: np.ndarray, braked: np.ndarray, hold: float) -> dict[str, Any]:
+def es_diagnostics(time: np.ndarray, k_hat: np.ndarray, braked: np.ndarray, hold: float,
+                   feedback: FeedbackParams | None = None) -> dict[str, Any]:
     """What the augmented ES did during a replayed push.
 
     `active_fraction`: share of the push during which κ̂ could update (a wheel braked, past the hold after the
     first braking); `settled`: κ̂'s range over the last quarter of the push (at least 1 s) ≤ ES_SETTLE_BAND;
-    `warnings` when it never settled or was frozen for most of the push.
+    `warnings` when it never settled (saying so when `feedback`'s pressure-based force is noisier than the ES
+    needs to settle within a push, SETTLING_NOISE) or was frozen for most of the push.
     """
     any_b = braked.max(axis=1) > 0
     active = np.zeros(len(time), dtype=bool)
@@ -587,8 +589,13 @@ def es_diagnostics(time: np.ndarray, k_hat: np.ndarray, braked: np.ndarray, hold
         warnings.append(f"the ES setpoint was frozen for {1 - frac:.0%} of the replayed push (no wheel braked): "
                         "the predicted gain reflects the start setpoint more than the optimum")
     if not settled:
+        why = ""
+        if feedback is not None and feedback.source in ("estimated", "pressure") and feedback.noise > SETTLING_NOISE:
+            why = (f"; the force calibration's pushing-force noise, {feedback.noise:.1%} of the machine's weight per "
+                   f"sample, is above the ≈ {SETTLING_NOISE:.2%} the ES needs to settle within a push "
+                   "(docs/model.md)")
         warnings.append(f"the ES setpoint had not settled by the end of the push (κ̂ moved "
-                        f"{np.ptp(k_hat[tail]):.3f} over the last {time[-1] - time[tail][0]:.1f} s)")
+                        f"{np.ptp(k_hat[tail]):.3f} over the last {time[-1] - time[tail][0]:.1f} s){why}")
     return {"active_fraction": frac, "settled": settled, "warnings": warnings}
 
 
@@ -862,7 +869,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         else:
             notes.append(note)
     k_hat = closed["kappa_hat_fl"][0]
-    es_diag = es_diagnostics(closed.time, k_hat, closed.wheels("braked")[0], es.hold_after_contact)
+    es_diag = es_diagnostics(closed.time, k_hat, closed.wheels("braked")[0], es.hold_after_contact, fb)
     warnings += es_diag.pop("warnings")
     dec = max(1, int(round(0.1 / (closed.time[1] - closed.time[0]))))
     path = {"time_s": [float(x) for x in sim_t[::dec]], "kappa_hat": [float(x) for x in k_hat[::dec]]}

@@ -230,6 +230,9 @@ class FeedbackParams:
 
 
 HELD_NOISE_REF = 0.02  # × m g per sample: the pressure-based force's white noise at which held phases weigh ½
+#: × m g per sample: the pressure-based force's white noise (with its bias in proportion) below which the ES on the
+#: estimated force reached 97 % of the best fixed force in ≈ 97 % of the seeded family (docs/model.md)
+SETTLING_NOISE = 0.0075
 
 
 def held_weight_for(noise: float, ref: float = HELD_NOISE_REF) -> float:

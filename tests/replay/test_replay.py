@@ -210,3 +210,11 @@ def test_es_diagnostics_warn_when_frozen_or_moving():
     d = es_diagnostics(t, 0.3 + 0.02 * t, np.ones((len(t), 4)), 0.2)  # still climbing at the end
     assert d["active_fraction"] > 0.95 and not d["settled"]
     assert any("not settled" in w for w in d["warnings"])
+    assert not any("noise" in w for w in d["warnings"])
+    from tcal.toolkit.control import FeedbackParams
+
+    noisy = es_diagnostics(t, 0.3 + 0.02 * t, np.ones((len(t), 4)), 0.2, FeedbackParams(source="estimated"))
+    assert any("not settled" in w and "3.0% of the machine's weight" in w for w in noisy["warnings"])
+    quiet = es_diagnostics(t, 0.3 + 0.02 * t, np.ones((len(t), 4)), 0.2,
+                           FeedbackParams(source="estimated", noise=0.002))
+    assert not any("noise" in w for w in quiet["warnings"])
