@@ -78,6 +78,9 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
         from tcal.estimators.force_cal import load_feedback
 
         ctl = replace(ctl, feedback=load_feedback(cal, m, ctl.feedback))
+        if ctl.feedback.source == "ideal":
+            info("note: --cal sets the errors of the estimated/pressure feedback; with --feedback ideal (the "
+                 "default) it changes nothing")
     k0 = setpoint if setpoint is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
     summary = summarize_scenario(m, scenario, setpoint=k0, es=replace(ctl.es, mode=es_mode), pid=ctl.pid,
                                  feedback=ctl.feedback)
