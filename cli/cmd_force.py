@@ -14,7 +14,15 @@ def _human_cal(r: dict[str, Any]) -> str:
             f"({r['n_train']} fit, {r['n_val']} held out)\n"
             f"held-out RMSE: filtered {r['rmse_N']:.0f} N ({100 * r['rmse_N'] / r['peak_N']:.1f} % of the "
             f"{r['peak_N']:.0f} N peak), static map {r['rmse_val_N']:.0f} N, uncalibrated linkage model "
-            f"{r['rmse_physics_val_N']:.0f} N; sensor lag {1000 * r['lag_s']:.0f} ms")
+            f"{r['rmse_physics_val_N']:.0f} N; sensor lag {1000 * r['lag_s']:.0f} ms\n"
+            + _human_es(r["es_objective"]))
+
+
+def _human_es(e: dict[str, Any]) -> str:
+    verdict = ("the ES settles within a push on it" if e["settles"] else
+               f"above the {e['settling_noise']:.2%} at which the ES settles within a push (docs/model.md)")
+    return (f"as the ES's objective: white noise {e['noise']:.2%} of the machine's weight per sample, bias "
+            f"{e['bias']:.2%} (τ {e['bias_tau_s']:g} s): {verdict}")
 
 
 def _human_est(r: dict[str, Any]) -> str:

@@ -21,11 +21,20 @@ from tcal.toolkit.filters import hold_last
 from tcal.toolkit.implement import cylinder_forces
 from tcal.toolkit.implement_params import ImplementParams
 
-from .force_cal import PRESSURES, REQUIRED, ForceCalibration, fit_force_map, load_calibration_for
+from .force_cal import (
+    PRESSURES,
+    REQUIRED,
+    ForceCalibration,
+    feedback_from_calibration,
+    fit_force_map,
+    load_calibration_for,
+)
 from .kalman import PushForceFilter
 
 if TYPE_CHECKING:
     import pandas as pd
+
+    from tcal.toolkit.params import MachineParams
 
 OUT_OF_RANGE_WARN = 0.05  # warn when more than this fraction of samples leaves the calibrated range
 
@@ -170,6 +179,9 @@ def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.Pat
 
     `rmse_N` (contract §5) is the held-out RMSE of what `estimate-force` outputs (causal filter);
     `rmse_val_N` that of the static map alone, `rmse_physics_val_N` that of the uncalibrated statics.
+    `es_objective`: the map's errors as the ES's objective sees them (`feedback_from_calibration`: white noise
+    and bias relative to the machine's weight) and whether the noise is below what the ES needs to settle
+    within a push (`SETTLING_NOISE`, docs/model.md).
     """
     from tcal.toolkit.atomic import write_text_atomic
     from tcal.toolkit.io.load import load_log
@@ -185,7 +197,19 @@ def run_calibrate_force(log_path: str | os.PathLike[str], out_path: str | os.Pat
             "n_train": int(v["n_train"]), "n_val": int(v["n_val"]), "rmse_val_N": v["rmse_N"],
             "rmse_physics_val_N": v["rmse_physics_N"], "rel_rmse_val": v["rel_rmse"],
             "peak_N": v["peak_N"], "lag_s": v["lag_s"], "machine": cal.machine_name, "machine_id": cal.machine_id,
-            "output": str(out_path)}
+            "es_objective": es_objective(cal, m), "output": str(out_path)}
+
+
+def es_objective(cal: ForceCalibration, machine: MachineParams) -> dict[str, Any]:
+    """The calibration's errors as the ES's objective (noise, bias relative to m g; lag, bias_tau in s) and
+    `settles`: the white noise is at most SETTLING_NOISE, where the ES on the fused estimate reached about 97 %
+    of the best fixed force on the seeded family (docs/model.md, "What the criterion needs from the force
+    estimate")."""
+    from tcal.toolkit.control import SETTLING_NOISE
+
+    fb = feedback_from_calibration(cal.filter, machine)
+    return {"noise": fb.noise, "bias": fb.bias, "lag_s": fb.lag, "bias_tau_s": fb.bias_tau,
+            "settling_noise": SETTLING_NOISE, "settles": bool(fb.noise <= SETTLING_NOISE)}
 
 
 def run_estimate_force(log_path: str | os.PathLike[str], cal_path: str | os.PathLike[str],

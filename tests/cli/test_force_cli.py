@@ -54,6 +54,11 @@ def test_calibrate_json_and_cal_file(files):
     cal = json.loads((d / "cal.json").read_text())
     assert cal["machine_name"] == "reference" and len(cal["machine_id"]) == 16
     assert set(cal["ranges"]) >= {"boom_angle", "bucket_angle", "lift_force", "tilt_force"}
+    # the calibration as the ES's objective: its filter noise model over the reference machine's weight (3.6 t)
+    es = summary["es_objective"]
+    assert es["noise"] == pytest.approx(cal["filter"]["meas_var"] ** 0.5 / (3600.0 * 9.81), rel=1e-9)
+    assert es["bias"] == pytest.approx(cal["filter"]["bias_var"] ** 0.5 / (3600.0 * 9.81), rel=1e-9)
+    assert es["settles"] == (es["noise"] <= es["settling_noise"])
 
 
 def test_estimate_writes_contract_csv_and_json(files):
