@@ -448,22 +448,17 @@ def torque_balance_force(t_drive, r_diff, brake_torque_sum, inertia, wheel_accel
     return (r_diff * t_drive - brake_torque_sum - inertia * wheel_accel_sum) / radius
 
 
-def complementary_step(j_low, j_high, diff_state, alpha):
-    """Complementary fusion: J = J_high + LPF(J_low − J_high), the LPF first order with α = 1 − e^(−dt/τc):
-    J_low (the pressure-based force: no level error) below 1/(2π τc), J_high (the torque balance: little noise
-    in the dither band) above. Returns (J, new state)."""
-    diff_state = diff_state + alpha * ((j_low - j_high) - diff_state)
-    return j_high + diff_state, diff_state
-
-
 def fusion_step(j_low, j_high, valid, was_valid, j_fused, diff_state, alpha, alpha_held):
-    """`complementary_step` while the torque balance is valid (every wheel turning: `valid` True); while a brake
-    holds a wheel at rest (the balance says nothing then) J follows the pressure-based force through a
-    first-order low-pass (α_held = 1 − e^(−dt/τ_held)); when the balance becomes valid again the level
-    correction is re-based so that J continues without a jump. Returns (J, new level-correction state)."""
+    """Complementary fusion while the torque balance is valid (every wheel turning: `valid` True):
+    J = J_high + LPF(J_low − J_high), the LPF first order with α = 1 − e^(−dt/τc), so J_low (the pressure-based
+    force: no level error) counts below 1/(2π τc) and J_high (the torque balance: little noise in the dither
+    band) above. While a brake holds a wheel at rest (the balance says nothing then) J follows the
+    pressure-based force through a first-order low-pass (α_held = 1 − e^(−dt/τ_held)); when the balance becomes
+    valid again the level correction is re-based so that J continues without a jump. Returns (J, new
+    level-correction state)."""
     if valid:
         if not was_valid:
             diff_state = j_fused - j_high
-        diff_state = diff_state + alpha * ((j_low - j_high) - diff_state)  # complementary_step, written out
+        diff_state = diff_state + alpha * ((j_low - j_high) - diff_state)
         return j_high + diff_state, diff_state
     return j_fused + alpha_held * (j_low - j_fused), diff_state

@@ -165,8 +165,9 @@ def test_sensor_reading_lag_gain_offset_noise_and_resolution():
 
 def test_complementary_fusion_level_from_low_dither_band_from_high():
     """J = J_high + LPF(J_low − J_high): the level of the unbiased but noisy J_low, the dither-band motion of the
-    scaled and offset but quiet J_high (its scale error only scales the gradient)."""
-    from tcal.toolkit.control import complementary_step
+    scaled and offset but quiet J_high (its scale error only scales the gradient): `fusion_step` while every
+    wheel turns."""
+    from tcal.toolkit.control import fusion_step
 
     dt, tau = 0.01, 3.0
     alpha = 1.0 - np.exp(-dt / tau)
@@ -178,7 +179,7 @@ def test_complementary_fusion_level_from_low_dither_band_from_high():
     out = np.empty(len(t))
     d = low[0] - high[0]
     for k in range(len(t)):
-        out[k], d = complementary_step(low[k], high[k], d, alpha)
+        out[k], d = fusion_step(low[k], high[k], True, True, 0.0, d, alpha, 1.0)
     late = t > 15.0
     assert abs(out[late].mean() - 0.5) < 0.003  # J_high alone: 0.67
     amp = np.dot(out[late] - out[late].mean(), dither[late]) / np.dot(dither[late], dither[late])
