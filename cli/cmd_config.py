@@ -14,6 +14,8 @@ def _human(d: dict[str, Any]) -> str:
     for key, s in d["settings"].items():
         src = s["source"] + (f" {s['where']}" if s["where"] else "")
         lines.append(f"{key:<11}  {s['value'] if s['value'] is not None else '-':<60}  [{src}]")
+        if s.get("problem"):
+            lines.append(f"{'':<11}  problem: {s['problem']}")
     return "\n".join(lines)
 
 
@@ -34,16 +36,32 @@ def config(log: str | None, dbc: str | None, map_path: str | None, machine: str 
     relative to it), or the command's default (for dbc, map, machine, cal: the reference file next to the
     log, else the built-in reference machine). Without LOG the current folder is searched.
 
+    Every file is also loaded as the commands load it (the map against the DBC): a missing or malformed one
+    is listed with its problem (`problem` in --json) and the exit code is 2. A LOG that does not exist is an
+    error.
+
     \b
     Example:
       tcal config sample_logs/push_high_mu.blf
       tcal config field/run1.blf --dbc other.dbc --json
     """
-    from tcal.toolkit.config import find_config, resolve_settings
+    from pathlib import Path
 
+    from tcal.replay.settings_check import check_settings
+    from tcal.toolkit.config import find_config, resolve_settings
+    from tcal.toolkit.errors import TcalError
+
+    if log is not None and not Path(log).is_file():
+        raise TcalError("log file not found" if not Path(log).exists() else "not a file (give a log file)", path=log)
     flags = {"dbc": dbc, "map": map_path, "machine": machine, "cal": cal, "tire": tire, "controller": controller,
              "tz": tz}
     found = find_config(log if log is not None else ".")
     res = resolve_settings(log, flags, with_defaults=True)
-    emit({"log": log, "config": None if found is None else str(found),
-          "settings": {k: s.to_dict() for k, s in res.items()}}, as_json, _human)
+    problems = check_settings({k: s.value for k, s in res.items()})
+    settings = {k: s.to_dict() | {"problem": problems.get(k)} for k, s in res.items()}
+    emit({"log": log, "config": None if found is None else str(found), "settings": settings,
+          "problems": sum(p is not None for p in problems.values())}, as_json, _human)
+    bad = [k for k, p in problems.items() if p is not None]
+    if bad:
+        click.echo(f"tcal config: {len(bad)} setting(s) with a problem: {', '.join(bad)}", err=True)
+        raise SystemExit(2)

@@ -55,6 +55,7 @@ def _human(d: dict) -> str:
 @log_options
 @common.cal_option
 @common.replay_tire_option
+@click.option("--surface", default=None, help="With a --tire FIT.json of several surfaces: the one to use.")
 @click.option("--setpoint0", type=float, default=None,
               help="Initial slip setpoint κ0 of the ES (default: the controller file's setpoint0, else 0.4).")
 @common.es_option
@@ -73,9 +74,9 @@ def _human(d: dict) -> str:
 @json_option
 @config_defaults("log")
 def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, cal: str | None,
-           tire: str | None, setpoint0: float | None, es_mode: str, push_index: int | None, out_path: str | None,
-           rrd_path: str | None, no_rerun: bool, report_path: str | None, controller: str | None, feedback: str,
-           as_json: bool) -> None:
+           tire: str | None, surface: str | None, setpoint0: float | None, es_mode: str, push_index: int | None,
+           out_path: str | None, rrd_path: str | None, no_rerun: bool, report_path: str | None,
+           controller: str | None, feedback: str, as_json: bool) -> None:
     """Replay a field log through PID + augmented ES and predict the traction gain.
 
     Decodes LOG, finds every push against the pile (a loading cycle has many; --push N picks one), estimates
@@ -95,6 +96,7 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
       tcal view sample_logs/loading_cycle.*.rrd
       tcal replay sample_logs/loading_cycle.blf --push 2
       tcal replay push.blf --setpoint0 0.15 --controller ctl.toml --feedback estimated
+      tcal replay push.blf --tire fit.json --surface gravel
       tcal view replay.rrd
     """
     from tcal.replay.pipeline import replay_log
@@ -102,10 +104,14 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
     from tcal.toolkit.controller_file import load_controller
     from tcal.toolkit.outputs import check_outputs
 
+    if no_rerun and rrd_path:
+        raise click.UsageError("--rerun FILE and --no-rerun contradict each other: give one")
     ctl = load_controller(controller)
     k0 = setpoint0 if setpoint0 is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
     options = {"dbc": dbc, "map": mapping, "machine": machine, "cal": cal, "tire": tire,
                "setpoint0": k0, "es": es_mode, "push": push_index, "controller": controller, "feedback": feedback}
+    if surface is not None:  # only then: the recording ids (and default .rrd names) of other runs stay as they were
+        options["surface"] = surface
     rrd: Path | None = None
     rec_id = ""
     if not no_rerun:
@@ -123,7 +129,7 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
     with progress("replay", total=6 + (report_path is not None)) as advance:
         report = replay_log(log, dbc=dbc, mapping=mapping, machine=machine, cal=cal, tire=tire, setpoint0=k0,
                             es_mode=es_mode, progress=advance, push_index=push_index, controller=ctl,
-                            feedback=feedback)
+                            feedback=feedback, surface=surface)
         result = report.to_dict()
         if rrd is not None:  # only with --no-rerun is it None here (a missing log failed in replay_log)
             from tcal.replay.recording import recording_name_for, write_recording

@@ -15,11 +15,11 @@ def _fmt(v: Any, spec: str) -> str:
 
 
 def _table(channels: dict[str, dict[str, Any]]) -> list[str]:
-    lines = [f"{'channel':<16}{'unit':<7}{'RMSE':>9}{'NRMSE':>9}{'fit %':>8}{'max err':>9}{'at t (s)':>10}"]
+    lines = [f"{'channel':<16}{'unit':<7}{'RMSE':>10} {'NRMSE':>9} {'fit %':>9} {'max err':>10} {'at t (s)':>9}"]
     for c, m in channels.items():
         nrmse = None if m["nrmse"] is None or m["nrmse"] != m["nrmse"] else 100 * m["nrmse"]
-        lines.append(f"{c:<16}{m['unit']:<7}{_fmt(m['rmse'], '9.4f')}{_fmt(nrmse, '8.2f')}%"
-                     f"{_fmt(m['fit_pct'], '8.2f')}{_fmt(m['max_error'], '9.4f')}{_fmt(m['t_max_error_s'], '10.3f')}")
+        lines.append(f"{c:<16}{m['unit']:<7}{_fmt(m['rmse'], '10.4f')} {_fmt(nrmse, '8.2f')}% "
+                     f"{_fmt(m['fit_pct'], '9.2f')} {_fmt(m['max_error'], '10.4f')} {_fmt(m['t_max_error_s'], '9.3f')}")
     return lines
 
 
@@ -48,6 +48,7 @@ def _human(d: dict[str, Any]) -> str:
         lines.append("(standard errors assume independent residuals: read them as lower bounds)")
     for n in d["notes"]:
         lines.append(f"note: {n}")
+    lines += [f"warning: {w}" for w in d.get("warnings", [])]
     return "\n".join(lines)
 
 
@@ -55,6 +56,7 @@ def _human(d: dict[str, Any]) -> str:
 @click.argument("log", type=click.Path(dir_okay=False))
 @log_options
 @common.validate_tire_option
+@click.option("--surface", default=None, help="With a --tire FIT.json of several surfaces: the one to use.")
 @click.option("--fit-params", "fit_params", default=None, metavar="P1,P2,…",
               help="Calibrate these machine parameters (e.g. mass,rolling_resistance) by least squares.")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
@@ -66,8 +68,8 @@ def _human(d: dict[str, Any]) -> str:
 @json_option
 @config_defaults("log")
 def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None, tire: str | None,
-             fit_params: str | None, output: str | None, plot_path: str | None, interp: str, controller: str | None,
-             as_json: bool) -> None:
+             surface: str | None, fit_params: str | None, output: str | None, plot_path: str | None, interp: str,
+             controller: str | None, as_json: bool) -> None:
     """Drive the vehicle model open loop with a log's torque and brake pressure and compare speeds.
 
     The logged drive torque and brake pressures drive the simulator (no traction control, no pile) from the
@@ -79,6 +81,7 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
     Example:
       tcal validate sample_logs/drive_cycle.blf
       tcal validate run.blf --machine m.toml --tire FIT.json --plot fig9.png --json
+      tcal validate run.blf --tire fit.json --surface gravel
       tcal validate run.blf --machine m.toml --fit-params mass,rolling_resistance -o m_cal.toml
     """
     from tcal.fit.validate import validate_log
@@ -91,7 +94,8 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
     names = [p for p in fit_params.split(",")] if fit_params is not None else None
     with progress("calibrating", None, enabled=bool(names)) as advance:
         result = validate_log(log, machine=machine, tire=tire, dbc=dbc, mapping=mapping, fit_params=names,
-                              output=output, plot_path=plot_path, interp=interp, callback=lambda _n: advance(1))
+                              output=output, plot_path=plot_path, interp=interp, callback=lambda _n: advance(1),
+                              surface=surface)
     d = result.to_dict()
     if controller is not None:
         d["controller"] = controller

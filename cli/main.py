@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import os
 import sys
 from typing import Any
 
@@ -92,6 +93,8 @@ def main(argv: list[str] | None = None) -> Any:
     from tcal.toolkit.outputs import Terminated, all_or_nothing
 
     args = sys.argv[1:] if argv is None else list(argv)
+    # rerun's Rust side logs its own errors (coloured, several lines) on stderr; tcal reports them in its one line
+    os.environ.setdefault("RUST_LOG", "off")
     as_json = "--json" in args[: args.index("--")] if "--" in args else "--json" in args
     from tcal.toolkit._kernel_build import set_compile_notice
 

@@ -184,8 +184,10 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
 
 
 # ------------------------------------------------------------------------------------------ simulation
-def tire_surfaces(tire: str | os.PathLike[str] | None, machine: MachineParams) -> tuple[np.ndarray, str, dict]:
+def tire_surfaces(tire: str | os.PathLike[str] | None, machine: MachineParams, surface: str | None = None
+                  ) -> tuple[np.ndarray, str, dict]:
     """(4, 4) B, C, D, E per wheel, the tyre source text, and the coefficients (front/rear, `fz_N`) for the report.
+    `surface`: with a FIT.json of several fits, the one to use.
 
     A --tire file is evaluated at each axle's static wheel load (m g l2 / 2l front, m g l1 / 2l rear); without
     one the high-μ reference surface tcal.toolkit.tire.HIGH_MU is used on every wheel.
@@ -202,7 +204,7 @@ def tire_surfaces(tire: str | os.PathLike[str] | None, machine: MachineParams) -
     else:
         from .tire_io import load_tire
 
-        curves = [load_tire(tire, fz=loads[axle]) for axle in ("front", "rear")]
+        curves = [load_tire(tire, fz=loads[axle], surface=surface) for axle in ("front", "rear")]
         front, rear = (c.coefficients for c in curves)
         shifted = any("shifted" in c.peak_method for c in curves)
         source = os.fspath(tire)
@@ -466,8 +468,21 @@ class ValidationResult:
     written: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
+    @property
+    def warnings(self) -> list[str]:
+        """What makes the numbers unfit to read as a validation: a channel the model follows worse than the
+        measured channel's own mean (fit % < 0), typically a pile push or a loading cycle."""
+        metrics = self.calibration.metrics_after if self.calibration is not None else self.metrics
+        worse = [c for c, m in metrics.items() if m.fit_pct == m.fit_pct and m.fit_pct < 0.0]
+        if not worse:
+            return []
+        return [f"fit % below 0 on {', '.join(worse)}: the simulated speeds are further from the measured ones than "
+                "their mean — validate drives the model without a pile, so a pile push or a loading cycle cannot "
+                "be validated this way (replay it with tcal replay); on a drive cycle check the machine file, the "
+                "tyre and the torque channel's sign and scale"]
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON: per-channel metrics, overall, tyre source, fitted parameters (or null)."""
+        """JSON: per-channel metrics, overall, tyre source, fitted parameters (or null), warnings."""
         i = self.inputs
         return {
             "log": self.log, "machine": self.machine_source, "tire_source": self.tire_source,
@@ -478,7 +493,7 @@ class ValidationResult:
             "channels": {c: dict(m.to_dict(), unit=UNITS[c]) for c, m in self.metrics.items()},
             "overall": overall(self.metrics),
             "fit": None if self.calibration is None else self.calibration.to_dict(),
-            "written": list(self.written), "notes": list(i.notes) + list(self.notes),
+            "written": list(self.written), "notes": list(i.notes) + list(self.notes), "warnings": self.warnings,
         }
 
     def plot(self, path: str | os.PathLike[str]) -> None:
@@ -492,10 +507,12 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
                  tire: str | os.PathLike[str] | None = None, dbc: str | os.PathLike[str] | None = None,
                  mapping: str | os.PathLike[str] | None = None, fit_params: Sequence[str] | None = None,
                  output: str | os.PathLike[str] | None = None, plot_path: str | os.PathLike[str] | None = None,
-                 interp: str = "linear", callback: Callable[[int], None] | None = None) -> ValidationResult:
+                 interp: str = "linear", callback: Callable[[int], None] | None = None,
+                 surface: str | None = None) -> ValidationResult:
     """`tcal validate`: decode the log, run the model open loop on its inputs, compare; optionally calibrate.
 
     `machine`, `dbc`, `mapping`: None → the reference file next to the log, else the built-in one.
+    `surface`: with a `tire` FIT.json of several fits, the one to use.
     `output` (needs `fit_params`) receives the calibrated machine TOML; `plot_path` the fig. 9 style plot.
     """
     from tcal.toolkit.atomic import write_text_atomic
@@ -512,7 +529,9 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
     machine_source = (os.fspath(machine) if machine is not None else "reference (built-in)"
                       if machine_file == builtin_file("machine") else f"{machine_file} (next to the log)")
     machine = load_machine(machine_file)
-    surfaces, tire_source, coeffs = tire_surfaces(tire, machine)
+    if surface is not None and tire is None:
+        raise TcalError("--surface picks one fit of a --tire FIT.json, but no --tire was given")
+    surfaces, tire_source, coeffs = tire_surfaces(tire, machine, surface)
     signals = load_log(log_path, dbc, mapping).signals
     inputs = prepare_log(signals, machine, interp=interp, source=os.fspath(log_path))
     pred = simulate_log(inputs, machine, surfaces)

@@ -188,11 +188,12 @@ def ground_speed(sig, omega: np.ndarray, accel: np.ndarray | None, torque: np.nd
     return SpeedSource(e.speed, e.speed_std, True, e)
 
 
-def surface_from_tire(path: str) -> SurfaceEstimate:
-    """`--tire FIT.json|FIT.tir`: the given curve, no interval from the surface."""
+def surface_from_tire(path: str, surface: str | None = None) -> SurfaceEstimate:
+    """`--tire FIT.json|FIT.tir` (`--surface NAME`: one of a FIT.json's several fits): the given curve, no
+    interval from the surface."""
     from tcal.fit.tire_io import load_tire, require_traction_peak
 
-    curve = require_traction_peak(load_tire(path))
+    curve = require_traction_peak(load_tire(path, surface=surface))
     B, C, D, E = (float(x) for x in curve.coefficients)
     return SurfaceEstimate(MagicFormula(B, C, D, E), [], str(path))
 
@@ -603,7 +604,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
                machine: str | MachineParams | None = None, cal: str | None = None, tire: str | None = None,
                setpoint0: float = 0.4, es_mode: str = "augmented", seed: int = 0,
                es_params: ESParams | None = None, progress: Any = None,
-               push_index: int | None = None, controller: Any = None, feedback: str = "estimated") -> ReplayReport:
+               push_index: int | None = None, controller: Any = None, feedback: str = "estimated",
+               surface: str | None = None) -> ReplayReport:
     """Run the replay pipeline on every push of a log (see the module docstring), or only push `push_index`
     (1-based). Returns the report of the push with the largest baseline force, carrying all in `.pushes`.
 
@@ -614,6 +616,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     from the cylinder pressures fused with the wheels' torque balance, "pressure" or "torque" either alone —
     with the errors of the log's force calibration, its channels and the machine file's [uncertainty]
     (`feedback_from_log`) — or "ideal", the simulator's ΣF_x (docs/model.md, "ES on an estimated force").
+    `surface`: with a `tire` FIT.json of several surfaces, the one to use.
     """
     from tcal.estimators.force_cal import load_calibration_for
     from tcal.toolkit.io.reference import reference_file
@@ -625,12 +628,14 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         raise TcalError(f"--setpoint0 must be in (0, 1.5), got {setpoint0}")
     if feedback not in FEEDBACKS:
         raise TcalError(f"--feedback must be one of {', '.join(FEEDBACKS)}, got {feedback!r}")
+    if surface is not None and tire is None:
+        raise TcalError("--surface picks one fit of a --tire FIT.json, but no --tire was given")
     src = str(log_path)
     if not isinstance(machine, MachineParams):
         machine = load_machine(reference_file("machine", log_path, machine))
     cal_obj = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement)
     if tire is not None:
-        surface_from_tire(tire)  # a --tire without a traction-side peak is refused before any work
+        surface_from_tire(tire, surface)  # a --tire without a traction-side peak is refused before any work
     full = replay_signals(log_path, dbc, mapping)
     coarse = coarse_pushes(full, cal_obj, source=src)
     if push_index is not None:
@@ -647,7 +652,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
 
     reports = [replay_push(full, c, k, len(coarse), machine=machine, cal=cal_obj, source=src, tire=tire,
                            setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params, progress=push_step,
-                           controller=controller, feedback=feedback)
+                           controller=controller, feedback=feedback, tire_surface=surface)
                for k, c in chosen]
     head = max(reports, key=lambda r: r.baseline_force_N)
     head.pushes = reports
@@ -659,7 +664,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
 def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: MachineParams, cal: Any,
                 source: str, tire: str | None = None, setpoint0: float = 0.4, es_mode: str = "augmented",
                 seed: int = 0, es_params: ESParams | None = None, progress: Any = None, controller: Any = None,
-                feedback: str = "estimated") -> ReplayReport:
+                feedback: str = "estimated", tire_surface: str | None = None) -> ReplayReport:
     """Replay one push of a decoded, gap-filled log (`full`); `coarse` locates it (see `coarse_pushes`)."""
     from tcal.estimators.force import estimate_force
     from tcal.estimators.traction import implement_vertical_load
@@ -706,7 +711,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         base = _identify(log, machine, push, None, fit=False)
         surface = identify_surface(base.meas.kappa_mean[sl], base.meas.mu[sl], rng=rng, label=src)
     else:
-        surface = surface_from_tire(tire)
+        surface = surface_from_tire(tire, tire_surface)
     meas, drive, pile = base.meas, base.drive, base.pile
     base.surface = surface.nominal
     if not drive.identified:

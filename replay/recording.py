@@ -507,9 +507,19 @@ def write_recording(path: str | os.PathLike[str], data: RecordingData, *, record
             _send_series(rec, time_col if wall is None else [time_col, wall], arrays)
             _send_scene(rec, time_col, arrays, data.geometry)
             _send_push_markers(rec, t, data.pushes)
-            rec.flush()
+            _finish(rec.flush, path)
         finally:
-            rec.disconnect()
+            _finish(rec.disconnect, path)
+
+
+def _finish(step: Any, path: str | os.PathLike[str]) -> None:
+    """Flush or disconnect a recording stream. rerun writes the file in a thread; when that thread has died (disk
+    full, the folder gone) these raise RuntimeError, which becomes one error naming the file."""
+    try:
+        step()
+    except RuntimeError as exc:
+        raise TcalError(f"cannot write the recording: rerun's file writer stopped ({exc}; disk full?)",
+                        path=path) from None
 
 
 # --- reading / viewing ------------------------------------------------------------------------------------

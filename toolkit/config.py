@@ -114,6 +114,11 @@ def resolve_settings(log_path: str | os.PathLike[str] | None, flags: dict[str, A
             out[key] = Setting(key, str(flags[key]), "flag")
         elif key in cfg:
             out[key] = Setting(key, cfg[key], "tcal.toml", str(cfg_path))
+        elif with_defaults and key == "map" and out.get("dbc") is not None and out["dbc"].source in ("flag",
+                                                                                                  "tcal.toml"):
+            # a DBC given without a map: decoding maps its signals named like canonical channels
+            # (`io.reference.decode_files`), not the reference map
+            out[key] = Setting(key, None, "the DBC's signals by canonical name")
         elif with_defaults and key in REFERENCE_KINDS:
             out[key] = _reference_default(key, log_path)
         else:

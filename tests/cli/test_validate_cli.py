@@ -37,6 +37,7 @@ def test_sample_log_and_wrong_mass_recovered(tmp_path):
     assert set(ref["channels"]) == CHANNELS and all(METRIC_KEYS <= set(m) for m in ref["channels"].values())
     assert ref["channels"]["vehicle_speed"]["fit_pct"] >= 90.0
     assert "HIGH_MU" in ref["tire_source"] and ref["fit"] is None
+    assert ref["warnings"] == []  # every fit % of the drive cycle is far above 0
     assert ref["surface"]["front"]["D"] == pytest.approx(0.62)
     assert ref["duration_s"] > 29.0 and ref["overall"]["fit_pct_min"] >= 90.0
 

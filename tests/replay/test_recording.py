@@ -375,3 +375,20 @@ def test_position_gap_does_not_move_the_machine_to_the_origin(tmp_path: Path) ->
     np.testing.assert_allclose(xs[100:110], x[99], atol=1e-5)
     _, v = read_scalars(path, "position/x/replayed")  # the plotted series keeps the gap
     assert np.isnan(v[100:110, 0]).all() and v[99, 0] == x[99]
+
+
+def test_a_failed_write_of_the_recording_is_one_error_and_leaves_nothing(tmp_path, monkeypatch):
+    """rerun writes the file in a thread; when that thread dies (disk full) its flush raises RuntimeError —
+    which must become a TcalError naming the file, with neither the target nor a temp file left behind."""
+    import rerun as rr
+
+    from tcal.toolkit.errors import TcalError
+
+    def broken_flush(self, *a, **k):
+        raise RuntimeError("File-writer thread shut down prematurely")
+
+    monkeypatch.setattr(rr.RecordingStream, "flush", broken_flush)
+    path = tmp_path / "r.rrd"
+    with pytest.raises(TcalError, match=r"r\.rrd.*cannot write the recording.*disk full"):
+        write_recording(path, full_data())
+    assert list(tmp_path.iterdir()) == []

@@ -75,10 +75,13 @@ def test_shipped_sample_config_and_cli(project: Path) -> None:
     assert find_config(SAMPLES / "push_high_mu.blf") == SAMPLES / "tcal.toml"
     assert set(load_config(SAMPLES / "tcal.toml")) == {"dbc", "map", "machine", "cal"}
     r = CliRunner().invoke(cli, ["config", str(project / "a" / "b" / "run.blf"), "--tz", "UTC", "--json"])
-    assert r.exit_code == 0, r.output
+    # the fixture's DBC is a stub without messages: given without a map, nothing in it maps to a channel —
+    # config lists that as the map's problem (exit 2); the rest is clean
+    assert r.exit_code == 2, r.output
     d = json.loads(r.stdout)
+    assert "canonical" in d["settings"]["map"]["problem"] and d["problems"] == 1
     assert d["config"] == str(project / "tcal.toml")
-    assert d["settings"]["tz"] == {"value": "UTC", "source": "flag", "where": None}
+    assert d["settings"]["tz"] == {"value": "UTC", "source": "flag", "where": None, "problem": None}
     assert d["settings"]["dbc"]["source"] == "tcal.toml"
     assert d["settings"]["machine"]["source"] == "built in"
 

@@ -1,0 +1,107 @@
+"""`tcal config`'s check: does each file a command would use for a log exist and load? (replay is the room that may
+import every loader: toolkit's DBC/map/machine/controller, estimators' force calibration, fit's tyre files.)"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from tcal.toolkit.errors import TcalError
+
+
+def _machine(path: str, _s: Mapping[str, Any]) -> None:
+    from tcal.toolkit.params import load_machine
+
+    load_machine(path)
+
+
+def _dbc(path: str, _s: Mapping[str, Any]) -> None:
+    from tcal.toolkit.io.dbc import load_plan
+
+    load_plan(path)
+
+
+def _map(path: str | None, s: Mapping[str, Any]) -> None:
+    from tcal.toolkit.io.dbc import load_plan
+    from tcal.toolkit.io.mapping import load_mapping
+
+    dbc = s.get("dbc")
+    if dbc is None:
+        return
+    try:
+        plan = load_plan(dbc)
+    except TcalError:
+        return  # the DBC's own problem is reported on its row; the map cannot be checked without it
+    if path is None:
+        from tcal.toolkit.io.reference import reference_dbc, reference_map
+
+        if Path(dbc).read_bytes() == reference_dbc().read_bytes():
+            path = str(reference_map())  # the reference DBC alone decodes with its own map (as `decode_log`)
+    if not load_mapping(path, plan):  # path None: the DBC's signals named like canonical channels
+        raise TcalError(f"no signal of the DBC {dbc} is named like a canonical channel: give a map (--map)")
+
+
+def _cal(path: str, _s: Mapping[str, Any]) -> None:
+    from tcal.estimators.force_cal import load_calibration
+
+    load_calibration(path)
+
+
+def _tire(path: str, _s: Mapping[str, Any]) -> None:
+    from tcal.fit.tire_io import load_tire
+
+    try:
+        load_tire(path)
+    except TcalError as exc:
+        if "several surfaces" not in str(exc):  # a multi-surface FIT.json is fine: commands take --surface
+            raise
+
+
+def _controller(path: str, _s: Mapping[str, Any]) -> None:
+    from tcal.toolkit.controller_file import load_controller
+
+    load_controller(path)
+
+
+def _tz(name: str, _s: Mapping[str, Any]) -> None:
+    from tcal.toolkit.io._text import zone
+
+    zone(name)
+
+
+CHECKS: dict[str, Callable[[str, Mapping[str, Any]], None]] = {
+    "dbc": _dbc, "map": _map, "machine": _machine, "cal": _cal, "tire": _tire, "controller": _controller, "tz": _tz}
+
+
+def check_settings(values: Mapping[str, str | None]) -> dict[str, str | None]:
+    """Per setting (dbc, map, machine, cal, tire, controller, tz): None if its value is unset or loads, else the
+    one-line problem (a missing file, a directory, or the loader's own error). The map is checked against the
+    DBC of the same settings (without a map: the DBC's signals named like canonical channels)."""
+    out: dict[str, str | None] = {}
+    for key, value in values.items():
+        check = CHECKS.get(key)
+        if key == "map" and value is None and values.get("dbc") is not None:
+            try:  # a DBC without a map: what decoding would map by name
+                _map(None, values)
+                out[key] = None
+            except TcalError as exc:
+                out[key] = str(exc)
+            continue
+        if value is None or check is None:
+            out[key] = None
+            continue
+        if key != "tz":
+            p = Path(value)
+            if not p.exists():
+                out[key] = f"{value}: file not found"
+                continue
+            if not p.is_file():
+                out[key] = f"{value}: not a file"
+                continue
+        try:
+            check(value, values)
+            out[key] = None
+        except TcalError as exc:
+            out[key] = str(exc)
+    return out
