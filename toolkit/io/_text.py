@@ -87,6 +87,7 @@ class _AscState:
         self.last_t = 0.0
         self.in_header = True
         self.notes: list[str] = []
+        self.open_block = False  # inside `Begin Triggerblock` … `End TriggerBlock`
 
     @property
     def fast(self) -> bool:
@@ -115,7 +116,13 @@ def _asc_line(line: str, lineno: int, st: _AscState, out: FrameColumns) -> None:
                 st.notes.append("ASC 'timestamps relative': times accumulated from per-event deltas")
             return
     if not _ASC_TIME.match(tok[0]):
-        return  # comments, Begin/End Triggerblock, header lines
+        if len(tok) >= 2 and tok[1].lower() == "triggerblock":
+            low = tok[0].lower()
+            if low == "begin":
+                st.open_block = True
+            elif low == "end":
+                st.open_block = False
+        return  # comments, header lines
     st.in_header = False
     t = float(tok[0])
     if st.relative:
@@ -339,7 +346,11 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
                                         "there, its frame may be incomplete")
                 pos = stop
             blocks.rest = data[pos:]
-    except (_LineError, EOFError, OSError, gzip.BadGzipFile) as exc:
+        if st.open_block:
+            # CANoe/CANalyzer close every trigger block; a log cut at a line end would otherwise read as complete
+            # (a log with no `Begin Triggerblock` at all, as some exports are, is not checked)
+            raise _TruncatedError(f"no 'End TriggerBlock' after line {lineno}: the log is truncated")
+    except (_LineError, _TruncatedError, EOFError, OSError, gzip.BadGzipFile) as exc:
         fault = _fault(exc, lineno, path, keep_going)
     yield out.frames(src, st.start, st.notes if first else [])
     if fault is not None:
@@ -369,11 +380,17 @@ def _fault(exc: Exception, lineno: int, path: Path, keep_going: bool) -> str:
     or with `keep_going` the message of the PartialDataError raised after the frames read before it."""
     if isinstance(exc, _LineError):
         fault = f"line {exc.lineno}: {exc.msg}"
+    elif isinstance(exc, _TruncatedError):
+        fault = str(exc)
     else:
         fault = f"after line {lineno}: cannot read: {exc}"
     if not keep_going:
         raise TcalError(fault, path=path) from None
     return fault
+
+
+class _TruncatedError(Exception):
+    """The log ends before its format's closing line."""
 
 
 class _LineError(Exception):

@@ -1,0 +1,85 @@
+"""Session-7 audit: input files that used to be accepted although cut short, garbled or misspelt (a truncated
+ASC or DBC, garbage in a DBC's NS_ block, an empty machine file, unknown keys in CAL.json and map files) and
+the messages that blamed the wrong file or miscounted. Every hostile file is built in tmp_path from the
+shipped samples."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import pytest
+from helpers import run_cli
+
+from tcal.toolkit.errors import PartialDataError, TcalError
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLES = ROOT / "sample_logs"
+PUSH = SAMPLES / "push_high_mu.blf"
+DBC = SAMPLES / "reference_machine.dbc"
+MAP = SAMPLES / "reference_map.toml"
+CAL = SAMPLES / "reference_force_cal.json"
+REALDATA = ROOT / ".." / "shared" / "realdata" / "can"
+
+
+def one_line_exit_2(argv: list[str], capsys, match: str) -> str:  # noqa: ANN001
+    code, out, err = run_cli(argv, capsys)
+    assert code == 2, (code, out, err)
+    assert len(err.strip().splitlines()) == 1 and match in err and "Traceback" not in err, err
+    return err
+
+
+# ----------------------------------------------------------------------------------------- 1: ASC footer
+
+
+@pytest.fixture(scope="module")
+def asc_lines(tmp_path_factory: pytest.TempPathFactory) -> list[str]:
+    """The first 300 frames of the sample push as python-can's ASCWriter writes them (with its footer)."""
+    import can
+
+    path = tmp_path_factory.mktemp("asc") / "push.asc"
+    with can.ASCWriter(str(path)) as w:
+        for m in itertools.islice(can.BLFReader(str(PUSH)), 300):
+            w.on_message_received(m)
+    lines = path.read_text().splitlines()
+    assert lines[-1] == "End TriggerBlock"
+    return lines
+
+
+def test_asc_cut_at_a_line_end_is_refused_naming_the_last_line(tmp_path, asc_lines, capsys):
+    from tcal.toolkit.io.readers import read_log
+
+    whole = tmp_path / "whole.asc"
+    whole.write_text("\n".join(asc_lines) + "\n")
+    assert len(read_log(whole).time) == 300  # the complete log still reads
+    cut = tmp_path / "cut.asc"
+    keep = len(asc_lines) // 2
+    cut.write_text("\n".join(asc_lines[:keep]) + "\n")
+    with pytest.raises(TcalError) as exc:
+        read_log(cut)
+    assert str(exc.value) == f"{cut}: no 'End TriggerBlock' after line {keep}: the log is truncated"
+    # --keep-going: the frames before the cut, as for any other fault part-way
+    with pytest.raises(PartialDataError) as part:
+        read_log(cut, keep_going=True)
+    assert len(part.value.partial.time) == keep - 5  # 4 header lines and "Start of measurement"
+    one_line_exit_2(["decode", str(cut), "-o", str(tmp_path / "o.csv")], capsys, "the log is truncated")
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_asc_without_any_trigger_block_is_not_required_to_have_the_footer(tmp_path, asc_lines):
+    """Exports without `Begin Triggerblock` (as python-can's issue_1256.asc, CANoe 10) have nothing to close."""
+    from tcal.toolkit.io.readers import read_log
+
+    log = tmp_path / "noblock.asc"
+    log.write_text("\n".join(x for x in asc_lines if "riggerblock" not in x.lower()) + "\n")
+    assert len(read_log(log).time) == 300
+
+
+@pytest.mark.skipif(not REALDATA.is_dir(), reason="shared/realdata is absent")
+def test_every_real_asc_still_reads():
+    from tcal.toolkit.io.readers import read_log
+
+    files = sorted((REALDATA / "python-can").glob("*.asc"))
+    assert len(files) >= 10
+    for f in files:
+        read_log(f)  # no TcalError (issue_1256.asc has no trigger block at all)
