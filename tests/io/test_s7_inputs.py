@@ -83,3 +83,78 @@ def test_every_real_asc_still_reads():
     assert len(files) >= 10
     for f in files:
         read_log(f)  # no TcalError (issue_1256.asc has no trigger block at all)
+
+
+# ----------------------------------------------------------------------------------------- 2, 14: DBC
+
+
+def test_dbc_cut_mid_statement_is_refused_naming_the_line(tmp_path, capsys):
+    from tcal.toolkit.io.dbc import load_dbc
+
+    lines = DBC.read_text(encoding="cp1252").splitlines()
+    i = next(k for k, x in enumerate(lines) if x.startswith("CM_ SG_") and k > len(lines) // 2)
+    cut = tmp_path / "half.dbc"
+    cut.write_text("\n".join(lines[:i]) + "\n" + lines[i][:9], encoding="cp1252")  # "CM_ SG_ 2"
+    with pytest.raises(TcalError) as exc:
+        load_dbc(cut)
+    assert str(exc.value) == (f"{cut}: line {i + 1}: the last statement {lines[i][:9]!r} is incomplete: "
+                              "the DBC is truncated")
+    one_line_exit_2(["decode", str(PUSH), "--dbc", str(cut), "--all-signals", "-o", str(tmp_path / "o.parquet")],
+                    capsys, "the DBC is truncated")
+
+
+def test_garbage_in_the_ns_block_is_refused_naming_the_line(tmp_path):
+    from tcal.toolkit.io.dbc import load_dbc
+
+    lines = DBC.read_text(encoding="cp1252").splitlines()
+    k = next(i for i, x in enumerate(lines) if x.strip() == "CM_")  # a symbol name inside NS_ :
+    lines[k] = "    CM_ ((( this is garbage @@@"
+    bad = tmp_path / "garbled.dbc"
+    bad.write_text("\n".join(lines) + "\n", encoding="cp1252")
+    with pytest.raises(TcalError, match=rf"^{bad}: line {k + 1}: '\(\(\(' in the NS_ block is not a symbol name"):
+        load_dbc(bad)
+
+
+def test_empty_dbc_is_refused(tmp_path):
+    from tcal.toolkit.io.dbc import load_dbc
+
+    (tmp_path / "e.dbc").write_text("  \n")
+    with pytest.raises(TcalError, match="empty DBC"):
+        load_dbc(tmp_path / "e.dbc")
+
+
+def _whole_dbcs() -> list[Path]:
+    real = sorted(REALDATA.glob("*/*.dbc")) if REALDATA.is_dir() else []
+    return [DBC, *(p for p in real if p.name != "bad_message_length.dbc")]
+
+
+@pytest.mark.parametrize("path", _whole_dbcs(), ids=lambda p: p.name)
+def test_whole_dbcs_load_as_cantools_loads_them(path):
+    """The checks and the sentinel statement change nothing cantools reads from a complete DBC."""
+    import cantools
+
+    from tcal.toolkit.io.dbc import load_dbc
+
+    ours = load_dbc(path)
+    ref = cantools.database.load_file(str(path), database_format="dbc", strict=True)
+    assert [(m.name, m.frame_id, m.length, [s.name for s in m.signals]) for m in ours.messages] == \
+        [(m.name, m.frame_id, m.length, [s.name for s in m.signals]) for m in ref.messages]
+    assert ours.version == ref.version
+    assert dict(ours.dbc.attributes).keys() == dict(ref.dbc.attributes).keys()
+
+
+def test_source_address_on_a_message_the_dbc_does_not_mark_j1939_blames_the_dbc(tmp_path):
+    from tcal.toolkit.io.dbc import load_plan
+    from tcal.toolkit.io.mapping import load_mapping
+
+    text = DBC.read_text(encoding="cp1252")
+    plain = tmp_path / "no_j1939_attrs.dbc"  # every statement whole, the J1939 attributes gone
+    plain.write_text("\n".join(x for x in text.splitlines() if "ProtocolType" not in x and "VFrameFormat" not in x)
+                     + "\n", encoding="cp1252")
+    plan = load_plan(plain)
+    assert not plan.message("EEC1").j1939 and plan.message("EEC1").is_extended
+    with pytest.raises(TcalError) as exc:
+        load_mapping(MAP, plan)
+    msg = str(exc.value)
+    assert msg.startswith(f"{plain}: does not mark EEC1 as J1939") and "ProtocolType" in msg and str(MAP) in msg
+    assert len(load_mapping(MAP, load_plan(DBC))) > 0  # the same map with the whole DBC

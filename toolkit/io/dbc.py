@@ -20,6 +20,7 @@ J1939 "not available"/"error" values are handled by `j1939.na_threshold` when `j
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -140,16 +141,65 @@ class DecodePlan:
         return next(found, None)
 
 
+#: appended to the text before cantools parses it: a statement without effect (cantools ignores `BS_:`), so
+#: that a last statement cut short meets it and fails. textparser accepts an input whose last statement
+#: fails only at the end of the text, which lets a DBC cut mid-statement load as if it were whole.
+_SENTINEL = "\nBS_:\n"
+_NS_SYMBOL = re.compile(r"[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _line_of(text: str, offset: int) -> int:
+    return text.count("\n", 0, offset) + 1
+
+
+def check_ns_block(text: str) -> str | None:
+    """What is wrong in the `NS_ :` block of a DBC text (None if nothing): it lists symbol names, one or more a
+    line, up to the first statement with a colon (`BS_:`); cantools skips whatever it holds, garbage too."""
+    m = re.search(r"^[ \t]*NS_[ \t]*:", text, re.M)
+    if m is None:
+        return None
+    lineno = _line_of(text, m.start())
+    for line in text[m.end():].split("\n")[1:]:
+        lineno += 1
+        body = line.split("//", 1)[0]
+        if ":" in body:
+            return None  # the next statement (BS_: or BU_:)
+        bad = [tok for tok in body.split() if not _NS_SYMBOL.match(tok)]
+        if bad:
+            return (f"line {lineno}: {bad[0]!r} in the NS_ block is not a symbol name "
+                    f"({line.strip()[:60]!r}; a garbled DBC?)")
+    return None
+
+
 def load_dbc(path: str | Path) -> Any:
-    """Parse a DBC with cantools (strict); any problem → TcalError naming the file."""
-    import cantools
+    """Parse a DBC with cantools (strict) after checks cantools does not make: a last statement cut short (a
+    truncated file) and anything but symbol names in the NS_ block. Any problem → TcalError naming the file
+    (and the line where known)."""
+    from cantools.database.can import Database
 
     path = existing_file(path, ".dbc")
+    try:  # cantools' own reading: cp1252, undecodable bytes replaced
+        text = path.read_text(encoding="cp1252", errors="replace")
+    except OSError as exc:
+        raise TcalError(f"cannot read: {exc.strerror or exc}", path=path) from None
+    if not text.strip():
+        raise TcalError("empty DBC (no statements)", path=path)
+    problem = check_ns_block(text)
+    if problem is not None:
+        raise TcalError(problem, path=path)
+    db = Database(strict=True)
     try:
-        return cantools.database.load_file(str(path), database_format="dbc", strict=True)
-    except Exception as exc:  # cantools raises ParseError, UnsupportedDatabaseFormatError, ValueError...
-        text = " ".join(str(exc).split())
-        raise TcalError(f"cannot parse DBC: {text[:300]}", path=path) from None
+        db.add_dbc_string(text + _SENTINEL)
+    except Exception as exc:  # textparser's ParseError, cantools' ValueError, KeyError...
+        offset = getattr(exc, "offset", None)
+        if isinstance(offset, int) and offset >= len(text.rstrip()):
+            body = text.rstrip()
+            start = body.rfind("\n") + 1
+            raise TcalError(f"line {_line_of(text, start)}: the last statement {body[start:].strip()[:60]!r} is "
+                            "incomplete: the DBC is truncated", path=path) from None
+        msg = " ".join(str(exc).split())
+        raise TcalError(f"cannot parse DBC: {msg[:300]}", path=path) from None
+    return db
 
 
 def _is_j1939_db(db: Any) -> bool:

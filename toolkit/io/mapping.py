@@ -92,9 +92,13 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
     if sa is not None:
         if not isinstance(sa, int) or not 0 <= sa <= 255:
             raise TcalError(f"channel {channel!r}: source_address must be an integer 0..255", path=where)
-        if not msg.j1939:
-            raise TcalError(f"channel {channel!r}: source_address given but {msg.name} is not a J1939 message",
-                            path=where)
+        if not msg.j1939 and not msg.is_extended:
+            raise TcalError(f"channel {channel!r}: source_address given but {msg.name} has an 11-bit identifier "
+                            "in the DBC (source addresses belong to J1939's 29-bit identifiers)", path=where)
+        if not msg.j1939:  # the map is right for a J1939 DBC: it is the DBC that lacks the J1939 attributes
+            raise TcalError(f"does not mark {msg.name} as J1939 (neither the database attribute ProtocolType "
+                            f"\"J1939\" nor VFrameFormat J1939PG on the message; a truncated DBC?), but "
+                            f"{where} gives channel {channel!r} a source_address", path=plan.path or "the DBC")
     if not isinstance(unit, str):
         raise TcalError(f"channel {channel!r}: unit must be a string", path=where)
     try:
