@@ -203,10 +203,19 @@ class ForceCalibration:
         }
 
 
+#: the top-level keys of CAL.json (`ForceCalibration.to_dict`)
+CAL_KEYS = ("format", "machine_name", "machine_id", "implement", "features", "weights", "lambda", "center",
+            "filter", "ranges", "validation", "noise_gain_ref")
+
+
 def calibration_from_dict(d: dict[str, Any], source: str = "<calibration>") -> ForceCalibration:
-    """Rebuild a ForceCalibration; a wrong format or missing key is a TcalError naming the file."""
+    """Rebuild a ForceCalibration; a wrong format, a missing or unknown top-level key is a TcalError naming the
+    file."""
     if not isinstance(d, dict) or d.get("format") != FORMAT:
         raise TcalError(f"not a force calibration (expected format {FORMAT!r})", path=source)
+    unknown = [k for k in d if k not in CAL_KEYS]
+    if unknown:  # as machine and controller files: a misspelt or foreign key is an error, not ignored
+        raise TcalError(f"unknown key {unknown[0]!r} (known: {', '.join(CAL_KEYS)})", path=source)
     try:
         feats = tuple(d["features"])
         if feats != FEATURES:

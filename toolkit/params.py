@@ -236,11 +236,15 @@ def machine_from_dict(data: dict[str, Any], *, source: str = "<machine>") -> Mac
 
 
 def load_machine(path: str | os.PathLike[str] | None) -> MachineParams:
-    """Load a machine TOML file; ``None`` gives the built-in reference machine."""
+    """Load a machine TOML file; ``None`` gives the built-in reference machine. A file with no parameters
+    (empty, or only comments) is a TcalError."""
     if path is None:
         return MachineParams()
     p = existing_file(path, missing="machine file not found")
-    return machine_from_dict(read_toml(p), source=str(p))
+    data = read_toml(p)
+    if not data:  # 0 bytes, or only blanks and comments: never stand in for the reference machine silently
+        raise TcalError("empty machine file (no parameters; leave out --machine for the reference machine)", path=p)
+    return machine_from_dict(data, source=str(p))
 
 
 def machine_to_toml(m: MachineParams) -> str:

@@ -6,6 +6,7 @@ shipped samples."""
 from __future__ import annotations
 
 import itertools
+import json
 from pathlib import Path
 
 import pytest
@@ -158,3 +159,46 @@ def test_source_address_on_a_message_the_dbc_does_not_mark_j1939_blames_the_dbc(
     msg = str(exc.value)
     assert msg.startswith(f"{plain}: does not mark EEC1 as J1939") and "ProtocolType" in msg and str(MAP) in msg
     assert len(load_mapping(MAP, load_plan(DBC))) > 0  # the same map with the whole DBC
+
+
+# ----------------------------------------------------------------------------------------- 13: map, CAL, machine
+
+
+@pytest.mark.parametrize(("head", "tail", "match"), [
+    ("", "\n[extra]\nfoo = 1\n", r"unknown section \[extra\] \(known: \[channels\]\)"),
+    ("version = 2\n", "", r"unknown key 'version' \(known: \[channels\]\)"),  # a top-level key: before [channels]
+])
+def test_map_with_an_unknown_table_or_key_is_refused(tmp_path, head, tail, match):
+    from tcal.toolkit.io.dbc import load_plan
+    from tcal.toolkit.io.mapping import load_mapping
+
+    m = tmp_path / "map.toml"
+    m.write_text(head + MAP.read_text() + tail)
+    with pytest.raises(TcalError, match=rf"^{m}: {match}"):
+        load_mapping(m, load_plan(DBC))
+
+
+def test_calibration_with_an_unknown_top_level_key_is_refused(tmp_path):
+    from tcal.estimators.force_cal import load_calibration
+
+    load_calibration(CAL)
+    d = json.loads(CAL.read_text())
+    d["unknown_key"] = 1
+    bad = tmp_path / "cal.json"
+    bad.write_text(json.dumps(d))
+    with pytest.raises(TcalError, match=rf"^{bad}: unknown key 'unknown_key' \(known: format, "):
+        load_calibration(bad)
+
+
+@pytest.mark.parametrize("body", ["", "\n  \n# only a comment\n"])
+def test_empty_machine_file_is_an_error_not_the_reference_machine(tmp_path, body, capsys):
+    from tcal.toolkit.params import MachineParams, load_machine
+
+    m = tmp_path / "machine.toml"
+    m.write_text(body)
+    with pytest.raises(TcalError, match=rf"^{m}: empty machine file"):
+        load_machine(m)
+    (tmp_path / "named.toml").write_text('name = "x"\n')  # a file with a parameter still works
+    assert load_machine(tmp_path / "named.toml").chassis == MachineParams().chassis
+    one_line_exit_2(["decode", str(PUSH), "--speed-estimate", "--machine", str(m), "-o", str(tmp_path / "o.csv")],
+                    capsys, "empty machine file")

@@ -118,6 +118,10 @@ def load_mapping(path: str | Path | None, plan: DecodePlan) -> list[ChannelMap]:
         return default_mapping(plan)
     path = existing_file(path, ".toml", kind="mapping file")
     doc = read_toml(path)
+    for key, value in doc.items():  # as machine and controller files: an unknown name is a typo, not ignored
+        if key != "channels":
+            what = f"section [{key}]" if isinstance(value, dict) else f"key {key!r}"
+            raise TcalError(f"unknown {what} (known: [channels])", path=path)
     table = doc.get("channels")
     if not isinstance(table, dict) or not table:
         raise TcalError("mapping has no [channels] table", path=path)
