@@ -35,9 +35,7 @@ def _human(result: dict[str, Any]) -> str:
         lines.append("unknown ids (most frequent): " + ", ".join(result["unknown_examples"]))
     for e in result["error_examples"]:
         lines.append(f"decode error: {e}")
-    for n in result["notes"]:
-        lines.append(f"note: {n}")
-    return "\n".join(lines)
+    return "\n".join(lines)  # the notes go to stderr (docs/cli.md)
 
 
 @click.command("decode")
@@ -108,4 +106,6 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
             result = decode_to_file(log, output, dbc, mapping, **opts, all_signals=all_signals,
                                     absolute_time=absolute_time)
     info(f"wrote {result['output']}")
+    for n in result["notes"]:
+        info(f"note: {n}")
     emit(result, as_json, _human)

@@ -7,6 +7,7 @@ from typing import Any
 import click
 
 from .common import config_defaults, dbc_option, emit, format_option, json_option, map_option, tz_option
+from .common import info as common_info
 
 
 def _rate(r: float | None) -> str:
@@ -36,8 +37,7 @@ def _human(d: dict[str, Any]) -> str:
     lines.append(f"channels    {', '.join(d['channels']) or '(none)'}")
     if d["unmatched_channels"]:
         lines.append(f"not in log  {', '.join(d['unmatched_channels'])}")
-    lines += [f"note: {n}" for n in d["notes"]]
-    return "\n".join(lines)
+    return "\n".join(lines)  # the notes go to stderr (docs/cli.md)
 
 
 @click.command("info")
@@ -62,4 +62,7 @@ def info(log: str, dbc: str | None, mapping: str | None, tz: str | None, fmt: st
     from tcal.toolkit.io.reference import decode_files
 
     dbc_p, map_p = decode_files(log, dbc, mapping)
-    emit(log_info(log, dbc_p, map_p, tz=tz, fmt=fmt), as_json, _human)
+    result = log_info(log, dbc_p, map_p, tz=tz, fmt=fmt)
+    for n in result["notes"]:
+        common_info(f"note: {n}")
+    emit(result, as_json, _human)

@@ -513,7 +513,7 @@ def iter_blf(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
         start = systemtime_to_epoch(h[14:22], tz)
         notes: list[str] = []
         if start is not None and tz is None:
-            notes.append("BLF start time read as UTC (pass tz= the logger clock's IANA zone if it was local)")
+            notes.append("BLF start time read as UTC (if it was local, set the logger clock's IANA zone with --tz)")
         elif start is None:
             notes.append("BLF header has no start date: times are seconds from the logger's start")
         fh.seek(header_size)

@@ -38,7 +38,7 @@ from .frames import Frames
 
 UNFINISHED_NOTE = ("unfinalized MF4 ('UnFinMF', as loggers write while recording): record counts come from the "
                    "data present, so a file cut at a record boundary reads as a shorter log")
-LOCAL_TIME_NOTE = "MF4 start time is the logger's local time without a zone: read as UTC (pass tz= its IANA zone)"
+LOCAL_TIME_NOTE = "MF4 start time is the logger's local time without a zone: read as UTC (set its IANA zone with --tz)"
 
 _HEAD = struct.Struct("<4s4xQQ")
 _FD_LEN = np.array([0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64], np.int64)

@@ -107,7 +107,7 @@ def _asc_line(line: str, lineno: int, st: _AscState, out: FrameColumns) -> None:
             if st.start is None:
                 st.notes.append(f"line {lineno}: cannot parse the date header; times are relative")
             elif st.tz is None:
-                st.notes.append("ASC date header read as UTC (pass tz= the logger clock's IANA zone)")
+                st.notes.append("ASC date header read as UTC (set the logger clock's IANA zone with --tz)")
             return
         if low == "base" and len(tok) >= 2:
             st.base = 10 if tok[1].lower() == "dec" else 16

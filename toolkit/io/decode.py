@@ -501,7 +501,7 @@ MAX_TABLE_CELLS = 200_000_000  # 1.6 GB of float64: a resampled table larger tha
 
 
 def check_window(rate: float | None, start: float | None, stop: float | None) -> None:
-    """TcalError unless --rate is finite and > 0 and --start/--stop are finite with start < stop."""
+    """TcalError unless --rate is finite and > 0 and --start/--stop are finite, >= 0, with start < stop."""
     import math
 
     for name, v in (("--rate", rate), ("--start", start), ("--stop", stop)):
@@ -509,6 +509,9 @@ def check_window(rate: float | None, start: float | None, stop: float | None) ->
             raise TcalError(f"{name} must be a finite number, got {v}")
     if rate is not None and not rate > 0:
         raise TcalError(f"--rate must be > 0 Hz, got {rate:g}")
+    for name, v in (("--start", start), ("--stop", stop)):
+        if v is not None and v < 0:
+            raise TcalError(f"{name} must be >= 0 s (seconds from the first frame), got {v:g}")
     if start is not None and stop is not None and not start < stop:
         raise TcalError(f"--start ({start:g} s) must be before --stop ({stop:g} s)")
 

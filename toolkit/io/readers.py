@@ -414,7 +414,7 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
                 if st is not None:
                     start = st + shift
                     if tz is None:
-                        notes.append("TRC start time read as UTC (pass tz= the logger clock's IANA zone)")
+                        notes.append("TRC start time read as UTC (set the logger clock's IANA zone with --tz)")
             k += 1
             if msg.is_error_frame:
                 rows.n_error += 1

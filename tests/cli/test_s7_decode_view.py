@@ -1,0 +1,50 @@
+"""Session-7 audit, CLI side: `decode`/`info` notes on stderr naming --tz, `decode --start/--stop` below 0
+refused."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import pytest
+from helpers import run_cli
+
+ROOT = Path(__file__).resolve().parents[2]
+PUSH = ROOT / "sample_logs" / "push_high_mu.blf"
+TZ_NOTE = "note: ASC date header read as UTC (set the logger clock's IANA zone with --tz)"
+
+
+@pytest.fixture(scope="module")
+def asc(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The first 300 frames of the sample push as an ASC with a `date` header (python-can's ASCWriter)."""
+    import can
+
+    path = tmp_path_factory.mktemp("asc") / "push.asc"
+    with can.ASCWriter(str(path)) as w:
+        for m in itertools.islice(can.BLFReader(str(PUSH)), 300):
+            w.on_message_received(m)
+    return path
+
+
+def test_decode_and_info_notes_go_to_stderr_and_name_the_tz_option(tmp_path, asc, capsys):
+    out_file = tmp_path / "o.csv"
+    code, out, err = run_cli(["decode", str(asc), "-o", str(out_file)], capsys)
+    assert code == 0 and out_file.is_file()
+    assert "note:" not in out and out.startswith("300 rows")
+    assert TZ_NOTE in err.splitlines() and "tz=" not in err
+    code, out, err = run_cli(["info", str(asc)], capsys)
+    assert code == 0 and "note:" not in out and TZ_NOTE in err.splitlines()
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    (["--start", "-5"], "--start must be >= 0 s"),
+    (["--stop", "-1"], "--stop must be >= 0 s"),
+    (["--start", "-5", "--stop", "-2"], "--start must be >= 0 s"),
+    (["--start", "3", "--stop", "3"], "--start (3 s) must be before --stop (3 s)"),
+])
+def test_decode_refuses_a_negative_or_empty_window(tmp_path, args, match, capsys):
+    out_file = tmp_path / "o.csv"
+    code, out, err = run_cli(["decode", str(PUSH), *args, "-o", str(out_file)], capsys)
+    assert code == 2 and not out and len(err.strip().splitlines()) == 1 and match in err, err
+    assert not out_file.exists()
+
