@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,16 @@ def view(rrd: tuple[Path, ...], dry_run: bool, wait: bool, web: bool, as_json: b
     """
     from tcal.replay.recording import open_viewer
 
-    result = open_viewer(list(rrd), dry_run=dry_run, wait=wait, web=web).to_dict()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = open_viewer(list(rrd), dry_run=dry_run, wait=wait, web=web).to_dict()
+    # rerun's reader warns in two lines (e.g. "RRD file has no footer/manifest …"); if the file then fails the
+    # error says what is wrong in one line, if it reads the warning becomes a one-line note
+    for w in caught:
+        if type(w.message).__name__ == "RerunWarning":
+            info(f"note: {' '.join(str(w.message).split())}")
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     emit(result, as_json, human=_human)
     rc = result["returncode"]
     if rc:

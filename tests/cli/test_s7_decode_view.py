@@ -1,9 +1,11 @@
 """Session-7 audit, CLI side: `decode`/`info` notes on stderr naming --tz, `decode --start/--stop` below 0
-refused."""
+refused, and `view` of a cut .rrd printing only its one-line error (no rerun warning)."""
 
 from __future__ import annotations
 
 import itertools
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -48,3 +50,28 @@ def test_decode_refuses_a_negative_or_empty_window(tmp_path, args, match, capsys
     assert code == 2 and not out and len(err.strip().splitlines()) == 1 and match in err, err
     assert not out_file.exists()
 
+
+def test_view_of_a_cut_rrd_prints_one_line_and_no_rerun_warning(tmp_path):
+    import numpy as np
+    import rerun as rr
+
+    whole = tmp_path / "whole.rrd"
+    rec = rr.RecordingStream("tcal_test")
+    rec.save(str(whole))
+    for i in range(200):
+        rec.set_time("time", duration=0.01 * i)
+        rec.log("x", rr.Scalars(np.sin(0.1 * i)))
+    rec.flush()
+    del rec
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[: len(data) // 2])  # the footer (manifest) is gone: rerun warns before it fails
+    # a subprocess: in-process, pytest would capture the warning that the command must keep off stderr
+    p = subprocess.run([sys.executable, "-m", "tcal.cli.main", "view", str(cut), "--dry-run"], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 2 and not p.stdout, (p.stdout, p.stderr)
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"tcal: error: {cut}: cannot read the .rrd file"), p.stderr
+    ok = subprocess.run([sys.executable, "-m", "tcal.cli.main", "view", str(whole), "--dry-run"], capture_output=True,
+                        text=True, timeout=300)
+    assert ok.returncode == 0 and "would open" in ok.stdout, ok.stderr
