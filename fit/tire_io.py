@@ -309,10 +309,17 @@ def _numeric(df: Any, col: str, path: Path, csv: bool) -> np.ndarray:
     return vals.to_numpy(dtype=float)
 
 
+def dropped_counts(dropped: dict[str, int]) -> str:
+    """The `dropped` counts of `read_tire_data` in words ("nan" counts every non-finite value, NaN or inf)."""
+    return (f"{dropped['nan']} non-finite (NaN or inf), {dropped['slip_out_of_range']} with |slip| > "
+            f"{MAX_ABS_SLIP:g}, {dropped['fz_nonpositive']} with fz <= 0")
+
+
 def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio", fx_col: str = "fx",
                    fz_col: str = "fz", mu_col: str = "mu", surface_col: str = "surface") -> TireData:
-    """Read a CSV/parquet tyre table (contract §4). Rows with NaN or |slip| > 1.5 (and Fz ≤ 0) are dropped
-    and counted; fx/fz take precedence over mu when both are present."""
+    """Read a CSV/parquet tyre table (contract §4). Rows with a non-finite value (NaN or ±inf), |slip| > 1.5 or
+    Fz ≤ 0 are dropped and counted (`dropped["nan"]` counts the non-finite ones); fx/fz take precedence over mu
+    when both are present."""
     p = Path(path)
     df = _read_table(p)
     csv = p.suffix.lower() not in (".parquet", ".pq")
@@ -349,9 +356,7 @@ def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio"
     keep = ~(nan | out_range | bad_fz)
     dropped = {"nan": int(nan.sum()), "slip_out_of_range": int(out_range.sum()), "fz_nonpositive": int(bad_fz.sum())}
     if not keep.any():
-        raise TcalError(f"no usable rows: {len(kappa)} rows, {dropped['nan']} with NaN, "
-                        f"{dropped['slip_out_of_range']} with |slip| > {MAX_ABS_SLIP}, "
-                        f"{dropped['fz_nonpositive']} with fz <= 0", path=p)
+        raise TcalError(f"no usable rows: {len(kappa)} rows, {dropped_counts(dropped)}", path=p)
     return TireData(kappa=kappa[keep], mu=mu[keep], fz=None if fz is None else fz[keep],
                     surface=None if surface is None else surface[keep], dropped=dropped, source=str(p), columns=cols)
 

@@ -9,6 +9,8 @@ import itertools
 import json
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pytest
 from helpers import run_cli
 
@@ -202,3 +204,23 @@ def test_empty_machine_file_is_an_error_not_the_reference_machine(tmp_path, body
     assert load_machine(tmp_path / "named.toml").chassis == MachineParams().chassis
     one_line_exit_2(["decode", str(PUSH), "--speed-estimate", "--machine", str(m), "-o", str(tmp_path / "o.csv")],
                     capsys, "empty machine file")
+
+
+# ----------------------------------------------------------------------------------------- 18: fit-tire counts
+
+
+def test_infinite_values_are_counted_as_non_finite(tmp_path):
+    from tcal.fit.tire_io import dropped_counts, read_tire_data
+
+    df = pd.read_csv(SAMPLES / "tyre_test.csv")
+    df.loc[3, "fx"] = np.inf
+    df.loc[7, "fz"] = -np.inf
+    f = tmp_path / "t.csv"
+    df.to_csv(f, index=False)
+    data = read_tire_data(f)
+    assert data.dropped["nan"] == 2 and len(data.kappa) == len(df) - 2
+    assert dropped_counts(data.dropped).startswith("2 non-finite (NaN or inf), ")
+    df["fx"] = np.inf
+    df.to_csv(f, index=False)
+    with pytest.raises(TcalError, match=rf"no usable rows: {len(df)} rows, {len(df)} non-finite \(NaN or inf\)"):
+        read_tire_data(f)
