@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from .common import emit, info, json_option, progress
+from .common import FiniteFloat, emit, info, json_option, progress
 
 
 def _fmt_ci(ci: list[float | None] | None) -> str:
@@ -59,10 +59,10 @@ def _dropped(result: dict[str, Any]) -> str:
               help="Least-squares loss; soft_l1/huber resist outliers.")
 @click.option("--bootstrap", type=click.IntRange(min=0, max=100_000), default=0, show_default=True,
               help="Bootstrap resamples for the intervals (0: Jacobian covariance + delta method).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Bootstrap random seed.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Bootstrap random seed.")
 @click.option("--load-model", type=click.Choice(["none", "mf61"]), default="none", show_default=True,
               help="mf61: D and slip stiffness depend on Fz about FNOMIN.")
-@click.option("--fnomin", type=click.FloatRange(min=0, min_open=True), help="Nominal load, N (default median fz).")
+@click.option("--fnomin", type=FiniteFloat(min=0, min_open=True), help="Nominal load, N (default median fz).")
 @click.option("--slip-col", default="slip_ratio", show_default=True, help="Slip-ratio column.")
 @click.option("--fx-col", default="fx", show_default=True, help="Longitudinal force column, N.")
 @click.option("--fz-col", default="fz", show_default=True, help="Wheel load column, N.")
@@ -122,7 +122,7 @@ def _human_info(d: dict[str, Any]) -> str:
 
 @click.command("tire-info")
 @click.argument("tire", type=click.Path(dir_okay=False))
-@click.option("--fz", type=click.FloatRange(min=0, min_open=True), help="Wheel load, N (default FNOMIN).")
+@click.option("--fz", type=FiniteFloat(min=0, min_open=True), help="Wheel load, N (default FNOMIN).")
 @click.option("--surface", help="Surface to use from a FIT.json with several fits.")
 @json_option
 def tire_info(tire: str, fz: float | None, surface: str | None, as_json: bool) -> None:

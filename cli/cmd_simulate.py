@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import click
 
-from .common import controller_option, emit, feedback_cal_option, feedback_option, info, json_option, machine_option
+from .common import (
+    FiniteFloat,
+    controller_option,
+    emit,
+    feedback_cal_option,
+    feedback_option,
+    info,
+    json_option,
+    machine_option,
+)
 
 
 def _human(d: dict) -> str:
@@ -32,10 +41,10 @@ def _human(d: dict) -> str:
               help="paper-high-mu, paper-low-mu or split-mu.")
 @click.option("--es", "es_mode", type=click.Choice(["augmented", "standard", "off"]), default="augmented",
               show_default=True, help="Extremum-seeking variant for the ES run.")
-@click.option("--setpoint", type=float, default=None,
+@click.option("--setpoint", type=FiniteFloat(min=0, max=1.5, min_open=True, max_open=True), default=None,
               help="Fixed slip setpoint, and the ES starting value κ0 (default: the controller file's setpoint0, "
                    "else 0.4).")
-@click.option("--duration", type=float, default=None, help="Simulated time in s (default 10).")
+@click.option("--duration", type=FiniteFloat(), default=None, help="Simulated time in s (default 10).")
 @machine_option
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="Write the three runs' time series (SI units) to this CSV.")

@@ -4,25 +4,27 @@ from __future__ import annotations
 
 import click
 
-from .common import emit, info, json_option, machine_option, progress
+from .common import FiniteFloat, emit, info, json_option, machine_option, progress
 
 
 @click.command("synth")
 @click.argument("run_name", metavar="RUN|DIR")
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Log to write: .blf or .asc.")
-@click.option("--fleet", type=int, default=None, metavar="N",
+@click.option("--fleet", type=click.IntRange(min=2), default=None, metavar="N",
               help="Write N varied push logs (machines, surfaces, formats, one corrupt) into the folder DIR.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the sensor noise.")
-@click.option("--duration", type=float, default=None,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sensor noise.")
+@click.option("--duration", type=FiniteFloat(), default=None,
               help="Length in s (push runs default 10, calibration 60; fleet pushes 7–12 s).")
 @machine_option
-@click.option("--throttle-lift", "throttle_end", type=float, default=None, metavar="PEDAL",
+@click.option("--throttle-lift", "throttle_end", type=FiniteFloat(min=0, max=1), default=None, metavar="PEDAL",
               help="Pushes: the operator lifts the accelerator pedal to this fraction (e.g. 0.8) at the end.")
-@click.option("--throttle-lift-s", type=float, default=3.0, show_default=True,
-              help="Duration of the throttle lift, ending with the push.")
-@click.option("--payload", "payload_kg", type=float, default=0.0, show_default=True,
-              help="Pushes: kg already in the bucket (carried on the axles) when the push starts.")
+@click.option("--throttle-lift-s", type=FiniteFloat(min=0, min_open=True), default=3.0, show_default=True,
+              help="Duration of the throttle lift, ending with the push (at most the run's duration).")
+@click.option("--payload", "payload_kg", type=FiniteFloat(min=0), default=0.0, show_default=True,
+              help="Pushes: kg already in the bucket (carried on the axles) when the push starts; at most the "
+                   "machine's own mass (a wheel loader tips forward well below that: its static tipping load is "
+                   "a fraction of its operating mass).")
 @click.option("--no-radar", is_flag=True, help="Write the log without the radar (GroundSpeed) message.")
 @json_option
 def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, duration: float | None,
@@ -54,9 +56,15 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     from tcal.toolkit.params import load_machine
     from tcal.toolkit.synth import PushOptions, synth_fleet, synth_log
 
+    ctx = click.get_current_context()
+    given = {name for name in ("throttle_end", "throttle_lift_s", "payload_kg", "no_radar")
+             if ctx.get_parameter_source(name) is click.core.ParameterSource.COMMANDLINE}
     if fleet is not None:
         if out_path is not None:
             raise click.UsageError("--fleet writes into the folder DIR; -o is for a single log")
+        if given:
+            raise click.UsageError("--throttle-lift, --throttle-lift-s, --payload and --no-radar shape a single "
+                                   "push; --fleet varies its logs itself")
         check_output_folder(run_name, "fleet folder", inputs=[machine])
         with progress(f"simulating a fleet of {fleet} logs", None, enabled=not as_json):
             res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=load_machine(machine))
@@ -65,6 +73,8 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
         return
     if out_path is None:
         raise click.UsageError("missing -o OUT.blf|OUT.asc (or --fleet N DIR)")
+    if "throttle_lift_s" in given and throttle_end is None:
+        raise click.UsageError("--throttle-lift-s is the duration of the --throttle-lift; give --throttle-lift PEDAL")
     check_outputs([(out_path, (".blf", ".asc"), "log")], inputs=[machine])
     opts = PushOptions(throttle_end=throttle_end, throttle_lift_s=throttle_lift_s, payload_kg=payload_kg,
                        radar=not no_radar)

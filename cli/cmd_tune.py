@@ -23,8 +23,15 @@ def _human(d: dict) -> str:
         "setpoint; κ̂ settling s)",
         row("default", d["default"]), row("tuned", d["tuned"]),
         f"chosen    {d['description']}",
-        *([f"wrote     {d['output']}"] if d.get("output") else []),
-    ])
+    ])  # "wrote FILE" goes to stderr only (info), never into the result on stdout
+
+
+#: the size of one run: surfaces × candidates × feedbacks simulated 10 s pushes (× 3 start setpoints). Time and
+#: memory grow with the product (measured on 2 cores: 128 × 12 × 2 and 32 × 48 × 2 both ≈ 1 min and ≈ 3.6 GB,
+#: 16 × 12 × 2 ≈ 8 s and 0.6 GB), so the product is capped, and each factor on its own
+MAX_SIZE = 128 * 12 * 2
+MAX_SURFACES = 128
+MAX_CANDIDATES = 64
 
 
 @click.command("tune-es")
@@ -34,13 +41,16 @@ def _human(d: dict) -> str:
 @click.option("--surfaces", "surfaces_path", type=click.Path(dir_okay=False), default=None,
               help="Your surfaces: CSV with columns B, C, D, E, or a fit-tire FIT.json; default: a seeded family "
                    "(κ* 0.12–0.6, μ* 0.3–0.9, E −1…0.9).")
-@click.option("--n-surfaces", type=int, default=16, show_default=True, help="Size of the default surface family.")
-@click.option("--candidates", "n_candidates", type=int, default=12, show_default=True,
-              help="Controllers tried (the defaults first).")
+@click.option("--n-surfaces", type=click.IntRange(1, MAX_SURFACES), default=16, show_default=True,
+              help=f"Size of the default surface family (at most {MAX_SURFACES}, as for --surfaces).")
+@click.option("--candidates", "n_candidates", type=click.IntRange(1, MAX_CANDIDATES), default=12, show_default=True,
+              help=f"Controllers tried (the defaults first; at most {MAX_CANDIDATES}). Surfaces × candidates × "
+                   f"feedbacks may be at most {MAX_SIZE} (128 × 12 × 2: about 1 min and 3.6 GB on 2 cores).")
 @click.option("--feedback", "feedbacks", type=click.Choice(["ideal", "estimated", "both"]), default="both",
               show_default=True, help="Feedback the cases use (both: every case with ideal ΣF_x and with the "
                                       "estimated force's lag, bias and noise).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the family and the candidates.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the family and the candidates.")
 @feedback_cal_option
 @json_option
 def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None, n_surfaces: int,
@@ -65,8 +75,6 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
     from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import load_machine
 
-    if n_candidates < 1 or n_surfaces < 1:
-        raise TcalError("--candidates and --n-surfaces must be >= 1")
     check_outputs([(out_path, (".toml",), "controller file")], inputs=[machine, surfaces_path, cal])
     m = load_machine(machine)
     base = None
@@ -75,8 +83,16 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
 
         base = ControllerConfig(feedback=load_feedback(cal, m))
     surfaces = load_surfaces(surfaces_path) if surfaces_path else None
+    if surfaces is not None and len(surfaces) > MAX_SURFACES:
+        raise TcalError(f"{len(surfaces)} surfaces; tune-es takes at most {MAX_SURFACES}: pick a representative "
+                        "subset", path=surfaces_path)
     fbs = ("ideal", "estimated") if feedbacks == "both" else (feedbacks,)
-    with progress("tune-es", total=n_candidates + 1) as advance:
+    n = len(surfaces) if surfaces is not None else n_surfaces
+    if n * n_candidates * len(fbs) > MAX_SIZE:
+        raise click.UsageError(f"{n} surfaces × {n_candidates} candidates × {len(fbs)} feedback(s) = "
+                               f"{n * n_candidates * len(fbs)} is more than the {MAX_SIZE} one run takes (time and "
+                               "memory grow with the product): use fewer surfaces or candidates")
+    with progress("tune-es", total=n_candidates + 1, enabled=not as_json) as advance:
         res = run(m, surfaces=surfaces, n_surfaces=n_surfaces, n_candidates=n_candidates, feedbacks=fbs,
                   seed=seed, base=base, progress=advance)
     d = res.to_dict()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -13,6 +14,28 @@ from tcal.toolkit.atomic import json_safe as _clean
 from tcal.toolkit.atomic import to_json
 
 json_option = click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
+
+
+class FiniteFloat(click.FloatRange):
+    """click.FloatRange that also refuses NaN and ±inf: one usage error line (exit 2) naming the option.
+
+    click's FloatRange lets NaN through every bound (NaN compares false) and inf through a missing bound; a
+    quantity the command computes with is never meaningfully NaN or infinite, so every float option uses this.
+    `FiniteFloat()` is any finite number; the keywords are FloatRange's (min, max, min_open, max_open).
+    """
+
+    name = "float"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        number = click.FLOAT.convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return super().convert(number, param, ctx)
+
+    def _describe_range(self) -> str:
+        # the `[x>0]` of --help; with no bound, nothing (click would print "x<=None")
+        return "" if self.min is None and self.max is None else super()._describe_range()
+
 
 _NEAR = "default: the reference file next to LOG, else the built-in reference machine"
 
@@ -49,9 +72,9 @@ keep_going_option = click.option("--keep-going", is_flag=True,
                                  help="On a damaged log, keep what was decoded before the fault.")
 #: --rate, --start, --stop, --tz of the decoders
 window_options = compose(
-    click.option("--rate", type=float, help="Resample every channel to this rate (Hz)."),
-    click.option("--start", type=float, help="Start of the window (s from the first frame)."),
-    click.option("--stop", type=float, help="End of the window (s from the first frame)."),
+    click.option("--rate", type=FiniteFloat(min=0, min_open=True), help="Resample every channel to this rate (Hz)."),
+    click.option("--start", type=FiniteFloat(), help="Start of the window (s from the first frame)."),
+    click.option("--stop", type=FiniteFloat(), help="End of the window (s from the first frame)."),
     tz_option,
 )
 cal_option = file_option("--cal", "cal", "Force calibration CAL.json from tcal calibrate-force (default: the "
@@ -143,10 +166,26 @@ def info(msg: str) -> None:
     click.echo(msg, err=True)
 
 
+def json_mode() -> bool:
+    """True when the running command (or a group above it) was given --json (its `as_json` parameter)."""
+    ctx = click.get_current_context(silent=True)
+    while ctx is not None:
+        if ctx.params.get("as_json"):
+            return True
+        ctx = ctx.parent
+    return False
+
+
+def live_terminal(enabled: bool = True) -> bool:
+    """Whether to draw a rich bar or spinner: stderr is a terminal and the command is not under --json."""
+    return enabled and sys.stderr.isatty() and not json_mode()
+
+
 @contextmanager
 def progress(description: str, total: float | None, enabled: bool = True) -> Iterator[Callable[[float], None]]:
-    """A rich progress bar on stderr; yields `advance(amount)`. Silent when stderr is not a TTY."""
-    if not enabled or not sys.stderr.isatty():
+    """A rich progress bar on stderr; yields `advance(amount)`. Silent when stderr is not a TTY, and under
+    --json whatever the caller passes as `enabled` (docs/cli.md: never a bar under --json)."""
+    if not live_terminal(enabled):
         yield lambda _amount: None
         return
     from rich.console import Console
@@ -160,8 +199,9 @@ def progress(description: str, total: float | None, enabled: bool = True) -> Ite
 
 @contextmanager
 def spinner(text: str) -> Iterator[None]:
-    """A rich spinner on stderr while a long step without progress runs (one plain line when not a TTY)."""
-    if not sys.stderr.isatty():
+    """A rich spinner on stderr while a long step without progress runs (one plain line when not a TTY or
+    under --json)."""
+    if not live_terminal():
         click.echo(f"tcal: {text} …", err=True)
         yield
         return

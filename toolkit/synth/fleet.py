@@ -48,9 +48,14 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
     from ..atomic import atomic_path, write_text_atomic
     from ..outputs import immediate_writes
     from ..params import machine_to_toml
+    from ..scenarios import check_duration
 
     if n < 2:
         raise TcalError(f"--fleet needs at least 2 logs (one is corrupt), got {n}")
+    if seed < 0:
+        raise TcalError(f"--seed must be >= 0, got {seed}")
+    if duration is not None:  # before the folder exists: a bad --duration leaves nothing behind
+        check_duration(duration, 1.5, " (pile contact is near t = 1 s)")
     base = machine or MachineParams()
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)

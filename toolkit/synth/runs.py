@@ -9,6 +9,7 @@ Deterministic for a given name, seed and duration.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 
@@ -137,10 +138,22 @@ class PushOptions:
     def __post_init__(self) -> None:
         if self.throttle_end is not None and not 0.0 <= self.throttle_end <= 1.0:
             raise TcalError(f"--throttle-lift must be a pedal fraction in [0, 1], got {self.throttle_end}")
-        if not self.throttle_lift_s > 0:
-            raise TcalError(f"the throttle lift must last > 0 s, got {self.throttle_lift_s}")
-        if not self.payload_kg >= 0:
-            raise TcalError(f"--payload must be >= 0 kg, got {self.payload_kg}")
+        if not (math.isfinite(self.throttle_lift_s) and self.throttle_lift_s > 0):
+            raise TcalError(f"the throttle lift must last a finite time > 0 s, got {self.throttle_lift_s}")
+        if not (math.isfinite(self.payload_kg) and self.payload_kg >= 0):
+            raise TcalError(f"--payload must be a finite mass >= 0 kg, got {self.payload_kg}")
+
+    def check_for(self, machine: MachineParams, duration: float) -> None:
+        """TcalError unless the options fit this machine and a push of `duration` s: the payload at most the
+        machine's own mass (a wheel loader's static tipping load is a fraction of its operating mass, so more
+        than that in the bucket is not a machine that pushes), the throttle lift no longer than the push."""
+        mass = machine.chassis.mass
+        if self.payload_kg > mass:
+            raise TcalError(f"--payload {self.payload_kg:g} kg is more than the machine's own mass ({mass:g} kg): "
+                            "a loader tips forward long before that (its static tipping load is below its mass)")
+        if self.throttle_end is not None and self.throttle_lift_s > duration:
+            raise TcalError(f"--throttle-lift-s {self.throttle_lift_s:g} s is longer than the {duration:g} s push "
+                            "(--duration)")
 
 
 # sample_logs/ beyond the plain runs: file stem → (run, options); `tcal synth RUN --… -o sample_logs/STEM.blf`
@@ -200,6 +213,7 @@ def simulate_push(machine: MachineParams, scenario, cfg: SimConfig, *, seed: int
     from ..vehicle import implement_axle_loads
 
     opts = options or PushOptions()
+    opts.check_for(machine, scenario.duration)
     pedal = None if opts.throttle_end is None else (lambda tt: pedal_series(tt, scenario.duration, opts))
     r = _simulate_push(machine, scenario, cfg, pedal)
     t = np.concatenate([[0.0], r.time])
