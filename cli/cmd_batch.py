@@ -10,16 +10,18 @@ from typing import Any
 import click
 
 from . import common
-from .common import compose, emit, info, json_option, log_options
+from .common import FiniteFloat, compose, emit, info, json_option, log_options
 
-_EXAMPLE = """
-    \b
-    Example:
-      tcal synth --fleet 20 fleet/
-      tcal batch replay fleet/ -o out/ --workers 2
-      tcal batch decode 'fleet/**/*.blf' -o decoded/ --json
-      tcal batch replay fleet/ -o out/ --dask tcp://scheduler:8786
-"""
+
+def _example(*lines: str) -> str:
+    """The `Example:` block of a help text (click keeps the lines of a paragraph led by \\b as they are)."""
+    return "\n    \b\n    Example:\n" + "".join(f"      {line}\n" for line in lines)
+
+
+_EXAMPLE = _example("tcal synth --fleet 20 fleet/",
+                    "tcal batch replay fleet/ -o out/ --workers 2",
+                    "tcal batch decode 'fleet/**/*.blf' -o decoded/ --json",
+                    "tcal batch replay fleet/ -o out/ --dask tcp://scheduler:8786")
 
 _BATCH_HELP = f"""Run one command over many logs: files, folders (recursive) or globs.
 
@@ -35,7 +37,8 @@ _batch_options = compose(
     click.argument("inputs", nargs=-1, required=True),
     click.option("-o", "--output", "out_dir", required=True, type=click.Path(file_okay=False),
                  help="Folder for the per-log outputs, batch.parquet and the resume manifests."),
-    click.option("--workers", type=int, default=None, help="Local worker processes (default: the cores)."),
+    click.option("--workers", type=click.IntRange(min=1), default=None,
+                 help="Local worker processes (default: the cores)."),
     click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
                  help="Run on a Dask distributed scheduler (tcp://host:8786) instead of the local pool."),
     click.option("--force", is_flag=True, help="Redo every log, even those that are up to date."),
@@ -124,18 +127,24 @@ def batch() -> None:
 
 
 @batch.command("replay", help="Replay every log (tcal replay): OUT_DIR/<log>.json per log, pushes.parquet.\n"
-               + _EXAMPLE)
+               + _example("tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/ --workers 2",
+                          "tcal batch replay 'logs/**/*.blf' -o out/ --cal cal.json --setpoint0 0.3 --json",
+                          "tcal batch replay fleet/ -o out/ --rerun --dask tcp://scheduler:8786"))
 @_batch_options
 @common.cal_option
 @common.replay_tire_option
-@click.option("--setpoint0", type=float, default=0.4, show_default=True, help="Initial slip setpoint κ0.")
+@click.option("--setpoint0", type=FiniteFloat(min=0, max=1.5, min_open=True, max_open=True), default=0.4,
+              show_default=True, help="Initial slip setpoint κ0.")
 @common.es_option
 @click.option("--rerun", is_flag=True, help="Also write a rerun recording OUT_DIR/<log>.rrd per log.")
 def batch_replay(es_mode: str, **kw: Any) -> int:
     return _run("replay", es=es_mode, **kw)
 
 
-@batch.command("decode", help="Decode every log (tcal decode): OUT_DIR/<log>.parquet per log.\n" + _EXAMPLE)
+@batch.command("decode", help="Decode every log (tcal decode): OUT_DIR/<log>.parquet per log.\n"
+               + _example("tcal batch decode fleet/ -o decoded/ --rate 100",
+                          "tcal batch decode 'fleet/**/*.blf' -o decoded/ --csv --start 1 --stop 6 --json",
+                          "tcal batch decode runs/ -o decoded/ --dbc machine.dbc --map machine_map.toml"))
 @_batch_options
 @common.window_options
 @common.keep_going_option
@@ -146,7 +155,10 @@ def batch_decode(**kw: Any) -> int:
 
 
 @batch.command("estimate-force", help="Estimate the pushing force of every log (tcal estimate-force): "
-               "OUT_DIR/<log>.force.csv per log.\n" + _EXAMPLE)
+               "OUT_DIR/<log>.force.csv per log.\n"
+               + _example("tcal batch estimate-force fleet/ -o force/ --cal sample_logs/reference_force_cal.json",
+                          "tcal batch estimate-force runs/ -o force/ --cal cal.json --machine my_loader.toml "
+                          "--smooth --json"))
 @_batch_options
 @click.option("--cal", required=True, type=click.Path(dir_okay=False), help="CAL.json from calibrate-force.")
 @click.option("--smooth", is_flag=True, help="Rauch–Tung–Striebel smoothing instead of the causal filter.")
@@ -155,7 +167,8 @@ def batch_estimate_force(**kw: Any) -> int:
 
 
 @batch.command("validate", help="Validate the model on every log (tcal validate): OUT_DIR/<log>.json per log.\n"
-               + _EXAMPLE)
+               + _example("tcal synth drive-cycle -o drives/drive_cycle.blf && tcal batch validate drives/ -o val/",
+                          "tcal batch validate drives/ -o val/ --tire fit.json --interp zoh --plot --json"))
 @_batch_options
 @common.validate_tire_option
 @common.interp_option

@@ -256,6 +256,62 @@ def _near_reference_key(log_path: str, options: dict[str, Any], cache: dict[str,
     return hashlib.sha256(";".join(parts).encode()).hexdigest()[:16] if parts else ""
 
 
+def check_options(command: str, options: dict[str, Any]) -> None:
+    """Check a batch's options and load the inputs every log shares (--machine, --cal, --dbc, --map, --tire) once,
+    in the parent, before OUT_DIR exists or any log runs: a bad value or file is one TcalError (exit 2) instead
+    of a folder full of failed rows. What depends on the log (the reference files next to it) stays per log."""
+    from tcal.toolkit.errors import read_toml
+    from tcal.toolkit.params import load_machine
+
+    if command not in COMMANDS:
+        raise TcalError(f"unknown batch command {command!r} (known: {', '.join(COMMANDS)})")
+    o = options
+    for k in FILE_OPTIONS:
+        if o.get(k) is not None and not Path(o[k]).is_file():
+            raise TcalError(f"{k} file not found", path=o[k])
+    if command == "decode":
+        from tcal.toolkit.io.decode import check_window
+
+        check_window(o.get("rate"), o.get("start"), o.get("stop"))
+    if o.get("tz") is not None:
+        from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+        try:
+            ZoneInfo(o["tz"])
+        except (ZoneInfoNotFoundError, ValueError):
+            raise TcalError(f"--tz: unknown time zone {o['tz']!r} (expected an IANA name such as "
+                            "'Europe/Berlin')") from None
+    if command == "replay":
+        k0 = o.get("setpoint0")
+        if k0 is not None and not (math.isfinite(k0) and 0.0 < k0 < 1.5):
+            raise TcalError(f"--setpoint0 must be in (0, 1.5), got {k0}")
+        if o.get("es") not in (None, "augmented", "standard"):
+            raise TcalError(f"--es must be augmented or standard, got {o['es']!r}")
+    machine = load_machine(o["machine"]) if o.get("machine") is not None else None
+    if o.get("cal") is not None and command in ("replay", "estimate-force"):
+        from tcal.estimators.force_cal import load_calibration, load_calibration_for
+
+        if machine is not None:
+            load_calibration_for(o["cal"], machine.name, machine.implement)
+        else:  # which machine it must match is the log's (the reference file next to it)
+            load_calibration(o["cal"])
+    if o.get("dbc") is not None:  # the DBC and mapping every log decodes with (what decode_log resolves)
+        from tcal.toolkit.io.decode import resolve_inputs
+
+        resolve_inputs(o["dbc"], o.get("mapping"))
+    elif o.get("mapping") is not None:  # its signals are checked against each log's DBC
+        read_toml(o["mapping"])
+    if o.get("tire") is not None:
+        if command == "replay":
+            from .pipeline import surface_from_tire
+
+            surface_from_tire(o["tire"])
+        else:
+            from tcal.fit.tire_io import load_tire
+
+            load_tire(o["tire"])
+
+
 # ------------------------------------------------------------------------------------------------- tasks
 
 
@@ -580,8 +636,8 @@ def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise TcalError("OUT_DIR exists and is not a folder", path=out)
+    base_key = options_key(command, options)  # before OUT_DIR exists: a missing option file creates nothing
     out.mkdir(parents=True, exist_ok=True)
-    base_key = options_key(command, options)
     plan = BatchPlan(command=command, out_dir=str(out.resolve()), options=dict(options))
     near_cache: dict[str, str] = {}
     for ref in logs:
@@ -603,6 +659,13 @@ def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[
 
 
 # ------------------------------------------------------------------------------------------------ execute
+
+
+def check_workers(workers: int) -> int:
+    """`workers` if it is a usable pool size (an int ≥ 1), else TcalError."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise TcalError(f"--workers must be an integer >= 1, got {workers!r}")
+    return workers
 
 
 def default_workers() -> int:
@@ -657,6 +720,7 @@ class _DaskPool:
             from distributed import Client
         except ImportError:
             raise TcalError("--dask needs the optional extra: pip install 'tcal[dask]'") from None
+        self.name = f"dask {address if isinstance(address, str) else 'client'}"
         if isinstance(address, Client):
             self.client, self.own = address, False
         else:
@@ -728,16 +792,15 @@ class BatchResult:
 def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
             on_row: Callable[[dict[str, Any]], None] | None = None) -> BatchResult:
     """Run the plan's tasks on a local pool (`workers`, default the cores) or on Dask (`dask`: a scheduler
-    address or a distributed.Client), then write the tables. `on_row(row)` is called as each log finishes
-    (skipped logs first). An interrupt still writes the table of what finished."""
+    address, a distributed.Client or a connected `_DaskPool`), then write the tables. `on_row(row)` is called as
+    each log finishes (skipped logs first). An interrupt still writes the table of what finished."""
     t0 = time.perf_counter()
     pool: _LocalPool | _DaskPool
     if dask is not None:
-        pool, executor = _DaskPool(dask), f"dask {dask if isinstance(dask, str) else 'client'}"
+        pool = dask if isinstance(dask, _DaskPool) else _DaskPool(dask)
+        executor = pool.name
     else:
-        n = workers or default_workers()
-        if n < 1:
-            raise TcalError(f"--workers must be ≥ 1, got {n}")
+        n = default_workers() if workers is None else check_workers(workers)
         pool, executor = _LocalPool(min(n, max(1, len(plan.tasks)))), "local"
     rows: dict[str, dict[str, Any]] = {}
     for r in plan.skipped:
@@ -857,11 +920,23 @@ def run_batch_command(command: str, inputs: Sequence[str | os.PathLike[str]], ou
                       force: bool = False, suffixes: Sequence[str] | None = None,
                       on_plan: Callable[[BatchPlan], None] | None = None,
                       on_row: Callable[[dict[str, Any]], None] | None = None) -> BatchResult:
-    """`tcal batch COMMAND INPUTS… -o OUT_DIR`: collect, plan, execute, write the tables."""
-    if command not in COMMANDS:
-        raise TcalError(f"unknown batch command {command!r} (known: {', '.join(COMMANDS)})")
+    """`tcal batch COMMAND INPUTS… -o OUT_DIR`: check, collect, plan, execute, write the tables.
+
+    Everything that can be wrong whatever the log (the options, the shared input files, --workers, the Dask
+    extra and scheduler, INPUTS matching nothing) is checked before OUT_DIR is created or `on_plan` is called:
+    a TcalError then leaves nothing behind."""
+    options = options or {}
+    check_options(command, options)
+    if workers is not None:
+        check_workers(workers)
     logs = collect_logs(inputs, out_dir=out_dir, suffixes=suffixes)
-    plan = plan_batch(command, logs, out_dir, options or {}, force=force)
-    if on_plan:
-        on_plan(plan)
-    return execute(plan, workers=workers, dask=dask, on_row=on_row)
+    pool = _DaskPool(dask) if dask is not None and not isinstance(dask, _DaskPool) else dask
+    try:
+        plan = plan_batch(command, logs, out_dir, options, force=force)
+        if on_plan:
+            on_plan(plan)
+    except BaseException:
+        if pool is not None:
+            pool.close()
+        raise
+    return execute(plan, workers=workers, dask=pool, on_row=on_row)
