@@ -70,11 +70,12 @@ format_option = click.option("--format", "fmt", help="Log format if the suffix d
                              "trc, csv, mf4).")
 keep_going_option = click.option("--keep-going", is_flag=True,
                                  help="On a damaged log, keep what was decoded before the fault.")
-#: --rate, --start, --stop, --tz of the decoders
+#: --rate, --start, --stop, --tz of the decoders (plain floats: toolkit.io.decode.check_window refuses NaN, inf,
+#: a rate <= 0 and start >= stop with its own messages, for decode and, before any log runs, for batch decode)
 window_options = compose(
-    click.option("--rate", type=FiniteFloat(min=0, min_open=True), help="Resample every channel to this rate (Hz)."),
-    click.option("--start", type=FiniteFloat(), help="Start of the window (s from the first frame)."),
-    click.option("--stop", type=FiniteFloat(), help="End of the window (s from the first frame)."),
+    click.option("--rate", type=float, help="Resample every channel to this rate (Hz)."),
+    click.option("--start", type=float, help="Start of the window (s from the first frame)."),
+    click.option("--stop", type=float, help="End of the window (s from the first frame)."),
     tz_option,
 )
 cal_option = file_option("--cal", "cal", "Force calibration CAL.json from tcal calibrate-force (default: the "
