@@ -133,6 +133,7 @@ def batch() -> None:
 @_batch_options
 @common.cal_option
 @common.replay_tire_option
+@click.option("--surface", default=None, help="With a --tire FIT.json of several surfaces: the one to use.")
 @click.option("--setpoint0", type=FiniteFloat(min=0, max=1.5, min_open=True, max_open=True), default=0.4,
               show_default=True, help="Initial slip setpoint κ0.")
 @common.es_option
@@ -171,6 +172,7 @@ def batch_estimate_force(**kw: Any) -> int:
                           "tcal batch validate drives/ -o val/ --tire fit.json --interp zoh --plot --json"))
 @_batch_options
 @common.validate_tire_option
+@click.option("--surface", default=None, help="With a --tire FIT.json of several surfaces: the one to use.")
 @common.interp_option
 @click.option("--plot", is_flag=True, help="Also write OUT_DIR/<log>.png (measured vs simulated).")
 def batch_validate(**kw: Any) -> int:

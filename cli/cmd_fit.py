@@ -45,9 +45,9 @@ def _human(result: dict[str, Any]) -> str:
 
 
 def _dropped(result: dict[str, Any]) -> str:
-    dr = result["dropped"]
-    return (f"{result['n_dropped']} rows ({dr['nan']} with NaN, {dr['slip_out_of_range']} with |slip| > 1.5, "
-            f"{dr['fz_nonpositive']} with fz <= 0)")
+    from tcal.fit.tire_io import dropped_counts
+
+    return f"{result['n_dropped']} rows ({dropped_counts(result['dropped'])})"
 
 
 @click.command("fit-tire")

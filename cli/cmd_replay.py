@@ -56,7 +56,7 @@ def _human(d: dict) -> str:
 @common.cal_option
 @common.replay_tire_option
 @click.option("--surface", default=None, help="With a --tire FIT.json of several surfaces: the one to use.")
-@click.option("--setpoint0", type=float, default=None,
+@click.option("--setpoint0", type=common.FiniteFloat(min=0.0, max=1.5, min_open=True, max_open=True), default=None,
               help="Initial slip setpoint κ0 of the ES (default: the controller file's setpoint0, else 0.4).")
 @common.es_option
 @click.option("--push", "push_index", type=click.IntRange(min=1), default=None,

@@ -498,6 +498,8 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
     if load_model not in LOAD_MODELS:
         raise TcalError(f"unknown load model {load_model!r} (choose from {', '.join(LOAD_MODELS)})")
     model = CONSTANT if load_model == "none" else MF61
+    if fnomin is not None and not (np.isfinite(fnomin) and fnomin > 0):
+        raise TcalError(f"fnomin must be a finite load > 0 N, got {fnomin}", path=label)
     n = int(kappa.size)
     if n <= model.p:
         raise TcalError(f"only {n} usable rows, need more than the {model.p} parameters of the "

@@ -301,15 +301,17 @@ def check_options(command: str, options: dict[str, Any]) -> None:
         resolve_inputs(o["dbc"], o.get("mapping"))
     elif o.get("mapping") is not None:  # its signals are checked against each log's DBC
         read_toml(o["mapping"])
+    if o.get("surface") is not None and o.get("tire") is None:
+        raise TcalError("--surface picks one fit of a --tire FIT.json, but no --tire was given")
     if o.get("tire") is not None:
         if command == "replay":
             from .pipeline import surface_from_tire
 
-            surface_from_tire(o["tire"])
+            surface_from_tire(o["tire"], o.get("surface"))
         else:
             from tcal.fit.tire_io import load_tire
 
-            load_tire(o["tire"])
+            load_tire(o["tire"], surface=o.get("surface"))
 
 
 # ------------------------------------------------------------------------------------------------- tasks
@@ -455,7 +457,8 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
         from tcal.fit.validate import validate_log
 
         res = validate_log(task.path, machine=o.get("machine"), tire=o.get("tire"), dbc=o.get("dbc"),
-                           mapping=o.get("mapping"), plot_path=outs.get("plot"), interp=o.get("interp") or "linear")
+                           mapping=o.get("mapping"), plot_path=outs.get("plot"), interp=o.get("interp") or "linear",
+                           surface=o.get("surface"))
         d = res.to_dict()
         write_text_atomic(outs["report"], to_json(d) + "\n")
         return d
@@ -463,7 +466,7 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
 
     report = replay_log(task.path, dbc=o.get("dbc"), mapping=o.get("mapping"), machine=o.get("machine"),
                         cal=o.get("cal"), tire=o.get("tire"), setpoint0=float(o.get("setpoint0") or 0.4),
-                        es_mode=o.get("es") or "augmented")
+                        es_mode=o.get("es") or "augmented", surface=o.get("surface"))
     d = report.to_dict()
     if "rerun" in outs:
         from .recording import write_recording

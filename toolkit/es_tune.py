@@ -189,7 +189,8 @@ def evaluate(cases: Sequence[Case], controllers: Sequence[ControllerConfig], bes
                 cs.append(Controller(True, c.kappa0, cfg.pid, cfg.es, feed))
         r = run_cases(ms, ss, cs)
         ratio = final_force(r) / np.tile(best, len(feedbacks))
-        out.append(Score(ratio=ratio, settle_s=settle_times(r), kappa_final=r["kappa_hat_fl"][:, -1]))
+        # kappa_final a copy: a view of the record would keep every candidate's whole simulation alive
+        out.append(Score(ratio=ratio, settle_s=settle_times(r), kappa_final=r["kappa_hat_fl"][:, -1].copy()))
         if progress:
             progress(1)
     return out

@@ -66,3 +66,20 @@ def test_validate_warns_on_a_pile_push():
     assert d["warnings"] and "pile" in d["warnings"][0]
     r = run("validate", S / "push_high_mu.blf")
     assert "warning: fit % below 0" in r.stdout + r.stderr
+
+
+def test_batch_validate_takes_the_named_surface(two_surface_fit, tmp_path):
+    import shutil
+
+    path, fits = two_surface_fit
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    shutil.copy(S / "drive_cycle.blf", logs / "drive_cycle.blf")
+    out = tmp_path / "out"
+    r = run("batch", "validate", logs, "-o", out, "--tire", path)
+    assert r.returncode == 2 and "several surfaces" in r.stderr and not out.exists()
+    name = min(fits, key=lambda k: fits[k]["D"])
+    r = run("batch", "validate", logs, "-o", out, "--tire", path, "--surface", name, "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    d = json.loads((out / "drive_cycle.blf.json").read_text())
+    assert d["surface"]["front"]["C"] == pytest.approx(fits[name]["C"], rel=0.02)

@@ -217,3 +217,19 @@ def test_fitter_recovers_random_physical_coefficients(B, C, D, E, seed):
     assert abs(res.values["kappa_peak"] - ks) < 0.02
     assert abs(res.values["mu_peak"] / D - 1.0) < 0.02
     assert res.values["C"] > 0 and res.values["D"] > 0 and res.values["E"] <= 1.0
+
+
+def test_fit_mu_refuses_a_non_finite_or_non_positive_fnomin():
+    """FNOMIN from Python (not only the CLI) must be a finite load > 0: NaN once wrote FNOMIN = 1 N."""
+    import numpy as np
+    import pytest
+
+    from tcal.fit.magic_formula import fit_mu
+    from tcal.toolkit.errors import TcalError
+
+    k = np.linspace(0.02, 0.8, 40)
+    mu = 0.6 * np.sin(1.6 * np.arctan(8.0 * k))
+    fz = np.full_like(k, 9000.0)
+    for bad in (float("nan"), float("inf"), 0.0, -5.0):
+        with pytest.raises(TcalError, match="fnomin"):
+            fit_mu(k, mu, fz, load_model="mf61", fnomin=bad)
