@@ -45,9 +45,7 @@ def _human(d: dict) -> str:
                         f"{p['traction_gain']:+.1%} ({lo_p:+.1%} … {hi_p:+.1%})  κ* {k['kappa_peak']:.3f}  "
                         f"κ̂ final {p['kappa_setpoint_final']:.3f}" + (f"  [{len(p['warnings'])} warning(s)]"
                                                                       if p["warnings"] else ""))
-    rows += [f"note: {n}" for n in d["notes"]]
-    rows += [f"warning: {w}" for w in d["warnings"]]
-    return "\n".join(rows)
+    return "\n".join(rows)  # notes and warnings go to stderr (`replay`, docs/cli.md)
 
 
 @click.command("replay")
@@ -154,4 +152,8 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
         info(f"wrote {result['rerun']} (open it with: tcal view {result['rerun']})")
     if report_path is not None:
         info(f"wrote {report_path}")
+    for n in result["notes"]:
+        info(f"note: {n}")
+    for w in result["warnings"]:
+        info(f"warning: {w}")
     emit(result, as_json, _human)

@@ -46,10 +46,7 @@ def _human(d: dict[str, Any]) -> str:
             f"{c} {_fmt(f['fit_pct_before'][c], '.2f')} → {_fmt(f['fit_pct_after'][c], '.2f')}"
             for c in f["fit_pct_after"]))
         lines.append("(standard errors assume independent residuals: read them as lower bounds)")
-    for n in d["notes"]:
-        lines.append(f"note: {n}")
-    lines += [f"warning: {w}" for w in d.get("warnings", [])]
-    return "\n".join(lines)
+    return "\n".join(lines)  # notes and warnings go to stderr (`validate`, docs/cli.md)
 
 
 @click.command("validate")
@@ -105,4 +102,8 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
         info("no --tire: using the high-μ reference surface HIGH_MU")
     for w in d["written"]:
         info(f"wrote {w}")
+    for n in d["notes"]:
+        info(f"note: {n}")
+    for w in d["warnings"]:
+        info(f"warning: {w}")
     emit(d, as_json, _human)

@@ -77,8 +77,24 @@ def cli() -> None:
     """
 
 
+def printable(text: str) -> str:
+    """`text` with control characters (a binary file's bytes quoted in an error) escaped as \\xNN, and line breaks
+    as spaces, cut after 600 characters: an error stays one readable line and cannot drive the terminal."""
+    out = []
+    for ch in text:
+        if ch in "\n\r\t":
+            out.append(" ")
+        elif ord(ch) < 0x20 or 0x7F <= ord(ch) < 0xA0:
+            out.append(f"\\x{ord(ch):02x}")
+        else:
+            out.append(ch)
+    text = "".join(out)
+    return text if len(text) <= 600 else text[:600] + " …"  # a binary file's quoted bytes: the start suffices
+
+
 def _fail(line: str, message: str, code: int, as_json: bool) -> None:
     """One line on stderr; with --json also `{"error": message, "exit_code": code}` on stdout; then exit."""
+    line, message = printable(line), printable(message)
     click.echo(line, err=True)
     if as_json:
         import json

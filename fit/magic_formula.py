@@ -516,6 +516,10 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
         fz = np.asarray(fz, dtype=float)
         if fnomin is None:
             fnomin = float(np.median(fz))
+        med = float(np.median(fz))
+        if not 0.1 * med <= fnomin <= 10.0 * med:  # dfz = (Fz − FNOMIN)/FNOMIN would be huge: no meaningful fit
+            raise TcalError(f"FNOMIN {fnomin:.6g} N is far from the data's loads (median Fz {med:.6g} N): give an "
+                            "FNOMIN within 0.1–10 × the loads, or leave it out (the median is used)", path=label)
         if np.ptp(fz) < 0.05 * fnomin:
             raise TcalError(f"Fz spans only {np.min(fz):.6g}…{np.max(fz):.6g} N (< 5 % of FNOMIN): "
                             "use --load-model none", path=label)

@@ -182,8 +182,8 @@ def _select_fit(doc: dict[str, Any], source: str, surface: str | None) -> tuple[
             if len(fits) == 1:
                 name = next(iter(fits))
                 return fits[name], name
-            raise TcalError(f"several surfaces ({', '.join(map(str, fits))}): choose one with --surface "
-                            "(tcal: --surface NAME)", path=source)
+            raise TcalError(f"several surfaces ({', '.join(map(str, fits))}): choose one with --surface NAME",
+                            path=source)
         if str(surface) not in fits:
             raise TcalError(f"no surface {surface!r} (have: {', '.join(map(str, fits))})", path=source)
         return fits[str(surface)], str(surface)
@@ -257,6 +257,9 @@ def load_tire(path: str | os.PathLike[str], fz: float | None = None, surface: st
     """
     p = existing_file(path)
     if p.suffix.lower() == ".tir":
+        if surface is not None:
+            raise TcalError(f"--surface {surface!r} picks a fit of a FIT.json with several surfaces; a .tir holds one "
+                            "tyre: leave --surface out", path=p)
         return curve_from_tir_params(load_tir(p), fz)
     doc = read_json(p)
     if not isinstance(doc, dict):

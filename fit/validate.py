@@ -541,6 +541,12 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
     if "note" in coeffs:
         result.notes.append(coeffs.pop("note"))
     if keys:
+        worse = [c for c, m in result.metrics.items() if m.fit_pct == m.fit_pct and m.fit_pct < 0.0]
+        if worse:  # checked after the (cheap) open-loop run, before the (slow) calibration and any output
+            raise TcalError(f"--fit-params needs a log the model can follow: fit % is below 0 on {', '.join(worse)} "
+                            "before calibration (a pile push or a loading cycle? validate has no pile); calibrating "
+                            "on it would fit the pile force into the machine parameters — use a drive cycle",
+                            path=log_path)
         result.calibration = calibrate(inputs, machine, surfaces, keys, callback=callback)
         if output is not None:
             header = (f"# calibrated by tcal validate against {os.fspath(log_path)}: "

@@ -65,7 +65,14 @@ def test_validate_warns_on_a_pile_push():
     assert min(m["fit_pct"] for m in d["channels"].values()) < 0
     assert d["warnings"] and "pile" in d["warnings"][0]
     r = run("validate", S / "push_high_mu.blf")
-    assert "warning: fit % below 0" in r.stdout + r.stderr
+    assert "warning: fit % below 0" in r.stderr and "warning" not in r.stdout  # messages on stderr (docs/cli.md)
+
+
+def test_replay_prints_its_notes_and_warnings_on_stderr():
+    r = run("replay", S / "push_throttle_lift.blf", "--no-rerun")
+    assert r.returncode == 0, r.stderr
+    assert "note: " in r.stderr and "note: " not in r.stdout and "warning: " not in r.stdout
+    assert "traction gain" in r.stdout
 
 
 def test_batch_validate_takes_the_named_surface(two_surface_fit, tmp_path):
@@ -83,3 +90,51 @@ def test_batch_validate_takes_the_named_surface(two_surface_fit, tmp_path):
     assert r.returncode == 0, r.stderr
     d = json.loads((out / "drive_cycle.blf.json").read_text())
     assert d["surface"]["front"]["C"] == pytest.approx(fits[name]["C"], rel=0.02)
+
+
+def test_validate_refuses_to_calibrate_on_a_pile_push(tmp_path):
+    """--fit-params on a pile push once fitted a 122 t machine and wrote it: now one line, exit 2, nothing written."""
+    out = tmp_path / "m_fit.toml"
+    r = run("validate", S / "push_high_mu.blf", "--fit-params", "mass", "-o", out)
+    assert r.returncode == 2 and "fit % is below 0" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_surface_with_a_tir_is_refused_not_ignored():
+    from tcal.fit.tire_io import load_tire
+    from tcal.toolkit.errors import TcalError
+
+    tir = REPO / "tests" / "data" / "car_mf61_matlab.tir"
+    load_tire(tir)  # the file itself is fine
+    with pytest.raises(TcalError, match=r"\.tir holds one tyre"):
+        load_tire(tir, surface="gravel")
+
+
+def test_an_error_quoting_binary_bytes_stays_one_printable_line(tmp_path):
+    rng = __import__("random").Random(3)
+    dbc = tmp_path / "rand.dbc"
+    dbc.write_bytes(bytes(rng.randrange(256) for _ in range(400)))
+    r = run("info", S / "push_high_mu.blf", "--dbc", dbc)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert not any(ord(c) < 0x20 and c != "\n" for c in r.stderr) and "\x1b" not in r.stderr
+    assert len(r.stderr) < 700
+
+
+def test_config_checks_every_file_it_lists(tmp_path):
+    """`tcal config` loads each file as the commands would: a bad machine file, an unknown time zone and a
+    missing controller are listed with their problem and the exit code is 2; the shipped settings are clean."""
+    ok = run("config", S / "push_high_mu.blf", "--json")
+    assert ok.returncode == 0, ok.stderr
+    d = json.loads(ok.stdout)
+    assert d["problems"] == 0 and all(s["problem"] is None for s in d["settings"].values())
+    bad = tmp_path / "neg.toml"
+    bad.write_text((S / "reference_machine.toml").read_text().replace("mass = 3600.0", "mass = -3600.0"))
+    assert "mass = -3600.0" in bad.read_text()
+    r = run("config", S / "push_high_mu.blf", "--machine", bad, "--tz", "Nowhere/X", "--controller",
+            tmp_path / "absent.toml", "--json")
+    assert r.returncode == 2
+    s = json.loads(r.stdout)["settings"]
+    assert "mass" in s["machine"]["problem"] and "time zone" in s["tz"]["problem"]
+    assert "not found" in s["controller"]["problem"] and s["cal"]["problem"] is None
+    r = run("config", tmp_path / "no_such.blf")
+    assert r.returncode == 2 and "not found" in r.stderr and "Traceback" not in r.stderr

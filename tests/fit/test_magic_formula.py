@@ -233,3 +233,7 @@ def test_fit_mu_refuses_a_non_finite_or_non_positive_fnomin():
     for bad in (float("nan"), float("inf"), 0.0, -5.0):
         with pytest.raises(TcalError, match="fnomin"):
             fit_mu(k, mu, fz, load_model="mf61", fnomin=bad)
+    fz = np.linspace(8000.0, 10000.0, k.size)
+    for far in (1e-200, 1e-3, 1e6):  # finite and > 0, but (Fz − FNOMIN)/FNOMIN would be meaningless
+        with pytest.raises(TcalError, match="FNOMIN .* far from the data's loads"):
+            fit_mu(k, mu, fz, load_model="mf61", fnomin=far)

@@ -150,8 +150,8 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
         raise ValueError("chunk_frames must be >= 1")
     if check_content(path, fmt) == "empty":
         if not allow_empty:
-            raise TcalError("empty file (0 bytes): no CAN frames (pass --allow-empty to accept an empty log)",
-                            path=path)
+            raise TcalError("empty file (0 bytes): no CAN frames (`tcal decode --allow-empty` writes an empty "
+                            "table from it)", path=path)
         return iter([Frames.empty(source=str(path))])
     if fmt == "blf":
         from ._blf import iter_blf as it
@@ -177,7 +177,8 @@ def _guarded(chunks: Iterator[Frames], path: Path, allow_empty: bool) -> Iterato
         seen += len(chunk) + chunk.n_error + chunk.n_remote
         yield chunk
     if seen == 0 and not allow_empty:
-        raise TcalError("no CAN frames in the log (pass --allow-empty to accept an empty log)", path=path)
+        raise TcalError("no CAN frames in the log (`tcal decode --allow-empty` writes an empty table from it)",
+                        path=path)
 
 
 def _unterminated_last_line(path: Path) -> str | None:
