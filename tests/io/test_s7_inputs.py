@@ -224,3 +224,22 @@ def test_infinite_values_are_counted_as_non_finite(tmp_path):
     df.to_csv(f, index=False)
     with pytest.raises(TcalError, match=rf"no usable rows: {len(df)} rows, {len(df)} non-finite \(NaN or inf\)"):
         read_tire_data(f)
+
+
+def test_candump_epoch_times_give_the_absolute_start(tmp_path):
+    """candump -L writes epoch seconds: the first frame's time is the log's start (info/decode --absolute-time
+    depend on it); a log with times relative to its start keeps start_time None. Chunks all carry it."""
+    from tcal.toolkit.io.readers import iter_log_chunks, read_log
+
+    t0 = 1622547830.084
+    lines = [f"({t0 + 0.01 * i:.6f}) can0 18FEF100#{i % 256:02X}02030405060708" for i in range(300)]
+    epoch = tmp_path / "epoch.log"
+    epoch.write_text("\n".join(lines) + "\n")
+    fr = read_log(epoch)
+    assert fr.start_time == pytest.approx(t0, abs=1e-6)
+    assert float(fr.time[0]) == pytest.approx(t0, abs=1e-6)
+    starts = [c.start_time for c in iter_log_chunks(epoch, chunk_frames=64)]
+    assert len(starts) > 1 and all(s == pytest.approx(t0, abs=1e-6) for s in starts)
+    rel = tmp_path / "rel.log"
+    rel.write_text("\n".join(f"({0.01 * i:.6f}) can0 123#0102" for i in range(10)) + "\n")
+    assert read_log(rel).start_time is None

@@ -719,6 +719,10 @@ def _candump_row(buf, p, le, n, cols):
     return 0, _put(cols, n, mant, k, cid, idn > 3, nb, isfd)
 
 
+#: candump timestamps at or above this (1973-03-03) are epoch seconds, below it relative to the start
+EPOCH_MIN_S = 1.0e8
+
+
 class _CandumpOut(_Chunk):
     """Output columns of one chunk of candump rows (interface names as hashes until the chunk is emitted)."""
 
@@ -801,6 +805,16 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     unterminated = 0
     fault: str | None = None
     lineno = 0
+    start: list[float] = []
+
+    def stamped(fr: Frames) -> Frames:
+        """candump -L writes epoch seconds: the first frame's time is the log's absolute start (a log written
+        with relative times, below EPOCH_MIN_S, keeps start_time None)."""
+        if not start and len(fr.time) and fr.time[0] >= EPOCH_MIN_S:
+            start.append(float(fr.time[0]))
+        fr.start_time = start[0] if start else None
+        return fr
+
     out = _CandumpOut(min(chunk_frames, 65536))
     blocks = _TextBlocks(path)
     try:
@@ -828,7 +842,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
                     if out.cap < chunk_frames:
                         out = out.grown(chunk_frames)
                         continue
-                    yield out.frames(src, hash_names, names)
+                    yield stamped(out.frames(src, hash_names, names))
                     out = _CandumpOut(chunk_frames, out.data.shape[1])
                 elif status == 2 or (status == 0 and blocks.eof and pos < end):
                     nl = data.find(b"\n", pos)
@@ -839,7 +853,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
                         if out.cap < chunk_frames:
                             out = out.grown(chunk_frames)
                         else:
-                            yield out.frames(src, hash_names, names)
+                            yield stamped(out.frames(src, hash_names, names))
                             out = _CandumpOut(chunk_frames, out.data.shape[1])
                     lineno += 1
                     _candump_line(data[pos:stop].decode("latin-1"), lineno, out, hash_names)
@@ -849,7 +863,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
             blocks.rest = data[pos:]
     except (_LineError, EOFError, OSError, gzip.BadGzipFile) as exc:
         fault = _fault(exc, lineno, path, keep_going)
-    last = out.frames(src, hash_names, names)
+    last = stamped(out.frames(src, hash_names, names))
     if names.mapping and any(not k.endswith(str(v)) for k, v in names.mapping.items()):
         last.notes.append(names.note())
     if unterminated:
