@@ -243,3 +243,21 @@ def test_candump_epoch_times_give_the_absolute_start(tmp_path):
     rel = tmp_path / "rel.log"
     rel.write_text("\n".join(f"({0.01 * i:.6f}) can0 123#0102" for i in range(10)) + "\n")
     assert read_log(rel).start_time is None
+
+
+NMEA_LOG = Path("/work/shared/realdata/can/css-electronics/94C49784_00000005_00000002.MF4")
+NMEA_DBC = Path("/work/shared/realdata/can/css-electronics/tp_nmea.dbc")
+
+
+@pytest.mark.skipif(not (NMEA_LOG.is_file() and NMEA_DBC.is_file()), reason="realdata absent")
+def test_nmea_fast_packet_fragments_are_not_decoded_as_whole_messages():
+    """gnssPositionData (PGN 129029, 51 bytes) arrives as 8-byte fast-packet fragments: decoding each as the
+    whole message gave dates of 5e9 days; now the fragments are set aside with a note and the columns are NaN."""
+    from tcal.toolkit.io.decode import decode_log
+
+    res = decode_log(NMEA_LOG, NMEA_DBC, None, all_signals=True)
+    notes = " ".join(res.stats["notes"])
+    assert "fast-packet" in notes and "gnssPositionData" in notes
+    sig = res.signals
+    cols = [c for c in sig.columns if c.startswith("gnssPositionData.")]
+    assert cols and all(sig[c].isna().all() for c in cols)

@@ -306,10 +306,21 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     errors = tp.incomplete if tp is not None else 0
     error_examples: list[str] = list(tp.examples) if tp is not None else []
     per_msg: dict[str, tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
+    fast_packet: dict[str, int] = {}
     for i, m in enumerate(plan.messages):
         sel = order[bounds[i]:bounds[i + 1]]
         if sel.size == 0:
             continue
+        if m.is_extended and m.length > 8:
+            # NMEA 2000 (PGN 0x1F000-0x1FFFF, ISO 11783's extended data page) sends a message longer than 8 bytes
+            # as fast-packet fragments, each one 8-byte frame with a sequence counter in byte 0: decoding a
+            # fragment as the whole message gives garbage, and tcal does not reassemble fast packets
+            fast = (rows.length[sel] <= 8) & (((rows.can_id[sel] >> 8) & 0x3FFFF) >= 0x1F000)
+            if fast.any():
+                fast_packet[m.name] = int(fast.sum())
+                sel = sel[~fast]
+                if sel.size == 0:
+                    continue
         res = decode_rows(m, rows.data[sel], rows.length[sel], signals=wanted.get(m.name, set()),
                           allow_truncated=m.is_extended and m.length > 8)
         n_ok = int(res.ok.sum())
@@ -358,6 +369,10 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         t, v = _own_samples(t, v, raw_na.get(c.signal), rows_k)
         series[c.channel] = (t, c.to_si(v))
 
+    if fast_packet:
+        notes.append("NMEA 2000 fast-packet messages are not reassembled: " + ", ".join(
+            f"{k} ({v} frame(s))" for k, v in fast_packet.items()) + " were not decoded (8-byte fragments of a "
+            "longer message)")
     absent = {k: kept for k, v in absent.items() if (kept := [c for c in v if not series[c][0].size])}
     if absent:
         notes.append("no frames in the log for " + "; ".join(f"{k} ({', '.join(v)})" for k, v in absent.items())
