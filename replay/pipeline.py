@@ -100,6 +100,7 @@ class SurfaceEstimate:
     draws: list[MagicFormula]
     source: str  # "log" or the --tire path
     ci95: dict[str, list[float]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)  # a --tire's own (a κ* or load outside its valid range)
     rmse: float | None = None
     r2: float | None = None
     n: int | None = None
@@ -195,7 +196,8 @@ def surface_from_tire(path: str, surface: str | None = None) -> SurfaceEstimate:
 
     curve = require_traction_peak(load_tire(path, surface=surface))
     B, C, D, E = (float(x) for x in curve.coefficients)
-    return SurfaceEstimate(MagicFormula(B, C, D, E), [], str(path))
+    warns = [f"--tire {path}: {w}" for w in curve.extras.get("warnings", [])]
+    return SurfaceEstimate(MagicFormula(B, C, D, E), [], str(path), warnings=warns)
 
 
 @dataclass
@@ -714,6 +716,13 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         surface = surface_from_tire(tire, tire_surface)
     meas, drive, pile = base.meas, base.drive, base.pile
     base.surface = surface.nominal
+    if tire is not None:
+        warnings += surface.warnings
+        mu_log = float(np.nanpercentile(meas.mu[sl], 95))
+        if mu_log > 1.1 * surface.nominal.mu_peak:  # the log reached friction the given curve does not have
+            warnings.append(f"the log's friction during the push (μ = ΣF_x/ΣF_z up to {mu_log:.2f}) is above the "
+                            f"--tire curve's peak μ* {surface.nominal.mu_peak:.2f}: that curve does not describe "
+                            "this surface, and the predicted gain with it is not this machine's")
     if not drive.identified:
         warnings.append(f"{drive.note}; the ES replay uses the logged torque, so it cannot show the extra "
                         "torque a converter delivers when the wheels are braked (gain understated)")

@@ -138,3 +138,16 @@ def test_config_checks_every_file_it_lists(tmp_path):
     assert "not found" in s["controller"]["problem"] and s["cal"]["problem"] is None
     r = run("config", tmp_path / "no_such.blf")
     assert r.returncode == 2 and "not found" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_replay_warns_when_the_log_contradicts_the_given_tyre(two_surface_fit):
+    """The high-μ push reached μ ≈ 0.57; replayed with the low-μ fit (μ* ≈ 0.35) the prediction is not this
+    machine's, and the report must say so; with the matching high-μ fit it does not."""
+    path, fits = two_surface_fit
+    lo, hi = sorted(fits, key=lambda k: fits[k]["D"])
+    bad = json.loads(run("replay", S / "push_high_mu.blf", "--tire", path, "--surface", lo, "--no-rerun",
+                         "--json").stdout)
+    assert any("above the --tire curve's peak" in w for w in bad["warnings"])
+    good = json.loads(run("replay", S / "push_high_mu.blf", "--tire", path, "--surface", hi, "--no-rerun",
+                          "--json").stdout)
+    assert not any("--tire curve's peak" in w for w in good["warnings"])
