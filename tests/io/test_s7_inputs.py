@@ -261,3 +261,14 @@ def test_nmea_fast_packet_fragments_are_not_decoded_as_whole_messages():
     sig = res.signals
     cols = [c for c in sig.columns if c.startswith("gnssPositionData.")]
     assert cols and all(sig[c].isna().all() for c in cols)
+
+
+def test_info_lists_a_channel_with_a_fallback_source_once(tmp_path):
+    """reference_map.toml gives accel_x two sources; info's channel lists must name it once, and not as missing
+    when one source is in the log."""
+    from tcal.toolkit.io.info import log_info
+
+    d = log_info(SAMPLES / "push_high_mu.blf")
+    for key in ("channels", "unmatched_channels"):
+        assert len(d[key]) == len(set(d[key]))
+    assert not set(d["channels"]) & set(d["unmatched_channels"])

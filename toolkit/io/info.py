@@ -123,6 +123,9 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
         mapping, mapping_note = [], str(exc)
     for c in mapping:
         (channels if c.message in present else missing).append(c.channel)
+    # a channel with several sources (a fallback message) is in the log if any of them is, and listed once
+    channels = list(dict.fromkeys(channels))
+    missing = [c for c in dict.fromkeys(missing) if c not in channels]
     out: dict[str, Any] = {
         "log": str(path), "format": log_format(path, fmt),
         "start_time": iso_utc(t0) if frames.start_time is not None and t0 is not None else None,
