@@ -428,7 +428,9 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
             written.append(str(out))
         else:
             for name, d in fits.items():
-                target = Path(out) if name is None else Path(out).with_name(f"{Path(out).stem}_{_safe(name)}.tir")
+                # one file per surface only when there are several (one surface: FIT.tir itself, docs/fit.md)
+                target = (Path(out) if name is None or len(fits) == 1
+                          else Path(out).with_name(f"{Path(out).stem}_{_safe(name)}.tir"))
                 p = tir_params_from_fit(d, source=str(target))
                 write_tir(target, p, kpumin=min(d["slip_range"][0], 0.0), kpumax=max(d["slip_range"][1], 0.0),
                           fzmin=d.get("fz_range", [None, None])[0], fzmax=d.get("fz_range", [None, None])[1],

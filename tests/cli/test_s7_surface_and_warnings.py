@@ -151,3 +151,16 @@ def test_replay_warns_when_the_log_contradicts_the_given_tyre(two_surface_fit):
     good = json.loads(run("replay", S / "push_high_mu.blf", "--tire", path, "--surface", hi, "--no-rerun",
                           "--json").stdout)
     assert not any("--tire curve's peak" in w for w in good["warnings"])
+
+
+def test_fit_tire_names_a_single_surface_tir_as_given(tmp_path):
+    """One surface (a surface column with one value): -o FIT.tir writes FIT.tir, not FIT_<surface>.tir."""
+    import pandas as pd
+
+    df = pd.read_csv(S / "tyre_test.csv")
+    one = df[df["surface"] == df["surface"].iloc[0]]
+    csv = tmp_path / "one.csv"
+    one.to_csv(csv, index=False)
+    r = run("fit-tire", csv, "-o", tmp_path / "fit.tir")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "fit.tir").is_file() and not list(tmp_path.glob("fit_*.tir"))
