@@ -86,6 +86,14 @@ def load_config(path: str | os.PathLike[str]) -> dict[str, str]:
             if not p.is_file():
                 raise TcalError(f"[defaults] {key} = {value!r}: no such file ({p})", path=path)
             value = str(p)
+        elif key == "tz":
+            from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+            try:
+                ZoneInfo(value)
+            except (ZoneInfoNotFoundError, ValueError):
+                raise TcalError(f"[defaults] tz = {value!r}: unknown time zone (expected an IANA name such as "
+                                "'Europe/Berlin')", path=path) from None
         out[key] = value
     return out
 

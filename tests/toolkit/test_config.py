@@ -106,3 +106,12 @@ def test_commands_take_their_defaults_from_the_log_folder(tmp_path: Path) -> Non
     assert json.loads(r.stdout)["frames"] == 7701
     r = CliRunner().invoke(cli, ["info", str(log), "--json"])
     assert r.exit_code == 0 and json.loads(r.stdout)["dbc"] == str(tmp_path / "other.dbc")
+
+
+def test_an_unknown_time_zone_in_tcal_toml_names_the_file(tmp_path: Path) -> None:
+    cfg = tmp_path / "tcal.toml"
+    cfg.write_text('[defaults]\ntz = "Nowhere/X"\n')
+    with pytest.raises(TcalError, match=r"tcal\.toml.*tz = 'Nowhere/X': unknown time zone"):
+        load_config(cfg)
+    cfg.write_text('[defaults]\ntz = "Europe/Stockholm"\n')
+    assert load_config(cfg) == {"tz": "Europe/Stockholm"}
