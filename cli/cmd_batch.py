@@ -134,8 +134,9 @@ def batch() -> None:
 @common.cal_option
 @common.replay_tire_option
 @click.option("--surface", default=None, help="With a --tire FIT.json of several surfaces: the one to use.")
-@click.option("--setpoint0", type=FiniteFloat(min=0, max=1.5, min_open=True, max_open=True), default=0.4,
-              show_default=True, help="Initial slip setpoint κ0.")
+@click.option("--setpoint0", type=FiniteFloat(min=0, max=1.5, min_open=True, max_open=True), default=None,
+              help="Initial slip setpoint κ0 (default: the controller file's setpoint0 from the log's tcal.toml, "
+              "else 0.4).")
 @common.es_option
 @click.option("--rerun", is_flag=True, help="Also write a rerun recording OUT_DIR/<log>.rrd per log.")
 def batch_replay(es_mode: str, **kw: Any) -> int:
@@ -161,7 +162,8 @@ def batch_decode(**kw: Any) -> int:
                           "tcal batch estimate-force runs/ -o force/ --cal cal.json --machine my_loader.toml "
                           "--smooth --json"))
 @_batch_options
-@click.option("--cal", required=True, type=click.Path(dir_okay=False), help="CAL.json from calibrate-force.")
+@click.option("--cal", type=click.Path(dir_okay=False), default=None,
+              help="CAL.json from calibrate-force (required here or as `cal` in each log's tcal.toml).")
 @click.option("--smooth", is_flag=True, help="Rauch–Tung–Striebel smoothing instead of the causal filter.")
 def batch_estimate_force(**kw: Any) -> int:
     return _run("estimate-force", **kw)

@@ -47,14 +47,26 @@ HEADLINE: dict[str, tuple[str, ...]] = {
                "push_t_start_s", "push_t_end_s", "n_warnings"),
     "decode": ("frames", "decoded", "unknown_id", "errors", "log_duration_s", "rows", "n_channels"),
     "estimate-force": ("n", "push_force_max_N", "rmse_N", "sigma_coverage", "n_warnings"),
-    "validate": ("log_duration_s", "fit_pct_mean", "fit_pct_min", "worst_channel", "rmse_vehicle_speed"),
+    "validate": ("log_duration_s", "fit_pct_mean", "fit_pct_min", "worst_channel", "rmse_vehicle_speed",
+                 "n_warnings"),
 }
 STRING_HEADLINE = {"worst_channel"}
 PUSH_COLUMNS = ("log", "name", "index", "t_start_s", "t_end_s", "baseline_force_N", "predicted_force_N",
                 "traction_gain", "traction_gain_ci95_low", "traction_gain_ci95_high", "kappa_peak", "mu_peak",
                 "kappa_setpoint_final")
 #: options that name a file: its content goes into the options key, so an edited calibration redoes the logs
-FILE_OPTIONS = ("dbc", "mapping", "machine", "cal", "tire")
+FILE_OPTIONS = ("dbc", "mapping", "machine", "cal", "tire", "controller")
+#: batch option (dest) → its tcal.toml [defaults] key (toolkit/config.py; cli/common.py CONFIG_DESTS)
+CONFIG_KEYS = {"dbc": "dbc", "mapping": "map", "machine": "machine", "cal": "cal", "tire": "tire",
+               "controller": "controller", "tz": "tz"}
+#: the options each single-file command fills from the log's tcal.toml (its `config_defaults` options)
+COMMAND_CONFIG: dict[str, tuple[str, ...]] = {
+    "replay": ("dbc", "mapping", "machine", "cal", "tire", "controller"),
+    "decode": ("dbc", "mapping", "machine", "tz"),
+    "estimate-force": ("dbc", "mapping", "machine", "cal"),
+    "validate": ("dbc", "mapping", "machine", "tire", "controller"),
+}
+MISSING_CAL = "missing --cal CAL.json (or `cal` in the log's tcal.toml)"
 GLOB_CHARS = "*?["
 
 
@@ -96,8 +108,19 @@ def _walk(root: Path, suffixes: Sequence[str], exclude: Path | None) -> Iterator
         dirnames[:] = sorted(n for n in dirnames if not n.startswith(".")
                              and not (exclude is not None and (d / n).resolve() == exclude))
         for n in sorted(filenames):
-            if not n.startswith(".") and _has_suffix(n, suffixes):
+            if not n.startswith(".") and _has_suffix(n, suffixes) and not _foreign_csv(d / n):
                 yield d / n
+
+
+def _foreign_csv(path: Path) -> bool:
+    """A .csv whose header is not the CAN-frame CSV header (a tyre-test table, a signal export): a folder search
+    leaves it out (a file named as an input is still taken as given, and its reader says what is wrong)."""
+    if not path.name.lower().endswith(".csv"):
+        return False
+    from tcal.toolkit.io.readers import csv_header, is_can_csv_header
+
+    head = csv_header(path)
+    return head is not None and not is_can_csv_header(head)
 
 
 def _glob_root(pattern: str) -> Path:
@@ -217,8 +240,9 @@ def file_digest(path: str | os.PathLike[str], chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def options_key(command: str, options: dict[str, Any]) -> str:
-    """Hash of the command and its options; a file option contributes its content, not only its path."""
+def options_key(command: str, options: dict[str, Any], digests: dict[str, str] | None = None) -> str:
+    """Hash of the command and its options; a file option contributes its content, not only its path.
+    `digests` (path → SHA-256) caches the file digests across the logs of one plan."""
     if command not in COMMANDS:
         raise TcalError(f"unknown batch command {command!r} (known: {', '.join(COMMANDS)})")
     norm: dict[str, Any] = {}
@@ -229,11 +253,54 @@ def options_key(command: str, options: dict[str, Any]) -> str:
             p = Path(v)
             if not p.is_file():
                 raise TcalError(f"{k} file not found", path=p)
-            norm[k] = {"path": str(p.resolve()), "sha256": file_digest(p)}
+            rp = str(p.resolve())
+            if digests is None:
+                sha = file_digest(p)
+            else:
+                sha = digests.get(rp) or digests.setdefault(rp, file_digest(p))
+            norm[k] = {"path": rp, "sha256": sha}
         else:
             norm[k] = v
     text = json.dumps({"command": command, "options": json_safe(norm)}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def resolve_log_options(command: str, log_path: str, options: dict[str, Any]) -> dict[str, Any]:
+    """The options one log runs with, as its single-file command resolves them: a given option (flag) wins, then
+    the nearest tcal.toml of THAT log (toolkit/config.py; none under TCAL_NO_CONFIG=1), then the command's own
+    default (left None here: the reference file next to the log, else built in). TcalError for a tcal.toml that
+    is malformed or names a missing file, as the single command. A URL log has no folder to look in."""
+    out = dict(options)
+    if is_url(log_path):
+        return out
+    from tcal.toolkit.config import config_values
+
+    dests = COMMAND_CONFIG[command]
+    vals = config_values(log_path, **{CONFIG_KEYS[d]: options.get(d) for d in dests})
+    for d in dests:
+        if vals[CONFIG_KEYS[d]] is not None:
+            out[d] = vals[CONFIG_KEYS[d]]
+    return out
+
+
+def _resolve_all(command: str, logs: Sequence[LogRef], options: dict[str, Any]
+                 ) -> list[tuple[dict[str, Any], str]]:
+    """Per log: (its resolved options, "" or the one-line error that fails it). Logs of one folder share one
+    lookup (the nearest tcal.toml depends only on the folder)."""
+    cache: dict[str, tuple[dict[str, Any], str]] = {}
+    out = []
+    for ref in logs:
+        folder = "" if is_url(ref.path) else str(Path(ref.path).parent)
+        if folder not in cache or not folder:
+            try:
+                opts, err = resolve_log_options(command, ref.path, options), ""
+            except TcalError as exc:
+                opts, err = dict(options), _first_line(exc)
+            if not err and command == "estimate-force" and not opts.get("cal"):
+                err = MISSING_CAL
+            cache[folder] = (opts, err)
+        out.append(cache[folder])
+    return out
 
 
 def _near_reference_key(log_path: str, options: dict[str, Any], cache: dict[str, str]) -> str:
@@ -256,11 +323,56 @@ def _near_reference_key(log_path: str, options: dict[str, Any], cache: dict[str,
     return hashlib.sha256(";".join(parts).encode()).hexdigest()[:16] if parts else ""
 
 
+def check_mapping_structure(path: str | os.PathLike[str]) -> None:
+    """The checks of `toolkit.io.mapping.load_mapping` that need no DBC (sections, channel names, spec keys, the
+    "Message.Signal" form, scale/offset/source_address/unit types), with its messages: a --map given without
+    --dbc is resolved against each log's own DBC, but a map that is wrong whatever the DBC is bad input once."""
+    from tcal.toolkit.errors import existing_file, read_toml
+    from tcal.toolkit.io.mapping import CANONICAL
+
+    p = existing_file(path, ".toml", kind="mapping file")
+    doc = read_toml(p)
+    for key, value in doc.items():
+        if key != "channels":
+            what = f"section [{key}]" if isinstance(value, dict) else f"key {key!r}"
+            raise TcalError(f"unknown {what} (known: [channels])", path=p)
+    table = doc.get("channels")
+    if not isinstance(table, dict) or not table:
+        raise TcalError("mapping has no [channels] table", path=p)
+    for channel, spec in table.items():
+        if channel not in CANONICAL:
+            raise TcalError(f"unknown channel {channel!r} (canonical channels: {', '.join(CANONICAL)})", path=p)
+        alternatives = spec if isinstance(spec, list) else [spec]
+        if not alternatives:
+            raise TcalError(f"channel {channel!r}: empty list of signals", path=p)
+        for alt in alternatives:
+            alt = {"signal": alt} if isinstance(alt, str) else alt
+            if not isinstance(alt, dict) or "signal" not in alt:
+                raise TcalError(f"channel {channel!r}: expected \"Message.Signal\" or a table with 'signal'", path=p)
+            extra = set(alt) - {"signal", "unit", "scale", "offset", "source_address"}
+            if extra:
+                raise TcalError(f"channel {channel!r}: unknown key(s) {', '.join(sorted(extra))}", path=p)
+            dotted = alt["signal"]
+            if not isinstance(dotted, str) or "." not in dotted:
+                raise TcalError(f"channel {channel!r}: signal must be \"Message.Signal\", got {dotted!r}", path=p)
+            try:
+                scale = float(alt.get("scale", 1.0))
+                float(alt.get("offset", 0.0))
+            except (TypeError, ValueError):
+                raise TcalError(f"channel {channel!r}: scale/offset must be numbers", path=p) from None
+            if scale == 0:
+                raise TcalError(f"channel {channel!r}: scale must not be 0", path=p)
+            sa = alt.get("source_address")
+            if sa is not None and (not isinstance(sa, int) or not 0 <= sa <= 255):
+                raise TcalError(f"channel {channel!r}: source_address must be an integer 0..255", path=p)
+            if "unit" in alt and not isinstance(alt["unit"], str):
+                raise TcalError(f"channel {channel!r}: unit must be a string", path=p)
+
+
 def check_options(command: str, options: dict[str, Any]) -> None:
     """Check a batch's options and load the inputs every log shares (--machine, --cal, --dbc, --map, --tire) once,
     in the parent, before OUT_DIR exists or any log runs: a bad value or file is one TcalError (exit 2) instead
     of a folder full of failed rows. What depends on the log (the reference files next to it) stays per log."""
-    from tcal.toolkit.errors import read_toml
     from tcal.toolkit.params import load_machine
 
     if command not in COMMANDS:
@@ -299,8 +411,8 @@ def check_options(command: str, options: dict[str, Any]) -> None:
         from tcal.toolkit.io.decode import resolve_inputs
 
         resolve_inputs(o["dbc"], o.get("mapping"))
-    elif o.get("mapping") is not None:  # its signals are checked against each log's DBC
-        read_toml(o["mapping"])
+    elif o.get("mapping") is not None:  # its signals are checked against each log's DBC; its structure now
+        check_mapping_structure(o["mapping"])
     if o.get("surface") is not None and o.get("tire") is None:
         raise TcalError("--surface picks one fit of a --tire FIT.json, but no --tire was given")
     if o.get("tire") is not None:
@@ -325,8 +437,9 @@ class LogTask:
     path: str
     name: str
     out_dir: str
-    options: dict[str, Any]
+    options: dict[str, Any]  # resolved for this log (flag > its tcal.toml > the command default)
     key: str  # options key (+ the reference files next to the log, for replay)
+    error: str = ""  # set when the log cannot run with its settings (a bad tcal.toml, no cal): it fails with this
 
 
 def output_paths(command: str, out_dir: str | os.PathLike[str], name: str, options: dict[str, Any]) -> dict[str, Path]:
@@ -424,7 +537,7 @@ def headline(command: str, d: dict[str, Any]) -> dict[str, Any]:
     vs = (d.get("channels") or {}).get("vehicle_speed") or {}
     return {"log_duration_s": _num(d.get("duration_s")), "fit_pct_mean": _num(o.get("fit_pct_mean")),
             "fit_pct_min": _num(o.get("fit_pct_min")), "worst_channel": o.get("worst_channel") or "",
-            "rmse_vehicle_speed": _num(vs.get("rmse"))}
+            "rmse_vehicle_speed": _num(vs.get("rmse")), "n_warnings": n_warnings}
 
 
 def _machine_name(log_path: str, options: dict[str, Any]) -> str:
@@ -450,23 +563,34 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
         from tcal.estimators.force import run_estimate_force
 
         if not o.get("cal"):
-            raise TcalError("estimate-force needs --cal CAL.json")
+            raise TcalError(MISSING_CAL)
         return run_estimate_force(task.path, o["cal"], outs["force"], smooth=bool(o.get("smooth")),
                                   dbc=o.get("dbc"), mapping=o.get("mapping"), machine=o.get("machine"))
     if task.command == "validate":
         from tcal.fit.validate import validate_log
+        from tcal.toolkit.controller_file import load_controller
 
+        load_controller(o.get("controller"))  # checked as `tcal validate` checks it (a bad file fails the log)
         res = validate_log(task.path, machine=o.get("machine"), tire=o.get("tire"), dbc=o.get("dbc"),
                            mapping=o.get("mapping"), plot_path=outs.get("plot"), interp=o.get("interp") or "linear",
                            surface=o.get("surface"))
         d = res.to_dict()
+        if o.get("controller") is not None:  # as `tcal validate` reports it
+            d["controller"] = o["controller"]
+            d.setdefault("notes", []).append("validate drives the model open loop with the logged brake pressures: "
+                                             "the controller file was checked but its PID/ES do not act")
         write_text_atomic(outs["report"], to_json(d) + "\n")
         return d
+    from tcal.toolkit.controller_file import load_controller
+
     from .pipeline import replay_log
 
+    ctl = load_controller(o.get("controller"))  # the log's tcal.toml `controller`, as `tcal replay` uses it
+    k0 = o.get("setpoint0")
+    k0 = float(k0) if k0 is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
     report = replay_log(task.path, dbc=o.get("dbc"), mapping=o.get("mapping"), machine=o.get("machine"),
-                        cal=o.get("cal"), tire=o.get("tire"), setpoint0=float(o.get("setpoint0") or 0.4),
-                        es_mode=o.get("es") or "augmented", surface=o.get("surface"))
+                        cal=o.get("cal"), tire=o.get("tire"), setpoint0=k0, es_mode=o.get("es") or "augmented",
+                        surface=o.get("surface"), controller=ctl)
     d = report.to_dict()
     if "rerun" in outs:
         from .recording import write_recording
@@ -523,6 +647,8 @@ def run_task(task: LogTask) -> dict[str, Any]:
     row["pushes"] = []
     local = None
     try:
+        if task.error:
+            raise TcalError(task.error)
         if is_url(task.path):
             local = _fetch(task.path)
             stamp = url_stamp(task.path)
@@ -639,13 +765,24 @@ def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise TcalError("OUT_DIR exists and is not a folder", path=out)
-    base_key = options_key(command, options)  # before OUT_DIR exists: a missing option file creates nothing
+    options_key(command, options)  # before OUT_DIR exists: a missing option file creates nothing
+    resolved = _resolve_all(command, logs, options)
+    if command == "estimate-force" and logs and all(err == MISSING_CAL for _, err in resolved):
+        raise TcalError(MISSING_CAL)  # no log has a calibration: bad input, not a folder of failed rows
     out.mkdir(parents=True, exist_ok=True)
     plan = BatchPlan(command=command, out_dir=str(out.resolve()), options=dict(options))
     near_cache: dict[str, str] = {}
-    for ref in logs:
-        key = base_key + _near_reference_key(ref.path, options, near_cache)
+    digests: dict[str, str] = {}
+    for ref, (opts, err) in zip(logs, resolved, strict=True):
         plan.order.append(ref.name)
+        if not err:
+            try:
+                key = options_key(command, opts, digests) + _near_reference_key(ref.path, opts, near_cache)
+            except TcalError as exc:
+                err = _first_line(exc)
+        if err:
+            plan.tasks.append(LogTask(command, ref.path, ref.name, plan.out_dir, opts, "", err))
+            continue
         m = None if force else _load_manifest(manifest_path(plan.out_dir, ref.name))
         if m is not None and up_to_date(m, command, key, ref.path):
             row = empty_row(command, ref)
@@ -657,7 +794,7 @@ def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[
                     row[c] = "" if c in STRING_HEADLINE else float("nan")
             plan.skipped.append(row)
         else:
-            plan.tasks.append(LogTask(command, ref.path, ref.name, plan.out_dir, dict(options), key))
+            plan.tasks.append(LogTask(command, ref.path, ref.name, plan.out_dir, opts, key))
     return plan
 
 

@@ -97,6 +97,38 @@ def sniff_format(path: str | Path) -> tuple[str | None, str]:
     return None, "text"
 
 
+#: the header line python-can's CSVWriter writes (and its CSVReader expects, skipping it unread)
+CAN_CSV_HEADER = "timestamp,arbitration_id,extended,remote,error,dlc,data"
+
+
+def csv_header(path: str | Path) -> str | None:
+    """The first non-blank line of a (text) CSV file, stripped; None when it is empty or unreadable."""
+    try:
+        with open(path, encoding="latin-1") as fh:
+            for i, line in enumerate(fh):
+                if line.strip():
+                    return line.strip()
+                if i > 1000:
+                    break
+    except OSError:
+        return None
+    return None
+
+
+def is_can_csv_header(header: str) -> bool:
+    """True when `header` is the python-can CAN-frame CSV header (case and spaces ignored)."""
+    return header.replace(" ", "").lower() == CAN_CSV_HEADER
+
+
+def check_can_csv(path: str | Path) -> None:
+    """TcalError when a CSV's header is not the CAN-frame CSV header (a tyre-test or signal table, say)."""
+    head = csv_header(path)
+    if head is not None and not is_can_csv_header(head):
+        shown = head if len(head) <= 80 else head[:77] + "..."
+        raise TcalError(f"not a CAN-frame CSV (header {shown!r}; expected {CAN_CSV_HEADER!r}, as python-can "
+                        "writes it)", path=path)
+
+
 def check_content(path: Path, fmt: str) -> str:
     """TcalError when the content clearly is something else than `fmt` (saying what it looks like);
     returns the sniffed description."""
@@ -394,6 +426,8 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
     def where(i: int) -> str:
         return f"line {i + 2}" if fmt == "csv" else f"message {i + 1}"
 
+    if fmt == "csv":
+        check_can_csv(path)
     reader = None
     try:
         reader = can.TRCReader(src) if fmt == "trc" else can.CSVReader(src)
