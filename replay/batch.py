@@ -6,7 +6,9 @@ commands (`replay_log`, `decode_to_file`, `run_estimate_force`, `validate_log`) 
 Flow:
 1. `collect_logs` turns INPUTS (files, folders searched recursively by the known log suffixes, globs) into
    `LogRef`s, each with a name relative to its input root; the name is what its outputs are called in OUT_DIR.
-2. `plan_batch` decides per log whether it can be skipped: its manifest (`OUT_DIR/.tcal-batch/<name>.json`)
+2. `plan_batch` resolves each log's options as its single-file command would (a flag, else the nearest tcal.toml of
+   that log, else the command default: `resolve_log_options`) and decides per log whether it can be skipped: its
+   manifest (`OUT_DIR/.tcal-batch/<name>.json`)
    records the command, an options key, the input's SHA-256 (and size/mtime, so an untouched file is not
    re-read), the outputs and the headline row; a log is skipped when all of these still hold and every output
    exists. Failed logs have no manifest and are retried on every run.
