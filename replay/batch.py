@@ -69,6 +69,7 @@ COMMAND_CONFIG: dict[str, tuple[str, ...]] = {
     "validate": ("dbc", "mapping", "machine", "tire", "controller"),
 }
 MISSING_CAL = "missing --cal CAL.json (or `cal` in the log's tcal.toml)"
+SURFACE_NO_TIRE = "--surface picks one fit of a --tire FIT.json, but no --tire was given"
 GLOB_CHARS = "*?["
 
 
@@ -415,8 +416,7 @@ def check_options(command: str, options: dict[str, Any]) -> None:
         resolve_inputs(o["dbc"], o.get("mapping"))
     elif o.get("mapping") is not None:  # its signals are checked against each log's DBC; its structure now
         check_mapping_structure(o["mapping"])
-    if o.get("surface") is not None and o.get("tire") is None:
-        raise TcalError("--surface picks one fit of a --tire FIT.json, but no --tire was given")
+    # --surface without --tire: a log's tcal.toml may name the tire (plan_batch refuses it when none does)
     if o.get("tire") is not None:
         if command == "replay":
             from .pipeline import surface_from_tire
@@ -771,6 +771,8 @@ def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[
     resolved = _resolve_all(command, logs, options)
     if command == "estimate-force" and logs and all(err == MISSING_CAL for _, err in resolved):
         raise TcalError(MISSING_CAL)  # no log has a calibration: bad input, not a folder of failed rows
+    if options.get("surface") is not None and all(not opts.get("tire") for opts, _ in resolved):
+        raise TcalError(SURFACE_NO_TIRE)  # (a log without a tire among others fails with replay/validate's line)
     out.mkdir(parents=True, exist_ok=True)
     plan = BatchPlan(command=command, out_dir=str(out.resolve()), options=dict(options))
     near_cache: dict[str, str] = {}

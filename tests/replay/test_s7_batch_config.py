@@ -197,3 +197,20 @@ def test_batch_validate_row_has_the_single_commands_warning_count(tmp_path, caps
     assert code == 0 and len(single["warnings"]) >= 1  # a pile push: fit % below 0
     code, _, _ = _json(["batch", "validate", str(d), "-o", str(tmp_path / "out"), "--json"], capsys)
     assert code == 0 and _table(tmp_path / "out").loc[LOG, "n_warnings"] == len(single["warnings"])
+
+
+def test_surface_with_the_tire_from_tcal_toml_runs_and_without_any_tire_is_exit_2(tmp_path, capsys):
+    fit = tmp_path / "fit.json"
+    code, _, _ = _json(["fit-tire", str(SAMPLES / "tyre_test.csv"), "-o", str(fit), "--json"], capsys)
+    assert code == 0
+    name = json.loads(fit.read_text(encoding="utf-8"))["surfaces"][-1]  # low_mu: not the default surface
+    d = _folder(tmp_path, "with", f'[defaults]\ntire = "{fit}"\n')
+    code, single, _ = _json(["validate", str(d / LOG), "--surface", name, "--json"], capsys)
+    assert code == 0
+    code, _, _ = _json(["batch", "validate", str(d), "--surface", name, "-o", str(tmp_path / "out"), "--json"],
+                       capsys)
+    row = _table(tmp_path / "out").loc[LOG]
+    assert code == 0 and row["fit_pct_mean"] == single["overall"]["fit_pct_mean"]
+    bare = _folder(tmp_path, "bare")
+    code, _, err = _json(["batch", "validate", str(bare), "--surface", name, "-o", str(tmp_path / "no")], capsys)
+    assert code == 2 and "no --tire was given" in err and not (tmp_path / "no").exists()
