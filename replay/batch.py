@@ -327,49 +327,11 @@ def _near_reference_key(log_path: str, options: dict[str, Any], cache: dict[str,
 
 
 def check_mapping_structure(path: str | os.PathLike[str]) -> None:
-    """The checks of `toolkit.io.mapping.load_mapping` that need no DBC (sections, channel names, spec keys, the
-    "Message.Signal" form, scale/offset/source_address/unit types), with its messages: a --map given without
-    --dbc is resolved against each log's own DBC, but a map that is wrong whatever the DBC is bad input once."""
-    from tcal.toolkit.errors import existing_file, read_toml
-    from tcal.toolkit.io.mapping import CANONICAL
+    """A --map given without --dbc is resolved against each log's own DBC, but a map that is wrong whatever the
+    DBC is bad input once: the checks of `toolkit.io.mapping.read_mapping` (no DBC needed), with its messages."""
+    from tcal.toolkit.io.mapping import read_mapping
 
-    p = existing_file(path, ".toml", kind="mapping file")
-    doc = read_toml(p)
-    for key, value in doc.items():
-        if key != "channels":
-            what = f"section [{key}]" if isinstance(value, dict) else f"key {key!r}"
-            raise TcalError(f"unknown {what} (known: [channels])", path=p)
-    table = doc.get("channels")
-    if not isinstance(table, dict) or not table:
-        raise TcalError("mapping has no [channels] table", path=p)
-    for channel, spec in table.items():
-        if channel not in CANONICAL:
-            raise TcalError(f"unknown channel {channel!r} (canonical channels: {', '.join(CANONICAL)})", path=p)
-        alternatives = spec if isinstance(spec, list) else [spec]
-        if not alternatives:
-            raise TcalError(f"channel {channel!r}: empty list of signals", path=p)
-        for alt in alternatives:
-            alt = {"signal": alt} if isinstance(alt, str) else alt
-            if not isinstance(alt, dict) or "signal" not in alt:
-                raise TcalError(f"channel {channel!r}: expected \"Message.Signal\" or a table with 'signal'", path=p)
-            extra = set(alt) - {"signal", "unit", "scale", "offset", "source_address"}
-            if extra:
-                raise TcalError(f"channel {channel!r}: unknown key(s) {', '.join(sorted(extra))}", path=p)
-            dotted = alt["signal"]
-            if not isinstance(dotted, str) or "." not in dotted:
-                raise TcalError(f"channel {channel!r}: signal must be \"Message.Signal\", got {dotted!r}", path=p)
-            try:
-                scale = float(alt.get("scale", 1.0))
-                float(alt.get("offset", 0.0))
-            except (TypeError, ValueError):
-                raise TcalError(f"channel {channel!r}: scale/offset must be numbers", path=p) from None
-            if scale == 0:
-                raise TcalError(f"channel {channel!r}: scale must not be 0", path=p)
-            sa = alt.get("source_address")
-            if sa is not None and (not isinstance(sa, int) or not 0 <= sa <= 255):
-                raise TcalError(f"channel {channel!r}: source_address must be an integer 0..255", path=p)
-            if "unit" in alt and not isinstance(alt["unit"], str):
-                raise TcalError(f"channel {channel!r}: unit must be a string", path=p)
+    read_mapping(path)
 
 
 def check_options(command: str, options: dict[str, Any]) -> None:

@@ -65,7 +65,9 @@ class ChannelMap:
         return ((si - self.si_offset) / self.si_scale - self.offset) / self.scale
 
 
-def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMap:
+def check_spec(channel: str, spec: Any, where: str) -> dict[str, Any]:
+    """The checks of one mapping entry that need no DBC (its form, keys, "Message.Signal", the types and ranges
+    of scale, offset, source_address and unit); returns the entry as a table."""
     if isinstance(spec, str):
         spec = {"signal": spec}
     if not isinstance(spec, dict) or "signal" not in spec:
@@ -76,22 +78,57 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
     dotted = spec["signal"]
     if not isinstance(dotted, str) or "." not in dotted:
         raise TcalError(f"channel {channel!r}: signal must be \"Message.Signal\", got {dotted!r}", path=where)
-    found = plan.find_signal(dotted)
-    if found is None:
-        raise TcalError(f"channel {channel!r}: signal {dotted!r} is not in the DBC {plan.path}", path=where)
-    msg, sig = found
-    unit = spec.get("unit", sig.unit)
     try:
         scale = float(spec.get("scale", 1.0))
-        offset = float(spec.get("offset", 0.0))
+        float(spec.get("offset", 0.0))
     except (TypeError, ValueError):
         raise TcalError(f"channel {channel!r}: scale/offset must be numbers", path=where) from None
     if scale == 0:
         raise TcalError(f"channel {channel!r}: scale must not be 0", path=where)
     sa = spec.get("source_address")
+    if sa is not None and (not isinstance(sa, int) or not 0 <= sa <= 255):
+        raise TcalError(f"channel {channel!r}: source_address must be an integer 0..255", path=where)
+    if "unit" in spec and not isinstance(spec["unit"], str):
+        raise TcalError(f"channel {channel!r}: unit must be a string", path=where)
+    return spec
+
+
+def read_mapping(path: str | Path) -> tuple[Path, list[tuple[str, dict[str, Any]]]]:
+    """A mapping TOML's (channel, entry) pairs after every check that needs no DBC: sections, canonical channel
+    names, and each entry's `check_spec`. `load_mapping` resolves them against a DBC; `tcal batch` runs this
+    alone for a --map whose DBC is each log's own."""
+    path = existing_file(path, ".toml", kind="mapping file")
+    doc = read_toml(path)
+    for key, value in doc.items():  # as machine and controller files: an unknown name is a typo, not ignored
+        if key != "channels":
+            what = f"section [{key}]" if isinstance(value, dict) else f"key {key!r}"
+            raise TcalError(f"unknown {what} (known: [channels])", path=path)
+    table = doc.get("channels")
+    if not isinstance(table, dict) or not table:
+        raise TcalError("mapping has no [channels] table", path=path)
+    out = []
+    for channel, spec in table.items():
+        if channel not in CANONICAL:
+            raise TcalError(f"unknown channel {channel!r} (canonical channels: {', '.join(CANONICAL)})", path=path)
+        alternatives = spec if isinstance(spec, list) else [spec]
+        if not alternatives:
+            raise TcalError(f"channel {channel!r}: empty list of signals", path=path)
+        out.extend((channel, check_spec(channel, alt, str(path))) for alt in alternatives)
+    return path, out
+
+
+def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMap:
+    spec = check_spec(channel, spec, where)
+    dotted = spec["signal"]
+    found = plan.find_signal(dotted)
+    if found is None:
+        raise TcalError(f"channel {channel!r}: signal {dotted!r} is not in the DBC {plan.path}", path=where)
+    msg, sig = found
+    unit = spec.get("unit", sig.unit)
+    scale = float(spec.get("scale", 1.0))  # numbers, scale ≠ 0, source_address 0..255: `check_spec`
+    offset = float(spec.get("offset", 0.0))
+    sa = spec.get("source_address")
     if sa is not None:
-        if not isinstance(sa, int) or not 0 <= sa <= 255:
-            raise TcalError(f"channel {channel!r}: source_address must be an integer 0..255", path=where)
         if not msg.j1939 and not msg.is_extended:
             raise TcalError(f"channel {channel!r}: source_address given but {msg.name} has an 11-bit identifier "
                             "in the DBC (source addresses belong to J1939's 29-bit identifiers)", path=where)
@@ -116,24 +153,8 @@ def load_mapping(path: str | Path | None, plan: DecodePlan) -> list[ChannelMap]:
     """Read a mapping TOML (or, with None, map DBC signals whose name is a canonical channel)."""
     if path is None:
         return default_mapping(plan)
-    path = existing_file(path, ".toml", kind="mapping file")
-    doc = read_toml(path)
-    for key, value in doc.items():  # as machine and controller files: an unknown name is a typo, not ignored
-        if key != "channels":
-            what = f"section [{key}]" if isinstance(value, dict) else f"key {key!r}"
-            raise TcalError(f"unknown {what} (known: [channels])", path=path)
-    table = doc.get("channels")
-    if not isinstance(table, dict) or not table:
-        raise TcalError("mapping has no [channels] table", path=path)
-    out = []
-    for channel, spec in table.items():
-        if channel not in CANONICAL:
-            raise TcalError(f"unknown channel {channel!r} (canonical channels: {', '.join(CANONICAL)})", path=path)
-        alternatives = spec if isinstance(spec, list) else [spec]
-        if not alternatives:
-            raise TcalError(f"channel {channel!r}: empty list of signals", path=path)
-        out.extend(_resolve(plan, channel, alt, str(path)) for alt in alternatives)
-    return out
+    path, entries = read_mapping(path)
+    return [_resolve(plan, channel, spec, str(path)) for channel, spec in entries]
 
 
 def primary(mapping: list[ChannelMap]) -> dict[str, ChannelMap]:
