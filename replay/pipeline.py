@@ -100,11 +100,11 @@ class SurfaceEstimate:
     draws: list[MagicFormula]
     source: str  # "log" or the --tire path
     ci95: dict[str, list[float]] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)  # a --tire's own (a κ* or load outside its valid range)
     rmse: float | None = None
     r2: float | None = None
     n: int | None = None
     inflation: float = 1.0
+    warnings: list[str] = field(default_factory=list)  # a --tire's own (a κ* or load outside its valid range)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {**self.nominal.to_dict(), "kappa_peak": self.nominal.kappa_peak,
@@ -149,7 +149,8 @@ def identify_surface(kappa: np.ndarray, mu: np.ndarray, *, rng: np.random.Genera
     ms = np.array([d.mu_peak for d in draws]) if draws else np.array([np.nan])
     ci = {"kappa_peak": [float(np.percentile(ks, 2.5)), float(np.percentile(ks, 97.5))],
           "mu_peak": [float(np.percentile(ms, 2.5)), float(np.percentile(ms, 97.5))]}
-    return SurfaceEstimate(MagicFormula(B, C, D, E), draws, "log", ci, res.rmse, res.r2, res.n, infl)
+    return SurfaceEstimate(MagicFormula(B, C, D, E), draws, "log", ci95=ci, rmse=res.rmse, r2=res.r2, n=res.n,
+                           inflation=infl)
 
 
 @dataclass

@@ -164,3 +164,12 @@ def test_fit_tire_names_a_single_surface_tir_as_given(tmp_path):
     r = run("fit-tire", csv, "-o", tmp_path / "fit.tir")
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "fit.tir").is_file() and not list(tmp_path.glob("fit_*.tir"))
+
+
+def test_replay_surface_fit_statistics_are_in_their_own_fields():
+    """A field added to SurfaceEstimate once shifted the positional ones (n got the inflation, r2 got n, the
+    inflation 1.0, which changed the identified radius and the gain): each statistic must be what it says."""
+    d = json.loads(run("replay", S / "push_high_mu.blf", "--no-rerun", "--json").stdout)
+    s = d["surface"]
+    assert isinstance(s["n"], int) and s["n"] > 100
+    assert 0.0 <= s["r2"] <= 1.0 and 0.0 < s["rmse"] < 0.1 and s["ci_inflation"] >= 1.0
