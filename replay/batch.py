@@ -351,13 +351,12 @@ def check_options(command: str, options: dict[str, Any]) -> None:
 
         check_window(o.get("rate"), o.get("start"), o.get("stop"))
     if o.get("tz") is not None:
-        from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+        from tcal.toolkit.io.readers import time_zone
 
         try:
-            ZoneInfo(o["tz"])
-        except (ZoneInfoNotFoundError, ValueError):
-            raise TcalError(f"--tz: unknown time zone {o['tz']!r} (expected an IANA name such as "
-                            "'Europe/Berlin')") from None
+            time_zone(o["tz"])
+        except TcalError as exc:
+            raise TcalError(f"--tz: {exc}") from None
     if command == "replay":
         k0 = o.get("setpoint0")
         if k0 is not None and not (math.isfinite(k0) and 0.0 < k0 < 1.5):

@@ -65,9 +65,9 @@ def _controller(path: str, _s: Mapping[str, Any]) -> None:
 
 
 def _tz(name: str, _s: Mapping[str, Any]) -> None:
-    from tcal.toolkit.io._text import zone
+    from tcal.toolkit.io.readers import time_zone
 
-    zone(name)
+    time_zone(name)
 
 
 CHECKS: dict[str, Callable[[str, Mapping[str, Any]], None]] = {

@@ -87,11 +87,11 @@ def load_config(path: str | os.PathLike[str]) -> dict[str, str]:
                 raise TcalError(f"[defaults] {key} = {value!r}: no such file ({p})", path=path)
             value = str(p)
         elif key == "tz":
-            from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+            from .io.readers import time_zone
 
             try:
-                ZoneInfo(value)
-            except (ZoneInfoNotFoundError, ValueError):
+                time_zone(value)
+            except TcalError:
                 raise TcalError(f"[defaults] tz = {value!r}: unknown time zone (expected an IANA name such as "
                                 "'Europe/Berlin')", path=path) from None
         out[key] = value

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator
+from datetime import tzinfo
 from functools import partial
 from pathlib import Path
 
@@ -28,6 +29,14 @@ SUPPORTED_FORMATS: dict[str, str] = {
     ".mf4": "mf4",
 }
 FORMAT_NAMES = ("blf", "asc", "candump", "trc", "csv", "mf4")
+
+
+def time_zone(tz: str | None) -> tzinfo:
+    """tzinfo of an IANA zone name (UTC if None); an unknown name is a TcalError. The one check of a `--tz` or a
+    tcal.toml `tz` (the readers use the same)."""
+    from ._text import zone
+
+    return zone(tz)
 
 
 def detect_format(path: str | Path) -> str:
