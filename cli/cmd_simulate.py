@@ -13,6 +13,7 @@ from .common import (
     info,
     json_option,
     machine_option,
+    warn,
 )
 
 
@@ -75,7 +76,7 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
     from tcal.toolkit.atomic import atomic_path
     from tcal.toolkit.controller_file import load_controller
     from tcal.toolkit.outputs import check_outputs
-    from tcal.toolkit.params import load_machine
+    from tcal.toolkit.params import load_machine, plausibility
     from tcal.toolkit.scenarios import get_scenario, summarize_scenario, summary_frame, with_duration
 
     check_outputs([(csv_path, (".csv",), "time series"), (plot_path, (".png",), "plot")],
@@ -94,6 +95,7 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
     summary = summarize_scenario(m, scenario, setpoint=k0, es=replace(ctl.es, mode=es_mode), pid=ctl.pid,
                                  feedback=ctl.feedback)
     result = summary.to_dict()
+    result["warnings"] = plausibility(m)
     if csv_path:
         with atomic_path(csv_path, suffix=".csv") as tmp:
             summary_frame(summary).to_csv(tmp, index=False)
@@ -101,4 +103,5 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
     if plot_path:
         summary.plot(plot_path)
         info(f"wrote {plot_path}")
+    warn(result["warnings"])
     emit(result, as_json, _human)

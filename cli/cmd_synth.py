@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import FiniteFloat, emit, info, json_option, machine_option, progress
+from .common import FiniteFloat, emit, info, json_option, machine_option, progress, warn
 
 
 @click.command("synth")
@@ -53,7 +53,7 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
       tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/
     """
     from tcal.toolkit.outputs import check_output_folder, check_outputs
-    from tcal.toolkit.params import load_machine
+    from tcal.toolkit.params import load_machine, plausibility
     from tcal.toolkit.synth import PushOptions, synth_fleet, synth_log
 
     ctx = click.get_current_context()
@@ -66,10 +66,12 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
             raise click.UsageError("--throttle-lift, --throttle-lift-s, --payload and --no-radar shape a single "
                                    "push; --fleet varies its logs itself")
         check_output_folder(run_name, "fleet folder", inputs=[machine])
+        m = load_machine(machine)
         with progress(f"simulating a fleet of {fleet} logs", None, enabled=not as_json):
-            res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=load_machine(machine))
+            res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=m)
         info(f"wrote {len(res.logs)} logs under {res.folder} (corrupt on purpose: {res.corrupt})")
-        emit(res.to_dict(), as_json)
+        warn(plausibility(m))
+        emit(dict(res.to_dict(), warnings=plausibility(m)), as_json)
         return
     if out_path is None:
         raise click.UsageError("missing -o OUT.blf|OUT.asc (or --fleet N DIR)")
@@ -78,8 +80,9 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     check_outputs([(out_path, (".blf", ".asc"), "log")], inputs=[machine])
     opts = PushOptions(throttle_end=throttle_end, throttle_lift_s=throttle_lift_s, payload_kg=payload_kg,
                        radar=not no_radar)
+    m = load_machine(machine)
     with progress(f"simulating and encoding {run_name}", None, enabled=not as_json):
-        res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=load_machine(machine),
-                        options=opts)
+        res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=m, options=opts)
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
-    emit(res.to_dict(), as_json)
+    warn(plausibility(m))
+    emit(dict(res.to_dict(), warnings=plausibility(m)), as_json)

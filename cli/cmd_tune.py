@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .common import emit, feedback_cal_option, info, json_option, machine_option, progress
+from .common import emit, feedback_cal_option, info, json_option, machine_option, progress, warn
 
 
 def _human(d: dict) -> str:
@@ -73,7 +73,7 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
     from tcal.toolkit.es_tune import describe_controller, load_surfaces
     from tcal.toolkit.es_tune import tune_es as run
     from tcal.toolkit.outputs import check_outputs
-    from tcal.toolkit.params import load_machine
+    from tcal.toolkit.params import load_machine, plausibility
 
     check_outputs([(out_path, (".toml",), "controller file")], inputs=[machine, surfaces_path, cal])
     m = load_machine(machine)
@@ -97,6 +97,7 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
                   seed=seed, base=base, progress=advance)
     d = res.to_dict()
     d["description"] = describe_controller(res.chosen)
+    d["warnings"] = plausibility(m)
     if out_path:
         header = (f"tcal tune-es on machine {m.name!r} ({d['cases']} cases, seed {seed}): cases reaching 97 % "
                   f"of the best fixed setpoint {d['tuned']['pass_share']:.1%} (defaults "
@@ -105,4 +106,5 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
         write_controller(res.chosen, out_path, header=header)
         d["output"] = out_path
         info(f"wrote {out_path}")
+    warn(d["warnings"])
     emit(d, as_json, _human)

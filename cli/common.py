@@ -107,7 +107,7 @@ def feedback_option(default: str | None, what: str) -> Callable[[Any], Any]:
 
 #: option dest → tcal.toml [defaults] key
 CONFIG_DESTS = {"dbc": "dbc", "mapping": "map", "machine": "machine", "cal": "cal", "tire": "tire",
-                "controller": "controller", "tz": "tz"}
+                "surface": "surface", "controller": "controller", "tz": "tz"}
 
 
 def config_defaults(log_param: str = "log") -> Callable[[Any], Any]:
@@ -165,6 +165,12 @@ def emit(result: dict[str, Any], as_json: bool, human: Callable[[dict[str, Any]]
 def info(msg: str) -> None:
     """Human-oriented message on stderr (never pollutes --json stdout)."""
     click.echo(msg, err=True)
+
+
+def warn(messages: list[str]) -> None:
+    """Each warning as one `warning: …` line on stderr (the --json result carries them as `warnings`)."""
+    for m in messages:
+        info(f"warning: {m}")
 
 
 def json_mode() -> bool:

@@ -467,19 +467,22 @@ class ValidationResult:
     calibration: Calibration | None = None
     written: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    machine_warnings: list[str] = field(default_factory=list)  # `params.plausibility` of the machine
 
     @property
     def warnings(self) -> list[str]:
         """What makes the numbers unfit to read as a validation: a channel the model follows worse than the
-        measured channel's own mean (fit % < 0), typically a pile push or a loading cycle."""
+        measured channel's own mean (fit % < 0), typically a pile push or a loading cycle; and a machine file
+        unlike a wheel loader (`params.plausibility`)."""
         metrics = self.calibration.metrics_after if self.calibration is not None else self.metrics
         worse = [c for c, m in metrics.items() if m.fit_pct == m.fit_pct and m.fit_pct < 0.0]
         if not worse:
-            return []
-        return [f"fit % below 0 on {', '.join(worse)}: the simulated speeds are further from the measured ones than "
-                "their mean — validate drives the model without a pile, so a pile push or a loading cycle cannot "
-                "be validated this way (replay it with tcal replay); on a drive cycle check the machine file, the "
-                "tyre and the torque channel's sign and scale"]
+            return list(self.machine_warnings)
+        return list(self.machine_warnings) + [
+            f"fit % below 0 on {', '.join(worse)}: the simulated speeds are further from the measured ones than "
+            "their mean — validate drives the model without a pile, so a pile push or a loading cycle cannot "
+            "be validated this way (replay it with tcal replay); on a drive cycle check the machine file, the "
+            "tyre and the torque channel's sign and scale"]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON: per-channel metrics, overall, tyre source, fitted parameters (or null), warnings."""
@@ -519,7 +522,7 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
     from tcal.toolkit.io.load import load_log
     from tcal.toolkit.io.reference import builtin_file, reference_file
     from tcal.toolkit.outputs import check_outputs
-    from tcal.toolkit.params import load_machine, machine_to_toml
+    from tcal.toolkit.params import load_machine, machine_to_toml, plausibility
 
     if output is not None and not fit_params:
         raise TcalError("-o writes the calibrated machine: give --fit-params too")
@@ -537,7 +540,8 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
     pred = simulate_log(inputs, machine, surfaces)
     predicted = {c: v[0] for c, v in pred.items()}
     result = ValidationResult(log=os.fspath(log_path), machine_source=machine_source, tire_source=tire_source,
-                              surface=coeffs, inputs=inputs, predicted=predicted, metrics=compare(inputs, predicted))
+                              surface=coeffs, inputs=inputs, predicted=predicted, metrics=compare(inputs, predicted),
+                              machine_warnings=plausibility(machine))
     if "note" in coeffs:
         result.notes.append(coeffs.pop("note"))
     if keys:
@@ -548,6 +552,8 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
                             "on it would fit the pile force into the machine parameters — use a drive cycle",
                             path=log_path)
         result.calibration = calibrate(inputs, machine, surfaces, keys, callback=callback)
+        result.machine_warnings += [f"after --fit-params: {w}" for w in plausibility(result.calibration.machine)
+                                    if w not in result.machine_warnings]
         if output is not None:
             header = (f"# calibrated by tcal validate against {os.fspath(log_path)}: "
                       + ", ".join(f"{k} = {v:.6g}" for k, v in zip(keys, result.calibration.values, strict=True))

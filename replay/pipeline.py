@@ -21,7 +21,7 @@ import numpy as np
 from tcal.toolkit.control import FEEDBACKS, SETTLING_NOISE, Controller, ESParams, FeedbackParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.filters import zero_phase_lowpass
-from tcal.toolkit.params import MachineParams, load_machine
+from tcal.toolkit.params import MachineParams, load_machine, plausibility
 from tcal.toolkit.tire import MagicFormula
 from tcal.toolkit.vehicle import WHEELS, implement_axle_loads
 
@@ -690,7 +690,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
                accel=sig["accel_x"].to_numpy(float) if "accel_x" in sig else None,
                push_force=est.push_force, push_force_std=est.push_force_std, source=src,
                engine=sig["engine_speed"].to_numpy(float), f_v=f_v, lever=lever)
-    warnings = list(est.warnings)
+    warnings = plausibility(machine) + list(est.warnings)  # a machine file unlike a wheel loader, first
     notes: list[str] = []
     speed = ground_speed(sig, log.omega, log.accel, log.torque, log.brake, est, machine)
     log.v_x = speed.speed

@@ -206,6 +206,66 @@ def validate(m: MachineParams) -> None:
         m.implement.validate()
 
 
+#: dimensionless ratios a wheel loader's machine file keeps (generous: about three times beyond the spread of the
+#: scaled 2–20 t family of `es_tune.scaled_machine` on either side); outside, `plausibility` warns
+PLAUSIBLE: dict[str, tuple[float, float]] = {
+    "traction": (0.25, 4.0),  # stall tractive force R T_stall / r_d over the weight m g (family 0.8–1.15)
+    "brake": (0.3, 15.0),  # a wheel's brake capacity k_b p_max over its stall drive torque R T_stall / 4 (0.9–1.6)
+    "speed": (0.2, 10.0),  # m/s, unloaded speed free_speed · r_d / R (family 0.9–1.6)
+    "pile": (0.01, 5.0),  # m, pile indentation m g / k_p under a force of the machine's weight (0.27–0.6)
+    "inertia": (0.005, 1.0),  # I_w over the wheel's share of the chassis m r_d² / 4 (0.04–0.09)
+    "relaxation": (0.05, 10.0),  # relaxation length B over r_d (0.45–0.9)
+    "brake_lag": (0.0, 0.5),  # s, brake valve + line time constant (0.03–0.07)
+    "cg": (0.1, 0.9),  # l1 / (l1 + l2): the CG between the axles, away from either (0.55)
+    "cg_height": (0.0, 1.5),  # h_CG / (l1 + l2) (0.52)
+    "payload": (0.0, 1.0),  # rated load over the machine's mass (0.33)
+}
+
+
+def plausibility(m: MachineParams) -> list[str]:
+    """Warnings for a machine whose values are each valid but together unlike a wheel loader (a wrong unit, a
+    typo): each names the keys, the ratio they give and the range of `PLAUSIBLE`. An empty list for the reference
+    machine and the 2–20 t family. The numbers are still computed; the commands pass these warnings on."""
+    c, w, d, dr, b, p = m.chassis, m.wheel, m.driveline, m.drive, m.brake, m.pile
+    weight = c.mass * G
+    wheel_stall = d.diff_ratio * dr.stall_torque / 4.0
+    ratios = {
+        "traction": (4.0 * wheel_stall / w.dynamic_radius / weight,
+                     "[drive] stall_torque × [driveline] diff_ratio / [wheel] dynamic_radius over the weight m g",
+                     "the drive could not spin the wheels on a firm surface / would spin them on any",
+                     ""),
+        "brake": (b.torque_per_pressure * b.max_pressure / wheel_stall,
+                  "[brake] torque_per_pressure × max_pressure over a wheel's stall drive torque",
+                  "the brakes cannot hold a wheel against the drive (traction control has little to act with) / "
+                  "the PID's gains in Pa would be far too strong for such brakes (retune: tcal tune-es)", ""),
+        "speed": (dr.free_speed * w.dynamic_radius / d.diff_ratio,
+                  "unloaded speed [drive] free_speed × [wheel] dynamic_radius / [driveline] diff_ratio",
+                  "a push would never reach the pile at speed / the converter curve is far too long", " m/s"),
+        "inertia": (w.inertia / (c.mass * w.dynamic_radius ** 2 / 4.0),
+                    "[wheel] inertia over the wheel's share of the chassis m r_d²/4", "", ""),
+        "relaxation": (w.relaxation_length / w.dynamic_radius, "[wheel] relaxation_length over dynamic_radius",
+                       "", ""),
+        "brake_lag": (b.time_constant, "[brake] time_constant", "", " s"),
+        "cg": (c.cg_to_front / c.wheelbase, "[chassis] cg_to_front over the wheelbase cg_to_front + cg_to_rear",
+               "", ""),
+        "cg_height": (c.cg_height / c.wheelbase, "[chassis] cg_height over the wheelbase", "", ""),
+        "payload": (c.rated_load / c.mass, "[chassis] rated_load over mass", "", ""),
+    }
+    if p.stiffness > 0.0:
+        ratios["pile"] = (weight / p.stiffness, "pile indentation under a force of the machine's weight, "
+                          "m g / [pile] stiffness", "", " m")
+    out = []
+    for key, (value, what, why, unit) in ratios.items():
+        lo, hi = PLAUSIBLE[key]
+        if lo <= value <= hi:
+            continue
+        low_why, _, high_why = why.partition(" / ")
+        reason = (low_why if value < lo else high_why) or "check the values and their units"
+        out.append(f"machine file: {what} is {value:.3g}{unit}, outside the {lo:g} … {hi:g}{unit} of a "
+                   f"wheel loader: {reason}")
+    return out
+
+
 def machine_from_dict(data: dict[str, Any], *, source: str = "<machine>") -> MachineParams:
     """Build MachineParams from parsed TOML; unknown sections/keys and bad values are TcalErrors."""
     secs = _sections()

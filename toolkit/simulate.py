@@ -24,7 +24,7 @@ from .errors import TcalError
 from .params import G, MachineParams
 from .simulate_layout import NREC, REC, REC_NAMES
 from .tire import MagicFormula
-from .vehicle import WHEELS
+from .vehicle import WHEELS, twist_mode
 
 __all__ = ["NREC", "REC", "REC_NAMES", "SimConfig", "SimInputs", "SimResult", "simulate", "surfaces_array"]
 
@@ -171,6 +171,46 @@ def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray
     return _own(a, (S, a.shape[1]))
 
 
+#: semi-implicit Euler on θ̈ + a θ̇ + b θ = 0 is stable for b h² + 2 a h < 4 (and a h < 2); the step keeps this
+#: share of that bound, so the twist mode stays well damped numerically, not only bounded
+STABILITY_MARGIN = 0.8
+MAX_SUBSTEPS = 256  # beyond: the machine file is refused (a 10 s push would take minutes)
+
+
+def stable_step(m: MachineParams) -> float:
+    """The largest step (s) at which the integrator keeps `m`'s shaft-twist mode (`vehicle.twist_mode`) stable
+    with STABILITY_MARGIN: the positive root h of b h² + 2 a h = 4·margin."""
+    a, b = twist_mode(m.driveline.diff_ratio, m.wheel.inertia, m.driveline.shaft_stiffness,
+                      m.driveline.shaft_damping)
+    lim = 4.0 * STABILITY_MARGIN
+    if b <= 0.0:
+        return lim / (2.0 * a) if a > 0.0 else np.inf
+    return float((-a + np.sqrt(a * a + b * lim)) / b)
+
+
+def substeps(machines: Sequence[MachineParams], dt: float) -> int:
+    """How many steps of dt/n the batch needs so that every machine's twist mode is integrated stably (1 for the
+    reference machine and the scaled family at 1 ms). TcalError naming the machine's keys when n would exceed
+    MAX_SUBSTEPS."""
+    n = 1
+    for m in machines:
+        h = stable_step(m)
+        need = int(np.ceil(dt / h - 1e-9)) if np.isfinite(h) else 1
+        if need > MAX_SUBSTEPS:
+            raise TcalError(f"machine {m.name!r}: its shaft-twist mode (eqs. 6–9: [driveline] shaft_stiffness "
+                            f"{m.driveline.shaft_stiffness:g} N·m/rad, shaft_damping {m.driveline.shaft_damping:g} "
+                            f"N·m·s/rad through diff_ratio {m.driveline.diff_ratio:g} on [wheel] inertia "
+                            f"{m.wheel.inertia:g} kg·m²) needs a step below {h * 1e6:.2g} µs; check those values")
+        n = max(n, need)
+    return n
+
+
+def _repeat(a: np.ndarray, n: int) -> np.ndarray:
+    """A per-step input series (S, n_steps, …) on a step n times finer (each value held for its n sub-steps);
+    shared (S, 1, …) placeholders stay as they are."""
+    return a if n == 1 or a.shape[1] == 1 else np.ascontiguousarray(np.repeat(a, n, axis=1))
+
+
 PARALLEL_MIN_BATCH = 64  # scenarios from which the batch runs on the parallel (prange) kernel
 
 
@@ -212,6 +252,8 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     n_steps = int(round(duration / config.dt))
     rec_every = max(1, int(round(config.record_dt / config.dt)))
     n_rec = n_steps // rec_every
+    n_sub = substeps(machines, config.dt)  # > 1 only for a driveline the 1 ms step cannot integrate
+    dt = config.dt / n_sub
     P = _own(np.stack([_machine_vector(m) for m in machines]), (S, L.NPAR))
     CTL = _own(np.stack([_controller_vector(c) for c in controllers]), (S, L.NCTL))
     P[:, L.P_XPILE] = np.broadcast_to(inputs.pile_x, (S,))
@@ -220,9 +262,27 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     kappa0 = 0.0 if inputs.kappa0 is None else inputs.kappa0
     out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
     _kernel(S)(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
-               _series(inputs.torque, S, n_steps, "torque"), _series(inputs.foot, S, n_steps, "foot-brake"),
-               _series(inputs.engine_ratio, S, n_steps, "engine-speed"), _loads(inputs.fz_extra, S, n_steps),
-               L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps, config.dt, rec_every,
+               _repeat(_series(inputs.torque, S, n_steps, "torque"), n_sub),
+               _repeat(_series(inputs.foot, S, n_steps, "foot-brake"), n_sub),
+               _repeat(_series(inputs.engine_ratio, S, n_steps, "engine-speed"), n_sub),
+               _repeat(_loads(inputs.fz_extra, S, n_steps), n_sub),
+               L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps * n_sub, dt, rec_every * n_sub,
                config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
     time = (np.arange(n_rec) + 1) * rec_every * config.dt
-    return SimResult(time=time, rec=out, dt=config.dt, meta={"record_dt": rec_every * config.dt})
+    _check_finite(out, time, machines)
+    meta = {"record_dt": rec_every * config.dt}
+    if n_sub > 1:
+        meta["substeps"] = n_sub
+    return SimResult(time=time, rec=out, dt=dt, meta=meta)
+
+
+def _check_finite(out: np.ndarray, time: np.ndarray, machines: Sequence[MachineParams]) -> None:
+    """TcalError when the integration diverged (a non-finite recorded state): never hand on NaN as numbers."""
+    bad = ~np.isfinite(out)
+    if not bad.any():
+        return
+    s, k = (int(i[0]) for i in np.nonzero(bad.any(axis=2)))
+    m = machines[s if len(machines) > 1 else 0]
+    col = REC_NAMES[int(np.nonzero(bad[s, k])[0][0])]
+    raise TcalError(f"the simulation diverged (scenario {s + 1}, machine {m.name!r}: {col} not finite at "
+                    f"t = {time[k]:.3f} s); the machine file's values may be outside what the model can integrate")

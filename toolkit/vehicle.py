@@ -83,6 +83,17 @@ def axle_shaft_speed(r_diff, w_left, w_right):
     return 0.5 * r_diff * (w_left + w_right)
 
 
+def twist_mode(r_diff, inertia, k_ds, c_ds):
+    """Eqs. 2 and 6–9 linearised: the front–rear shaft-twist mode θ̈ + a θ̇ + b θ = 0 with every wheel rolling
+    freely (both axles' inertias in series, the fastest case): returns (a, b) = (c_DS, k_DS)·R_diff²/(2 I_w).
+
+    Derivation: the spring-damper torque S = ½(k θ + c θ̇) takes R/2·S off each front wheel and gives it to each
+    rear wheel (eq. 8–9 with eq. 6), and θ̇ = R (ω̄_F − ω̄_R) (eq. 7), so θ̈ = −R² S / I_w. A braked axle held at
+    rest leaves the other axle alone on the spring: half these rates, so the free mode bounds the step.
+    """
+    return c_ds * r_diff * r_diff / (2.0 * inertia), k_ds * r_diff * r_diff / (2.0 * inertia)
+
+
 def wheel_drive_torque(r_diff, t_ds_axle):
     """Eq. 6: each wheel of an open-differential axle gets T = R_diff T_DS / 2 (N·m)."""
     return 0.5 * r_diff * t_ds_axle
