@@ -60,13 +60,13 @@ PUSH_COLUMNS = ("log", "name", "index", "t_start_s", "t_end_s", "baseline_force_
 FILE_OPTIONS = ("dbc", "mapping", "machine", "cal", "tire", "controller")
 #: batch option (dest) → its tcal.toml [defaults] key (toolkit/config.py; cli/common.py CONFIG_DESTS)
 CONFIG_KEYS = {"dbc": "dbc", "mapping": "map", "machine": "machine", "cal": "cal", "tire": "tire",
-               "controller": "controller", "tz": "tz"}
+               "surface": "surface", "controller": "controller", "tz": "tz"}
 #: the options each single-file command fills from the log's tcal.toml (its `config_defaults` options)
 COMMAND_CONFIG: dict[str, tuple[str, ...]] = {
-    "replay": ("dbc", "mapping", "machine", "cal", "tire", "controller"),
+    "replay": ("dbc", "mapping", "machine", "cal", "tire", "surface", "controller"),
     "decode": ("dbc", "mapping", "machine", "tz"),
     "estimate-force": ("dbc", "mapping", "machine", "cal"),
-    "validate": ("dbc", "mapping", "machine", "tire", "controller"),
+    "validate": ("dbc", "mapping", "machine", "tire", "surface", "controller"),
 }
 MISSING_CAL = "missing --cal CAL.json (or `cal` in the log's tcal.toml)"
 SURFACE_NO_TIRE = "--surface picks one fit of a --tire FIT.json, but no --tire was given"

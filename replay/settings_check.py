@@ -48,14 +48,15 @@ def _cal(path: str, _s: Mapping[str, Any]) -> None:
     load_calibration(path)
 
 
-def _tire(path: str, _s: Mapping[str, Any]) -> None:
+def _tire(path: str, s: Mapping[str, Any]) -> None:
     from tcal.fit.tire_io import load_tire
 
     try:
-        load_tire(path)
+        load_tire(path, surface=s.get("surface"))
     except TcalError as exc:
-        if "several surfaces" not in str(exc):  # a multi-surface FIT.json is fine: commands take --surface
-            raise
+        if "several surfaces" in str(exc):  # replay and validate would refuse it the same way
+            raise TcalError(f"{exc} — or set `surface` in the tcal.toml that names it") from None
+        raise
 
 
 def _controller(path: str, _s: Mapping[str, Any]) -> None:
@@ -70,8 +71,14 @@ def _tz(name: str, _s: Mapping[str, Any]) -> None:
     time_zone(name)
 
 
+def _surface(name: str, s: Mapping[str, Any]) -> None:
+    if s.get("tire") is None:
+        raise TcalError(f"surface {name!r} picks one fit of a tire FIT.json, but no tire is set")
+
+
 CHECKS: dict[str, Callable[[str, Mapping[str, Any]], None]] = {
-    "dbc": _dbc, "map": _map, "machine": _machine, "cal": _cal, "tire": _tire, "controller": _controller, "tz": _tz}
+    "dbc": _dbc, "map": _map, "machine": _machine, "cal": _cal, "tire": _tire, "surface": _surface,
+    "controller": _controller, "tz": _tz}
 
 
 def check_settings(values: Mapping[str, str | None]) -> dict[str, str | None]:
@@ -91,7 +98,7 @@ def check_settings(values: Mapping[str, str | None]) -> dict[str, str | None]:
         if value is None or check is None:
             out[key] = None
             continue
-        if key != "tz":
+        if key not in ("tz", "surface"):
             p = Path(value)
             if not p.exists():
                 out[key] = f"{value}: file not found"
@@ -105,3 +112,14 @@ def check_settings(values: Mapping[str, str | None]) -> dict[str, str | None]:
         except TcalError as exc:
             out[key] = str(exc)
     return out
+
+
+def setting_warnings(values: Mapping[str, str | None], problems: Mapping[str, str | None]) -> dict[str, list[str]]:
+    """Per setting that loads: what the commands would warn about it (a machine file unlike a wheel loader,
+    `params.plausibility`)."""
+    from tcal.toolkit.params import load_machine, plausibility
+
+    machine = values.get("machine")
+    if machine is None or problems.get("machine") is not None:
+        return {}
+    return {"machine": plausibility(load_machine(machine))}

@@ -7,6 +7,7 @@ map = "machine_map.toml"
 machine = "machine.toml"
 cal = "force_cal.json"
 tire = "fit.json"
+surface = "gravel"           # with a FIT.json of several fits: the one `tire` means
 controller = "controller.toml"
 tz = "Europe/Stockholm"      # IANA zone of the logger clock
 ```
@@ -14,7 +15,9 @@ tz = "Europe/Stockholm"      # IANA zone of the logger clock
 Discovery follows the ruff / pyproject convention: starting at the log's folder, the nearest `tcal.toml`
 going up wins (files further up are not merged). Precedence for each key: a command-line flag, then that
 `tcal.toml`, then the command's own default (for dbc, map, machine and cal: the reference file next to the
-log, else the built-in reference machine). `TCAL_NO_CONFIG=1` disables the lookup.
+log, else the built-in reference machine). `surface` qualifies the same file's `tire`: it applies only while `tire`
+comes from this tcal.toml too (a `--tire` flag brings its own `--surface` or none). `TCAL_NO_CONFIG=1` disables
+the lookup.
 """
 
 from __future__ import annotations
@@ -29,7 +32,9 @@ from .errors import TcalError, read_toml
 CONFIG_NAME = "tcal.toml"
 #: [defaults] keys (contract §5) → whether the value is a file path (resolved against the config's folder)
 KEYS: dict[str, bool] = {"dbc": True, "map": True, "machine": True, "cal": True, "tire": True,
-                         "controller": True, "tz": False}
+                         "surface": False, "controller": True, "tz": False}
+#: keys that qualify another key of the same tcal.toml: taken from it only while that key is not a flag
+QUALIFIES = {"surface": "tire"}
 #: keys whose command default is a reference file (next to the log, else built in)
 REFERENCE_KINDS = ("dbc", "map", "machine", "cal")
 
@@ -95,6 +100,10 @@ def load_config(path: str | os.PathLike[str]) -> dict[str, str]:
                 raise TcalError(f"[defaults] tz = {value!r}: unknown time zone (expected an IANA name such as "
                                 "'Europe/Berlin')", path=path) from None
         out[key] = value
+    for key, base in QUALIFIES.items():
+        if key in out and base not in out:
+            raise TcalError(f"[defaults] {key} = {out[key]!r} picks one fit of the `{base}` FIT.json, but no {base} "
+                            "is set", path=path)
     return out
 
 
@@ -120,7 +129,7 @@ def resolve_settings(log_path: str | os.PathLike[str] | None, flags: dict[str, A
     for key in keys or tuple(KEYS):
         if flags.get(key) is not None:
             out[key] = Setting(key, str(flags[key]), "flag")
-        elif key in cfg:
+        elif key in cfg and flags.get(QUALIFIES.get(key, "")) is None:
             out[key] = Setting(key, cfg[key], "tcal.toml", str(cfg_path))
         elif with_defaults and key == "map" and out.get("dbc") is not None and out["dbc"].source in ("flag",
                                                                                                   "tcal.toml"):

@@ -81,7 +81,8 @@ def test_shipped_sample_config_and_cli(project: Path) -> None:
     d = json.loads(r.stdout)
     assert "canonical" in d["settings"]["map"]["problem"] and d["problems"] == 1
     assert d["config"] == str(project / "tcal.toml")
-    assert d["settings"]["tz"] == {"value": "UTC", "source": "flag", "where": None, "problem": None}
+    assert d["settings"]["tz"] == {"value": "UTC", "source": "flag", "where": None, "problem": None,
+                                      "warnings": []}
     assert d["settings"]["dbc"]["source"] == "tcal.toml"
     assert d["settings"]["machine"]["source"] == "built in"
 
