@@ -129,24 +129,25 @@ def test_each_implausible_value_is_named(section, key, value, phrase):
     assert all(w.startswith("machine file: ") for w in warns)
 
 
-def test_simulate_passes_the_warning_on_and_still_computes(tmp_path, capsys):
+def simulate_json(tmp_path, capsys, machine_toml: str) -> tuple[int, dict, str]:  # noqa: ANN001
+    """`tcal simulate` (3 s of paper-high-mu, --json) on a machine file of that text: (exit code, JSON, stderr)."""
     f = tmp_path / "m.toml"
-    f.write_text("[pile]\nstiffness = 1.0\n")
+    f.write_text(machine_toml)
     code, out, err = run_cli(["simulate", "--scenario", "paper-high-mu", "--duration", "3", "--machine", str(f),
                               "--json"], capsys)
+    return code, json.loads(out), err
+
+
+def test_simulate_passes_the_warning_on_and_still_computes(tmp_path, capsys):
+    code, d, err = simulate_json(tmp_path, capsys, "[pile]\nstiffness = 1.0\n")
     assert code == 0
-    d = json.loads(out)
     assert len(d["warnings"]) == 1 and "[pile] stiffness" in d["warnings"][0]
     assert "warning: machine file: " in err
 
 
 def test_simulate_on_a_stiff_driveline_reports_its_step(tmp_path, capsys):
-    f = tmp_path / "m.toml"
-    f.write_text("[driveline]\nshaft_damping = 300.0\n")
-    code, out, _ = run_cli(["simulate", "--scenario", "paper-high-mu", "--duration", "3", "--machine", str(f),
-                            "--json"], capsys)
+    code, d, _ = simulate_json(tmp_path, capsys, "[driveline]\nshaft_damping = 300.0\n")
     assert code == 0
-    d = json.loads(out)
     assert d["dt_s"] < 1e-3 and np.isfinite(d["force_es_N"]) and d["force_es_N"] > 0
 
 
