@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 
 import click
@@ -149,7 +150,7 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
         write_text_atomic(out_path, to_json(result) + "\n")
         info(f"wrote {out_path}")
     if "rerun" in result:
-        info(f"wrote {result['rerun']} (open it with: tcal view {result['rerun']})")
+        info(f"wrote {result['rerun']} (open it with: tcal view {shlex.quote(str(result['rerun']))})")
     if report_path is not None:
         info(f"wrote {report_path}")
     for n in result["notes"]:

@@ -29,8 +29,11 @@ def _human(d: dict) -> str:
         f"ΣF_x no TC        {d['force_no_tc_N'] / 1e3:8.2f} kN   (mean over the last second)",
         f"ΣF_x fixed κ_ref  {d['force_fixed_N'] / 1e3:8.2f} kN   (κ_ref = {d['setpoint']:g}, "
         f"gain {d['gain_fixed']:+.1%})",
-        f"ΣF_x {d['es_mode']:<9s} ES {d['force_es_N'] / 1e3:8.2f} kN   gain {d['gain_es']:+.1%}",
-        f"ΣF_x at κ_opt     {d['force_opt_N'] / 1e3:8.2f} kN   (ES reaches {d['force_es_of_opt']:.1%} of it; "
+        (f"ΣF_x {d['es_mode']:<9s} ES {d['force_es_N'] / 1e3:8.2f} kN   gain {d['gain_es']:+.1%}"
+         if d["es_mode"] != "off" else
+         f"ΣF_x ES off       {d['force_es_N'] / 1e3:8.2f} kN   (the PID at the fixed κ_ref: --es off)"),
+        f"ΣF_x at κ_opt     {d['force_opt_N'] / 1e3:8.2f} kN   ({'ES' if d['es_mode'] != 'off' else 'κ_ref'} reaches "
+        f"{d['force_es_of_opt']:.1%} of it; "
         f"{d['feedback']} feedback)",
         f"κ_opt (sweep)     {d['kappa_opt']:.3f}    κ̂ final {d['kappa_final']:.3f}    converged after {tconv}",
         *model,
@@ -41,7 +44,8 @@ def _human(d: dict) -> str:
 @click.option("--scenario", "scenario_name", required=True, metavar="NAME",
               help="paper-high-mu, paper-low-mu or split-mu.")
 @click.option("--es", "es_mode", type=click.Choice(["augmented", "standard", "off"]), default="augmented",
-              show_default=True, help="Extremum-seeking variant for the ES run.")
+              show_default=True,
+              help="Extremum-seeking variant for the ES run; off: that run is the PID at the fixed setpoint.")
 @click.option("--setpoint", type=FiniteFloat(min=0, max=1.5, min_open=True, max_open=True), default=None,
               help="Fixed slip setpoint, and the ES starting value κ0 (default: the controller file's setpoint0, "
                    "else 0.4).")
@@ -91,6 +95,8 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
         if ctl.feedback.source == "ideal":
             info("note: --cal sets the errors of the estimated/pressure feedback; with --feedback ideal (the "
                  "default) it changes nothing")
+    if es_mode == "off" and ctl.feedback.source != "ideal":
+        info(f"note: --es off: no ES runs, so the {ctl.feedback.source} feedback changes nothing")
     k0 = setpoint if setpoint is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
     summary = summarize_scenario(m, scenario, setpoint=k0, es=replace(ctl.es, mode=es_mode), pid=ctl.pid,
                                  feedback=ctl.feedback)

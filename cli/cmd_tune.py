@@ -39,7 +39,8 @@ MAX_CANDIDATES = 64
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Write the chosen controller as a [controller] TOML here.")
 @click.option("--surfaces", "surfaces_path", type=click.Path(dir_okay=False), default=None,
-              help="Your surfaces: CSV with columns B, C, D, E, or a fit-tire FIT.json; default: a seeded family "
+              help="Your surfaces: CSV with columns B, C, D, E, a fit-tire FIT.json or a .tir (load-dependent "
+                   "curves at the machine's mean wheel load m g/4); default: a seeded family "
                    "(κ* 0.12–0.6, μ* 0.3–0.9, E −1…0.9).")
 @click.option("--n-surfaces", type=click.IntRange(1, MAX_SURFACES), default=16, show_default=True,
               help=f"Size of the default surface family (at most {MAX_SURFACES}, as for --surfaces).")
@@ -68,9 +69,10 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
       tcal simulate --scenario paper-low-mu --setpoint 0.15 --controller controller.toml
       tcal tune-es --feedback estimated --cal sample_logs/reference_force_cal.json -o ctl.toml
     """
+    from tcal.fit.surfaces import load_surfaces
     from tcal.toolkit.controller_file import ControllerConfig, write_controller
     from tcal.toolkit.errors import TcalError
-    from tcal.toolkit.es_tune import describe_controller, load_surfaces
+    from tcal.toolkit.es_tune import describe_controller
     from tcal.toolkit.es_tune import tune_es as run
     from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import load_machine, plausibility
@@ -82,7 +84,7 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
         from tcal.estimators.force_cal import load_feedback
 
         base = ControllerConfig(feedback=load_feedback(cal, m))
-    surfaces = load_surfaces(surfaces_path) if surfaces_path else None
+    surfaces = load_surfaces(surfaces_path, machine=m) if surfaces_path else None
     if surfaces is not None and len(surfaces) > MAX_SURFACES:
         raise TcalError(f"{len(surfaces)} surfaces; tune-es takes at most {MAX_SURFACES}: pick a representative "
                         "subset", path=surfaces_path)

@@ -17,6 +17,9 @@ DEMODULATIONS = ("slip", "dither")
 FEEDBACKS = ("ideal", "estimated", "pressure", "torque")
 
 
+MAX_CONTROL_DT = 0.1  # s: the slowest sample period a slip controller can have (10 Hz) next to a 40 ms brake lag
+
+
 @dataclass(frozen=True)
 class PIDParams:
     """PID on e = κ − κ_ref (brake only when κ > κ_ref); output is a TC pressure command in Pa.
@@ -47,6 +50,12 @@ class PIDParams:
         for name in ("d_filter_tau", "tracking_tau", "dt"):
             if getattr(self, name) <= 0:
                 raise TcalError(f"PID {name} must be > 0")
+        if self.dt > MAX_CONTROL_DT:
+            raise TcalError(f"PID dt = {self.dt:g} s: a traction controller samples every "
+                            f"1–{MAX_CONTROL_DT * 1e3:g} ms (the brakes' own lag is ≈ 40 ms)")
+        if self.setpoint_weight < 0:
+            raise TcalError(f"PID setpoint_weight must be >= 0 (b in u = kp (κ − b κ_ref) + …), got "
+                            f"{self.setpoint_weight}")
 
 
 @dataclass(frozen=True)
@@ -111,6 +120,9 @@ class ESParams:
                 raise TcalError(f"ES {name} must be >= 0, got {getattr(self, name)}")
         if self.average_tau <= 0:
             raise TcalError(f"ES average_tau must be > 0, got {self.average_tau}")
+        if self.relative_amplitude >= 1:
+            raise TcalError(f"ES relative_amplitude must be < 1 (the dither κ_c (1 ± a) would reach a slip ≤ 0), got "
+                            f"{self.relative_amplitude}")
         if not 0 <= self.anchor_below < 1:
             raise TcalError(f"ES anchor_below must be in [0, 1), got {self.anchor_below}")
 

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from .atomic import atomic_path
-from .control import ESParams, FeedbackParams, PIDParams
+from .control import WHEEL_FREQ_FACTORS, ESParams, FeedbackParams, PIDParams
 from .errors import TcalError
 
 FORMAT = "tcal.controller/1"
@@ -43,6 +43,21 @@ class ControllerConfig:
     es: ESParams = field(default_factory=ESParams)
     feedback: FeedbackParams = field(default_factory=FeedbackParams)
     setpoint0: float | None = None
+
+    def __post_init__(self) -> None:
+        """The cross-section checks: a dither the controller's sample rate can represent, a PID that can brake."""
+        es, pid = self.es, self.pid
+        if es.mode != "off":
+            top = es.frequency * (float(WHEEL_FREQ_FACTORS.max()) if es.per_wheel else 1.0)
+            nyquist = 0.5 / pid.dt
+            if top >= nyquist:
+                raise TcalError(f"[controller.es] frequency = {es.frequency:g} Hz"
+                                f"{' (× 1.41 for the fastest wheel)' if es.per_wheel else ''} is at or above the "
+                                f"controller's Nyquist frequency 1/(2 dt) = {nyquist:g} Hz ([controller.pid] dt = "
+                                f"{pid.dt:g} s): the sampled dither would alias")
+        if pid.kp == 0 and pid.ki == 0 and pid.kd == 0:
+            raise TcalError("[controller.pid] kp, ki and kd are all 0: the PID would never brake (the no-TC run "
+                            "of simulate and replay already shows the machine without traction control)")
 
     def with_feedback(self, source: str | None) -> ControllerConfig:
         """Copy with the feedback source replaced (None keeps it)."""
@@ -117,7 +132,10 @@ def controller_from_dict(data: dict[str, Any], *, source: str = "<controller>") 
             kwargs[key] = cls(**vals)
         except TcalError as exc:
             raise TcalError(f"[controller.{key}]: {exc}", path=source) from None
-    return ControllerConfig(**kwargs, setpoint0=setpoint0)
+    try:
+        return ControllerConfig(**kwargs, setpoint0=setpoint0)
+    except TcalError as exc:
+        raise TcalError(str(exc), path=source) from None
 
 
 def load_controller(path: str | os.PathLike[str] | None) -> ControllerConfig:

@@ -9,11 +9,9 @@ and the settling time of κ̂. See docs/model.md ("Extremum seeking", "Tuning").
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -288,44 +286,6 @@ def tune_es(machine: MachineParams, *, surfaces: Sequence[MagicFormula] | None =
                       feedbacks=tuple(feedbacks), scores=scores)
 
 
-def load_surfaces(path: str) -> list[MagicFormula]:
-    """User surfaces: a CSV with columns B, C, D, E (one surface per row), or a fit-tire FIT.json (one fit, or
-    `fits` by surface)."""
-    p = Path(path)
-    if not p.is_file():
-        raise TcalError("surfaces file not found", path=p)
-    if p.suffix.lower() == ".json":
-        try:
-            d = json.loads(p.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise TcalError(f"not a JSON file: {exc}", path=p) from None
-        fits = list(d["fits"].values()) if isinstance(d, dict) and isinstance(d.get("fits"), dict) else [d]
-        rows = fits
-    else:
-        import pandas as pd
-
-        try:
-            df = pd.read_csv(p)
-        except Exception as exc:  # pandas raises several types for unreadable CSV
-            raise TcalError(f"cannot read CSV: {exc}", path=p) from None
-        missing = [c for c in "BCDE" if c not in df.columns]
-        if missing:
-            raise TcalError(f"missing column(s) {', '.join(missing)} (need B, C, D, E)", path=p)
-        rows = df[list("BCDE")].to_dict("records")
-    out = []
-    for i, row in enumerate(rows):
-        try:
-            sf = MagicFormula(*(float(row[k]) for k in "BCDE"))
-        except (KeyError, TypeError, ValueError):
-            raise TcalError(f"surface {i + 1}: needs numeric B, C, D, E", path=p) from None
-        if not (sf.B > 0 and sf.D > 0 and math.isfinite(sf.kappa_peak) and 0 < sf.kappa_peak < 1.5):
-            raise TcalError(f"surface {i + 1}: B, D must be > 0 with a friction peak below slip 1.5", path=p)
-        out.append(sf)
-    if not out:
-        raise TcalError("no surfaces in the file", path=p)
-    return out
-
-
 def describe_controller(cfg: ControllerConfig) -> str:
     """One line with the tuned values."""
     es = cfg.es
@@ -334,5 +294,5 @@ def describe_controller(cfg: ControllerConfig) -> str:
             f"significance {es.significance:.2f}; PID kp {cfg.pid.kp:.3g} Pa, ki {cfg.pid.ki:.3g} Pa/s")
 
 
-__all__ = ["Case", "Score", "TuneResult", "best_fixed", "choose", "evaluate", "family_cases", "load_surfaces",
+__all__ = ["Case", "Score", "TuneResult", "best_fixed", "choose", "evaluate", "family_cases",
            "run_cases", "scaled_machine", "surface_family", "surface_from_peak", "tune_es"]

@@ -161,8 +161,9 @@ def summarize_scenario(machine: MachineParams, scenario: Scenario, *, setpoint: 
     feedback = feedback or FeedbackParams()
     if not 0.0 < setpoint < 1.5:
         raise TcalError(f"--setpoint must be in (0, 1.5), got {setpoint}")
+    # ES "off": the third run is the PID at the fixed setpoint (traction control stays on; only κ̂ does not move)
     ctls = [Controller(False, setpoint, pid), Controller(True, setpoint, pid),
-            Controller(es.mode != "off", setpoint, pid, es, feedback)]
+            Controller(True, setpoint, pid, es, feedback)]
     r = run_scenarios(machine, scenario, ctls, config)
     t1 = scenario.duration
     f = r.window_mean(r.total_fx(), t1 - 1.0, t1)
