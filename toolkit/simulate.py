@@ -172,8 +172,9 @@ def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray
 
 
 #: semi-implicit Euler on θ̈ + a θ̇ + b θ = 0 is stable for b h² + 2 a h < 4 (and a h < 2); the step keeps this
-#: share of that bound, so the twist mode stays well damped numerically, not only bounded
-STABILITY_MARGIN = 0.8
+#: share of that bound. Up to 0.98 of it the reference push's ΣF_x and κ̂ agree with a 0.1 ms run to 0.002 % and
+#: 0.0004 (measured, docs/model.md), so the margin is for the modes the free twist mode leaves out (tyres)
+STABILITY_MARGIN = 0.9
 MAX_SUBSTEPS = 256  # beyond: the machine file is refused (a 10 s push would take minutes)
 
 
@@ -252,27 +253,37 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     n_steps = int(round(duration / config.dt))
     rec_every = max(1, int(round(config.record_dt / config.dt)))
     n_rec = n_steps // rec_every
-    n_sub = substeps(machines, config.dt)  # > 1 only for a driveline the 1 ms step cannot integrate
-    dt = config.dt / n_sub
     P = _own(np.stack([_machine_vector(m) for m in machines]), (S, L.NPAR))
     CTL = _own(np.stack([_controller_vector(c) for c in controllers]), (S, L.NCTL))
     P[:, L.P_XPILE] = np.broadcast_to(inputs.pile_x, (S,))
     P[:, L.P_V0] = np.broadcast_to(inputs.v0, (S,))
     omega0 = (P[:, L.P_V0] / P[:, L.P_R])[:, None] if inputs.omega0 is None else inputs.omega0
     kappa0 = 0.0 if inputs.kappa0 is None else inputs.kappa0
+    # each scenario runs on the sub-steps its own machine needs (> 1 only for a driveline the 1 ms step cannot
+    # integrate), in groups, so a scenario's numbers never depend on what else is in its batch
+    n_of = np.broadcast_to(np.array([substeps([m], config.dt) for m in machines]), (S,))
+    full = {"P": P, "CTL": CTL, "surf": _own(inputs.surfaces, (S, 4, 4)), "w0": _own(omega0, (S, 4)),
+            "k0": _own(kappa0, (S, 4)), "torque": _series(inputs.torque, S, n_steps, "torque"),
+            "foot": _series(inputs.foot, S, n_steps, "foot-brake"),
+            "engine": _series(inputs.engine_ratio, S, n_steps, "engine-speed"),
+            "fz": _loads(inputs.fz_extra, S, n_steps)}
     out = np.empty((S, n_rec, NREC))  # the kernel writes every entry (all NREC columns of all n_rec rows)
-    _kernel(S)(P, CTL, _own(inputs.surfaces, (S, 4, 4)), _own(omega0, (S, 4)), _own(kappa0, (S, 4)),
-               _repeat(_series(inputs.torque, S, n_steps, "torque"), n_sub),
-               _repeat(_series(inputs.foot, S, n_steps, "foot-brake"), n_sub),
-               _repeat(_series(inputs.engine_ratio, S, n_steps, "engine-speed"), n_sub),
-               _repeat(_loads(inputs.fz_extra, S, n_steps), n_sub),
-               L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps * n_sub, dt, rec_every * n_sub,
-               config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), out)
+    for n in sorted({int(v) for v in n_of}):
+        idx = np.nonzero(n_of == n)[0]
+        part = full if len(idx) == S else {k: np.ascontiguousarray(v[idx]) for k, v in full.items()}
+        o = out if len(idx) == S else np.empty((len(idx), n_rec, NREC))
+        _kernel(len(idx))(part["P"], part["CTL"], part["surf"], part["w0"], part["k0"], _repeat(part["torque"], n),
+                          _repeat(part["foot"], n), _repeat(part["engine"], n), _repeat(part["fz"], n),
+                          L.TORQUE_CURVE if inputs.torque is None else L.TORQUE_SERIES, n_steps * n, config.dt / n,
+                          rec_every * n, config.v_floor, config.v_stick, G, _own(WHEEL_FREQ_FACTORS, (4,)), o)
+        if o is not out:
+            out[idx] = o
     time = (np.arange(n_rec) + 1) * rec_every * config.dt
     _check_finite(out, time, machines)
-    meta = {"record_dt": rec_every * config.dt}
-    if n_sub > 1:
-        meta["substeps"] = n_sub
+    meta: dict = {"record_dt": rec_every * config.dt}
+    if n_of.max() > 1:
+        meta["substeps"] = n_of.astype(int).tolist()  # per scenario
+    dt = config.dt / int(n_of.max())  # the finest step of the batch
     return SimResult(time=time, rec=out, dt=dt, meta=meta)
 
 

@@ -86,11 +86,24 @@ def test_a_stiff_driveline_is_substepped_and_matches_a_fine_step(section, key, v
     ctl = [Controller(True, 0.4, PIDParams(), ESParams())]
     coarse = run_scenarios(m, sc, ctl)
     fine = run_scenarios(m, sc, ctl, SimConfig(dt=1e-4))
-    assert coarse.meta["substeps"] > 1 and coarse.dt < 1e-3
+    assert max(coarse.meta["substeps"]) > 1 and coarse.dt < 1e-3
     assert np.isfinite(coarse.rec).all()
     f_c, f_f = coarse.total_fx()[0][-100:].mean(), fine.total_fx()[0][-100:].mean()
     assert abs(f_c - f_f) < 0.01 * f_f
     assert abs(coarse["kappa_hat_fl"][0][-1] - fine["kappa_hat_fl"][0][-1]) < 0.03
+
+
+def test_a_scenario_does_not_depend_on_its_batch():
+    """Sub-steps are per scenario: the reference machine's push is bit-identical alone and in a batch beside a
+    machine that needs sub-steps."""
+    stiff = with_(REF, "driveline", shaft_damping=300.0)
+    sc = get_scenario("paper-high-mu")
+    ctl = Controller(True, 0.4, PIDParams(), ESParams())
+    alone = run_scenarios(REF, sc, [ctl])
+    inputs = SimInputs(surfaces=surfaces_array(list(sc.surfaces)), v0=sc.v0, pile_x=sc.pile_x)
+    both = simulate([REF, stiff], [ctl, ctl], inputs, sc.duration)
+    assert both.meta["substeps"][0] == 1 and both.meta["substeps"][1] > 1
+    assert np.array_equal(both.rec[0], alone.rec[0])
 
 
 def test_a_driveline_beyond_any_reasonable_step_is_refused():
