@@ -64,17 +64,19 @@ def _dropped(result: dict[str, Any]) -> str:
               help="mf61: D and slip stiffness depend on Fz about FNOMIN.")
 @click.option("--fnomin", type=FiniteFloat(min=0, min_open=True), help="Nominal load, N (default median fz).")
 @click.option("--slip-col", default="slip_ratio", show_default=True, help="Slip-ratio column.")
-@click.option("--fx-col", default="fx", show_default=True, help="Longitudinal force column, N.")
-@click.option("--fz-col", default="fz", show_default=True, help="Wheel load column, N.")
-@click.option("--mu-col", default="mu", show_default=True, help="Friction column (used without fx/fz).")
+@click.option("--fx-col", default=None, help="Longitudinal force column, N.  [default: fx]")
+@click.option("--fz-col", default=None, help="Wheel load column, N.  [default: fz]")
+@click.option("--mu-col", default=None, help="Friction column μ = Fx/Fz.  [default: mu, used without fx/fz; "
+              "given explicitly it is used even when fx/fz exist]")
 @json_option
 def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, bootstrap: int, seed: int,
-             load_model: str, fnomin: float | None, slip_col: str, fx_col: str, fz_col: str, mu_col: str,
-             as_json: bool) -> None:
+             load_model: str, fnomin: float | None, slip_col: str, fx_col: str | None, fz_col: str | None,
+             mu_col: str | None, as_json: bool) -> None:
     """Fit Magic Formula (eq. 10) coefficients B, C, D, E with 95 % intervals and the peak κ*, μ*.
 
     DATA is a CSV or parquet table with slip_ratio, fx, fz (N) or slip_ratio, mu; an optional
-    surface column gives one fit per surface.
+    surface column gives one fit per surface. A CSV may be separated by , ; tab or | (a decimal comma
+    with ; or tab, as spreadsheets write it in Europe).
 
     \b
     Example:
@@ -83,24 +85,19 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
       tcal fit-tire tyre_test.csv --load-model mf61 --fnomin 9000
     """
     from tcal.fit.tire_io import fit_tire_file
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.outputs import active_transaction
 
-    check_outputs([*((o, (".json", ".tir"), "fit output") for o in outputs),
-                   (plot, (".png", ".pdf", ".svg"), "plot")], inputs=[data])
     with progress("bootstrap", total=None if not bootstrap else bootstrap, enabled=bootstrap > 0) as advance:
         result = fit_tire_file(data, outputs=outputs, plot=plot, loss=loss, bootstrap=bootstrap, seed=seed,
                                load_model=load_model, fnomin=fnomin, slip_col=slip_col, fx_col=fx_col,
                                fz_col=fz_col, mu_col=mu_col, progress=advance)
-    if result["n_dropped"]:
-        info(f"tcal fit-tire: dropped {_dropped(result)}")
-    for w in result.get("written", []):
+    for w in result["warnings"]:
+        info(f"tcal fit-tire: warning: {w}")
+    tx = active_transaction()
+    if tx is not None:  # land the outputs now, so that "wrote" and the result follow only what is on disk
+        tx.commit()
+    for w in result["written"]:
         info(f"wrote {w}")
-    for name, fit in (result["fits"].items() if "fits" in result else [(None, result)]):
-        where = "" if name is None else f" (surface {name})"
-        if fit["at_bound"]:
-            info(f"tcal fit-tire: warning{where}: {', '.join(fit['at_bound'])} at a bound; intervals unreliable")
-        if fit.get("peak_in_data") is False:
-            info(f"tcal fit-tire: warning{where}: {fit['peak_note']}")
     emit(result, as_json, human=_human)
 
 

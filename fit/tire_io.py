@@ -273,10 +273,27 @@ def load_tire(path: str | os.PathLike[str], fz: float | None = None, surface: st
 
 # ----------------------------------------------------------------------------------------------- data
 
+#: Wheel loads below this are not a tyre test in newtons: a loaded bicycle wheel carries about 300–600 N, the
+#: 2–20 t machines tcal is made for 5–50 kN per wheel (static). The same loads written in kN read as 5–120 "N".
+MIN_WHEEL_LOAD = 200.0
+#: The slipperiest tyre-road pair measured, wet glare ice near 0 °C, still grips with a peak μ of about 0.05–0.1,
+#: reached by |slip| ≈ 0.05. Data that go past |slip| = `MU_MIN_SLIP` with |μ| never above `MU_MIN` never
+#: gripped: fx in kN over fz in N (μ 1000 times too small) in every case seen.
+MU_MIN = 0.03
+MU_MIN_SLIP = 0.05
+#: Slip in percent: 1.5 < |slip| ≤ 100 on most rows. Eq. 12's slip ratio is −1 at a locked wheel and 1 when the
+#: wheel turns twice as fast as it rolls; tyre tests stay well inside |slip| ≤ 1.5, their percent figures do not.
+PERCENT_SLIP_MAX = 100.0
+
+#: candidate CSV separators, most common first (a tie goes to the earlier one)
+_SEPARATORS = {",": "','", ";": "';'", "\t": "tab", "|": "'|'"}
+
 
 @dataclass
 class TireData:
-    """Usable rows of a tyre test table, SI: slip κ, μ = Fx/Fz (or given μ), Fz (N) if known, surface labels."""
+    """Usable rows of a tyre test table, SI: slip κ, μ = Fx/Fz (or given μ), Fz (N) if known, surface labels.
+
+    `rows` is the table's row count; `csv_format` the separator and decimal mark a CSV was read with."""
 
     kappa: np.ndarray
     mu: np.ndarray
@@ -285,19 +302,66 @@ class TireData:
     dropped: dict[str, int]
     source: str
     columns: dict[str, str]
+    rows: int = 0
+    csv_format: dict[str, str] | None = None
 
 
-def _read_table(path: Path) -> Any:
+def sniff_csv(head: str) -> tuple[str, str]:
+    """(separator, decimal mark) of a CSV from its first lines: the separator is the commonest of `, ; tab |` in
+    the header (whitespace when none occurs and the header has several words); a decimal comma when the
+    separator is not a comma and a data line holds digit,digit (a European spreadsheet export)."""
+    import re
+
+    lines = [ln for ln in head.splitlines() if ln.strip()]
+    if not lines:
+        return ",", "."
+    header = lines[0]
+    counts = {s: header.count(s) for s in _SEPARATORS}
+    sep = max(counts, key=lambda s: counts[s])
+    if counts[sep] == 0:
+        return (r"\s+" if len(header.split()) > 1 else ","), "."
+    decimal = "," if sep != "," and any(re.search(r"\d,\d", ln) for ln in lines[1:]) else "."
+    return sep, decimal
+
+
+def _read_table(path: Path) -> tuple[Any, dict[str, str] | None]:
+    """The table and, for a CSV, the separator/decimal mark it was read with (`sniff_csv`). Header names are
+    stripped of surrounding whitespace (and a byte-order mark); two names that then clash are an error."""
     import pandas as pd
 
     existing_file(path)
+    fmt = None
     try:
         if path.suffix.lower() in (".parquet", ".pq"):
-            return pd.read_parquet(path)
-        return pd.read_csv(path)
+            df = pd.read_parquet(path)
+        else:
+            with open(path, "rb") as fh:
+                head = fh.read(1 << 16).decode("utf-8-sig", errors="replace")
+            sep, decimal = sniff_csv(head)
+            fmt = {"separator": "whitespace" if sep == r"\s+" else sep, "decimal": decimal}
+            _unique_header(head, sep, path)  # pandas would rename a second 'fx' to 'fx.1' silently
+            df = pd.read_csv(path, sep=sep, decimal=decimal, skipinitialspace=True)
     except (ValueError, OSError, pd.errors.ParserError, UnicodeDecodeError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise TcalError(f"cannot read the table: {msg}", path=path) from None
+    names = [str(c).strip().lstrip("\ufeff").strip() for c in df.columns]
+    _no_duplicate(names, path)
+    df.columns = names
+    return df, fmt
+
+
+def _no_duplicate(names: list[str], path: Path) -> None:
+    for i, name in enumerate(names):
+        if name in names[:i]:
+            raise TcalError(f"two columns named {name!r} (after removing the spaces around header names)", path=path)
+
+
+def _unique_header(head: str, sep: str, path: Path) -> None:
+    import csv
+
+    line = next((ln for ln in head.splitlines() if ln.strip()), "")
+    cells = line.split() if sep == r"\s+" else next(csv.reader([line], delimiter=sep), [])
+    _no_duplicate([c.strip().lstrip("\ufeff").strip() for c in cells], path)
 
 
 def _numeric(df: Any, col: str, path: Path, csv: bool) -> np.ndarray:
@@ -313,55 +377,105 @@ def _numeric(df: Any, col: str, path: Path, csv: bool) -> np.ndarray:
 
 
 def dropped_counts(dropped: dict[str, int]) -> str:
-    """The `dropped` counts of `read_tire_data` in words ("nan" counts every non-finite value, NaN or inf)."""
-    return (f"{dropped['nan']} non-finite (NaN or inf), {dropped['slip_out_of_range']} with |slip| > "
-            f"{MAX_ABS_SLIP:g}, {dropped['fz_nonpositive']} with fz <= 0")
+    """The `dropped` counts of `read_tire_data` in words ("nan" counts every non-finite value, NaN or inf;
+    "no_surface", present with a surface column, the rows whose label is empty)."""
+    parts = [f"{dropped['nan']} non-finite (NaN or inf)"]
+    if "no_surface" in dropped:
+        parts.append(f"{dropped['no_surface']} without a surface label")
+    parts += [f"{dropped['slip_out_of_range']} with |slip| > {MAX_ABS_SLIP:g}",
+              f"{dropped['fz_nonpositive']} with fz <= 0"]
+    return ", ".join(parts)
 
 
-def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio", fx_col: str = "fx",
-                   fz_col: str = "fz", mu_col: str = "mu", surface_col: str = "surface") -> TireData:
-    """Read a CSV/parquet tyre table (contract §4). Rows with a non-finite value (NaN or ±inf), |slip| > 1.5 or
-    Fz ≤ 0 are dropped and counted (`dropped["nan"]` counts the non-finite ones); fx/fz take precedence over mu
-    when both are present."""
-    p = Path(path)
-    df = _read_table(p)
-    csv = p.suffix.lower() not in (".parquet", ".pq")
-    have = [str(c) for c in df.columns]
+def _missing(what: str, have: list[str], hint: str) -> str:
+    if len(have) == 1 and len(have[0]) > 1:
+        return (f"missing {what}: the header is one column {have[0]!r}: columns separated by something other than "
+                f"{', '.join(_SEPARATORS.values())} or whitespace?")
+    return f"missing {what} (have: {', '.join(have) or 'none'}); {hint}"
+
+
+def _choose_columns(have: list[str], path: Path, slip_col: str, fx_col: str | None, fz_col: str | None,
+                    mu_col: str | None) -> str:
+    """"force" (fx/fz) or "mu": an explicit `mu_col` wins over fx/fz, explicit fx/fz columns with it are a
+    conflict; with the default names fx/fz win when both kinds exist (contract §4)."""
     if slip_col not in have:
-        raise TcalError(f"missing column {slip_col!r} (have: {', '.join(have) or 'none'}); use --slip-col",
-                        path=p)
-    if fx_col in have and fz_col in have:
-        kind = "force"
-    elif mu_col in have:
-        kind = "mu"
-    else:
-        missing = [c for c in (fx_col, fz_col) if c not in have]
-        raise TcalError(f"missing column {' and '.join(map(repr, missing))} and no {mu_col!r} column "
-                        f"(have: {', '.join(have)}); use --fx-col/--fz-col or --mu-col", path=p)
+        raise TcalError(_missing(f"column {slip_col!r}", have, "use --slip-col"), path=path)
+    fx, fz = fx_col or "fx", fz_col or "fz"
+    if mu_col is not None:
+        if fx_col is not None or fz_col is not None:
+            raise TcalError("--mu-col and --fx-col/--fz-col name two sources of μ: give one", path=path)
+        if mu_col not in have:
+            raise TcalError(_missing(f"column {mu_col!r} (--mu-col)", have, "check --mu-col"), path=path)
+        return "mu"
+    if fx in have and fz in have:
+        return "force"
+    if fx_col is None and fz_col is None and "mu" in have:
+        return "mu"
+    missing = [c for c in (fx, fz) if c not in have]
+    alt = "" if fx_col is not None or fz_col is not None else " and no 'mu' column"
+    raise TcalError(_missing(f"column {' and '.join(map(repr, missing))}{alt}", have,
+                             "use --fx-col/--fz-col or --mu-col"), path=path)
+
+
+def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio", fx_col: str | None = None,
+                   fz_col: str | None = None, mu_col: str | None = None, surface_col: str = "surface") -> TireData:
+    """Read a CSV/parquet tyre table (contract §4; a CSV's separator and decimal comma are sniffed).
+
+    μ comes from `fx`/`fz` (default names "fx", "fz") or from `mu_col` (default "mu"): a `mu_col` given
+    explicitly wins; with the defaults fx/fz win when both exist. Rows with a non-finite value (NaN or ±inf),
+    an empty surface label, |slip| > 1.5 or Fz ≤ 0 are dropped and counted, each under its first reason
+    (`dropped["nan"]`, `["no_surface"]` (only with a surface column), `["slip_out_of_range"]`,
+    `["fz_nonpositive"]`). Slip in percent (1.5 < |slip| ≤ 100 on most rows) is an error, not a drop."""
+    p = Path(path)
+    df, fmt = _read_table(p)
+    csv = fmt is not None
+    have = list(df.columns)
+    kind = _choose_columns(have, p, slip_col, fx_col, fz_col, mu_col)
     kappa = _numeric(df, slip_col, p, csv)
     if kind == "force":
-        fx = _numeric(df, fx_col, p, csv)
-        fz: np.ndarray | None = _numeric(df, fz_col, p, csv)
+        fx_name, fz_name = fx_col or "fx", fz_col or "fz"
+        fx = _numeric(df, fx_name, p, csv)
+        fz: np.ndarray | None = _numeric(df, fz_name, p, csv)
         with np.errstate(divide="ignore", invalid="ignore"):
             mu = fx / fz
-        cols = {"slip": slip_col, "fx": fx_col, "fz": fz_col}
+        finite = np.isfinite(kappa) & np.isfinite(fx) & np.isfinite(fz)
+        cols = {"slip": slip_col, "fx": fx_name, "fz": fz_name}
     else:
-        mu = _numeric(df, mu_col, p, csv)
+        mu_name = mu_col or "mu"
+        mu = _numeric(df, mu_name, p, csv)
         fz = None
-        cols = {"slip": slip_col, "mu": mu_col}
-    surface = df[surface_col].astype(str).to_numpy() if surface_col in have else None
-    raw_ok = np.isfinite(kappa) & (np.isfinite(fx) & np.isfinite(fz) if kind == "force" else np.isfinite(mu))
-    nan = ~raw_ok
-    if surface is not None:
-        nan |= df[surface_col].isna().to_numpy()
-    out_range = ~nan & (np.abs(kappa) > MAX_ABS_SLIP)
-    bad_fz = ~nan & ~out_range & (fz <= 0) if fz is not None else np.zeros_like(nan)
-    keep = ~(nan | out_range | bad_fz)
-    dropped = {"nan": int(nan.sum()), "slip_out_of_range": int(out_range.sum()), "fz_nonpositive": int(bad_fz.sum())}
+        finite = np.isfinite(kappa) & np.isfinite(mu)
+        cols = {"slip": slip_col, "mu": mu_name}
+    nan = ~finite
+    surface = None
+    dropped = {"nan": int(nan.sum())}
+    no_label = np.zeros_like(nan)
+    if surface_col in have:
+        labels = df[surface_col]
+        surface = labels.astype(str).str.strip().to_numpy()
+        no_label = ~nan & (labels.isna().to_numpy() | (surface == ""))
+        dropped["no_surface"] = int(no_label.sum())
+    considered = ~nan & ~no_label
+    _refuse_percent_slip(kappa[considered], slip_col, p)
+    out_range = considered & (np.abs(kappa) > MAX_ABS_SLIP)
+    bad_fz = considered & ~out_range & (fz <= 0) if fz is not None else np.zeros_like(nan)
+    keep = considered & ~out_range & ~bad_fz
+    dropped.update(slip_out_of_range=int(out_range.sum()), fz_nonpositive=int(bad_fz.sum()))
     if not keep.any():
         raise TcalError(f"no usable rows: {len(kappa)} rows, {dropped_counts(dropped)}", path=p)
     return TireData(kappa=kappa[keep], mu=mu[keep], fz=None if fz is None else fz[keep],
-                    surface=None if surface is None else surface[keep], dropped=dropped, source=str(p), columns=cols)
+                    surface=None if surface is None else surface[keep], dropped=dropped, source=str(p), columns=cols,
+                    rows=len(kappa), csv_format=fmt)
+
+
+def _refuse_percent_slip(kappa: np.ndarray, slip_col: str, path: Path) -> None:
+    """TcalError when most rows have 1.5 < |slip| ≤ 100: slip in percent (dropping them would fit the rest)."""
+    a = np.abs(kappa)
+    pct = int(np.sum((a > MAX_ABS_SLIP) & (a <= PERCENT_SLIP_MAX)))
+    if kappa.size and pct > 0.5 * kappa.size:
+        raise TcalError(f"{pct} of {kappa.size} rows have {MAX_ABS_SLIP:g} < |{slip_col}| ≤ {PERCENT_SLIP_MAX:g} "
+                        f"(largest {a.max():.4g}): slip in percent? divide by 100 (eq. 12's slip ratio is −1 at a "
+                        "locked wheel)", path=path)
 
 
 # ------------------------------------------------------------------------------------------ commands
@@ -374,27 +488,106 @@ def _reference_wheel_load() -> float:
     return MachineParams().chassis.mass * G / 4.0
 
 
-def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = (), plot: str | None = None,
-                  loss: str = "linear", bootstrap: int = 0, seed: int = 0, load_model: str = "none",
-                  fnomin: float | None = None, slip_col: str = "slip_ratio", fx_col: str = "fx", fz_col: str = "fz",
-                  mu_col: str = "mu", progress: Callable[[float], None] | None = None) -> dict[str, Any]:
-    """`tcal fit-tire`: read, fit (per surface), write `-o` outputs (.json and/or .tir) and the plot.
+def check_units(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None, fnomin: float | None, label: str) -> None:
+    """TcalError naming the likely unit mistake when the loads or μ cannot be a tyre test in N (see
+    `MIN_WHEEL_LOAD`, `MU_MIN`): wheel loads of a few newtons (fz in kN), |μ| never above 0.03 past
+    |slip| = 0.05 (fx in kN over fz in N), an FNOMIN outside 0.1–10 × the median load (or below
+    `MIN_WHEEL_LOAD` without loads)."""
+    if fz is not None:
+        med = float(np.median(fz))
+        if med < MIN_WHEEL_LOAD:
+            cause = "fz in kN while fx is in N?" if np.max(np.abs(mu)) > 3.0 else "fx and fz in kN?"
+            raise TcalError(f"wheel loads of {np.min(fz):.4g}–{np.max(fz):.4g} N (median {med:.4g} N) are lighter than "
+                            f"any tyre test (a loaded bicycle wheel carries about 400 N): {cause} give forces in N",
+                            path=label)
+    amax = float(np.max(np.abs(mu)))
+    if amax < MU_MIN and float(np.max(np.abs(kappa))) >= MU_MIN_SLIP:
+        cause = ("fx in kN while fz is in N?" if fz is not None
+                 else "μ is Fx/Fz (about 0.05 on ice to 1.2 on dry asphalt): wrong column, or a units mistake?")
+        raise TcalError(f"|μ| never exceeds {amax:.3g} although |slip| reaches {np.max(np.abs(kappa)):.3g}: no tyre "
+                        f"grips that little (wet ice at 0 °C still gives about 0.05): {cause}", path=label)
+    if fnomin is None:
+        return
+    if fz is not None:
+        med = float(np.median(fz))
+        if not 0.1 * med <= fnomin <= 10.0 * med:
+            raise TcalError(f"--fnomin {fnomin:.6g} N is far from the data's loads (median Fz {med:.6g} N): in kN? "
+                            "give an FNOMIN in N within 0.1–10 × the loads, or leave it out (the median is used)",
+                            path=label)
+    elif fnomin < MIN_WHEEL_LOAD:
+        raise TcalError(f"--fnomin {fnomin:.6g} N is lighter than any wheel load (a loaded bicycle wheel carries about "
+                        "400 N): in kN? give it in N", path=label)
 
-    Returns the contract §5 result (top-level fit keys, or `fits` by surface) with `dropped` counts.
-    """
+
+def _output_plan(outputs: tuple[str, ...], plot: str | None, surfaces: list[str | None]
+                 ) -> list[tuple[Path, str, str | None]]:
+    """Every file fit-tire writes, as (path, kind "json"/"tir"/"plot", surface of a .tir): one .tir per -o FIT.tir,
+    or FIT_<surface>.tir for each surface when there are several (docs/fit.md)."""
+    plan: list[tuple[Path, str, str | None]] = []
+    for out in outputs:
+        if Path(out).suffix.lower() == ".json":
+            plan.append((Path(out), "json", None))
+        elif len(surfaces) == 1 or Path(out).suffix.lower() != ".tir":  # a wrong suffix is refused as given
+            plan.append((Path(out), "tir", surfaces[0]))
+        else:
+            plan += [(Path(out).with_name(f"{Path(out).stem}_{_safe(str(s))}.tir"), "tir", s) for s in surfaces]
+    if plot is not None:
+        plan.append((Path(plot), "plot", None))
+    return plan
+
+
+def _check_plan(plan: list[tuple[Path, str, str | None]], data_path: str | os.PathLike[str]) -> None:
     from tcal.toolkit.outputs import check_outputs
 
-    from .magic_formula import fit_mu
+    suffixes = {"json": (".json", ".tir"), "tir": (".json", ".tir"), "plot": (".png", ".pdf", ".svg")}
+    check_outputs([(p, suffixes[kind], "plot" if kind == "plot" else "fit output" if s is None
+                    else f"fit output of surface {s!r}") for p, kind, s in plan], inputs=[data_path])
+
+
+def _fit_warnings(d: dict[str, Any]) -> list[str]:
+    out = []
+    if d.get("at_bound"):
+        out.append(f"{', '.join(d['at_bound'])} at a bound; intervals unreliable")
+    if d.get("peak_in_data") is False:
+        out.append(str(d["peak_note"]))
+    return out
+
+
+def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = (), plot: str | None = None,
+                  loss: str = "linear", bootstrap: int = 0, seed: int = 0, load_model: str = "none",
+                  fnomin: float | None = None, slip_col: str = "slip_ratio", fx_col: str | None = None,
+                  fz_col: str | None = None, mu_col: str | None = None,
+                  progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+    """`tcal fit-tire`: read, fit (per surface), write `-o` outputs (.json and/or .tir) and the plot.
+
+    Every output, the per-surface FIT_<surface>.tir too, is checked (`check_outputs`) before any fit runs.
+    Returns the contract §5 result (top-level fit keys, or `fits` by surface) with `dropped` counts, `warnings`
+    (dropped rows, parameters at a bound, a peak outside the data; each fit also has its own) and `written`.
+    The writes are atomic; inside `tcal.toolkit.outputs.all_or_nothing` they land together when it commits.
+    """
+    from .magic_formula import CONSTANT, MF61, fit_mu
     from .tir import write_tir
 
-    check_outputs([*((o, (".json", ".tir"), "fit output") for o in outputs), (plot, (".png", ".pdf", ".svg"), "plot")],
-                  inputs=[path])
+    _check_plan(_output_plan(outputs, plot, [None]), path)  # what is known before reading: refuse it at once
     data = read_tire_data(path, slip_col=slip_col, fx_col=fx_col, fz_col=fz_col, mu_col=mu_col)
     groups: list[tuple[str | None, np.ndarray]]
     if data.surface is None:
         groups = [(None, np.ones(data.kappa.size, dtype=bool))]
     else:
         groups = [(str(s), data.surface == s) for s in dict.fromkeys(data.surface.tolist())]
+    plan = _output_plan(outputs, plot, [name for name, _ in groups])
+    _check_plan(plan, path)
+    n_dropped = int(sum(data.dropped.values()))
+    model = CONSTANT if load_model == "none" else MF61
+    for name, sel in groups:
+        label = data.source if name is None else f"{data.source} (surface {name})"
+        n = int(sel.sum())
+        if n <= model.p:
+            why = (f"{n_dropped} of the file's {data.rows} rows were dropped: {dropped_counts(data.dropped)}"
+                   if n_dropped else f"the file has {data.rows} rows")
+            raise TcalError(f"only {n} usable rows, need more than the {model.p} parameters of the "
+                            f"{'eq. 10' if model is CONSTANT else 'mf61 load'} model ({why})", path=label)
+        check_units(data.kappa[sel], data.mu[sel], None if data.fz is None else data.fz[sel], fnomin, label)
     fits: dict[str | None, dict[str, Any]] = {}
     results = {}
     for name, sel in groups:
@@ -411,38 +604,39 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
         d["slip_range"] = [float(data.kappa[sel].min()), float(data.kappa[sel].max())]
         if fz is not None:
             d["fz_range"] = [float(fz.min()), float(fz.max())]
+        d["warnings"] = _fit_warnings(d)
         fits[name] = d
         results[name] = res
-    extras = {"dropped": data.dropped, "n_dropped": int(sum(data.dropped.values())), "source": data.source,
-              "columns": data.columns}
+    warnings = ([f"dropped {n_dropped} of {data.rows} rows ({dropped_counts(data.dropped)})"] if n_dropped else [])
+    warnings += [w if name is None else f"surface {name}: {w}" for name, d in fits.items() for w in d["warnings"]]
+    extras: dict[str, Any] = {"dropped": data.dropped, "n_dropped": n_dropped, "source": data.source,
+                              "columns": data.columns}
+    if data.csv_format is not None:
+        extras["csv_format"] = data.csv_format
     if data.surface is None:
         result: dict[str, Any] = {**fits[None], **extras}
     else:
         result = {"fits": fits, "surfaces": list(fits), **extras}
+    result["warnings"] = warnings
     written: list[str] = []
-    for out in outputs:
-        if Path(out).suffix.lower() == ".json":
+    for target, kind, name in plan:
+        if kind == "json":
             from tcal.toolkit.atomic import to_json, write_text_atomic
 
-            write_text_atomic(out, to_json(result) + "\n")
-            written.append(str(out))
+            write_text_atomic(target, to_json(result) + "\n")
+        elif kind == "tir":
+            d = fits[name]
+            p = tir_params_from_fit(d, source=str(target))
+            write_tir(target, p, kpumin=min(d["slip_range"][0], 0.0), kpumax=max(d["slip_range"][1], 0.0),
+                      fzmin=d.get("fz_range", [None, None])[0], fzmax=d.get("fz_range", [None, None])[1],
+                      comments=[f"Fitted by tcal fit-tire from {data.source}"
+                                + ("" if name is None else f", surface {name}"),
+                                f"load model {d['load_model']}, loss {d['loss']}, n = {d['n']}"])
         else:
-            for name, d in fits.items():
-                # one file per surface only when there are several (one surface: FIT.tir itself, docs/fit.md)
-                target = (Path(out) if name is None or len(fits) == 1
-                          else Path(out).with_name(f"{Path(out).stem}_{_safe(name)}.tir"))
-                p = tir_params_from_fit(d, source=str(target))
-                write_tir(target, p, kpumin=min(d["slip_range"][0], 0.0), kpumax=max(d["slip_range"][1], 0.0),
-                          fzmin=d.get("fz_range", [None, None])[0], fzmax=d.get("fz_range", [None, None])[1],
-                          comments=[f"Fitted by tcal fit-tire from {data.source}"
-                                    + ("" if name is None else f", surface {name}"),
-                                    f"load model {d['load_model']}, loss {d['loss']}, n = {d['n']}"])
-                written.append(str(target))
-    if plot is not None:
-        from .plot import plot_fits
+            from .plot import plot_fits
 
-        plot_fits(plot, data, results)
-        written.append(str(plot))
+            plot_fits(target, data, results)
+        written.append(str(target))
     result["written"] = written
     return result
 
