@@ -315,3 +315,18 @@ def test_rows_without_a_surface_label_have_their_own_count(tmp_path):
     res = fit_tire_file(tmp_path / "t.csv")
     assert "4 without a surface label" in res["warnings"][0] and "1 non-finite" in res["warnings"][0]
     assert res["surfaces"] == ["dry"]
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(head=st.sampled_from(["slip_ratio,fx,fz\n", "slip_ratio;fx;fz\n", "slip_ratio\tmu\n", "",
+                             "surface,slip_ratio,mu\n"]),
+       body=st.text(alphabet=st.sampled_from(list("0123456789.,;\t -+eEnaif\"'\n\r\x00|sx")), max_size=120))
+def test_a_damaged_table_is_read_or_refused_with_one_tcal_error(tmp_path, head, body):
+    f = tmp_path / "t.csv"
+    f.write_text(head + body)
+    try:
+        data = read_tire_data(f)
+    except TcalError as exc:
+        assert str(f) in str(exc) and "\n" not in str(exc)
+    else:
+        assert data.kappa.size == data.mu.size > 0 and np.all(np.isfinite(data.mu))
