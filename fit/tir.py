@@ -232,6 +232,7 @@ class LongitudinalMF:
     kpumax: float | None = None
     fzmin: float | None = None  # [VERTICAL_FORCE_RANGE]
     fzmax: float | None = None
+    lines: dict[str, int] = field(default_factory=dict, compare=False, repr=False)  # coefficient → .tir line
 
 
 _REQUIRED = ("pcx1", "pdx1", "pkx1")
@@ -251,13 +252,18 @@ def _family(fittyp: str | None, fmt: str | None) -> str:
 
 
 def longitudinal_from_tir(tir: TirFile) -> LongitudinalMF:
-    """Pick the longitudinal pure-slip coefficients out of a parsed .tir (scaling factors default to 1)."""
+    """Pick the longitudinal pure-slip coefficients out of a parsed .tir (scaling factors default to 1).
+
+    FNOMIN, FZMIN, FZMAX are converted to N from the file's [UNITS] FORCE (`unit_factors`); the coefficients
+    are dimensionless. Coefficients that cannot describe a tyre at any load are a TcalError naming the
+    coefficient and its line (`check_coefficients`)."""
     fittyp = tir.text("FITTYP")
     fmt = tir.text("PROPERTY_FILE_FORMAT")
+    factors = unit_factors(tir)
     values: dict[str, Any] = {"fnomin": tir.number("FNOMIN", "VERTICAL")}
     for f in fields(LongitudinalMF):
         name = f.name
-        if name in ("fnomin", "family", "mf_version", "source"):
+        if name in ("fnomin", "family", "mf_version", "source", "lines"):
             continue
         if name in _RANGES:
             values[name] = tir.optional(name.upper(), _RANGES[name])
@@ -268,12 +274,133 @@ def longitudinal_from_tir(tir: TirFile) -> LongitudinalMF:
             values[name] = tir.number(name.upper(), _LONG)
         else:
             values[name] = tir.number(name.upper(), _LONG, default=0.0)
-    if not values["fnomin"] > 0:
-        entry = tir.find("FNOMIN")
-        raise TcalError(f"FNOMIN must be > 0, got {values['fnomin']}", path=tir.source,
-                        where=f"line {entry.line}" if entry else None)
-    return LongitudinalMF(**values, family=_family(fittyp, fmt), mf_version=fittyp or (fmt or "unknown"),
-                          source=tir.source)
+    for key in ("fnomin", "fzmin", "fzmax"):
+        if values[key] is not None:
+            values[key] = si_value(tir, key, values[key], factors)
+    lines = {}
+    for name in values:
+        entry = tir.find(name.upper(), _RANGES.get(name))
+        if entry is not None:
+            lines[name] = entry.line
+    p = LongitudinalMF(**values, family=_family(fittyp, fmt), mf_version=fittyp or (fmt or "unknown"),
+                       source=tir.source, lines=lines)
+    check_coefficients(p, curve=False)
+    return p
+
+
+def _where(p: LongitudinalMF, *names: str) -> str | None:
+    """'line N' of the first of `names` the file gives (None for a FIT.json or defaults)."""
+    for n in names:
+        if n in p.lines:
+            return f"line {p.lines[n]}"
+    return None
+
+
+def coefficient_text(p: LongitudinalMF, *names: str) -> str:
+    """'PCX1 = 0 (line 87), LCX = 1' — the named coefficients with their values and lines, for messages."""
+    out = []
+    for n in names:
+        line = p.lines.get(n)
+        out.append(f"{n.upper()} = {getattr(p, n):.6g}" + (f" (line {line})" if line else ""))
+    return ", ".join(out)
+
+
+def check_coefficients(p: LongitudinalMF, curve: bool = True) -> None:
+    """TcalError naming the coefficient (and its line) when the load-independent part cannot be a tyre:
+    FNOMIN > 0, 0 ≤ FZMIN ≤ FZMAX, KPUMIN ≤ KPUMAX (on reading); with `curve` (before the curve is evaluated)
+    also Cx = PCX1·LCX in (0, 2] and LFZO, LMUX, LKX > 0. Load-dependent quantities (μx, Bx, Ex, SHx, SVx)
+    are checked where the curve is evaluated, at a load (tcal.fit.tire_io)."""
+    def fail(msg: str, *names: str) -> None:
+        raise TcalError(msg, path=p.source, where=_where(p, *names))
+
+    if not p.fnomin > 0:
+        fail(f"FNOMIN must be > 0 N, got {p.fnomin:g}", "fnomin")
+    if p.fzmin is not None and p.fzmax is not None and not 0 <= p.fzmin <= p.fzmax:
+        fail(f"FZMIN..FZMAX = {p.fzmin:g}..{p.fzmax:g} N is not a load range (need 0 ≤ FZMIN ≤ FZMAX)", "fzmin")
+    if p.kpumin is not None and p.kpumax is not None and not p.kpumin <= p.kpumax:
+        fail(f"KPUMIN = {p.kpumin:g} > KPUMAX = {p.kpumax:g}: not a slip range", "kpumin")
+    if not curve:
+        return
+    cx = p.pcx1 * p.lcx
+    if not 0.0 < cx <= 2.0:
+        fail(f"{coefficient_text(p, 'pcx1', 'lcx')}: Cx = PCX1·LCX = {cx:.6g} must be in (0, 2] (the shape factor of "
+             "eq. 10: C ≤ 0 has no friction, C > 2 makes μ change sign at large slip)", "pcx1", "lcx")
+    for n, what in (("lfzo", "the nominal-load scale"), ("lmux", "the friction scale"),
+                    ("lkx", "the slip-stiffness scale")):
+        if not getattr(p, n) > 0:
+            fail(f"{coefficient_text(p, n)}: {what} {n.upper()} must be > 0", n)
+
+
+# ------------------------------------------------------------------------------------------------ units
+
+#: [UNITS] key → the SI unit tcal wants (pint name); values the file gives in other units are converted
+UNIT_KINDS: dict[str, str] = {"LENGTH": "meter", "FORCE": "newton", "ANGLE": "radian", "MASS": "kilogram",
+                              "TIME": "second", "PRESSURE": "pascal"}
+#: ADAMS / MF-Tool spellings (lower case) → pint names; anything else is tried on pint as written
+_UNIT_SPELLINGS: dict[str, str] = {
+    "meter": "meter", "meters": "meter", "metre": "meter", "metres": "meter", "m": "meter",
+    "millimeter": "millimeter", "millimeters": "millimeter", "millimetre": "millimeter", "mm": "millimeter",
+    "centimeter": "centimeter", "cm": "centimeter", "kilometer": "kilometer", "km": "kilometer",
+    "inch": "inch", "inches": "inch", "in": "inch", "foot": "foot", "feet": "foot", "ft": "foot",
+    "newton": "newton", "newtons": "newton", "n": "newton", "kn": "kilonewton", "kilonewton": "kilonewton",
+    "kilonewtons": "kilonewton", "lbf": "pound_force", "pound_force": "pound_force", "kgf": "kilogram_force",
+    "radian": "radian", "radians": "radian", "rad": "radian", "deg": "degree", "degree": "degree",
+    "degrees": "degree",
+    "kg": "kilogram", "kilogram": "kilogram", "kilograms": "kilogram", "g": "gram", "gram": "gram",
+    "grams": "gram", "tonne": "tonne", "t": "tonne", "lbm": "pound", "pound_mass": "pound",
+    "second": "second", "seconds": "second", "sec": "second", "s": "second", "millisecond": "millisecond",
+    "ms": "millisecond", "minute": "minute", "min": "minute", "hour": "hour", "h": "hour",
+    "pascal": "pascal", "pa": "pascal", "kpa": "kilopascal", "mpa": "megapascal", "bar": "bar",
+    "mbar": "millibar", "psi": "psi", "n/m2": "pascal", "n/m^2": "pascal", "n/mm2": "newton / millimeter ** 2",
+}
+#: the values tcal reads that carry a unit, and the [UNITS] kind they are in
+DIMENSIONAL: dict[str, str] = {"FNOMIN": "FORCE", "FZMIN": "FORCE", "FZMAX": "FORCE", "UNLOADED_RADIUS": "LENGTH",
+                               "LONGVL": "LENGTH/TIME", "NOMPRES": "PRESSURE", "INFLPRES": "PRESSURE"}
+
+
+def unit_factors(tir: TirFile) -> dict[str, float]:
+    """SI factor of each [UNITS] kind (1 when the file has no [UNITS] or leaves a kind out: SI assumed).
+
+    Spellings are case-insensitive ('meter', 'mm', 'newton', 'N', 'kN', 'radian(s)', 'deg', 'kg', 'second',
+    'pascal', 'psi' …); a unit tcal does not know, or one of the wrong kind ('furlong' as FORCE), is a
+    TcalError naming the key and its line."""
+    from tcal.toolkit.units import si_factor
+
+    out = dict.fromkeys(UNIT_KINDS, 1.0)
+    for key, entry in tir.sections.get("UNITS", {}).items():
+        if key not in UNIT_KINDS or entry.value is None:
+            continue
+        where = f"line {entry.line}"
+        if not isinstance(entry.value, str):
+            raise TcalError(f"[UNITS] {key} = {entry.value!r} is not a unit name", path=tir.source, where=where)
+        raw = entry.value.strip()
+        name = _UNIT_SPELLINGS.get(raw.lower(), raw)
+        if name == UNIT_KINDS[key]:  # already SI: no need to build pint's registry (≈ 0.5 s)
+            continue
+        try:
+            scale, offset, _ = si_factor(name, UNIT_KINDS[key])
+        except TcalError:
+            raise TcalError(f"[UNITS] {key} = {raw!r} is not a {key.lower()} unit tcal knows (SI: "
+                            f"{UNIT_KINDS[key]}; e.g. {_EXAMPLES[key]})", path=tir.source, where=where) from None
+        if offset != 0.0 or not (math.isfinite(scale) and scale > 0):
+            raise TcalError(f"[UNITS] {key} = {raw!r} is not a plain scale of {UNIT_KINDS[key]}", path=tir.source,
+                            where=where)
+        out[key] = scale
+    return out
+
+
+_EXAMPLES = {"LENGTH": "'meter', 'mm'", "FORCE": "'newton', 'N', 'kN'", "ANGLE": "'radian', 'deg'",
+             "MASS": "'kg'", "TIME": "'second'", "PRESSURE": "'pascal', 'bar', 'psi'"}
+
+
+def si_value(tir: TirFile, key: str, value: float, factors: dict[str, float] | None = None) -> float:
+    """`value` of the dimensional key `key` (DIMENSIONAL) in SI, from the file's [UNITS]."""
+    f = unit_factors(tir) if factors is None else factors
+    kind = DIMENSIONAL[key.upper()]
+    if "/" in kind:
+        num, den = kind.split("/")
+        return value * f[num] / f[den]
+    return value * f[kind]
 
 
 def load_tir(path: str | os.PathLike[str]) -> LongitudinalMF:

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from tcal.toolkit.errors import TcalError, existing_file, read_json
 from tcal.toolkit.tire import MagicFormula, kappa_peak, mf_mu
 
-from .tir import LongitudinalMF, at_load, fx0, load_tir
+from .tir import LoadPoint, LongitudinalMF, at_load, fx0, load_tir
 
 MAX_ABS_SLIP = 1.5
 
@@ -97,14 +97,7 @@ def curve_from_tir_params(p: LongitudinalMF, fz: float | None = None) -> TireCur
         raise TcalError(f"load must be > 0 N, got {load}", path=p.source)
     with np.errstate(all="ignore"):
         lp = at_load(p, load)
-    if not (math.isfinite(lp.B) and lp.D > 0):
-        raise TcalError(f"μx = {lp.D:.6g} at Fz = {load:.6g} N: no friction curve at this load", path=p.source)
-    checks = {"μx (Dx/Fz)": (lp.D, 0.0, 3.0), "Cx": (lp.C, 0.0, 2.0), "SHx": (lp.shx, -0.5, 0.5),
-              "SVx/Fz": (lp.svx_per_fz, -0.5, 0.5), "Ex": (lp.E, -1e3, 1.0), "Ex (braking)": (lp.E_braking, -1e3, 1.0)}
-    for name, (v, lo, hi) in checks.items():
-        if not (math.isfinite(v) and lo < v <= hi):
-            raise TcalError(f"{name} = {v:.6g} at Fz = {load:.6g} N is outside the physical range ({lo:g}, {hi:g}] "
-                            "(check the file's coefficients and scaling factors)", path=p.source)
+    _check_load_point(p, lp)
     kx_star = float(kappa_peak(lp.B, lp.C, lp.E)) if lp.B > 0 else float("nan")
     k_star = kx_star - lp.shx
     m_star = lp.D + lp.svx_per_fz if math.isfinite(kx_star) else lp.D * math.sin(lp.C * math.pi / 2) + lp.svx_per_fz
@@ -137,9 +130,63 @@ def curve_from_tir_params(p: LongitudinalMF, fz: float | None = None) -> TireCur
     if p.fzmin is not None and p.fzmax is not None and not (p.fzmin <= load <= p.fzmax):
         warnings.append(f"Fz = {load:.6g} N lies outside the file's FZMIN..FZMAX = {p.fzmin:g}..{p.fzmax:g} N: "
                         "extrapolated")
+    warnings += peak_plausibility(k_star, m_star, load, p)
     extras["warnings"] = warnings
     return TireCurve(coefficients=Coefficients(lp.B, lp.C, lp.D, lp.E), kappa_peak=k_star, mu_peak=m_star,
                      fz=load, source=p.source, mf_version=p.mf_version, peak_method=method, _mu=mu, extras=extras)
+
+
+#: (quantity, physical range (lo, hi], the coefficients it is made of) checked at the evaluated load
+_LOAD_CHECKS = (
+    ("μx = (PDX1 + PDX2·dfz)·LMUX", "D", 0.0, 3.0, ("pdx1", "pdx2", "lmux")),
+    ("SHx = (PHX1 + PHX2·dfz)·LHX", "shx", -0.5, 0.5, ("phx1", "phx2", "lhx")),
+    ("SVx/Fz = (PVX1 + PVX2·dfz)·LVX·λ'μx", "svx_per_fz", -0.5, 0.5, ("pvx1", "pvx2", "lvx")),
+    ("Ex = (PEX1 + PEX2·dfz + PEX3·dfz²)(1 − PEX4)·LEX", "E", -1e3, 1.0, ("pex1", "pex2", "pex3", "pex4", "lex")),
+    ("Ex (braking) = (PEX1 + PEX2·dfz + PEX3·dfz²)(1 + PEX4)·LEX", "E_braking", -1e3, 1.0,
+     ("pex1", "pex2", "pex3", "pex4", "lex")),
+)
+
+
+def _check_load_point(p: LongitudinalMF, lp: LoadPoint) -> None:
+    """TcalError naming the coefficients (and their .tir lines) when a quantity of the curve at this load is
+    outside its physical range, or Bx = Kx/(Cx·Dx) is not finite."""
+    from .tir import check_coefficients, coefficient_text
+
+    check_coefficients(p)  # Cx, FNOMIN, scales: load-independent, named with their line
+    at = f"at Fz = {lp.fz:.6g} N (dfz = {(lp.fz - p.fnomin * p.lfzo) / (p.fnomin * p.lfzo):.4g})"
+    for label, attr, lo, hi, names in _LOAD_CHECKS:
+        v = getattr(lp, attr)
+        if not (math.isfinite(v) and lo < v <= hi):
+            raise TcalError(f"{label} = {v:.6g} {at} is outside the physical range ({lo:g}, {hi:g}] "
+                            f"({coefficient_text(p, *names)})", path=p.source)
+    if not math.isfinite(lp.B):
+        raise TcalError(f"Bx = Kx/(Cx·Dx) = {lp.B:.6g} {at} is not finite "
+                        f"({coefficient_text(p, 'pkx1', 'pkx2', 'pkx3', 'lkx')})", path=p.source)
+
+
+#: a traction peak outside these is a warning: real tyres peak at a few to some tens of percent slip
+PLAUSIBLE_KAPPA_PEAK = (0.01, 1.0)
+PLAUSIBLE_MU_PEAK = (0.05, 1.5)
+
+
+def peak_plausibility(k_star: float, m_star: float, load: float | None = None,
+                      p: LongitudinalMF | None = None) -> list[str]:
+    """Warnings for a κ* or μ* no tyre has (κ* < 1 % or > 100 % slip, μ* outside 0.05–1.5): usually a slip
+    stiffness in the wrong unit (PKX1 per percent or per degree) or a friction given in percent."""
+    out = []
+    at = "" if load is None else f" at Fz = {load:.6g} N"
+    lo, hi = PLAUSIBLE_KAPPA_PEAK
+    if math.isfinite(k_star) and k_star > 0 and not lo <= k_star <= hi:
+        from .tir import coefficient_text
+
+        stiff = f" ({coefficient_text(p, 'pkx1', 'lkx')})" if p is not None else ""
+        out.append(f"κ* = {k_star:.4g}{at} is implausible for a tyre (expected {lo:g}–{hi:g}): check the slip "
+                   f"stiffness{stiff} and its unit (per slip ratio, not per % or per degree)")
+    lo, hi = PLAUSIBLE_MU_PEAK
+    if math.isfinite(m_star) and not lo <= m_star <= hi:
+        out.append(f"μ* = {m_star:.4g}{at} is implausible for a tyre (expected {lo:g}–{hi:g}): check the friction "
+                   "coefficients (PDX1, LMUX / D) and their scaling")
+    return out
 
 
 def require_traction_peak(curve: TireCurve) -> TireCurve:
@@ -238,16 +285,84 @@ def curve_from_fit(fit: dict[str, Any], fz: float | None = None, source: str = "
     check_fit(fit, source)
     if fit.get("load_model", "none") == "mf61":
         p = tir_params_from_fit(fit, source)
-        return replace(curve_from_tir_params(p, fz), source=source, mf_version="tcal-fit (mf61 load model)",
-                       extras={"fnomin": p.fnomin, "load_model": "mf61"})
-    coeffs = _fit_without_load_coefficients(fit, source)
-    b = coeffs["pkx1"] / (coeffs["pcx1"] * coeffs["pdx1"]) if "B" not in fit else float(fit["B"])
-    mf = Coefficients(b, coeffs["pcx1"], coeffs["pdx1"], coeffs["pex1"])
-    load = float(fz) if fz is not None else (float(fit["fnomin"]) if fit.get("fnomin") else None)
-    return TireCurve(coefficients=mf, kappa_peak=mf.kappa_peak, mu_peak=mf.mu_peak, fz=load, source=source,
-                     mf_version="tcal-fit (eq. 10, constant coefficients)",
-                     peak_method="exact (eq. 10, tcal.toolkit.tire.kappa_peak)",
-                     _mu=lambda k: mf_mu(k, mf.B, mf.C, mf.D, mf.E), extras={"load_model": "none"})
+        curve = curve_from_tir_params(p, fz)
+        keep = {k: v for k, v in curve.extras.items() if k in ("traction_peak", "best_mu_traction",
+                                                                  "best_mu_traction_kappa", "warnings")}
+        curve = replace(curve, source=source, mf_version="tcal-fit (mf61 load model)",
+                        extras={**keep, "fnomin": p.fnomin, "load_model": "mf61"})
+    else:
+        coeffs = _fit_without_load_coefficients(fit, source)
+        b = coeffs["pkx1"] / (coeffs["pcx1"] * coeffs["pdx1"]) if "B" not in fit else float(fit["B"])
+        mf = Coefficients(b, coeffs["pcx1"], coeffs["pdx1"], coeffs["pex1"])
+        load = float(fz) if fz is not None else (float(fit["fnomin"]) if fit.get("fnomin") else None)
+        curve = TireCurve(coefficients=mf, kappa_peak=mf.kappa_peak, mu_peak=mf.mu_peak, fz=load, source=source,
+                          mf_version="tcal-fit (eq. 10, constant coefficients)",
+                          peak_method="exact (eq. 10, tcal.toolkit.tire.kappa_peak)",
+                          _mu=lambda k: mf_mu(k, mf.B, mf.C, mf.D, mf.E),
+                          extras={"load_model": "none", "warnings": peak_plausibility(mf.kappa_peak, mf.mu_peak)})
+    curve.extras["warnings"] = curve.extras.get("warnings", []) + _fit_range_warnings(fit, curve)
+    curve.extras["fit_ci95"] = fit.get("ci95")  # the fit's own 95 % intervals (mf61: at its FNOMIN)
+    return curve
+
+
+def _fit_range_warnings(fit: dict[str, Any], curve: TireCurve) -> list[str]:
+    """A FIT.json's own validity: the load outside the measured `fz_range`, and κ* outside
+    the measured `slip_range` — the same "extrapolated" warnings a .tir gives from FZMIN..FZMAX / KPUMIN..KPUMAX
+    (fit-tire writes those from these ranges)."""
+    out: list[str] = []
+    fzr, sr = fit.get("fz_range"), fit.get("slip_range")
+    if curve.fz is not None and _pair(fzr) and not fzr[0] <= curve.fz <= fzr[1]:
+        out.append(f"Fz = {curve.fz:.6g} N lies outside the fit's measured loads fz_range = {fzr[0]:g}..{fzr[1]:g} N:"
+                   " extrapolated")
+    k = curve.kappa_peak
+    if _pair(sr) and math.isfinite(k) and not min(sr[0], 0.0) <= k <= max(sr[1], 0.0):
+        out.append(f"κ* = {k:.4g} lies outside the fit's measured slip range slip_range = {sr[0]:g}..{sr[1]:g}: "
+                   "extrapolated")
+    return out
+
+
+def _pair(v: Any) -> bool:
+    return (isinstance(v, list | tuple) and len(v) == 2
+            and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v))
+
+
+#: suffixes of files that are not tyre files, and what they are (for a kinder message than a parse error)
+_NOT_TYRE = {".blf": "a Vector BLF CAN log", ".asc": "a Vector ASC CAN log", ".trc": "a PEAK TRC CAN log",
+             ".mf4": "an MDF4 CAN log", ".mdf": "an MDF CAN log", ".log": "a candump CAN log",
+             ".dbc": "a DBC file", ".csv": "a table (tyre test data? fit it with tcal fit-tire)",
+             ".parquet": "a table (tyre test data? fit it with tcal fit-tire)", ".toml": "a TOML file"}
+
+
+def tire_model(path: str | os.PathLike[str], surface: str | None = None) -> Callable[[float | None], TireCurve]:
+    """Read a .tir (MF 5.2 / 6.1 / PAC2002) or a tcal FIT.json once; the result gives its curve at a load
+    (`None`: FNOMIN for a .tir). A FIT.json with several surfaces needs `surface`."""
+    p = existing_file(path)
+    suffix = p.suffix.lower()
+    if suffix in _NOT_TYRE:
+        raise TcalError(f"this looks like {_NOT_TYRE[suffix]}, not a tyre file: give a .tir or a FIT.json", path=p)
+    if suffix == ".tir":
+        if surface is not None:
+            raise TcalError(f"--surface {surface!r} picks a fit of a FIT.json with several surfaces; a .tir holds one "
+                            "tyre: leave --surface out", path=p)
+        try:
+            params = load_tir(p)
+        except TcalError as exc:
+            head = p.read_bytes()[:256].lstrip()
+            if head[:1] == b"{":
+                raise TcalError("this looks like a FIT.json (JSON), not a .tir: give it a .json name", path=p) from None
+            raise exc
+        return lambda fz: curve_from_tir_params(params, fz)
+    doc = read_json(p)
+    if not isinstance(doc, dict):
+        raise TcalError("a FIT.json must hold a JSON object", path=p)
+    fit, name = _select_fit(doc, str(p), surface)
+
+    def at(fz: float | None) -> TireCurve:
+        curve = curve_from_fit(fit, fz, source=str(p))
+        if name is not None:
+            curve.extras["surface"] = name
+        return curve
+    return at
 
 
 def load_tire(path: str | os.PathLike[str], fz: float | None = None, surface: str | None = None) -> TireCurve:
@@ -255,20 +370,68 @@ def load_tire(path: str | os.PathLike[str], fz: float | None = None, surface: st
 
     A FIT.json with several surfaces needs `surface`; a .tir is evaluated at FNOMIN when `fz` is None.
     """
-    p = existing_file(path)
-    if p.suffix.lower() == ".tir":
-        if surface is not None:
-            raise TcalError(f"--surface {surface!r} picks a fit of a FIT.json with several surfaces; a .tir holds one "
-                            "tyre: leave --surface out", path=p)
-        return curve_from_tir_params(load_tir(p), fz)
-    doc = read_json(p)
-    if not isinstance(doc, dict):
-        raise TcalError("a FIT.json must hold a JSON object", path=p)
-    fit, name = _select_fit(doc, str(p), surface)
-    curve = curve_from_fit(fit, fz, source=str(p))
-    if name is not None:
-        curve.extras["surface"] = name
-    return curve
+    return tire_model(path, surface)(fz)
+
+
+@dataclass(frozen=True)
+class MachineTire:
+    """A --tire evaluated where a machine puts it: each axle's static wheel load (eqs. 3–4 at a = 0, no pile:
+    m g l2 / 2l front, m g l1 / 2l rear) and the mean wheel load m g / 4 (the headline curve)."""
+
+    front: TireCurve
+    rear: TireCurve
+    mean: TireCurve
+    loads: dict[str, float]  # "front", "rear", "mean" → N per wheel
+
+    @property
+    def wheels(self) -> list[MagicFormula]:
+        """eq. 10's B, C, D, E per wheel (fl, fr, rl, rr) for the simulator; SHx/SVx are not in them."""
+        f, r = (MagicFormula(*map(float, c.coefficients)) for c in (self.front, self.rear))
+        return [f, f, r, r]
+
+    @property
+    def shifted(self) -> bool:
+        """True when a .tir's SHx/SVx shifts are non-zero (the simulator drops them)."""
+        return any("shifted" in c.peak_method for c in (self.front, self.rear, self.mean))
+
+    @property
+    def warnings(self) -> list[str]:
+        """The curves' own warnings (no peak, extrapolated, implausible), each once."""
+        return list(dict.fromkeys(w for c in (self.front, self.rear, self.mean) for w in c.extras.get("warnings", [])))
+
+    def shift_note(self) -> str | None:
+        """What dropping SHx/SVx does to κ*, μ* at the mean load (None without shifts)."""
+        if not self.shifted:
+            return None
+        mf = self.wheels_mean
+        return (f"the .tir's SHx/SVx shifts are dropped: the simulator uses eq. 10's B, C, D, E only (at the mean "
+                f"wheel load κ* {mf.kappa_peak:.4g}, μ* {mf.mu_peak:.4g} without them, {self.mean.kappa_peak:.4g}, "
+                f"{self.mean.mu_peak:.4g} with them)")
+
+    @property
+    def wheels_mean(self) -> MagicFormula:
+        """eq. 10's B, C, D, E at the mean wheel load."""
+        return MagicFormula(*map(float, self.mean.coefficients))
+
+
+def machine_wheel_loads(machine: Any) -> dict[str, float]:
+    """Static wheel loads of a MachineParams, N: front and rear (eqs. 3–4 at a = 0, no pile) and the mean m g / 4."""
+    from tcal.toolkit.params import G
+    from tcal.toolkit.vehicle import static_axle_loads
+
+    c = machine.chassis
+    front, rear = static_axle_loads(c.mass, G, c.cg_to_front, c.cg_to_rear, 0.0, 0.0)
+    return {"front": float(front), "rear": float(rear), "mean": float(c.mass * G / 4.0)}
+
+
+def tire_at_machine(tire: str | os.PathLike[str] | Callable[[float | None], TireCurve], machine: Any,
+                    surface: str | None = None) -> MachineTire:
+    """A --tire (path, or a `tire_model`) at a machine's static wheel loads (`machine_wheel_loads`): the one
+    place `validate` and `replay` turn a tyre file into the simulator's per-wheel surfaces."""
+    model = tire if callable(tire) else tire_model(tire, surface)
+    loads = machine_wheel_loads(machine)
+    curves = {axle: model(fz) for axle, fz in loads.items()}
+    return MachineTire(front=curves["front"], rear=curves["rear"], mean=curves["mean"], loads=loads)
 
 
 # ----------------------------------------------------------------------------------------------- data

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from tcal.toolkit.errors import TcalError
-from tcal.toolkit.params import G, MachineParams, resolve_key
-from tcal.toolkit.vehicle import WHEELS, static_axle_loads
+from tcal.toolkit.params import MachineParams, resolve_key
+from tcal.toolkit.vehicle import WHEELS
 
 SPEED_CHANNELS = ("vehicle_speed",) + tuple(f"wheel_speed_{w}" for w in WHEELS)
 UNITS = {"vehicle_speed": "m/s", **{f"wheel_speed_{w}": "rad/s" for w in WHEELS}}
@@ -194,25 +194,23 @@ def tire_surfaces(tire: str | os.PathLike[str] | None, machine: MachineParams, s
     """
     from tcal.toolkit.tire import HIGH_MU
 
-    c = machine.chassis
-    loads = dict(zip(("front", "rear"), static_axle_loads(c.mass, G, c.cg_to_front, c.cg_to_rear, 0.0, 0.0),
-                     strict=True))  # eqs. 3–4 at a = 0, no pile
-    shifted = False
+    from .tire_io import machine_wheel_loads, tire_at_machine
+
+    loads = machine_wheel_loads(machine)
+    note = None
     if tire is None:
         front = rear = HIGH_MU
         source = "default: HIGH_MU (the high-μ reference surface; no --tire given)"
     else:
-        from .tire_io import load_tire
-
-        curves = [load_tire(tire, fz=loads[axle], surface=surface) for axle in ("front", "rear")]
-        front, rear = (c.coefficients for c in curves)
-        shifted = any("shifted" in c.peak_method for c in curves)
+        at = tire_at_machine(tire, machine, surface)
+        front, _, rear, _ = at.wheels
+        note = at.shift_note()
         source = os.fspath(tire)
     surf = np.array([[s.B, s.C, s.D, s.E] for s in (front, front, rear, rear)], dtype=float)
     coeffs = {axle: {**{k: float(getattr(s, k)) for k in "BCDE"}, "fz_N": loads[axle]}
               for axle, s in (("front", front), ("rear", rear))}
-    if shifted:
-        coeffs["note"] = "the .tir's SHx/SVx shifts are dropped: the simulator uses eq. 10's B, C, D, E only"
+    if note:
+        coeffs["note"] = note
     return surf, source, coeffs
 
 

@@ -105,11 +105,26 @@ class SurfaceEstimate:
     n: int | None = None
     inflation: float = 1.0
     warnings: list[str] = field(default_factory=list)  # a --tire's own (a κ* or load outside its valid range)
+    # --tire only: eq. 10 per wheel (fl, fr, rl, rr) at the machine's static wheel loads, what the report says
+    # about the axles, the file's own ci95 (a FIT.json's; None for a .tir), notes and the parsed tyre
+    wheels: list[MagicFormula] | None = None
+    axles: dict[str, Any] | None = None
+    tire_ci95: dict[str, Any] | None = None
+    notes: list[str] = field(default_factory=list)
+    model: Any = field(default=None, repr=False)
+
+    @property
+    def sim(self) -> MagicFormula | list[MagicFormula]:
+        """What the simulator gets (`surfaces_array`): the per-wheel curves of a --tire, else the one surface."""
+        return self.wheels if self.wheels is not None else self.nominal
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {**self.nominal.to_dict(), "kappa_peak": self.nominal.kappa_peak,
                              "mu_peak": self.nominal.mu_peak}
-        if self.ci95:
+        if self.source != "log":  # contract §5: pushes[].surface.ci95 — the FIT.json's, null for a .tir
+            d["ci95"] = self.tire_ci95
+            d.update(self.axles or {})
+        elif self.ci95:
             d["ci95"] = self.ci95
         if self.n is not None:
             d.update({"rmse": self.rmse, "r2": self.r2, "n": self.n, "ci_inflation": self.inflation})
@@ -190,15 +205,38 @@ def ground_speed(sig, omega: np.ndarray, accel: np.ndarray | None, torque: np.nd
     return SpeedSource(e.speed, e.speed_std, True, e)
 
 
-def surface_from_tire(path: str, surface: str | None = None) -> SurfaceEstimate:
-    """`--tire FIT.json|FIT.tir` (`--surface NAME`: one of a FIT.json's several fits): the given curve, no
-    interval from the surface."""
-    from tcal.fit.tire_io import load_tire, require_traction_peak
+def surface_from_tire(path: str, surface: str | None = None, machine: MachineParams | None = None,
+                      model: Any = None) -> SurfaceEstimate:
+    """`--tire FIT.json|FIT.tir` (`--surface NAME`: one of a FIT.json's several fits) at the machine's static
+    wheel loads (tcal.fit.tire_io.tire_at_machine, as `tcal validate`; the reference machine when None): the
+    simulator gets each axle's curve, the report the curve at the mean wheel load m g / 4. No draws: the gain's
+    interval has no surface part. A curve without a traction-side peak at any of these loads is refused.
+    `model`: an already parsed `tire_model` of `path` (the ±1σ machines re-evaluate it at their loads)."""
+    from tcal.fit.tire_io import require_traction_peak, tire_at_machine, tire_model
 
-    curve = require_traction_peak(load_tire(path, surface=surface))
-    B, C, D, E = (float(x) for x in curve.coefficients)
-    warns = [f"--tire {path}: {w}" for w in curve.extras.get("warnings", [])]
-    return SurfaceEstimate(MagicFormula(B, C, D, E), [], str(path), warnings=warns)
+    model = model if model is not None else tire_model(path, surface)
+    at = tire_at_machine(model, machine if machine is not None else MachineParams())
+    for curve in (at.front, at.rear, at.mean):
+        require_traction_peak(curve)
+    warns = [f"--tire {path}: {w}" for w in at.warnings]
+    notes = [f"--tire {path}: {n}" for n in [at.shift_note()] if n]
+    ci95 = at.mean.extras.get("fit_ci95")  # a FIT.json's own intervals; a .tir has none
+    ci_source = "the FIT.json's own 95 % intervals" if ci95 is not None else "none: a .tir has no intervals"
+    extra: dict[str, Any] = {}
+    if ci95 is not None and at.mean.extras.get("load_model") == "mf61":
+        # they hold at the fit's FNOMIN only; the file has no covariance to carry them to the machine's loads
+        fnomin = at.mean.extras.get("fnomin")
+        extra["ci95_at_fnomin"], ci95 = ci95, None
+        ci_source = (f"none at the machine's loads: the FIT.json's intervals hold at its FNOMIN = {fnomin:.6g} N "
+                     "(ci95_at_fnomin) and it has no covariance to carry them to other loads")
+    axles = {"fz_N": at.loads["mean"], "load_basis": "static wheel loads (eqs. 3–4 at a = 0, no pile); headline at "
+             "the mean wheel load m g / 4, the simulator uses each axle's curve",
+             **{axle: {**mf.to_dict(), "kappa_peak": mf.kappa_peak, "mu_peak": mf.mu_peak, "fz_N": at.loads[axle]}
+                for axle, mf in (("front", at.wheels[0]), ("rear", at.wheels[2]))}}
+    axles = {"ci95_source": ci_source + "; the tyre's own uncertainty is not part of traction_gain_ci95", **extra,
+             **axles}
+    return SurfaceEstimate(at.wheels_mean, [], str(path), warnings=warns, wheels=at.wheels, axles=axles,
+                           tire_ci95=ci95, notes=notes, model=model)
 
 
 @dataclass
@@ -358,6 +396,7 @@ class _Identified:
     surface: MagicFormula | None
     drive: DriveCurve
     pile: PileFit
+    wheels: list[MagicFormula] | None = None  # --tire: the curves at this machine's wheel loads (fl, fr, rl, rr)
 
 
 def _identify(log: _Log, machine: MachineParams, push: PushPhase | None, near: tuple[float, float] | None,
@@ -638,7 +677,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         machine = load_machine(reference_file("machine", log_path, machine))
     cal_obj = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement)
     if tire is not None:
-        surface_from_tire(tire, surface)  # a --tire without a traction-side peak is refused before any work
+        surface_from_tire(tire, surface, machine)  # a --tire without a traction-side peak is refused before any work
     full = replay_signals(log_path, dbc, mapping)
     coarse = coarse_pushes(full, cal_obj, source=src)
     if push_index is not None:
@@ -714,11 +753,12 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         base = _identify(log, machine, push, None, fit=False)
         surface = identify_surface(base.meas.kappa_mean[sl], base.meas.mu[sl], rng=rng, label=src)
     else:
-        surface = surface_from_tire(tire, tire_surface)
+        surface = surface_from_tire(tire, tire_surface, machine)
     meas, drive, pile = base.meas, base.drive, base.pile
     base.surface = surface.nominal
     if tire is not None:
         warnings += surface.warnings
+        notes += surface.notes
         mu_log = float(np.nanpercentile(meas.mu[sl], 95))
         if mu_log > 1.1 * surface.nominal.mu_peak:  # the log reached friction the given curve does not have
             warnings.append(f"the log's friction during the push (μ = ΣF_x/ΣF_z up to {mu_log:.2f}) is above the "
@@ -747,7 +787,10 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
             perturbed.append(("ground_speed", sign, _identify(log_s, machine, push, None, fit=tire is None,
                                                               theta0=theta_nom)))
     for _, _, ident in perturbed:
-        if ident.surface is None:
+        if tire is not None:  # the tyre at this machine's wheel loads (a ±1σ mass moves them)
+            at = surface_from_tire(tire, tire_surface, ident.machine, model=surface.model)
+            ident.surface, ident.wheels = at.nominal, at.wheels
+        elif ident.surface is None:
             ident.surface = surface.nominal
     step(1)
 
@@ -787,20 +830,20 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
                                         ch.cg_to_rear), axis=1)
     engine_ratio = None if drive.engine_ref is None else np.interp(grid, t, log.engine / drive.engine_ref)
 
-    def inputs(surfs: list[MagicFormula], kappa0: np.ndarray, torques: np.ndarray | None) -> SimInputs:
+    def inputs(surfs: list[Any], kappa0: np.ndarray, torques: np.ndarray | None) -> SimInputs:
         return SimInputs(surfaces=np.stack([surfaces_array(s) for s in surfs]), v0=v_x[i_s],
                          pile_x=max(pile_x, 0.0), omega0=omega0, kappa0=kappa0,
                          torque=None if torques is None else np.stack([np.interp(grid, t, q) for q in torques]),
                          foot=np.interp(grid, t, foot), fz_extra=dfz, engine_ratio=engine_ratio)
 
     k0_nom = kappa_start(meas)
-    open_loop = simulate(m_sim, Controller(False, setpoint0, pid), inputs([surface.nominal], k0_nom, torque[None]),
+    open_loop = simulate(m_sim, Controller(False, setpoint0, pid), inputs([surface.sim], k0_nom, torque[None]),
                          duration, cfg)
     step(1)
     # one batch: the fitted surface, its draws, and the ±1σ machines (each with its own surface and curves)
     rows_m = [m_sim] * (1 + len(surface.draws)) + [_sim_machine(i.machine, i.drive if drive.identified else drive,
                                                                   i.pile) for _, _, i in perturbed]
-    surfs = [surface.nominal, *surface.draws] + [i.surface for _, _, i in perturbed]
+    surfs = [surface.sim, *surface.draws] + [i.wheels or i.surface for _, _, i in perturbed]
     kap0 = np.stack([k0_nom] * (1 + len(surface.draws)) + [kappa_start(i.meas) for _, _, i in perturbed])
     torques = None if drive.identified else np.stack([torque] * (1 + len(surface.draws))
                                                      + [torque * i.torque_scale for _, _, i in perturbed])
