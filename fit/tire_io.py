@@ -396,8 +396,9 @@ class MachineTire:
 
     @property
     def warnings(self) -> list[str]:
-        """The curves' own warnings (no peak, extrapolated, implausible), each once."""
-        return list(dict.fromkeys(w for c in (self.front, self.rear, self.mean) for w in c.extras.get("warnings", [])))
+        """The axles' curves' own warnings (no peak, extrapolated, implausible), each once (the mean wheel load lies
+        between the axles', so its curve adds nothing)."""
+        return list(dict.fromkeys(w for c in (self.front, self.rear) for w in c.extras.get("warnings", [])))
 
     def shift_note(self) -> str | None:
         """What dropping SHx/SVx does to κ*, μ* at the mean load (None without shifts)."""
@@ -809,11 +810,13 @@ def _safe(name: str) -> str:
 
 
 def tire_info(path: str | os.PathLike[str], fz: float | None = None, surface: str | None = None) -> dict[str, Any]:
-    """`tcal tire-info`: fz, B, C, D, E, kappa_peak, mu_peak, mf_version (+ peak method, shifts) at a load."""
+    """`tcal tire-info`: fz, B, C, D, E, kappa_peak, mu_peak, mf_version (+ peak method, shifts) at a load, and
+    `warnings` (a list, empty when there is nothing to say)."""
     curve = load_tire(path, fz=fz, surface=surface)
     b, c, d, e = curve.coefficients
     out: dict[str, Any] = {"fz": curve.fz, "B": b, "C": c, "D": d, "E": e, "kappa_peak": curve.kappa_peak,
                            "mu_peak": curve.mu_peak, "mf_version": curve.mf_version,
                            "peak_method": curve.peak_method, "source": curve.source}
     out.update(curve.extras)
+    out["warnings"] = list(curve.extras.get("warnings", []))  # always a list (contract: every command's JSON)
     return out
