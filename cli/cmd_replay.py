@@ -11,6 +11,14 @@ from . import common
 from .common import config_defaults, emit, info, json_option, log_options, progress, to_json
 
 
+def _kappa_ci(s: dict) -> str:
+    """' (lo … hi)' of the surface's κ* interval when it has a finite one (a --tire .tir has none: null)."""
+    ci = (s.get("ci95") or {}).get("kappa_peak")
+    if not ci or any(v is None for v in ci):
+        return ""
+    return f" ({ci[0]:.3f} … {ci[1]:.3f})"
+
+
 def _human(d: dict) -> str:
     s = d["surface"]
     lo, hi = d["traction_gain_ci95"]
@@ -20,9 +28,10 @@ def _human(d: dict) -> str:
         f"push                    {d['push']['t_start_s']:.2f} – {d['push']['t_end_s']:.2f} s "
         f"({d['push']['duration_s']:.1f} s)",
         f"surface                 B {s['B']:.3f}  C {s['C']:.3f}  D {s['D']:.3f}  E {s['E']:.3f}"
-        f"   κ* {s['kappa_peak']:.3f}" + (f" ({s['ci95']['kappa_peak'][0]:.3f} … {s['ci95']['kappa_peak'][1]:.3f})"
-                                         if "ci95" in s else "") + f"  μ* {s['mu_peak']:.3f}"
-        f"   (from {d['tire_source']})",
+        f"   κ* {s['kappa_peak']:.3f}" + _kappa_ci(s) + f"  μ* {s['mu_peak']:.3f}"
+        f"   (from {d['tire_source']}" + (f", at the mean wheel load {s['fz_N'] / 1e3:.2f} kN; front κ* "
+                                         f"{s['front']['kappa_peak']:.3f}, rear {s['rear']['kappa_peak']:.3f}"
+                                         if "front" in s else "") + ")",
         f"baseline ΣF_x (log)     {d['baseline_force_N'] / 1e3:8.2f} kN   (last {d['force_window_s']:g} s of the push)",
         f"predicted ΣF_x          {d['predicted_force_N'] / 1e3:8.2f} kN   (PID + {d['es_mode']} ES)",
         f"traction gain           {d['traction_gain']:+.1%}   (95 % interval {lo:+.1%} … {hi:+.1%})",

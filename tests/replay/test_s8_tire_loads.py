@@ -73,6 +73,11 @@ def test_replay_tire_is_evaluated_at_each_axles_wheel_load(tmp_path, monkeypatch
     assert "ci95" in s and s["ci95"] is None and s["ci95_at_fnomin"] == CI95
     assert report.uncertainty_budget["kappa_peak_1sigma"]["mass"] > 0  # the tyre's load sensitivity
     assert not any("extrapolated" in w for w in report.warnings)
+    # the human summary copes with a null ci95 and names the load basis
+    from tcal.cli.cmd_replay import _human
+
+    text = _human(report.to_dict())
+    assert "at the mean wheel load" in text and "front κ*" in text
 
 
 def test_surface_ci95_is_the_fit_jsons_or_null_for_a_tir(tmp_path):
