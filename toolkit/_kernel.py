@@ -411,8 +411,13 @@ def step_loop(P, CTL, SURF, omega0, kappa0, torque, foot, engine, fz_extra, torq
                 if fz[i] < 0.0:
                     lifted = True
             if lifted:
+                # an axle leaves the ground (a hard pile impact, the bucket carrying the front): it carries nothing and
+                # the other axle the whole vertical load Σ F_z,0 = m g + the implement's (load transfer is internal),
+                # so Σ F_z stays balanced; the pitch motion itself is not modelled (docs/model.md)
+                total = max(fz0[0] + fz0[1] + fz0[2] + fz0[3], 0.0)
+                front_up = fz[0] < 0.0 or fz[1] < 0.0
                 for i in range(4):
-                    fz[i] = max(fz[i], 0.0)
+                    fz[i] = 0.0 if (i < 2) == front_up else 0.5 * total
                 sfx = 0.0
                 for i in range(4):
                     sfx += mu[i] * fz[i]

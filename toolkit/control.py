@@ -274,6 +274,12 @@ class Controller:
     es: ESParams = ESParams(mode="off")
     feedback: FeedbackParams = FeedbackParams()
 
+    def __post_init__(self) -> None:
+        es = self.es
+        if self.tc_on and es.mode != "off" and not es.lower <= self.setpoint <= es.upper:
+            raise TcalError(f"the ES start setpoint κ0 = {self.setpoint:g} is outside the ES bounds [lower, upper] = "
+                            f"[{es.lower:g}, {es.upper:g}]: κ̂ would start where the ES may never be")
+
 
 NO_TC = Controller(tc_on=False)
 

@@ -213,6 +213,7 @@ PLAUSIBLE: dict[str, tuple[float, float]] = {
     "brake": (0.3, 15.0),  # a wheel's brake capacity k_b p_max over its stall drive torque R T_stall / 4 (0.9–1.6)
     "speed": (0.2, 10.0),  # m/s, unloaded speed free_speed · r_d / R (family 0.9–1.6)
     "pile": (0.01, 5.0),  # m, pile indentation m g / k_p under a force of the machine's weight (0.27–0.6)
+    "pile_damping": (0.0, 10.0),  # damping ratio c_p / (2 √(k_p m)) of the chassis on the pile (0.24–0.3)
     "inertia": (0.005, 1.0),  # I_w over the wheel's share of the chassis m r_d² / 4 (0.04–0.09)
     "relaxation": (0.05, 10.0),  # relaxation length B over r_d (0.45–0.9)
     "brake_lag": (0.0, 0.5),  # s, brake valve + line time constant (0.03–0.07)
@@ -254,6 +255,8 @@ def plausibility(m: MachineParams) -> list[str]:
     if p.stiffness > 0.0:
         ratios["pile"] = (weight / p.stiffness, "pile indentation under a force of the machine's weight, "
                           "m g / [pile] stiffness", "", " m")
+        ratios["pile_damping"] = (p.damping / (2.0 * math.sqrt(p.stiffness * c.mass)),
+                                  "the pile contact's damping ratio [pile] damping / (2 √(stiffness × mass))", "", "")
     out = []
     for key, (value, what, why, unit) in ratios.items():
         lo, hi = PLAUSIBLE[key]

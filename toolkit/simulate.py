@@ -24,7 +24,7 @@ from .errors import TcalError
 from .params import G, MachineParams
 from .simulate_layout import NREC, REC, REC_NAMES
 from .tire import MagicFormula
-from .vehicle import WHEELS, twist_mode
+from .vehicle import WHEELS, pile_mode, twist_mode, wheel_tyre_mode
 
 __all__ = ["NREC", "REC", "REC_NAMES", "SimConfig", "SimInputs", "SimResult", "simulate", "surfaces_array"]
 
@@ -173,36 +173,64 @@ def _series(a: np.ndarray | None, S: int, n_steps: int, what: str) -> np.ndarray
 
 #: semi-implicit Euler on θ̈ + a θ̇ + b θ = 0 is stable for b h² + 2 a h < 4 (and a h < 2); the step keeps this
 #: share of that bound. Up to 0.98 of it the reference push's ΣF_x and κ̂ agree with a 0.1 ms run to 0.002 % and
-#: 0.0004 (measured, docs/model.md), so the margin is for the modes the free twist mode leaves out (tyres)
+#: 0.0004 (measured, docs/model.md), so the margin is for the couplings each single mode leaves out
 STABILITY_MARGIN = 0.9
 MAX_SUBSTEPS = 256  # beyond: the machine file is refused (a 10 s push would take minutes)
 
 
-def stable_step(m: MachineParams) -> float:
-    """The largest step (s) at which the integrator keeps `m`'s shaft-twist mode (`vehicle.twist_mode`) stable
-    with STABILITY_MARGIN: the positive root h of b h² + 2 a h = 4·margin."""
-    a, b = twist_mode(m.driveline.diff_ratio, m.wheel.inertia, m.driveline.shaft_stiffness,
-                      m.driveline.shaft_damping)
-    lim = 4.0 * STABILITY_MARGIN
+def _damped_step(a: float, b: float, lim: float) -> float:
+    """The positive root h of b h² + 2 a h = lim (inf for a mode with a = b = 0)."""
     if b <= 0.0:
-        return lim / (2.0 * a) if a > 0.0 else np.inf
+        return lim / (2.0 * a) if a > 0.0 else float(np.inf)
     return float((-a + np.sqrt(a * a + b * lim)) / b)
 
 
-def substeps(machines: Sequence[MachineParams], dt: float) -> int:
-    """How many steps of dt/n the batch needs so that every machine's twist mode is integrated stably (1 for the
-    reference machine and the scaled family at 1 ms). TcalError naming the machine's keys when n would exceed
-    MAX_SUBSTEPS."""
+def step_limits(m: MachineParams, surfaces: np.ndarray | None = None) -> dict[str, float]:
+    """The largest step (s) per mode at which the semi-implicit Euler step integrates it with STABILITY_MARGIN:
+    - "twist": the shaft-twist mode (`vehicle.twist_mode`), b h² + 2 a h ≤ 4·margin;
+    - "pile": the chassis on the pile (`vehicle.pile_mode`): also a h ≤ margin, since beyond a h = 1 the explicit
+      damping term reverses the chassis speed every step (a rebound off the pile, chatter);
+    - "tyre" (with `surfaces`, (4, 4) B, C, D, E per wheel): the wheel–tyre mode (`vehicle.wheel_tyre_mode`) at
+      half the machine's weight on a wheel (the most a wheel carries under full load transfer) and the steepest
+      wheel's μ'(0) = B C D: ω_n h ≤ 2·margin.
+    """
+    w, d, c, p = m.wheel, m.driveline, m.chassis, m.pile
+    lim = 4.0 * STABILITY_MARGIN
+    out = {"twist": _damped_step(*twist_mode(d.diff_ratio, w.inertia, d.shaft_stiffness, d.shaft_damping), lim)}
+    a, b = pile_mode(c.mass, p.stiffness, p.damping)
+    out["pile"] = min(_damped_step(a, b, lim), STABILITY_MARGIN / a if a > 0 else float(np.inf))
+    if surfaces is not None:
+        mu0 = float(np.max(np.abs(surfaces[:, 0] * surfaces[:, 1] * surfaces[:, 2])))
+        w2 = wheel_tyre_mode(w.dynamic_radius, w.inertia, w.relaxation_length, 0.5 * c.mass * G, mu0)
+        out["tyre"] = 2.0 * STABILITY_MARGIN / np.sqrt(w2) if w2 > 0 else float(np.inf)
+    return out
+
+
+#: what each mode's error names (the machine file's keys that set it)
+MODE_KEYS = {"twist": "shaft-twist mode (eqs. 6–9: [driveline] shaft_stiffness, shaft_damping, diff_ratio, [wheel] "
+                      "inertia)",
+             "pile": "pile contact (eqs. 1, 5: [pile] stiffness, damping, [chassis] mass)",
+             "tyre": "wheel–tyre mode (eqs. 2, 13: [wheel] inertia, relaxation_length, dynamic_radius, and the "
+                     "surface's B·C·D)"}
+
+
+def stable_step(m: MachineParams, surfaces: np.ndarray | None = None) -> float:
+    """The largest step (s) at which every mode of `step_limits` is integrated with STABILITY_MARGIN."""
+    return min(step_limits(m, surfaces).values())
+
+
+def substeps(machines: Sequence[MachineParams], dt: float, surfaces: np.ndarray | None = None) -> int:
+    """How many steps of dt/n the machines need so that every mode (`step_limits`; the tyre mode with `surfaces`)
+    is integrated stably: 1 for the reference machine and the scaled 2–20 t family at 1 ms. TcalError naming the
+    mode and its keys when n would exceed MAX_SUBSTEPS."""
     n = 1
     for m in machines:
-        h = stable_step(m)
-        need = int(np.ceil(dt / h - 1e-9)) if np.isfinite(h) else 1
-        if need > MAX_SUBSTEPS:
-            raise TcalError(f"machine {m.name!r}: its shaft-twist mode (eqs. 6–9: [driveline] shaft_stiffness "
-                            f"{m.driveline.shaft_stiffness:g} N·m/rad, shaft_damping {m.driveline.shaft_damping:g} "
-                            f"N·m·s/rad through diff_ratio {m.driveline.diff_ratio:g} on [wheel] inertia "
-                            f"{m.wheel.inertia:g} kg·m²) needs a step below {h * 1e6:.2g} µs; check those values")
-        n = max(n, need)
+        for mode, h in step_limits(m, surfaces).items():
+            need = int(np.ceil(dt / h - 1e-9)) if np.isfinite(h) else 1
+            if need > MAX_SUBSTEPS:
+                raise TcalError(f"machine {m.name!r}: its {MODE_KEYS[mode]} needs a step below {h * 1e6:.2g} µs; "
+                                "check those values")
+            n = max(n, need)
     return n
 
 
@@ -261,8 +289,9 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     kappa0 = 0.0 if inputs.kappa0 is None else inputs.kappa0
     # each scenario runs on the sub-steps its own machine needs (> 1 only for a driveline the 1 ms step cannot
     # integrate), in groups, so a scenario's numbers never depend on what else is in its batch
-    n_of = np.broadcast_to(np.array([substeps([m], config.dt) for m in machines]), (S,))
-    full = {"P": P, "CTL": CTL, "surf": _own(inputs.surfaces, (S, 4, 4)), "w0": _own(omega0, (S, 4)),
+    surf = _own(inputs.surfaces, (S, 4, 4))
+    n_of = np.array([substeps([machines[s if len(machines) > 1 else 0]], config.dt, surf[s]) for s in range(S)])
+    full = {"P": P, "CTL": CTL, "surf": surf, "w0": _own(omega0, (S, 4)),
             "k0": _own(kappa0, (S, 4)), "torque": _series(inputs.torque, S, n_steps, "torque"),
             "foot": _series(inputs.foot, S, n_steps, "foot-brake"),
             "engine": _series(inputs.engine_ratio, S, n_steps, "engine-speed"),

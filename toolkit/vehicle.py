@@ -94,6 +94,18 @@ def twist_mode(r_diff, inertia, k_ds, c_ds):
     return c_ds * r_diff * r_diff / (2.0 * inertia), k_ds * r_diff * r_diff / (2.0 * inertia)
 
 
+def wheel_tyre_mode(radius, inertia, relaxation_length, f_z, slip_stiffness):
+    """Eqs. 2 and 12–13 linearised at standstill: I_w ω̇ = −r_d F_z μ'(0) κ with B κ̇ ≈ r_d ω gives an undamped
+    wheel–tyre mode of ω_n² = r_d² F_z μ'(0) / (I_w B) (rad²/s²); `slip_stiffness` μ'(0) = B·C·D of eq. 10."""
+    return radius * radius * f_z * slip_stiffness / (inertia * relaxation_length)
+
+
+def pile_mode(mass, k_p, c_p):
+    """Eqs. 1 and 5 linearised in contact: m ẍ = −k_p x − c_p ẋ, i.e. (a, b) = (c_p/m, k_p/m) of
+    ẍ + a ẋ + b x = 0."""
+    return c_p / mass, k_p / mass
+
+
 def wheel_drive_torque(r_diff, t_ds_axle):
     """Eq. 6: each wheel of an open-differential axle gets T = R_diff T_DS / 2 (N·m)."""
     return 0.5 * r_diff * t_ds_axle

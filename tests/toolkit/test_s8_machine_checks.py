@@ -58,6 +58,10 @@ def test_the_reference_and_the_family_need_no_substeps():
     machines = [REF] + [load_machine(p) for p in sorted(DATA.glob("machine_*.toml"))]
     machines += [c.machine for c in family_cases(200, seed=1)]
     assert substeps(machines, 1e-3) == 1
+    for c in family_cases(200, seed=1):  # with the tyre mode on each case's own surface
+        assert substeps([c.machine], 1e-3, surfaces_array(c.surface)) == 1
+    for name in ("paper-high-mu", "paper-low-mu"):
+        assert substeps([REF], 1e-3, surfaces_array(list(get_scenario(name).surfaces))) == 1
     assert stable_step(REF) < exact_bound(REF)  # the margin is on the safe side of the exact bound
 
 
@@ -67,7 +71,7 @@ def test_the_twist_mode_bound_is_where_the_kernel_diverges(monkeypatch):
     m = with_(REF, "driveline", shaft_damping=300.0)
     h = exact_bound(m)
     assert h < 1e-3  # the 1 ms step alone would diverge on this machine
-    monkeypatch.setattr(sim, "substeps", lambda machines, dt: 1)
+    monkeypatch.setattr(sim, "substeps", lambda machines, dt, surfaces=None: 1)
     ok = free_roll(m, 0.9 * h)
     assert np.isfinite(ok.rec).all()
     with pytest.raises(TcalError, match="diverged"):
@@ -106,6 +110,54 @@ def test_a_scenario_does_not_depend_on_its_batch():
     assert np.array_equal(both.rec[0], alone.rec[0])
 
 
+def test_a_stiff_pile_damping_is_substepped():
+    """c_p dt / m > 1 reverses the chassis speed every explicit step (a rebound off the pile, wrong forces: audit 10
+    item 3); sub-stepped, the push matches a 0.25 ms run and the machine never moves backwards."""
+    m = with_(REF, "pile", damping=8.0e6)
+    sc = get_scenario("paper-high-mu")
+    ctls = [Controller(False, 0.4), Controller(True, 0.4, PIDParams())]
+    coarse, fine = run_scenarios(m, sc, ctls, duration=4.0), run_scenarios(m, sc, ctls, SimConfig(dt=2.5e-4), 4.0)
+    assert min(coarse.meta["substeps"]) > 1
+    assert np.allclose(coarse.total_fx()[:, -100:].mean(axis=1), fine.total_fx()[:, -100:].mean(axis=1), rtol=2e-3)
+    assert coarse["v"].min() > -0.05
+
+
+def test_a_light_wheel_on_a_steep_tyre_is_substepped():
+    """The wheel–tyre mode ω_n² = r² F_z μ'(0)/(I_w B) beyond 2/h chattered at the step's Nyquist rate (audit 10
+    item 5); sub-stepped, the wheel speed is smooth at 1 ms resolution and the push matches a 0.25 ms run."""
+    from tcal.toolkit.es_tune import surface_from_peak
+
+    m = with_(with_(REF, "wheel", inertia=1.0, relaxation_length=0.03), "driveline", shaft_damping=12.0)
+    steep = surface_from_peak(0.12, 0.9, 0.9, 1.35)
+    inputs = SimInputs(surfaces=surfaces_array(steep), v0=1.0, pile_x=0.95)
+    ctl = Controller(True, 0.12, PIDParams())
+    coarse = simulate(m, ctl, inputs, 4.0, SimConfig(record_dt=1e-3))
+    fine = simulate(m, ctl, inputs, 4.0, SimConfig(dt=2.5e-4, record_dt=1e-3))
+    assert coarse.meta["substeps"][0] > 1
+    rough = np.sqrt(np.mean(np.diff(coarse.wheels("omega")[0, 1000:], 2, axis=0) ** 2))
+    assert rough < 0.05  # rad/s (it was 5.4 rad/s at one step per ms)
+    assert abs(coarse.total_fx()[0, -200:].mean() / fine.total_fx()[0, -200:].mean() - 1) < 0.01
+
+
+@pytest.mark.parametrize("v0,fv", [(12.0, 0.0), (1.0, -30.0e3)])
+def test_a_lifted_axle_keeps_the_vertical_balance(v0, fv):
+    """When an axle leaves the ground (a 12 m/s pile impact; the bucket carrying 30 kN of the weight on the
+    ground), Σ F_z = m g + F_v still holds at every step and the lifted axle carries nothing (audit 10 item 4: the
+    wheels carried up to 1.6 m g)."""
+    sc = get_scenario("paper-high-mu")
+    n = int(round(3.0 / 1e-3))
+    extra = np.zeros((n, 2))
+    extra[:, 0] = 0.5 * fv  # per front wheel: the implement's vertical force on the front axle
+    inputs = SimInputs(surfaces=surfaces_array(list(sc.surfaces)), v0=v0, pile_x=0.95,
+                       fz_extra=extra if fv else None)
+    r = simulate(REF, Controller(False, 0.4), inputs, 3.0, SimConfig(record_dt=1e-3))
+    fz = r.wheels("fz")[0]
+    weight = REF.chassis.mass * 9.81 + fv
+    assert (fz.min(axis=1) == 0.0).any()  # an axle was lifted at some step
+    assert np.allclose(fz.sum(axis=1), weight, rtol=1e-9)
+    assert fz.min() >= 0.0
+
+
 def test_a_driveline_beyond_any_reasonable_step_is_refused():
     m = with_(REF, "wheel", inertia=1e-4)
     with pytest.raises(TcalError, match=r"shaft-twist mode .*\[wheel\] inertia"):
@@ -123,6 +175,7 @@ def test_plausible_machines_give_no_warning():
 IMPLAUSIBLE = [
     ("pile", "stiffness", 1.0, "[pile] stiffness"),  # the pile would yield 35 km under the machine's weight
     ("pile", "stiffness", 1.0e9, "[pile] stiffness"),  # 35 µm
+    ("pile", "damping", 1.0e7, "[pile] damping"),  # kN·s/m typed as N·s/m
     ("brake", "torque_per_pressure", 1.0e-7, "brakes cannot hold a wheel"),  # k_b in N·m/bar read as N·m/Pa
     ("brake", "torque_per_pressure", 2.5e-2, "far too strong"),
     ("drive", "stall_torque", 9.0, "could not spin the wheels"),
@@ -154,7 +207,7 @@ def simulate_json(tmp_path, capsys, machine_toml: str) -> tuple[int, dict, str]:
 def test_simulate_passes_the_warning_on_and_still_computes(tmp_path, capsys):
     code, d, err = simulate_json(tmp_path, capsys, "[pile]\nstiffness = 1.0\n")
     assert code == 0
-    assert len(d["warnings"]) == 1 and "[pile] stiffness" in d["warnings"][0]
+    assert any("[pile] stiffness" in w for w in d["warnings"])
     assert "warning: machine file: " in err
 
 
@@ -170,3 +223,11 @@ def test_simulate_refuses_a_driveline_it_cannot_integrate(tmp_path, capsys):
     code, out, err = run_cli(["simulate", "--scenario", "paper-high-mu", "--machine", str(f)], capsys)
     assert code == 2 and out == ""
     assert len(err.strip().splitlines()) == 1 and "shaft-twist mode" in err
+
+
+def test_an_es_start_outside_its_bounds_is_refused():
+    """κ0 outside [lower, upper] was used unclipped until the first braking (audit 10 item 8)."""
+    with pytest.raises(TcalError, match=r"outside the ES bounds \[lower, upper\] = \[0.2, 0.3\]"):
+        Controller(True, 0.4, PIDParams(), ESParams(lower=0.2, upper=0.3))
+    Controller(True, 0.25, PIDParams(), ESParams(lower=0.2, upper=0.3))
+    Controller(True, 1.2, PIDParams())  # without ES the fixed setpoint has no such bounds
