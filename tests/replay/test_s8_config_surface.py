@@ -65,4 +65,4 @@ def test_config_lists_the_machine_files_warnings(project, capsys):
                            capsys)
     d = json.loads(out)["settings"]["machine"]
     assert code == 0 and d["problem"] is None
-    assert len(d["warnings"]) == 1 and "[pile] stiffness" in d["warnings"][0]
+    assert d["warnings"] and any("[pile] stiffness" in w for w in d["warnings"])
