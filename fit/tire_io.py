@@ -709,11 +709,15 @@ def _check_plan(plan: list[tuple[Path, str, str | None]], data_path: str | os.Pa
 
 
 def _fit_warnings(d: dict[str, Any]) -> list[str]:
+    """A fit's caveats: parameters at a bound, a peak outside the data, else a κ*/μ* no tyre has (the same
+    `peak_plausibility` warning as when the FIT.json is loaded)."""
     out = []
     if d.get("at_bound"):
         out.append(f"{', '.join(d['at_bound'])} at a bound; intervals unreliable")
     if d.get("peak_in_data") is False:
         out.append(str(d["peak_note"]))
+    elif d.get("kappa_peak") is not None and d.get("mu_peak") is not None:
+        out += peak_plausibility(float(d["kappa_peak"]), float(d["mu_peak"]))
     return out
 
 

@@ -330,3 +330,11 @@ def test_a_damaged_table_is_read_or_refused_with_one_tcal_error(tmp_path, head, 
         assert str(f) in str(exc) and "\n" not in str(exc)
     else:
         assert data.kappa.size == data.mu.size > 0 and np.all(np.isfinite(data.mu))
+
+
+def test_an_implausible_fitted_peak_is_a_warning(tmp_path):
+    """μ* = 0.04 passes the unit checks (|μ| reaches 0.04 > 0.03) but no tyre peaks that low: a warning, as on load."""
+    curve(D=0.04).to_csv(tmp_path / "t.csv", index=False)
+    res = fit_tire_file(tmp_path / "t.csv")
+    assert res["mu_peak"] == pytest.approx(0.04, rel=0.03)
+    assert any(w.startswith("μ* = 0.04") and "implausible" in w for w in res["warnings"])
