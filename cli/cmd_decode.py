@@ -86,15 +86,15 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
         raise click.UsageError("missing LOG (or use --list)")
     if output is None:
         raise click.UsageError("missing -o OUT.parquet|OUT.csv")
-    from tcal.toolkit.io.decode import decode_to_file
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.io.decode import decode_to_file, table_outputs
+    from tcal.toolkit.outputs import check_outputs, commit_pending
 
     if all_signals and mapping is not None:  # a mapping from tcal.toml does not apply to --all-signals
         src = click.get_current_context().get_parameter_source("mapping")
         if src is not click.core.ParameterSource.COMMANDLINE:
             mapping = None
 
-    check_outputs([(output, (".parquet", ".csv"), "output table")], inputs=[log, dbc, mapping, machine])
+    written = check_outputs(table_outputs(output), inputs=[log, dbc, mapping, machine])  # the CSV's sidecar too
     opts = dict(rate=rate, start=start, stop=stop, tz=tz, fmt=fmt, keep_going=keep_going, allow_empty=allow_empty)
     with progress("decoding", None, enabled=not as_json):
         if speed_estimate:
@@ -105,7 +105,8 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
         else:
             result = decode_to_file(log, output, dbc, mapping, **opts, all_signals=all_signals,
                                     absolute_time=absolute_time)
-    info(f"wrote {result['output']}")
+    commit_pending()  # every output is on disk (or none, and this is the one error) before anything is reported
+    info("wrote " + " and ".join(str(p) for p in written if p.exists()))
     for n in result["notes"]:
         info(f"note: {n}")
     emit(result, as_json, _human)

@@ -69,7 +69,8 @@ def calibrate_force(cal_log: str, output: str, dbc: str | None, mapping: str | N
 @click.option("--cal", "cal", type=click.Path(dir_okay=False),
               help="CAL.json from calibrate-force (required here or as `cal` in tcal.toml).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="OUT.csv: time, push_force, push_force_std (s, N, N).")
+              help="OUT.csv: time, push_force, push_force_std (s, N, N); units and start time in "
+                   "OUT.csv-metadata.json.")
 @click.option("--smooth", is_flag=True, help="Offline: Rauch–Tung–Striebel smoothing instead of the causal filter.")
 @log_options
 @json_option
@@ -88,15 +89,19 @@ def estimate_force(log: str, cal: str, output: str, smooth: bool, dbc: str | Non
       tcal estimate-force run.parquet --cal cal.json --smooth -o force.csv --json
     """
     from tcal.estimators.force import run_estimate_force
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.io.decode import table_outputs
+    from tcal.toolkit.outputs import check_outputs, commit_pending
 
     if cal is None:
         raise click.UsageError("missing --cal CAL.json (or `cal` in the log's tcal.toml)")
 
-    check_outputs([(output, (".csv",), "force table")], inputs=[log, cal, dbc, mapping, machine])
+    written = check_outputs(table_outputs(output, "force table", (".csv",)), inputs=[log, cal, dbc, mapping, machine])
     with progress("estimating push force", None, enabled=not as_json):
         result = run_estimate_force(log, cal, output, smooth=smooth, dbc=dbc, mapping=mapping, machine=machine)
+    commit_pending()  # the table and its sidecar are on disk (or neither, and this is the one error)
     for w in result.get("warnings", []):
         info(f"warning: {w}")
-    info(f"wrote {result['output']}")
+    info("wrote " + " and ".join(str(p) for p in written))
+    for n in result.get("notes", []):
+        info(f"note: {n}")
     emit(result, as_json, _human_est)

@@ -37,6 +37,13 @@ if TYPE_CHECKING:
     from tcal.toolkit.params import MachineParams
 
 OUT_OF_RANGE_WARN = 0.05  # warn when more than this fraction of samples leaves the calibrated range
+#: a push force beyond this many times the machine's weight m g is impossible: no tyre's friction is that high
+#: (μ_max ≈ 1 on dry rock; 1.5 leaves room for a heavy payload on a light chassis)
+MAX_PUSH_WEIGHTS = 1.5
+#: a push force further outside the calibration run's push_force range than this many range widths
+PUSH_RANGE_WIDTHS = 1.0
+#: the boom and bucket cylinders hold the implement's weight: pressures that never exceed this are in another unit
+MIN_PRESSURE_PEAK_PA = 5e4
 
 
 @dataclass
@@ -149,6 +156,37 @@ def range_warnings(cal: ForceCalibration, sig: dict[str, np.ndarray], implement:
     return out
 
 
+def plausibility_warnings(est: ForceEstimate, cal: ForceCalibration, machine: MachineParams,
+                          pressure_peak: float | None = None) -> list[str]:
+    """Warnings for a push force no machine can produce: |F_p| above MAX_PUSH_WEIGHTS · m g (the wheels cannot
+    push harder than friction allows), or far (PUSH_RANGE_WIDTHS range widths) outside the push_force range of
+    the calibration run — typically pressures in another unit, or a calibration for another machine; and for
+    cylinder pressures that never reach MIN_PRESSURE_PEAK_PA (`pressure_peak`: their largest sample, Pa)."""
+    from tcal.toolkit.params import G
+
+    out = []
+    if pressure_peak is not None and 0 < pressure_peak < MIN_PRESSURE_PEAK_PA:
+        out.append(f"the cylinder pressures peak at {pressure_peak:.4g} Pa ({pressure_peak / 1e5:.3g} bar): a loaded "
+                   "hydraulic cylinder holds far more; pressures in bar (or MPa) read as Pa?")
+    f = est.push_force[np.isfinite(est.push_force)]
+    if not f.size:
+        return out
+    peak = float(f[np.argmax(np.abs(f))])
+    weight = machine.chassis.mass * G
+    if abs(peak) > MAX_PUSH_WEIGHTS * weight:
+        out.append(f"push force reaches {peak:.4g} N = {abs(peak) / weight:.3g} × the machine's weight m g "
+                   f"({weight:.4g} N): physically impossible (above {MAX_PUSH_WEIGHTS:g} m g); pressures in another "
+                   "unit, or a calibration for another machine?")
+    if "push_force" in cal.ranges:
+        lo, hi = cal.ranges["push_force"]
+        pad = PUSH_RANGE_WIDTHS * max(hi - lo, 0.0)
+        outside = (f < lo - pad) | (f > hi + pad)
+        if outside.mean() > OUT_OF_RANGE_WARN:
+            out.append(f"push force lies far outside the calibrated push_force range [{lo:.4g}, {hi:.4g}] N in "
+                       f"{100 * outside.mean():.0f} % of samples (seen {f.min():.4g}..{f.max():.4g} N)")
+    return out
+
+
 def static_estimate(signals: pd.DataFrame, cal: ForceCalibration, *, source: str = "<signals>"
                     ) -> tuple[np.ndarray, np.ndarray]:
     """(time, unfiltered calibrated F_p) — cheap: no Kalman filter; used to locate pushes in long logs."""
@@ -212,19 +250,34 @@ def es_objective(cal: ForceCalibration, machine: MachineParams) -> dict[str, Any
             "settling_noise": SETTLING_NOISE, "settles": bool(fb.noise <= SETTLING_NOISE)}
 
 
+#: units of the force table's columns (its Parquet field metadata / CSV sidecar, as `tcal decode` writes them)
+FORCE_TABLE_UNITS = {"time": "s", "push_force": "N", "push_force_std": "N"}
+
+
 def run_estimate_force(log_path: str | os.PathLike[str], cal_path: str | os.PathLike[str],
                        out_path: str | os.PathLike[str], *, smooth: bool = False, dbc: str | None = None,
                        mapping: str | None = None, machine: str | None = None) -> dict[str, Any]:
-    """`tcal estimate-force`: check the calibration is for this machine, estimate, write OUT.csv atomically."""
-    from tcal.toolkit.atomic import atomic_path
+    """`tcal estimate-force`: check the calibration is for this machine, estimate, write OUT.csv atomically.
+
+    The table is written as `tcal decode` writes its own (`write_signals`): a CSV gets the sidecar
+    `OUT.csv-metadata.json` with the column units and the log's absolute start time (when it records one).
+    """
+    from tcal.toolkit.io.decode import table_outputs, write_signals
+    from tcal.toolkit.io.info import iso_utc
     from tcal.toolkit.io.load import load_log
     from tcal.toolkit.io.reference import reference_file
+    from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import load_machine
 
+    inputs = (log_path, cal_path, dbc, mapping, machine)
+    check_outputs(table_outputs(out_path, "force table"), inputs=inputs)
     m = load_machine(reference_file("machine", log_path, machine))
     cal = load_calibration_for(cal_path, m.name, m.implement)
-    signals = load_log(log_path, dbc, mapping).signals
-    est = estimate_force(signals, cal, smooth=smooth, source=str(log_path))
-    with atomic_path(out_path) as tmp:
-        est.to_frame().to_csv(tmp, index=False)
-    return {**est.to_dict(), "output": str(out_path)}
+    loaded = load_log(log_path, dbc, mapping)
+    est = estimate_force(loaded.signals, cal, smooth=smooth, source=str(log_path))
+    peak = max(float(np.nanmax(np.abs(loaded.signals[c].to_numpy(dtype=float)))) for c in PRESSURES)
+    est.warnings.extend(plausibility_warnings(est, cal, m, peak))
+    start = None if loaded.start_time is None else iso_utc(loaded.start_time)
+    write_signals(est.to_frame(), out_path, units=FORCE_TABLE_UNITS, start_time_utc=start, source=str(log_path),
+                  inputs=inputs)
+    return {**est.to_dict(), "notes": list(loaded.notes), "output": str(out_path)}

@@ -266,17 +266,18 @@ def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, ma
 
     Returns the decode stats with `speed_estimate` (measured fraction, longest IMU-only gap, largest 1σ, bias).
     """
-    from tcal.toolkit.io.decode import OUTPUT_SUFFIXES, decode_log, write_signals
+    from tcal.toolkit.io.decode import decode_log, table_outputs, write_signals
     from tcal.toolkit.io.reference import decode_files
-    from tcal.toolkit.outputs import check_output
+    from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import MachineParams
 
-    check_output(out_path, OUTPUT_SUFFIXES, "output table")
+    check_outputs(table_outputs(out_path), inputs=[log_path, dbc, mapping])
     result = decode_log(log_path, *decode_files(log_path, dbc, mapping), **options)
     sig = result.signals.copy()
     est = estimate_from_signals(sig, machine or MachineParams(), source=str(log_path))
     sig["vehicle_speed_est"] = est.speed
-    write_signals(sig, out_path)
+    write_signals(sig, out_path, units={**result.stats["units"], "vehicle_speed_est": "m/s"},
+                  start_time_utc=result.stats["start_time_utc"], source=str(log_path))  # as decode's own table
     stats = dict(result.stats, output=str(out_path), rows=int(len(sig)))
     stats["channels"] = [*stats["channels"], "vehicle_speed_est"]
     stats["speed_estimate"] = est.to_dict()

@@ -6,7 +6,9 @@
 - `all_or_nothing()` makes every `tcal.toolkit.atomic` write inside it go to a temporary file next to its
   target; the renames onto the targets happen only when the block ends without an exception, so a failed
   run leaves nothing new and nothing changed. Inside it SIGTERM raises `Terminated` (a SystemExit, code 143)
-  so that the temporary files are removed on the way out.
+  so that the temporary files are removed on the way out. The renames themselves are all or nothing too (a
+  target replaced before a later rename failed is put back). `commit_pending()` does them early: a command calls
+  it before it reports what it wrote.
 
 - `check_output_folder(folder, what, inputs)` does the same for a folder a command fills (synth --fleet).
 
@@ -122,15 +124,40 @@ class Transaction:
         self.staged.append((tmp, target))
 
     def commit(self) -> None:
-        """Rename every staged file onto its target (in the order written)."""
-        while self.staged:
-            tmp, target = self.staged[0]
-            try:
-                os.replace(tmp, target)
-            except OSError as exc:
-                self.rollback()
-                raise TcalError(f"cannot write: {exc.strerror or exc}", path=target) from None
-            self.staged.pop(0)
+        """Rename every staged file onto its target (in the order written), all or nothing: an existing target
+        is first moved aside, and if a later rename fails every target done so far is put back as it was."""
+        done: list[tuple[Path, Path | None]] = []  # (target, its previous content moved aside, or None)
+        try:
+            for tmp, target in self.staged:
+                try:
+                    backup = None
+                    if target.is_file() or target.is_symlink():
+                        backup = target.with_name(f"{tmp.name}.old")
+                        os.replace(target, backup)
+                    try:
+                        os.replace(tmp, target)
+                    except OSError:
+                        if backup is not None:
+                            os.replace(backup, target)
+                        raise
+                except OSError as exc:
+                    raise TcalError(f"cannot write: {exc.strerror or exc}", path=target) from None
+                done.append((target, backup))
+        except BaseException:
+            for target, backup in reversed(done):
+                try:
+                    if backup is not None:
+                        os.replace(backup, target)
+                    else:
+                        target.unlink(missing_ok=True)
+                except OSError:
+                    pass
+            self.rollback()
+            raise
+        for _, backup in done:
+            if backup is not None:
+                _drop(backup)
+        self.staged = []
 
     def rollback(self) -> None:
         """Remove every staged temporary file; the targets stay as they were."""
@@ -179,6 +206,16 @@ def all_or_nothing() -> Iterator[Transaction]:
         _ACTIVE.reset(token)
         if old is not None:
             signal.signal(signal.SIGTERM, old)
+
+
+def commit_pending() -> None:
+    """Write now what the running command has staged (all or nothing, as at the end of `all_or_nothing`).
+
+    A command calls it before it reports `wrote …` and prints its result, so that a failing rename is its one
+    error (exit 2) instead of following a success report (and, under --json, a second JSON object)."""
+    tx = active_transaction()
+    if tx is not None:
+        tx.commit()
 
 
 @contextmanager

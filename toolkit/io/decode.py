@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import PartialDataError, TcalError
-from ..outputs import check_output
+from ..outputs import check_outputs
 from . import j1939 as _j1939
 from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
 from .frames import Frames
@@ -544,20 +544,39 @@ def add_timestamp(signals: Any, start_time_utc: str | None, path: str | Path | N
     return out
 
 
+def sidecar_path(path: str | Path) -> Path:
+    """The metadata sidecar of a CSV table: `OUT.csv-metadata.json` (the W3C CSV-on-the-Web locating convention)."""
+    path = Path(path)
+    return path.with_name(path.name + "-metadata.json")
+
+
+def table_outputs(path: str | Path | None, what: str = "output table",
+                  suffixes: tuple[str, ...] = OUTPUT_SUFFIXES) -> list[tuple[Any, tuple[str, ...], str]]:
+    """The files a table output writes, for `check_outputs`: the table and, for a CSV, its metadata sidecar."""
+    if path is None:
+        return []
+    out: list[tuple[Any, tuple[str, ...], str]] = [(path, suffixes, what)]
+    if str(path).lower().endswith(".csv"):
+        out.append((sidecar_path(path), (".json",), f"metadata sidecar of the {what}"))
+    return out
+
+
 def write_signals(signals: Any, path: str | Path, *, units: dict[str, str] | None = None,
-                  start_time_utc: str | None = None, source: str | None = None) -> None:
-    """Write a signals table atomically as Parquet or CSV (by suffix).
+                  start_time_utc: str | None = None, source: str | None = None,
+                  inputs: tuple[str | Path | None, ...] = ()) -> None:
+    """Write a signals table atomically as Parquet or CSV (by suffix); both files of a CSV, or neither.
 
     Parquet: each field's metadata has `unit` (from `units`); the schema metadata has `start_time` (UTC,
     ISO 8601, the absolute time of `time` = 0, when the log records one) and `source` (the log).
     CSV cannot carry metadata in the table, so the same goes to a sidecar `OUT.csv-metadata.json` (the W3C
-    CSV-on-the-Web locating convention): `start_time`, `source`, `units` (column → unit).
+    CSV-on-the-Web locating convention): `start_time`, `source`, `units` (column → unit). Both outputs are
+    checked (`table_outputs`, against `inputs`) before anything is written.
     """
     import json
 
     from ..atomic import atomic_path, write_text_atomic
 
-    path = check_output(path, OUTPUT_SUFFIXES, "output table")
+    path = check_outputs(table_outputs(path), inputs=inputs)[0]
     meta = {k: v for k, v in (("start_time", start_time_utc), ("source", source)) if v is not None}
     with atomic_path(path) as tmp:
         if path.suffix.lower() == ".parquet":
@@ -578,7 +597,7 @@ def write_signals(signals: Any, path: str | Path, *, units: dict[str, str] | Non
             signals.to_csv(tmp, index=False, float_format="%.10g", date_format="%Y-%m-%dT%H:%M:%S.%fZ")
     if path.suffix.lower() == ".csv" and (units or meta):
         cols = {c: ("UTC" if c == "timestamp" else (units or {}).get(c)) for c in signals.columns}
-        write_text_atomic(path.with_name(path.name + "-metadata.json"),
+        write_text_atomic(sidecar_path(path),
                           json.dumps({"url": path.name, **meta, "units": cols}, indent=2, ensure_ascii=False)
                           + "\n")
 
@@ -620,7 +639,7 @@ def decode_to_file(log_path: str | Path, out_path: str | Path, dbc: str | Path |
     A log none of whose frames the DBC knows is a TcalError (no empty file). `absolute_time` adds a UTC
     `timestamp` column (TcalError if the log records no absolute start).
     """
-    check_output(out_path, OUTPUT_SUFFIXES, "output table")
+    check_outputs(table_outputs(out_path), inputs=[log_path, dbc, mapping])
     dbc_p, map_p = decode_files(log_path, dbc, mapping)
     if all_signals:
         map_p = mapping  # no reference mapping with --all-signals
@@ -630,5 +649,5 @@ def decode_to_file(log_path: str | Path, out_path: str | Path, dbc: str | Path |
     if absolute_time:
         table = add_timestamp(table, result.stats["start_time_utc"], log_path)
     write_signals(table, out_path, units=result.stats["units"], start_time_utc=result.stats["start_time_utc"],
-                  source=str(log_path))
+                  source=str(log_path), inputs=(log_path, dbc_p, map_p))
     return dict(result.stats, output=str(out_path), rows=int(len(table)))
