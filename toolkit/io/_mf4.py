@@ -1012,7 +1012,8 @@ def _start_time(lay: _Layout, tz: str | None, path: Path) -> tuple[float, list[s
 
             wall = datetime.fromtimestamp(lay.start_ns / 1e9, UTC).replace(tzinfo=zone(tz))
             return wall.timestamp(), [] if tz else [LOCAL_TIME_NOTE]
-        return datetime.fromtimestamp(lay.start_ns / 1e9, UTC).timestamp(), []
+        unused = [f"--tz {tz} is not used: the MF4 header gives its start time in UTC"] if tz else []
+        return datetime.fromtimestamp(lay.start_ns / 1e9, UTC).timestamp(), unused
     except (OverflowError, ValueError, OSError):
         raise TcalError(f"cannot open MF4 file: header (file byte 64) start time {lay.start_ns} ns is out of range",
                         path=path) from None

@@ -239,10 +239,14 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     check_window(rate, start, stop)
     n_total = len(frames)
     notes = list(frames.notes)
+    backwards = order_note(frames.time)
+    if backwards:
+        notes.append(backwards)
     if n_total == 0:
         notes.append("the log has no data frames")
     t0 = float(np.min(frames.time)) if n_total else 0.0
     rel = frames.time - t0
+    edge_of: np.ndarray | None = None  # per kept frame: a neighbour just outside the window (for --rate)
     if start is not None or stop is not None:
         keep = np.ones(n_total, bool)
         if start is not None:
@@ -254,12 +258,17 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
             raise TcalError(f"the window --start {start if start is not None else 0:g} … --stop "
                             f"{stop if stop is not None else span:g} s holds no frame (the log spans 0 … {span:.6g} s "
                             "from its first frame)", path=frames.source or None)
+        inside = keep
+        if rate is not None:  # the samples just outside the window interpolate the grid's first and last rows
+            keep = keep | _edge_frames(frames, rel, plan, start, stop)
         frames = frames.select(keep)
         frame_no = np.flatnonzero(keep)
         rel = rel[keep]
+        if rate is not None:
+            edge_of = ~inside[keep]
     else:
         frame_no = np.arange(n_total)
-    n = len(frames)
+    n = len(frames) - (int(edge_of.sum()) if edge_of is not None else 0)  # frames in the window
     dlc = frames.dlc.astype(np.int32)
     uses_tp = plan.j1939 or any(m.is_extended and m.length > 8 for m in plan.messages)
     tp = None
@@ -290,7 +299,9 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     n_transport = int(tp.consumed.sum()) if tp is not None else 0
 
     msg_idx = match_messages(plan, rows.can_id, rows.is_ext, from_tp)
-    unknown = msg_idx < 0
+    edge_row = (np.isin(rows.frame_no, frame_no[edge_of]) if edge_of is not None and edge_of.any()
+                else np.zeros(rows.time.size, bool))  # rows of the neighbours outside the window: not counted
+    unknown = (msg_idx < 0) & ~edge_row
     unknown_examples: list[str] = []
     if unknown.any():
         ids, counts = np.unique(rows.can_id[unknown], return_counts=True)
@@ -323,11 +334,12 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
                     continue
         res = decode_rows(m, rows.data[sel], rows.length[sel], signals=wanted.get(m.name, set()),
                           allow_truncated=m.is_extended and m.length > 8)
-        n_ok = int(res.ok.sum())
+        counted = ~edge_row[sel]
+        n_ok = int((res.ok & counted).sum())
         decoded += n_ok
-        if n_ok < sel.size:
-            errors += sel.size - n_ok
-            for k in np.flatnonzero(~res.ok)[: max(0, _MAX_EXAMPLES - len(error_examples))]:
+        if n_ok < int(counted.sum()):
+            errors += int(counted.sum()) - n_ok
+            for k in np.flatnonzero(~res.ok & counted)[: max(0, _MAX_EXAMPLES - len(error_examples))]:
                 r = sel[k]
                 why = (f"{int(rows.length[r])} data bytes, DBC says {m.length}" if res.error_kind[k] == 1
                        else "multiplexer value selects no signal")
@@ -377,7 +389,18 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     if absent:
         notes.append("no frames in the log for " + "; ".join(f"{k} ({', '.join(v)})" for k, v in absent.items())
                      + " — these columns are NaN")
-    duration = float(rel.max() - rel.min()) if n else 0.0
+    rel_in = rel if edge_of is None else rel[~edge_of]
+    duration = float(rel_in.max() - rel_in.min()) if n else 0.0
+    grid_series = series
+    if edge_of is not None:  # `series` holds the window's own samples; the grid also uses the neighbours
+        series = {k: _within(t, v, start, stop) for k, (t, v) in series.items()}
+    if rate is not None:
+        rows_out = _grid_span(grid_series, rate, start, stop)[2]
+        if rows_out < 2:
+            span = float(rel_in.max() - rel_in.min()) if n else 0.0
+            notes.append(f"--rate {rate:g} Hz gives {rows_out} row(s) over the {span:.6g} s of the "
+                         f"{'window' if start is not None or stop is not None else 'log'} (one every "
+                         f"{1 / rate:g} s): raise --rate to see the signals")
     stats: dict[str, Any] = {
         "frames": n, "decoded": decoded, "unknown_id": int(unknown.sum()), "errors": int(errors),
         "duration_s": duration, "channels": list(primary(mapping)),
@@ -390,7 +413,64 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         "start_time_utc": None if frames.start_time is None or not n_total else iso_utc(t0),
         "units": column_units(mapping),
     }
-    return DecodeResult(stats, series, lambda: _tabulate(series, mapping, rate, start, stop))
+    return DecodeResult(stats, series, lambda: _tabulate(grid_series if rate is not None else series, mapping, rate,
+                                                         start, stop))
+
+
+def _within(t: np.ndarray, v: np.ndarray, start: float | None, stop: float | None) -> tuple[np.ndarray, np.ndarray]:
+    keep = np.ones(t.size, bool)
+    if start is not None:
+        keep &= t >= start
+    if stop is not None:
+        keep &= t <= stop
+    return (t, v) if keep.all() else (t[keep], v[keep])
+
+
+_TP_PGNS = (0xEB00, 0xEC00)  # J1939 TP.DT / TP.CM: a transport message is not cut into at the window edges
+
+
+def _edge_frames(frames: Frames, rel: np.ndarray, plan: DecodePlan, start: float | None,
+                 stop: float | None) -> np.ndarray:
+    """Mask of the frames just outside the window [start, stop] that the resampled grid interpolates from: per
+    identifier (and bus channel) the last frame before `start` and the first after `stop` — for a multiplexed
+    message as many as it has multiplexer values, so that every page has its neighbour. Unknown identifiers
+    and J1939 transport frames get none."""
+    key = (frames.arbitration_id.astype(np.int64) | (frames.is_extended.astype(np.int64) << 31)
+           | (frames.channel.astype(np.int64) << 32))
+    out = np.zeros(rel.size, bool)
+    for side, last in ((rel < start if start is not None else None, True),
+                       (rel > stop if stop is not None else None, False)):
+        if side is None or not side.any():
+            continue
+        cand = np.flatnonzero(side)
+        cand = cand[np.lexsort((rel[cand], key[cand]))]
+        k = key[cand]
+        uk, first, inv, size = np.unique(k, return_index=True, return_inverse=True, return_counts=True)
+        ids = (uk & 0x7FFFFFFF).astype(np.uint32)
+        ext = ((uk >> 31) & 1).astype(bool)
+        idx = match_messages(plan, ids, ext)
+        want = np.zeros(uk.size, np.int64)
+        for j, m in enumerate(idx.tolist()):
+            if m < 0 or (ext[j] and (_j1939.pgn_array(ids[j:j + 1])[0] & 0x3FF00) in _TP_PGNS):
+                continue
+            muxes = [sg for sg in plan.messages[m].signals if sg.is_multiplexer]
+            want[j] = max(1, len(muxes[0].mux_known or ())) if muxes else 1
+        pos = np.arange(cand.size) - first[inv]  # rank within the identifier, in time order
+        rank = (size[inv] - 1 - pos) if last else pos
+        out[cand[rank < want[inv]]] = True
+    return out
+
+
+def _grid_span(series: dict[str, tuple[np.ndarray, np.ndarray]], rate: float, start: float | None,
+               stop: float | None) -> tuple[float, float, int]:
+    """(first time, last bound, rows) of the --rate grid: every 1/rate s from `start` (else the first sample,
+    rounded up to the grid) to `stop` (else the last sample)."""
+    ends = [s[0][-1] for s in series.values() if s[0].size]
+    begins = [s[0][0] for s in series.values() if s[0].size]
+    lo = start if start is not None else (min(begins) if begins else 0.0)
+    lo = float(np.ceil(lo * rate - 1e-9) / rate)
+    hi = float(stop if stop is not None else (max(ends) if ends else lo))
+    return lo, hi, int(np.floor((hi - lo) * rate + 1e-9)) + 1 if hi >= lo else 0
 
 
 _GRID_TOL_S = 1e-9  # a grid point this close to a channel's first/last sample is inside it
@@ -442,17 +522,12 @@ def _tabulate(series: dict[str, tuple[np.ndarray, np.ndarray]], mapping: list[Ch
 
     names = list(primary(mapping))
     if rate is not None:
-        ends = [s[0][-1] for s in series.values() if s[0].size]
-        begins = [s[0][0] for s in series.values() if s[0].size]
-        lo = start if start is not None else (min(begins) if begins else 0.0)
-        lo = np.ceil(lo * rate - 1e-9) / rate
-        hi = stop if stop is not None else (max(ends) if ends else lo)
-        rows = (hi - lo) * rate + 1 if hi >= lo else 0
+        lo, hi, rows = _grid_span(series, rate, start, stop)
         if rows * (len(mapping) + 1) > MAX_TABLE_CELLS:
             raise TcalError(f"--rate {rate:g} Hz over {hi - lo:.6g} s gives {rows:.3g} rows × {len(mapping) + 1} "
                             f"columns (> {MAX_TABLE_CELLS:.0e} values, {8 * rows * (len(mapping) + 1) / 2**30:.1f} "
                             "GiB): lower --rate or cut the log with --start/--stop")
-        grid = lo + np.arange(int(np.floor((hi - lo) * rate + 1e-9)) + 1) / rate if hi >= lo else np.zeros(0)
+        grid = lo + np.arange(rows) / rate
         cols = {"time": grid}
         for c in primary(mapping).values():
             t, v = series[c.channel]
@@ -486,6 +561,23 @@ def _read(log_path: str | Path, fmt: str | None, tz: str | None, keep_going: boo
         if str(exc) not in part.notes:
             part.notes.append(str(exc))
         return part
+
+
+def order_note(time: np.ndarray) -> str | None:
+    """A note when time stamps go backwards (merged logs, a clock step, a logger's buffered channels): how many
+    frames are earlier than a frame before them and the first of them (1-based frame number of the log; each
+    channel's samples are sorted by time for the table). None when the times never decrease."""
+    if time.size < 2:
+        return None
+    run = np.maximum.accumulate(time)
+    back = np.flatnonzero(time[1:] < run[:-1])
+    if not back.size:
+        return None
+    i = int(back[0]) + 1
+    t0 = float(time.min())
+    return (f"{back.size} frame(s) have a time stamp earlier than a frame before them (first: data frame {i + 1}, "
+            f"t {time[i] - t0:.6f} s after one at {run[i - 1] - t0:.6f} s from the first frame): sorted by time; "
+            "merged logs or a clock step?")
 
 
 MAX_JUMP_BACK_S = 1.0  # a clock stepping back further than this is a fault, not channels interleaving

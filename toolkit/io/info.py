@@ -95,7 +95,7 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
     and `channels` lists the canonical channels the mapping (`map_path`, or the DBC's canonical names) would
     fill from this log; `unmatched_channels` those whose message the log lacks.
     """
-    from .decode import reference_dbc, resolve_inputs
+    from .decode import order_note, reference_dbc, resolve_inputs
     from .readers import log_format, read_log
 
     path = Path(path)
@@ -135,6 +135,9 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
         "matched_frames": int(sum(r["count"] for r in rows if r["message"])),
         "channels": channels, "unmatched_channels": missing, "notes": list(frames.notes),
     }
+    backwards = order_note(frames.time)
+    if backwards:
+        out["notes"].append(backwards)
     if mapping_note:
         out["notes"].append(f"no canonical channels: {mapping_note}")
     return out

@@ -204,11 +204,29 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
         from ._mf4 import iter_mf4 as it
     else:
         it = partial(_iter_python_can, fmt=fmt)
+    chunks = it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames)
     if tz is not None:
         from ._text import zone
 
         zone(tz)  # fail early on an unknown zone name
-    return _guarded(it(path, tz=tz, keep_going=keep_going, chunk_frames=chunk_frames), path, allow_empty)
+        if fmt in _TZ_UNUSED:
+            chunks = _with_note(chunks, f"--tz {tz} is not used: {_TZ_UNUSED[fmt]}")
+    return _guarded(chunks, path, allow_empty)
+
+
+#: formats whose times do not depend on the logger's zone (MF4: `_mf4._start_time` notes it per file)
+_TZ_UNUSED = {"candump": "a candump log's times are epoch seconds, already UTC (or relative)",
+              "csv": "a python-can CSV log's times are used as written"}
+
+
+def _with_note(chunks: Iterator[Frames], note: str) -> Iterator[Frames]:
+    """The chunks, the first one carrying `note`."""
+    first = True
+    for chunk in chunks:
+        if first:
+            chunk.notes.append(note)
+            first = False
+        yield chunk
 
 
 def _guarded(chunks: Iterator[Frames], path: Path, allow_empty: bool) -> Iterator[Frames]:
