@@ -68,12 +68,26 @@ def ureg() -> Any:
     return pint.UnitRegistry(autoconvert_offset_to_baseunit=True)
 
 
+#: spellings matched whatever their case when pint does not know them as written ('Bar', 'KPA', 'Deg'); only
+#: those whose other cases name no other unit (not mbar/Mbar, mPa/MPa, kN/kn = knot, nm = nanometre, g/G)
+_CASELESS: dict[str, str] = {
+    "bar": "bar", "kpa": "kilopascal", "psi": "psi", "rpm": "revolution / minute",
+    "km/h": "kilometer / hour", "kph": "kilometer / hour", "kmh": "kilometer / hour", "deg": "degree",
+    "degc": "degC", "rad": "radian", "rad/s": "radian / second", "deg/s": "degree / second",
+    "m/s": "meter / second", "m/s2": "meter / second ** 2", "m/s^2": "meter / second ** 2",
+    "mps": "meter / second", "u/min": "revolution / minute", "1/min": "revolution / minute",
+}
+
+
 def _parse(unit: str) -> Any:
     reg = ureg()
     text = _ALIASES.get(unit.strip(), unit.strip())
     try:
         return reg.parse_units(text)
     except Exception as exc:  # pint raises several types; all mean "unknown unit"
+        caseless = _CASELESS.get(text.lower())
+        if caseless is not None:
+            return reg.parse_units(caseless)
         raise TcalError(f"unknown unit {unit!r}") from exc
 
 

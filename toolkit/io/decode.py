@@ -19,7 +19,7 @@ from . import j1939 as _j1939
 from .dbc import DecodePlan, MessagePlan, decode_rows, load_plan
 from .frames import Frames
 from .info import iso_utc
-from .mapping import ChannelMap, all_signals_mapping, column_units, load_mapping, primary
+from .mapping import ChannelMap, all_signals_mapping, column_units, load_mapping, primary, unit_notes
 from .reference import decode_files, reference_dbc, reference_map
 
 OUTPUT_SUFFIXES = (".parquet", ".csv")
@@ -242,6 +242,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     backwards = order_note(frames.time)
     if backwards:
         notes.append(backwards)
+    notes.extend(unit_notes(mapping))
     if n_total == 0:
         notes.append("the log has no data frames")
     t0 = float(np.min(frames.time)) if n_total else 0.0

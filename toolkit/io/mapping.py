@@ -139,14 +139,50 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
     if not isinstance(unit, str):
         raise TcalError(f"channel {channel!r}: unit must be a string", path=where)
     try:
-        k, c, _ = si_factor(unit, CANONICAL[channel])
+        k, c, _ = si_factor(G_FORCE if is_g_force(channel, unit) else unit, CANONICAL[channel])
     except TcalError as exc:
-        raise TcalError(f"channel {channel!r} ({dotted}): {exc}", path=where) from None
+        raise TcalError(f"channel {channel!r} ({dotted}): {exc}; {unit_hint(channel, dotted)}", path=where) from None
     if "radian" in CANONICAL[channel] and not is_angle(unit):
-        raise TcalError(f"channel {channel!r} ({dotted}): unit {unit!r} is not an angle or angular speed "
-                        "(use e.g. 'deg', 'rad', 'rpm', 'rad/s')", path=where)
+        raise TcalError(f"channel {channel!r} ({dotted}): unit {unit!r} is not an angle or angular speed; "
+                        f"{unit_hint(channel, dotted)}", path=where)
     return ChannelMap(channel, msg.name, sig.name, unit, scale, offset, sa, k, c,
                       sig.has_choices or sig.is_multiplexer)
+
+
+#: pint's name of standard gravity (9.80665 m/s²): what "g" means on an acceleration channel
+G_FORCE = "g0"
+#: units a canonical channel of each SI unit can be given in (the hint of a unit that does not fit)
+_EXAMPLES = {"pascal": ("bar", "kPa", "MPa", "Pa", "psi"), "radian / second": ("rpm", "rad/s", "deg/s"),
+             "meter / second": ("km/h", "m/s"), "meter / second ** 2": ("m/s^2", "g0"),
+             "newton * meter": ("Nm", "kNm"), "newton": ("N", "kN"), "radian": ("deg", "rad"),
+             "dimensionless": ("%", "")}
+
+
+def is_g_force(channel: str, unit: str) -> bool:
+    """Unit "g" (or "G") on an acceleration channel: g-force (standard gravity), not gram — the DBCs' usage."""
+    return CANONICAL.get(channel) == "meter / second ** 2" and unit.strip() in ("g", "G")
+
+
+def unit_hint(channel: str, dotted: str) -> str:
+    """What to write instead of a unit that does not fit `channel`: its units and the mapping line."""
+    examples = _EXAMPLES.get(CANONICAL[channel], ())
+    say = ", ".join(f"'{u}'" for u in examples)
+    first = examples[0] if examples else ""
+    return (f"{channel} needs a unit such as {say}: set it in the mapping, "
+            f"{channel} = {{ signal = \"{dotted}\", unit = \"{first}\" }}")
+
+
+def unit_notes(mapping: list[ChannelMap]) -> list[str]:
+    """Notes on how units were read: "g" on an acceleration channel as standard gravity; with --all-signals,
+    columns kept in a "g" (gram to pint, g-force in most vehicle DBCs)."""
+    notes = [f"{c.channel} ({c.message}.{c.signal}): unit {c.unit.strip()!r} read as standard gravity, "
+             "9.80665 m/s² (g0), not gram" for c in mapping if is_g_force(c.channel, c.unit)]
+    kept = [c.channel for c in mapping if c.channel not in CANONICAL and c.si_unit.strip() in _AMBIGUOUS]
+    if kept:
+        notes.append(f"kept in unit 'g' as the DBC writes it (gram, or g-force?): {', '.join(kept[:8])}"
+                     + (f" and {len(kept) - 8} more" if len(kept) > 8 else "")
+                     + "; map a g-force signal to accel_x (unit \"g\" or \"g0\") for m/s²")
+    return notes
 
 
 def load_mapping(path: str | Path | None, plan: DecodePlan) -> list[ChannelMap]:
