@@ -509,6 +509,11 @@ def _asc_fd(tok: list[str], t: float, base: int, rows: FrameColumns, lineno: int
 # ------------------------------------------------------------------------------------------------- candump
 
 _CANDUMP = re.compile(r"^\((\d+(?:\.\d*)?)\)\s+(\S+)\s+([0-9A-Fa-f]+)#(#?)([0-9A-Fa-f.]*|R\d*)\s*([RT])?\s*$")
+#: candump's display format with a time stamp: `-ta` `(1612543138.000000)  can0  18FEF100   [8]  FF 12 …`, or
+#: `-tA` `(2021-02-05 16:38:58.000000)  can0  …` (the capturing machine's local time); `-a` adds `'…'` ASCII
+_CANDUMP_SPACED = re.compile(
+    r"^\s*\((\d+(?:\.\d*)?|\d{4}-\d\d-\d\d \d\d:\d\d:\d\d(?:\.\d*)?)\)\s+(\S+)\s+([0-9A-Fa-f]{1,8})\s+"
+    r"\[(\d{1,2})\]\s*((?:[0-9A-Fa-f]{2}(?:\s+|$))*|remote request)\s*(?:'.*')?\s*$")
 
 
 class ChannelNames:
@@ -758,13 +763,32 @@ class _CandumpOut(_Chunk):
                       int(self.cnt[1]), None, src, [])
 
 
-def _candump_line(line: str, lineno: int, out: _CandumpOut, hash_names: dict[int, str]) -> None:
+def _spaced_time(ts: str, lineno: int, tz: str | None, local: list[int]) -> float:
+    """Seconds of a candump -ta (epoch) or -tA (local date and time, read in `tz`) stamp; relative stamps (-td
+    deltas and -tz times from the first frame print alike) are refused."""
+    if "-" in ts:
+        local.append(lineno)
+        return datetime.fromisoformat(ts).replace(tzinfo=zone(tz)).timestamp()
+    t = float(ts)
+    if t < EPOCH_MIN_S:
+        raise _LineError(lineno, f"relative time stamp ({ts}): candump -td (deltas) and -tz (from the first frame) "
+                                 "print alike, so tcal cannot tell them apart; capture with candump -L (or -ta/-tA)")
+    return t
+
+
+def _candump_line(line: str, lineno: int, out: _CandumpOut, hash_names: dict[int, str], tz: str | None = None,
+                  local: list[int] | None = None) -> None:
     """One line the compiled scanner did not take: parse it with the regex, or raise _LineError."""
     m = _CANDUMP.match(line)
     if m is None:
         if not line.strip():
             return
-        raise _LineError(lineno, f"not a candump -L line (expected '(time) iface ID#DATA'): {line.strip()[:60]!r}")
+        sp = _CANDUMP_SPACED.match(line)
+        if sp is None:
+            raise _LineError(lineno, "not a candump -L line (expected '(time) iface ID#DATA', or the -ta/-tA display "
+                                     f"format '(time)  iface  ID   [n]  XX XX …'): {line.strip()[:60]!r}")
+        _candump_spaced(sp.groups(), lineno, out, hash_names, tz, [] if local is None else local)
+        return
     ts, iface, sid, fdmark, payload, _dir = m.groups()
     can_id = int(sid, 16)
     if len(sid) > 3:
@@ -789,6 +813,26 @@ def _candump_line(line: str, lineno: int, out: _CandumpOut, hash_names: dict[int
     hash_names.setdefault(out.add(float(ts), name, can_id, ext, bool(fdmark), bytes.fromhex(payload)), iface)
 
 
+def _candump_spaced(groups: tuple[str, ...], lineno: int, out: _CandumpOut, hash_names: dict[int, str],
+                    tz: str | None, local: list[int]) -> None:
+    """One candump -ta / -tA display line (classic CAN: `[n]` is the DLC and n bytes follow)."""
+    ts, iface, sid, dlc, payload = groups
+    t = _spaced_time(ts, lineno, tz, local)
+    can_id = int(sid, 16)
+    ext = len(sid) > 3
+    if ext and can_id & 0x20000000:
+        out.cnt[0] += 1
+        return
+    can_id &= 0x1FFFFFFF
+    if payload.strip() == "remote request":
+        out.cnt[1] += 1
+        return
+    data = bytes.fromhex(payload.replace(" ", "").replace("\t", ""))
+    if len(data) != int(dlc) or len(data) > 8:
+        raise _LineError(lineno, f"[{dlc}] but {len(data)} data bytes")
+    hash_names.setdefault(out.add(t, iface.encode("latin-1"), can_id, ext, False, data), iface)
+
+
 def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int) -> Iterator[Frames]:
     """candump -L lines `(epoch) iface ID#DATA [R|T]` (also `ID#R`, `ID##<flags><data>` for CAN FD).
 
@@ -797,9 +841,9 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     Well-formed lines are parsed by a compiled byte scanner; any other line goes through a regex parser,
     which either reads it (e.g. data bytes separated by dots) or raises an error naming the line.
     """
-    del tz
     compile_scanners()
     src = str(path)
+    local: list[int] = []  # lines with a -tA local date
     names = ChannelNames()
     hash_names: dict[int, str] = {}
     unterminated = 0
@@ -856,7 +900,7 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
                             yield stamped(out.frames(src, hash_names, names))
                             out = _CandumpOut(chunk_frames, out.data.shape[1])
                     lineno += 1
-                    _candump_line(data[pos:stop].decode("latin-1"), lineno, out, hash_names)
+                    _candump_line(data[pos:stop].decode("latin-1"), lineno, out, hash_names, tz, local)
                     pos = stop
                 else:
                     break
@@ -864,6 +908,12 @@ def iter_candump(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: 
     except (_LineError, EOFError, OSError, gzip.BadGzipFile) as exc:
         fault = _fault(exc, lineno, path, keep_going)
     last = stamped(out.frames(src, hash_names, names))
+    if local and tz is None:
+        last.notes.append(f"candump -tA dates (line {local[0]} on) are the capturing machine's local time: read as "
+                          "UTC (set its IANA zone with --tz)")
+    elif tz is not None and not local:
+        last.notes.append(f"--tz {tz} is not used: a candump log's times are epoch seconds, already UTC (or "
+                          "relative)")
     if names.mapping and any(not k.endswith(str(v)) for k, v in names.mapping.items()):
         last.notes.append(names.note())
     if unterminated:

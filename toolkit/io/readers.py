@@ -51,7 +51,8 @@ def detect_format(path: str | Path) -> str:
 _TEXT_FORMATS = ("asc", "candump", "trc", "csv")
 _FORMAT_TEXT = {"blf": "a Vector BLF log", "mf4": "an ASAM MDF4 log", "asc": "a Vector ASC log",
                 "candump": "a candump -L log", "trc": "a PCAN TRC log", "csv": "a python-can CSV log"}
-_CANDUMP_LINE = re.compile(rb"^\(\d+(\.\d*)?\)\s+\S+\s+[0-9A-Fa-f]+#")
+_CANDUMP_LINE = re.compile(rb"^\(\d+(\.\d*)?\)\s+\S+\s+[0-9A-Fa-f]+#"
+                           rb"|^\((\d+(\.\d*)?|\d{4}-\d\d-\d\d [\d:.]+)\)\s+\S+\s+[0-9A-Fa-f]{1,8}\s+\[\d{1,2}\]")
 _TRC1_LINE = re.compile(rb"^\s*\d+\)\s+\d")
 _ASC_HEAD = (b"date ", b"base hex", b"base dec", b"begin triggerblock", b"internal events logged")
 
@@ -215,8 +216,7 @@ def iter_log_chunks(path: str | Path, fmt: str | None = None, *, tz: str | None 
 
 
 #: formats whose times do not depend on the logger's zone (MF4: `_mf4._start_time` notes it per file)
-_TZ_UNUSED = {"candump": "a candump log's times are epoch seconds, already UTC (or relative)",
-              "csv": "a python-can CSV log's times are used as written"}
+_TZ_UNUSED = {"csv": "a python-can CSV log's times are used as written"}  # candump: `_text.iter_candump`
 
 
 def _with_note(chunks: Iterator[Frames], note: str) -> Iterator[Frames]:
