@@ -274,8 +274,20 @@ def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implem
     mid = machine_identity(machine_name, implement)
     if cal.machine_id != mid:
         raise TcalError(f"calibrated for machine {cal.machine_name!r} (id {cal.machine_id}), but this machine is "
-                        f"{machine_name!r} (id {mid}); recalibrate or pass the right --machine", path=path)
+                        f"{machine_name!r} (id {mid}){_identity_diff(cal, machine_name, implement)}; recalibrate or "
+                        "pass the right --machine", path=path)
     return cal
+
+
+def _identity_diff(cal: ForceCalibration, machine_name: str, implement: ImplementParams) -> str:
+    """What makes the ids differ: the name and each [implement] value (calibration's → this machine's)."""
+    parts = [] if cal.machine_name == machine_name else ["the name"]
+    mine, theirs = asdict(implement), asdict(cal.implement)
+    parts += [f"[implement] {k} {theirs[k]:g} → {mine[k]:g}" for k in mine if theirs.get(k) != mine[k]]
+    if not parts:
+        return " (the CAL.json's machine_id does not match its own name and [implement]: edited by hand?)"
+    shown = ", ".join(parts[:4]) + (f" and {len(parts) - 4} more" if len(parts) > 4 else "")
+    return f": they differ in {shown}"
 
 
 def feedback_from_calibration(filt: ForceFilterParams, machine: MachineParams,

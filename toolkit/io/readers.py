@@ -450,8 +450,13 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
     fault: str | None = None
     last_kind = ""  # kind of the last message read: data, error, remote
 
-    def where(i: int) -> str:
-        return f"line {i + 2}" if fmt == "csv" else f"message {i + 1}"
+    def where(i: int, line: str | None = None) -> str:
+        """The place of message i (0-based count of those python-can returned): CSV by line, TRC by the message
+        number the file gives on `line` (the count differs once status or event lines were skipped)."""
+        if fmt == "csv":
+            return f"line {i + 2}"
+        number = (line or "").split()[0].rstrip(")") if (line or "").split() else ""
+        return f"message {number}" if number.isdigit() else f"message {i + 1}"
 
     if fmt == "csv":
         check_can_csv(path)
@@ -490,7 +495,8 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
             d = bytes(msg.data)
             need = (dlc2len(msg.dlc) if msg.is_fd else min(msg.dlc, 8)) if fmt == "trc" else msg.dlc
             if len(d) < need:
-                fault = f"{where(k - 1)}: DLC {msg.dlc} needs {need} data bytes, {len(d)} present (truncated?)"
+                fault = (f"{where(k - 1, last_line[0])}: DLC {msg.dlc} needs {need} data bytes, {len(d)} present "
+                         "(truncated?)")
                 break
             ch = int(msg.channel) - 1 if fmt == "trc" and msg.channel is not None else 0
             rows.add(msg.timestamp + shift, ch, msg.arbitration_id, bool(msg.is_extended_id), bool(msg.is_fd), d)
@@ -518,10 +524,10 @@ def _iter_python_can(path: Path, *, fmt: str, tz: str | None, keep_going: bool,
         if fmt == "trc" and last_kind == "data" and cut_byte:
             # a TRC line ending in a lone digit: a cut inside a byte ("0" of "0A") would read as a wrong value
             rows.n -= 1  # drop that frame
-            notes.append(f"the last line ({where(k - 1)}) has no end-of-line and ends in a lone digit: its frame "
+            notes.append(f"the last line ({where(k - 1, last)}) has no end-of-line and ends in a lone digit: its frame "
                          "was not read, as the file was probably cut there")
         else:
-            notes.append(f"the last line ({where(k - 1)}) has no end-of-line: if the file was cut there, its "
+            notes.append(f"the last line ({where(k - 1, last)}) has no end-of-line: if the file was cut there, its "
                          "frame may be incomplete")
     if fault is not None and not keep_going:
         raise TcalError(fault, path=path)
