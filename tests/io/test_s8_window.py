@@ -109,3 +109,41 @@ def test_tz_unused_for_a_utc_mf4_is_noted() -> None:
     mf4 = next(J1939_DBC.parent.glob("*.MF4"))
     notes = read_log(mf4, tz="Europe/Berlin").notes
     assert any("--tz Europe/Berlin is not used: the MF4 header" in n for n in notes), notes
+
+
+MUX_DBC = '''VERSION ""
+BS_:
+BU_: ECU
+BO_ 512 Paged: 8 ECU
+ SG_ Page M : 0|8@1+ (1,0) [0|1] "" Vector__XXX
+ SG_ A m0 : 8|16@1+ (0.01,0) [0|600] "km/h" Vector__XXX
+ SG_ B m1 : 8|16@1+ (0.01,0) [0|600] "km/h" Vector__XXX
+'''
+
+
+def test_a_multiplexed_window_fills_the_edges_of_every_page(tmp_path: Path) -> None:
+    """Pages 0 and 1 alternate (every 10 ms) and an undecodable page 7 frame sits just before the window: each
+    page's edge rows still interpolate from that page's own last frame before the window."""
+    import cantools
+
+    (tmp_path / "m.dbc").write_text(MUX_DBC)
+    msg = cantools.database.load_file(str(tmp_path / "m.dbc")).get_message_by_name("Paged")
+    lines = []
+    for k in range(100):
+        t = 0.01 * k + 0.0037
+        if k == 49:
+            data = bytes([7, 0, 0, 0, 0, 0, 0, 0])  # a multiplexer value the DBC does not know
+        else:
+            page = k % 2
+            data = msg.encode({"Page": page, "A" if page == 0 else "B": round(10 + 100 * t + 50 * page, 2)})
+        lines.append(f"({1.7e9 + t:.6f}) can0 200#{data.hex().upper()}")
+    log = tmp_path / "m.log"
+    log.write_text("\n".join(lines) + "\n")
+    whole = decode_log(log, tmp_path / "m.dbc", all_signals=True)
+    win = decode_log(log, tmp_path / "m.dbc", all_signals=True, start=0.5, stop=0.8, rate=10)
+    tab = win.signals
+    np.testing.assert_allclose(tab["time"], [0.5, 0.6, 0.7, 0.8])
+    for col in ("Paged.A", "Paged.B"):
+        t, v = whole.series[col]
+        assert tab[col].notna().all(), (col, tab[col])
+        np.testing.assert_allclose(tab[col], np.interp(tab["time"], t, v), rtol=1e-12)

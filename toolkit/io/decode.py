@@ -434,8 +434,8 @@ def _edge_frames(frames: Frames, rel: np.ndarray, plan: DecodePlan, start: float
                  stop: float | None) -> np.ndarray:
     """Mask of the frames just outside the window [start, stop] that the resampled grid interpolates from: per
     identifier (and bus channel) the last frame before `start` and the first after `stop` — for a multiplexed
-    message as many as it has multiplexer values, so that every page has its neighbour. Unknown identifiers
-    and J1939 transport frames get none."""
+    message all of them (each page needs its own neighbour, and which frame carries it is only known once
+    decoded). Unknown identifiers and J1939 transport frames get none."""
     key = (frames.arbitration_id.astype(np.int64) | (frames.is_extended.astype(np.int64) << 31)
            | (frames.channel.astype(np.int64) << 32))
     out = np.zeros(rel.size, bool)
@@ -454,8 +454,8 @@ def _edge_frames(frames: Frames, rel: np.ndarray, plan: DecodePlan, start: float
         for j, m in enumerate(idx.tolist()):
             if m < 0 or (ext[j] and (_j1939.pgn_array(ids[j:j + 1])[0] & 0x3FF00) in _TP_PGNS):
                 continue
-            muxes = [sg for sg in plan.messages[m].signals if sg.is_multiplexer]
-            want[j] = max(1, len(muxes[0].mux_known or ())) if muxes else 1
+            # a multiplexed message: every frame, as which page comes last (and decodes) before the edge is open
+            want[j] = size[j] if any(sg.is_multiplexer for sg in plan.messages[m].signals) else 1
         pos = np.arange(cand.size) - first[inv]  # rank within the identifier, in time order
         rank = (size[inv] - 1 - pos) if last else pos
         out[cand[rank < want[inv]]] = True
