@@ -281,7 +281,14 @@ def machine_from_dict(data: dict[str, Any], *, source: str = "<machine>") -> Mac
             if section == "name":
                 continue
             if section not in secs:
-                raise TcalError(f"unknown section [{section}] (known: {', '.join(secs)})")
+                owners = [s for s, cls in secs.items() if section in {f.name for f in fields(cls)}]
+                if not isinstance(body, dict) and owners:  # a key written above its table
+                    raise TcalError(f"top-level key {section!r}: it belongs in a table ("
+                                    f"{' or '.join(f'[{s}] {section}' for s in owners)}), e.g. [{owners[0]}] then "
+                                    f"{section} = …")
+                raise TcalError(f"unknown {'section' if isinstance(body, dict) else 'top-level key'} "
+                                f"{f'[{section}]' if isinstance(body, dict) else repr(section)} (known sections: "
+                                f"{', '.join(secs)}; top-level: name)")
             if not isinstance(body, dict):
                 raise TcalError(f"[{section}] must be a table")
             known = {f.name: f for f in fields(secs[section])}

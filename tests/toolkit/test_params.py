@@ -34,6 +34,8 @@ def test_round_trip():
     ("[chassis]\nmass = 'heavy'\n", "[chassis] mass must be a number"),
     ("[chassis]\nmas = 3000\n", "unknown key [chassis] mas"),
     ("[engine]\npower = 1\n", "unknown section [engine]"),
+    ("mass = 3600\n", "top-level key 'mass': it belongs in a table ([chassis] mass"),  # written above its table
+    ("speed = 3\n", "unknown top-level key 'speed'"),
     ("[chassis]\ncg_to_front = 0\ncg_to_rear = 0\n", "wheelbase"),
     ("[wheel]\ndynamic_radius = 0\n", "[wheel] dynamic_radius must be > 0"),
     ("[chassis\nmass = 1\n", "TOML syntax error"),
