@@ -85,7 +85,7 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
       tcal fit-tire tyre_test.csv --load-model mf61 --fnomin 9000
     """
     from tcal.fit.tire_io import fit_tire_file
-    from tcal.toolkit.outputs import active_transaction
+    from tcal.toolkit.outputs import commit_pending
 
     with progress("bootstrap", total=None if not bootstrap else bootstrap, enabled=bootstrap > 0) as advance:
         result = fit_tire_file(data, outputs=outputs, plot=plot, loss=loss, bootstrap=bootstrap, seed=seed,
@@ -93,9 +93,7 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
                                fz_col=fz_col, mu_col=mu_col, progress=advance)
     for w in result["warnings"]:
         info(f"tcal fit-tire: warning: {w}")
-    tx = active_transaction()
-    if tx is not None:  # land the outputs now, so that "wrote" and the result follow only what is on disk
-        tx.commit()
+    commit_pending()  # every output is on disk (or none, and this is the one error) before anything is reported
     for w in result["written"]:
         info(f"wrote {w}")
     emit(result, as_json, human=_human)

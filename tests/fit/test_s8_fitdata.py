@@ -187,7 +187,7 @@ def test_two_surfaces_on_one_derived_name_are_refused(tmp_path, capsys):
     assert not (tmp_path / "F_wet_grass.tir").exists()
 
 
-def test_a_rename_failing_at_the_end_gives_one_json_object_and_no_wrote_line(surfaces, capsys, monkeypatch):
+def test_a_rename_failing_at_the_end_leaves_nothing_one_json_object_and_no_wrote_line(surfaces, capsys, monkeypatch):
     out = surfaces.parent / "out"
     out.mkdir()
     real = os.replace
@@ -203,7 +203,7 @@ def test_a_rename_failing_at_the_end_gives_one_json_object_and_no_wrote_line(sur
     assert code == 2 and "wrote" not in err
     (doc,) = [json.loads(ln) for ln in stdout.splitlines()]
     assert "F_low_mu.tir" in doc["error"] and "No space left" in doc["error"]
-    assert not any(p.name.startswith(".") for p in out.iterdir())  # no temporary file left
+    assert list(out.iterdir()) == []  # F.json and F_high_mu.tir, renamed first, are undone; no temporary file left
 
 
 def test_all_outputs_of_several_surfaces_are_written_and_reported(surfaces, capsys):
