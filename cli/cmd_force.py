@@ -55,11 +55,12 @@ def calibrate_force(cal_log: str, output: str, dbc: str | None, mapping: str | N
       tcal calibrate-force cal_run.parquet -o cal.json --machine my_loader.toml --json
     """
     from tcal.estimators.force import run_calibrate_force
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.outputs import check_outputs, commit_pending
 
     check_outputs([(output, (".json",), "calibration file")], inputs=[cal_log, dbc, mapping, machine])
     with progress("calibrating push force", None, enabled=not as_json):
         result = run_calibrate_force(cal_log, output, dbc=dbc, mapping=mapping, machine=machine)
+    commit_pending()  # the calibration is on disk (or not, and this is the one error) before it is reported
     info(f"wrote {result['output']}")
     emit(result, as_json, _human_cal)
 

@@ -110,7 +110,7 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
     from tcal.replay.pipeline import replay_log
     from tcal.toolkit.atomic import write_text_atomic
     from tcal.toolkit.controller_file import load_controller
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.outputs import check_outputs, commit_pending
 
     if no_rerun and rrd_path:
         raise click.UsageError("--rerun FILE and --no-rerun contradict each other: give one")
@@ -157,6 +157,8 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
             advance(1)
     if out_path:
         write_text_atomic(out_path, to_json(result) + "\n")
+    commit_pending()  # every output is on disk (or none, and this is the one error) before anything is reported
+    if out_path:
         info(f"wrote {out_path}")
     if "rerun" in result:
         info(f"wrote {result['rerun']} (open it with: tcal view {shlex.quote(str(result['rerun']))})")

@@ -79,7 +79,7 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
 
     from tcal.toolkit.atomic import atomic_path
     from tcal.toolkit.controller_file import load_controller
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.outputs import check_outputs, commit_pending
     from tcal.toolkit.params import load_machine, plausibility
     from tcal.toolkit.scenarios import get_scenario, summarize_scenario, summary_frame, with_duration
 
@@ -105,9 +105,11 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
     if csv_path:
         with atomic_path(csv_path, suffix=".csv") as tmp:
             summary_frame(summary).to_csv(tmp, index=False)
-        info(f"wrote {csv_path}")
     if plot_path:
         summary.plot(plot_path)
-        info(f"wrote {plot_path}")
+    commit_pending()  # every output is on disk (or none, and this is the one error) before anything is reported
+    for p in (csv_path, plot_path):
+        if p:
+            info(f"wrote {p}")
     warn(result["warnings"])
     emit(result, as_json, _human)

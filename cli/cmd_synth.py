@@ -52,7 +52,7 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
       tcal synth force-calibration -o cal.blf --seed 3 --json
       tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/
     """
-    from tcal.toolkit.outputs import check_output_folder, check_outputs
+    from tcal.toolkit.outputs import check_output_folder, check_outputs, commit_pending
     from tcal.toolkit.params import load_machine, plausibility
     from tcal.toolkit.synth import PushOptions, synth_fleet, synth_log
 
@@ -69,6 +69,7 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
         m = load_machine(machine)
         with progress(f"simulating a fleet of {fleet} logs", None, enabled=not as_json):
             res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=m)
+        commit_pending()
         info(f"wrote {len(res.logs)} logs under {res.folder} (corrupt on purpose: {res.corrupt})")
         warn(plausibility(m))
         emit(dict(res.to_dict(), warnings=plausibility(m)), as_json)
@@ -83,6 +84,7 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     m = load_machine(machine)
     with progress(f"simulating and encoding {run_name}", None, enabled=not as_json):
         res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=m, options=opts)
+    commit_pending()  # the log is on disk (or not, and this is the one error) before it is reported
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
     warn(plausibility(m))
     emit(dict(res.to_dict(), warnings=plausibility(m)), as_json)

@@ -74,7 +74,7 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
     from tcal.toolkit.errors import TcalError
     from tcal.toolkit.es_tune import describe_controller
     from tcal.toolkit.es_tune import tune_es as run
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.outputs import check_outputs, commit_pending
     from tcal.toolkit.params import load_machine, plausibility
 
     check_outputs([(out_path, (".toml",), "controller file")], inputs=[machine, surfaces_path, cal])
@@ -106,6 +106,7 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
                   f"{d['default']['pass_share']:.1%}), median settling {d['tuned']['settle_s']['median']} s "
                   f"(defaults {d['default']['settle_s']['median']} s)")
         write_controller(res.chosen, out_path, header=header)
+        commit_pending()  # on disk (or not, and this is the one error) before it is reported
         d["output"] = out_path
         info(f"wrote {out_path}")
     warn(d["warnings"])

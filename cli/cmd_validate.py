@@ -83,7 +83,7 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
     """
     from tcal.fit.validate import validate_log
     from tcal.toolkit.controller_file import load_controller
-    from tcal.toolkit.outputs import check_outputs
+    from tcal.toolkit.outputs import check_outputs, commit_pending
 
     check_outputs([(output, (".toml",), "machine file"), (plot_path, (".png",), "plot")],
                   inputs=[log, machine, tire, dbc, mapping, controller])
@@ -100,6 +100,7 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
                                          "the controller file was checked but its PID/ES do not act")
     if tire is None:
         info("no --tire: using the high-μ reference surface HIGH_MU")
+    commit_pending()  # every output is on disk (or none, and this is the one error) before anything is reported
     for w in d["written"]:
         info(f"wrote {w}")
     for n in d["notes"]:

@@ -109,3 +109,22 @@ def test_rerun_hint_is_shell_quoted(tmp_path, capsys):
     hint = next(line for line in err.splitlines() if "open it with: " in line)
     cmd = hint.split("open it with: ", 1)[1].rstrip(")")
     assert shlex.split(cmd) == ["tcal", "view", str(rrd)]
+
+
+def test_simulate_reports_nothing_written_when_a_late_rename_fails(tmp_path, capsys, monkeypatch):
+    """The plot's target turns into a folder after the up-front check (a race): the CSV written before it is taken
+    back, no `wrote` line is printed, and under --json the error is the one object on stdout."""
+    from tcal.toolkit.scenarios import ScenarioSummary
+
+    real = ScenarioSummary.plot
+
+    def racing(self, path):
+        real(self, path)
+        (tmp_path / "p.png").mkdir()
+
+    monkeypatch.setattr(ScenarioSummary, "plot", racing)
+    code, out, err = run_cli(["simulate", "--scenario", "paper-high-mu", "--duration", "3", "--csv",
+                              str(tmp_path / "r.csv"), "--plot", str(tmp_path / "p.png"), "--json"], capsys)
+    assert code == 2 and "wrote" not in err
+    assert json.loads(out)["exit_code"] == 2
+    assert not (tmp_path / "r.csv").exists()
