@@ -412,9 +412,12 @@ def output_paths(command: str, out_dir: str | os.PathLike[str], name: str, optio
     stem = str(base)
     if command == "decode":
         fmt = options.get("table_format") or "parquet"
-        return {"table": Path(f"{stem}.{fmt}")}
+        outs = {"table": Path(f"{stem}.{fmt}")}
+        if fmt == "csv":  # a CSV's units and start time live in its sidecar (toolkit.io.writer)
+            outs["metadata"] = Path(f"{stem}.csv-metadata.json")
+        return outs
     if command == "estimate-force":
-        return {"force": Path(f"{stem}.force.csv")}
+        return {"force": Path(f"{stem}.force.csv"), "metadata": Path(f"{stem}.force.csv-metadata.json")}
     outs = {"report": Path(f"{stem}.json")}
     if command == "replay" and options.get("rerun"):
         outs["rerun"] = Path(f"{stem}.rrd")
