@@ -101,7 +101,10 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
             from tcal.estimators.ground_speed import decode_with_speed_estimate
             from tcal.toolkit.params import load_machine
 
-            result = decode_with_speed_estimate(log, output, dbc, mapping, machine=load_machine(machine), **opts)
+            if all_signals:
+                raise click.UsageError("--speed-estimate adds to the canonical channels; leave out --all-signals")
+            result = decode_with_speed_estimate(log, output, dbc, mapping, machine=load_machine(machine),
+                                                absolute_time=absolute_time, **opts)
         else:
             result = decode_to_file(log, output, dbc, mapping, **opts, all_signals=all_signals,
                                     absolute_time=absolute_time)

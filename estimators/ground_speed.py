@@ -261,21 +261,27 @@ def estimate_from_signals(signals, machine, *, params: GroundSpeedParams | None 
                                back(t_all, grid, est.bias), meas, smooth)
 
 
-def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, machine=None, **options) -> dict:
-    """`tcal decode --speed-estimate`: decode, add `vehicle_speed_est` (m/s, wheels + IMU) and write atomically.
+def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, machine=None, absolute_time=False,
+                               **options) -> dict:
+    """`tcal decode --speed-estimate`: decode, add `vehicle_speed_est` (m/s, wheels + IMU) and write atomically;
+    `absolute_time` adds the UTC `timestamp` column as decode's own table does.
 
     Returns the decode stats with `speed_estimate` (measured fraction, longest IMU-only gap, largest 1σ, bias).
     """
-    from tcal.toolkit.io.decode import decode_log, table_outputs, write_signals
+    from tcal.toolkit.io.decode import add_timestamp, check_matches, decode_log, table_outputs, write_signals
     from tcal.toolkit.io.reference import decode_files
     from tcal.toolkit.outputs import check_outputs
     from tcal.toolkit.params import MachineParams
 
     check_outputs(table_outputs(out_path), inputs=[log_path, dbc, mapping])
-    result = decode_log(log_path, *decode_files(log_path, dbc, mapping), **options)
+    dbc_p, map_p = decode_files(log_path, dbc, mapping)
+    result = decode_log(log_path, dbc_p, map_p, **options)
+    check_matches(result.stats, log_path, dbc_p)
     sig = result.signals.copy()
     est = estimate_from_signals(sig, machine or MachineParams(), source=str(log_path))
     sig["vehicle_speed_est"] = est.speed
+    if absolute_time:
+        sig = add_timestamp(sig, result.stats["start_time_utc"], log_path)
     write_signals(sig, out_path, units={**result.stats["units"], "vehicle_speed_est": "m/s"},
                   start_time_utc=result.stats["start_time_utc"], source=str(log_path))  # as decode's own table
     stats = dict(result.stats, output=str(out_path), rows=int(len(sig)))
