@@ -290,7 +290,13 @@ def simulate(machine: MachineParams | Sequence[MachineParams], controller: Contr
     # each scenario runs on the sub-steps its own machine needs (> 1 only for a driveline the 1 ms step cannot
     # integrate), in groups, so a scenario's numbers never depend on what else is in its batch
     surf = _own(inputs.surfaces, (S, 4, 4))
-    n_of = np.array([substeps([machines[s if len(machines) > 1 else 0]], config.dt, surf[s]) for s in range(S)])
+    need: dict[tuple[int, bytes], int] = {}  # per distinct (machine, surfaces): a sweep shares one of each
+    n_of = np.empty(S, dtype=int)
+    for s in range(S):
+        key = (s if len(machines) > 1 else 0, surf[s].tobytes())
+        if key not in need:
+            need[key] = substeps([machines[key[0]]], config.dt, surf[s])
+        n_of[s] = need[key]
     full = {"P": P, "CTL": CTL, "surf": surf, "w0": _own(omega0, (S, 4)),
             "k0": _own(kappa0, (S, 4)), "torque": _series(inputs.torque, S, n_steps, "torque"),
             "foot": _series(inputs.foot, S, n_steps, "foot-brake"),
