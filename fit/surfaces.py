@@ -12,7 +12,7 @@ from tcal.toolkit.errors import TcalError, existing_file, read_json
 from tcal.toolkit.params import G, MachineParams
 from tcal.toolkit.tire import MagicFormula
 
-from .tire_io import TireCurve, curve_from_fit, load_tire, require_traction_peak
+from .tire_io import TireCurve, curve_from_fit, load_tire, require_traction_peak, sniff_csv
 
 ACCEPTED = "a CSV with columns B, C, D, E (one surface per row), a fit-tire FIT.json or a .tir"
 
@@ -36,7 +36,9 @@ def _csv_rows(p: Path) -> list[tuple[str, dict[str, Any]]]:
         lines = p.read_text(encoding="utf-8-sig").splitlines()
     except UnicodeDecodeError:
         raise TcalError(f"not a UTF-8 text file: expected {ACCEPTED}", path=p) from None
-    rows = [(n, r) for n, r in enumerate(csv.reader(lines), start=1) if any(f.strip() for f in r)]
+    sep, decimal = sniff_csv("\n".join(lines[:50]))  # the separators fit-tire reads (`;`, tab, decimal comma)
+    parsed = ([ln.split() for ln in lines] if sep == r"\s+" else csv.reader(lines, delimiter=sep))
+    rows = [(n, r) for n, r in enumerate(parsed, start=1) if any(f.strip() for f in r)]
     if not rows:
         raise TcalError(f"empty file: expected {ACCEPTED}", path=p)
     (_, header), data = rows[0], rows[1:]
@@ -53,7 +55,7 @@ def _csv_rows(p: Path) -> list[tuple[str, dict[str, Any]]]:
         for k in "BCDE":
             v = r[header.index(k)].strip()
             try:
-                vals[k] = float(v)
+                vals[k] = float(v.replace(",", ".") if decimal == "," else v)
             except ValueError:
                 raise TcalError(f"line {n}: {k} = {v!r} is not a number", path=p) from None
         out.append((f"line {n}", vals))

@@ -128,3 +128,14 @@ def test_simulate_reports_nothing_written_when_a_late_rename_fails(tmp_path, cap
     assert code == 2 and "wrote" not in err
     assert json.loads(out)["exit_code"] == 2
     assert not (tmp_path / "r.csv").exists()
+
+
+def test_a_european_export_of_surfaces_reads_like_the_comma_file(tmp_path):
+    """The separators fit-tire reads (`;` with a decimal comma, tab) give the same surfaces as the comma file."""
+    comma = tmp_path / "c.csv"
+    comma.write_text("B,C,D,E\n10,1.6,0.8,0.3\n8.5,1.5,0.65,-0.2\n")
+    euro = tmp_path / "e.csv"
+    euro.write_text("B;C;D;E\n10;1,6;0,8;0,3\n8,5;1,5;0,65;-0,2\n")
+    tab = tmp_path / "t.csv"
+    tab.write_text("B\tC\tD\tE\n10\t1.6\t0.8\t0.3\n8.5\t1.5\t0.65\t-0.2\n")
+    assert load_surfaces(euro) == load_surfaces(comma) == load_surfaces(tab)
