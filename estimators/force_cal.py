@@ -267,11 +267,18 @@ def check_calibration(cal: ForceCalibration, source: str) -> ForceCalibration:
     return cal
 
 
-def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implement: ImplementParams
-                         ) -> ForceCalibration:
-    """`load_calibration`, refusing a calibration made for another machine (name + implement geometry)."""
+def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implement: ImplementParams, *,
+                         named: bool = True) -> ForceCalibration:
+    """`load_calibration`, refusing a calibration made for another machine (name + implement geometry).
+
+    `named` False: the user gave no --cal and `path` is a default (the reference calibration next to the log or
+    built in); a mismatch then says that this machine has no calibration yet and how to make one."""
     cal = load_calibration(path)
     mid = machine_identity(machine_name, implement)
+    if cal.machine_id != mid and not named:
+        raise TcalError(f"no force calibration for machine {machine_name!r}: no --cal was given, and the default "
+                        f"({path}) is machine {cal.machine_name!r}'s; calibrate this machine from a load-cell run "
+                        "(tcal calibrate-force RUN.blf --machine M.toml -o CAL.json) and pass --cal CAL.json")
     if cal.machine_id != mid:
         raise TcalError(f"calibrated for machine {cal.machine_name!r} (id {cal.machine_id}), but this machine is "
                         f"{machine_name!r} (id {mid}){_identity_diff(cal, machine_name, implement)}; recalibrate or "

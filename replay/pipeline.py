@@ -675,7 +675,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     src = str(log_path)
     if not isinstance(machine, MachineParams):
         machine = load_machine(reference_file("machine", log_path, machine))
-    cal_obj = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement)
+    cal_obj = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement,
+                                   named=cal is not None)
     if tire is not None:
         surface_from_tire(tire, surface, machine)  # a --tire without a traction-side peak is refused before any work
     full = replay_signals(log_path, dbc, mapping)
