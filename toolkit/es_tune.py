@@ -18,6 +18,7 @@ import numpy as np
 from .control import Controller, PIDParams
 from .controller_file import ControllerConfig
 from .errors import TcalError
+from .implement_params import scaled_implement
 from .params import G, MachineParams
 from .simulate import SimConfig, SimInputs, SimResult, simulate, surfaces_array
 from .tire import MagicFormula, kappa_peak
@@ -42,7 +43,11 @@ def scaled_machine(base: MachineParams, mass: float, rng: np.random.Generator) -
     0.8–1.15 m g through a diff ratio ×0.8–1.25; converter free speed so that the unloaded speed is 0.9–1.6 m/s;
     brake capacity 0.9–1.6 × the wheel's stall torque at the base maximum pressure; shaft stiffness and damping
     ∝ I_w/R² (the twist mode keeps the base frequency and damping rate, so dt = 1 ms stays stable); pile
-    stiffness and damping ∝ s²; rolling resistance 0.015–0.035; brake lag 30–70 ms.
+    stiffness and damping ∝ s²; rolling resistance 0.015–0.035; brake lag 30–70 ms. The implement and what it
+    carries scale without spread (no draws, so the family's machines are those of before): the linkage by
+    `implement_params.scaled_implement` (lengths ∝ s, boom/bucket masses ∝ s³, cylinder bores ∝ s^1.5: the
+    working pressures stay the base's), the boom pivot's lever ∝ s, the rated load ∝ m. None of them enters a
+    family push (no implement load on the axles there), only the synthetic implement channels (`tcal synth`).
     """
     s = (mass / base.chassis.mass) ** (1.0 / 3.0)
     c, w, d, dr, b, p = base.chassis, base.wheel, base.driveline, base.drive, base.brake, base.pile
@@ -56,7 +61,8 @@ def scaled_machine(base: MachineParams, mass: float, rng: np.random.Generator) -
     return replace(
         base,
         chassis=replace(c, mass=mass, cg_to_front=c.cg_to_front * s, cg_to_rear=c.cg_to_rear * s,
-                        cg_height=c.cg_height * s, rolling_resistance=rng.uniform(0.015, 0.035)),
+                        cg_height=c.cg_height * s, rolling_resistance=rng.uniform(0.015, 0.035),
+                        boom_pivot_x=c.boom_pivot_x * s, rated_load=c.rated_load * (mass / c.mass)),
         wheel=replace(w, dynamic_radius=r, inertia=iw,
                       relaxation_length=w.relaxation_length * s * rng.uniform(0.8, 1.25)),
         driveline=replace(d, diff_ratio=R, shaft_stiffness=d.shaft_stiffness * shaft * rng.uniform(0.7, 1.4),
@@ -64,6 +70,7 @@ def scaled_machine(base: MachineParams, mass: float, rng: np.random.Generator) -
         drive=replace(dr, stall_torque=tstall, free_speed=vfree * R / r),
         brake=replace(b, torque_per_pressure=kb, time_constant=rng.uniform(0.03, 0.07)),
         pile=replace(p, stiffness=p.stiffness * s ** 2, damping=p.damping * s ** 2, force_height=p.force_height * s),
+        implement=scaled_implement(base.implement, s),
         name=f"{base.name}-scaled-{mass:.0f}kg")
 
 

@@ -80,3 +80,33 @@ class ImplementParams:
             raise TcalError("[implement] tilt_bucket_x/tilt_bucket_z: tilt cylinder end must not sit on the pin")
         if math.hypot(self.lift_boom_along, self.lift_boom_offset) < 0.02:
             raise TcalError("[implement] lift_boom_along/lift_boom_offset: lift cylinder end must not sit on the pivot")
+
+
+#: ImplementParams fields that are lengths (m): scaled ∝ s by `scaled_implement`
+_LENGTHS = ("pivot_height", "boom_length", "lift_frame_x", "lift_frame_z", "lift_boom_along", "lift_boom_offset",
+            "tilt_boom_along", "tilt_boom_offset", "tilt_bucket_x", "tilt_bucket_z", "edge_x", "edge_z",
+            "boom_cg_along", "boom_cg_offset", "bucket_cg_x", "bucket_cg_z")
+_BORES = ("lift_bore", "lift_rod", "tilt_bore", "tilt_rod")  # scaled ∝ s^1.5
+_MASSES = ("boom_mass", "bucket_mass")  # scaled ∝ s³
+
+
+def scaled_implement(base: ImplementParams, s: float) -> ImplementParams:
+    """`base`'s implement on a machine of length scale `s` = (m / m_base)^⅓ (the ES family's geometric similarity).
+
+    Linkage lengths and CG positions ∝ s (so every angle, the push posture and the edge height relative to the
+    machine stay the base's); boom and bucket masses ∝ s³ (∝ the machine's mass); cylinder bores and rods
+    ∝ s^1.5, so the piston areas grow ∝ s³ like the forces they carry (a pile force ∝ m g through lever ratios
+    that similarity keeps, the implement's own weight ∝ s³): the working pressure for a given force per weight
+    stays the base's. Pure geometric similarity (bores ∝ s) would raise the pressures ∝ s instead; loaders from
+    2 to 20 t run their hydraulics at similar system pressures (≈ 20–25 MPa), and only with the same pressures
+    do the pressure transducers' noise and range stay the same share of the force. Cylinder counts are kept.
+    `s` = 1 returns `base` unchanged (every value × 1.0).
+    """
+    from dataclasses import replace
+
+    if not (math.isfinite(s) and s > 0):
+        raise TcalError(f"implement scale must be a finite number > 0, got {s!r}")
+    values = {k: getattr(base, k) * s for k in _LENGTHS}
+    values |= {k: getattr(base, k) * s ** 1.5 for k in _BORES}
+    values |= {k: getattr(base, k) * s ** 3 for k in _MASSES}
+    return replace(base, **values)
