@@ -35,7 +35,8 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
     Machines: one folder per unit (`loader-01`, …, six logs each), each with its own `reference_machine.toml`
     (which replay picks up next to the log): the reference model with the unit's operating mass (±15 %, bucket
     payload and ballast) and rolling resistance (0.015–0.03). The model name and implement stay those of the
-    reference machine, so the shipped force calibration applies to every unit. Surfaces: high-μ and low-μ
+    reference machine, so the shipped force calibration applies to every unit (a push's fill and implement loads
+    scale with the unit's mass, `runs.RunScale`: within that calibration's range). Surfaces: high-μ and low-μ
     pushes alternate. Pushes: 7–12 s (or `duration`), a new noise seed each. Formats: BLF, every fourth ASC and
     one gzip'd ASC. The last log is cut in half (a truncated BLF): the corrupt file a batch must report.
     `folder/fleet.json` lists the logs and each one's truth (true gain, κ*).

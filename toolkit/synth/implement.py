@@ -22,6 +22,14 @@ class CylinderFriction:
     viscous: float = 5.0e3  # N·s/m
     v_eps: float = 0.004  # m/s, smoothing of the Coulomb sign
 
+    def scaled(self, load_scale: float) -> CylinderFriction:
+        """The same seals on a machine whose loads are `load_scale` × these (`runs.RunScale.load`, ∝ s³ under
+        the family's similarity): the Coulomb force ∝ the loads (the same share of the cylinder force), the
+        viscous coefficient ∝ load_scale^⅔ (rod speeds ∝ s at the same angular rates, so the viscous force also
+        ∝ the loads). 1 returns these values."""
+        return CylinderFriction(coulomb=self.coulomb * load_scale, viscous=self.viscous * load_scale ** (2.0 / 3.0),
+                                v_eps=self.v_eps * load_scale ** (1.0 / 3.0))
+
 
 @dataclass(frozen=True)
 class SensorNoise:
@@ -93,15 +101,20 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
 PUSH_BOOM_ANGLE = -0.576  # rad, boom at the reference push posture (edge 0.5 m above ground, bucket level)
 
 
-def push_trajectory(time: np.ndarray, *, rng: np.random.Generator, peak_force: float = 25e3,
-                    payload_kg: float = 600.0, boom_start: float = PUSH_BOOM_ANGLE, boom_rise: float = 0.12,
+def push_trajectory(time: np.ndarray, *, rng: np.random.Generator, peak_force: float | None = None,
+                    payload_kg: float | None = None, boom_start: float = PUSH_BOOM_ANGLE, boom_rise: float = 0.12,
                     bucket_start: float = -PUSH_BOOM_ANGLE, bucket_curl: float = 0.30, contact_s: float = 1.0,
-                    release_s: float | None = None) -> dict[str, np.ndarray]:
+                    release_s: float | None = None, load_scale: float = 1.0) -> dict[str, np.ndarray]:
     """True loads and angles of one pile push: F_p rises on contact, fluctuates (~1.5 Hz), falls on release.
 
     The boom lifts by `boom_rise` and the bucket curls by `bucket_curl` while pushing; the vertical
     load grows with the fill (`payload_kg`·g at full fill) minus a ground reaction early in the push.
+    `load_scale` (the machine's weight over the reference's, `runs.RunScale.load`) scales the reference's
+    absolute loads: the default peak force 25 kN and fill 600 kg (when not given), the 4 kN ground reaction and
+    the 300 N vertical-load noise; 1 is the reference machine.
     """
+    peak_force = 25e3 * load_scale if peak_force is None else peak_force
+    payload_kg = 600.0 * load_scale if payload_kg is None else payload_kg
     t = np.asarray(time, dtype=float)
     dt = float(np.median(np.diff(t)))
     end = t[-1] if release_s is None else release_s
@@ -113,21 +126,31 @@ def push_trajectory(time: np.ndarray, *, rng: np.random.Generator, peak_force: f
     fp = peak_force * envelope * wobble
     prog = smoothstep((t - contact_s) / max(rel - contact_s, 1e-3))
     fill = prog
-    fv = payload_kg * G * fill - 4000.0 * up * (1.0 - prog) + 300.0 * _smooth_noise(rng, len(t), dt, 1.0) * envelope
+    fv = (payload_kg * G * fill - 4000.0 * load_scale * up * (1.0 - prog)
+          + 300.0 * load_scale * _smooth_noise(rng, len(t), dt, 1.0) * envelope)
     return {"push_force": fp, "vertical_load": fv, "boom_angle": boom_start + boom_rise * prog,
             "bucket_angle": bucket_start + bucket_curl * prog}
 
 
 def calibration_trajectory(time: np.ndarray, *, rng: np.random.Generator, n_pushes: int | None = None,
-                           force_range: tuple[float, float] = (8e3, 32e3),
-                           payload_range: tuple[float, float] = (0.0, 900.0),
+                           force_range: tuple[float, float] | None = None,
+                           payload_range: tuple[float, float] | None = None,
                            boom_range: tuple[float, float] = (-0.66, -0.40),
-                           bucket_range: tuple[float, float] = (0.45, 1.0)) -> dict[str, np.ndarray]:
+                           bucket_range: tuple[float, float] = (0.45, 1.0),
+                           load_scale: float = 1.0) -> dict[str, np.ndarray]:
     """A load-cell calibration run: repeated pushes of different peak force, payload and posture.
 
     Each push gets its own random peak force and payload; both angles wander slowly (sums of 0.1–0.4 Hz
     sinusoids) through the given ranges, so cylinder friction is seen with both signs at many postures.
+    `load_scale` (the machine's weight over the reference's, `runs.RunScale.load`) scales the reference's
+    absolute loads: the default force range 8–32 kN and payload range 0–900 kg (when not given; the reference's
+    0.23–0.91 of its weight, past its friction-limited pushes' ≈ 0.65 m g), the 0–3 kN ground reaction and the
+    300 N vertical-load noise; 1 is the reference machine.
     """
+    if force_range is None:
+        force_range = (8e3 * load_scale, 32e3 * load_scale)
+    if payload_range is None:
+        payload_range = (0.0 * load_scale, 900.0 * load_scale)
     t = np.asarray(time, dtype=float)
     dt = float(np.median(np.diff(t)))
     span = t[-1] - t[0]
@@ -142,9 +165,9 @@ def calibration_trajectory(time: np.ndarray, *, rng: np.random.Generator, n_push
         peak = rng.uniform(*force_range)
         fp[m] = peak * env
         payload = rng.uniform(*payload_range)
-        fv[m] = payload * G * env - rng.uniform(0, 3000.0) * env * (1.0 - tau)
+        fv[m] = payload * G * env - rng.uniform(0, 3000.0 * load_scale) * env * (1.0 - tau)
     tb = _wander(rng, t, boom_range)
     tk = _wander(rng, t, bucket_range)
     fp = fp * (1.0 + 0.08 * _smooth_noise(rng, len(t), dt, 0.7))
-    fv = fv + 300.0 * _smooth_noise(rng, len(t), dt, 1.0)
+    fv = fv + 300.0 * load_scale * _smooth_noise(rng, len(t), dt, 1.0)
     return {"push_force": fp, "vertical_load": fv, "boom_angle": tb, "bucket_angle": tk}

@@ -22,7 +22,7 @@ from ..scenarios import check_duration, get_scenario, with_duration
 from ..simulate import SimConfig, SimInputs, simulate, surfaces_array
 from ..tire import HIGH_MU, MagicFormula
 from ..vehicle import WHEELS
-from .implement import calibration_trajectory, push_trajectory, smoothstep, synthesize_implement
+from .implement import CylinderFriction, calibration_trajectory, push_trajectory, smoothstep, synthesize_implement
 
 LOG_START_EPOCH = 1_767_225_600.0  # 2026-01-01T00:00:00Z, fixed so the logs are reproducible
 SAMPLE_RATE_HZ = 200.0  # simulator output rate fed to the DBC scheduler (faster than any message)
@@ -44,17 +44,45 @@ SYNTH_RUNS = {
 }
 
 
-def drive_cycle_inputs(duration: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class RunScale:
+    """How a synthetic run's absolute inputs scale from the reference machine (`MachineParams()`) to `machine`.
+
+    load: m / m_ref, the weight ratio: pile and load-cell forces, payloads, the implement's ground reaction and
+    load noise (a push's force is friction-limited, ∝ μ m g); torque: the transfer-case torque giving the same
+    tractive force per weight R T_E / (r_d m g); foot: the foot-valve pressure giving the same braking force per
+    weight 4 k_b p / (r_d m g), i.e. the same deceleration in g. Each is exactly 1 for the reference machine.
+    """
+
+    load: float = 1.0
+    torque: float = 1.0
+    foot: float = 1.0
+
+    @classmethod
+    def of(cls, machine: MachineParams) -> RunScale:
+        ref = MachineParams()
+        c, w, d, b = machine.chassis, machine.wheel, machine.driveline, machine.brake
+        rc, rw, rd, rb = ref.chassis, ref.wheel, ref.driveline, ref.brake
+        # written as (machine's product) / (reference's same product): x / x is exactly 1.0 for the reference
+        return cls(load=c.mass / rc.mass,
+                   torque=(c.mass * w.dynamic_radius / d.diff_ratio) / (rc.mass * rw.dynamic_radius / rd.diff_ratio),
+                   foot=(c.mass * w.dynamic_radius / b.torque_per_pressure)
+                   / (rc.mass * rw.dynamic_radius / rb.torque_per_pressure))
+
+
+def drive_cycle_inputs(duration: float, dt: float, scale: RunScale = RunScale(),
+                       max_pressure: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
     """Transfer-case torque T_E (N·m) and foot-valve pressure (Pa) per step of a validation drive cycle.
 
-    Repeating 10 s pattern: idle, accelerate (80–140 N·m), coast, foot-brake stop (2–4 MPa), smoothed so the
-    torque has no steps faster than 0.2 s.
+    Repeating 10 s pattern: idle, accelerate (80–140 N·m × scale.torque: 0.09–0.15 of the weight as tractive
+    force, eq. 2 summed over the wheels), coast, foot-brake stop (2–4 MPa × scale.foot, at most `max_pressure`:
+    0.14–0.29 g), smoothed so the torque has no steps faster than 0.2 s. `RunScale()`: the reference machine's.
     """
     t = np.arange(int(round(duration / dt))) * dt
     phase = t % 10.0
     cycle = (t // 10.0).astype(int)
-    level = np.array([110.0, 80.0, 140.0])[cycle % 3]
-    press = np.array([3.0e6, 2.0e6, 4.0e6])[cycle % 3]
+    level = np.array([110.0, 80.0, 140.0])[cycle % 3] * scale.torque
+    press = np.minimum(np.array([3.0e6, 2.0e6, 4.0e6])[cycle % 3] * scale.foot, max_pressure)
     torque = np.where((phase >= 1.0) & (phase < 5.0), level, 0.0)
     foot = np.where((phase >= 6.0) & (phase < 8.5), press, 0.0)
     kernel = np.ones(int(0.2 / dt)) / int(0.2 / dt)
@@ -62,14 +90,15 @@ def drive_cycle_inputs(duration: float, dt: float) -> tuple[np.ndarray, np.ndarr
 
 
 def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
-    """Truth table of a drive cycle on the high-μ surface (no pile, no TC): logged torque and foot brake."""
+    """Truth table of a drive cycle on the high-μ surface (no pile, no TC): logged torque and foot brake, scaled
+    to the machine (`RunScale`: the reference's accelerations and decelerations in g)."""
     import pandas as pd
 
     duration = 30.0 if duration is None else check_duration(duration, 0.0)
     if duration < 5.0:
         raise TcalError(f"a drive cycle needs at least 5 s, got --duration {duration}")
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
-    torque, foot = drive_cycle_inputs(duration + 0.1, cfg.dt)
+    torque, foot = drive_cycle_inputs(duration + 0.1, cfg.dt, RunScale.of(machine), machine.brake.max_pressure)
     r = simulate(machine, NO_TC, SimInputs(surfaces=surfaces_array(HIGH_MU), torque=torque, foot=foot), duration, cfg)
     t = np.concatenate([[0.0], r.time])
 
@@ -219,7 +248,8 @@ def simulate_push(machine: MachineParams, scenario, cfg: SimConfig, *, seed: int
     t = np.concatenate([[0.0], r.time])
     f_pile = np.concatenate([[0.0], r["f_pile"][0]])
     t_contact = _contact(t, f_pile)
-    traj = push_trajectory(t, rng=np.random.default_rng(seed), contact_s=t_contact, peak_force=float(f_pile.max()))
+    traj = push_trajectory(t, rng=np.random.default_rng(seed), contact_s=t_contact, peak_force=float(f_pile.max()),
+                           load_scale=RunScale.of(machine).load)
     f_v = traj["vertical_load"] + opts.payload_kg * G
     ch = machine.chassis
     lever = edge_ahead_of_axle(machine.implement, traj["boom_angle"], traj["bucket_angle"], ch.boom_pivot_x)
@@ -279,10 +309,11 @@ def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int
     f_pile = _col(first["f_pile"], 0.0)
     t_contact = _contact(t, f_pile) if t_contact is None else t_contact
     rng = np.random.default_rng(seed)
-    traj = push_trajectory(t, rng=rng, contact_s=t_contact, peak_force=float(f_pile.max()))
+    scale = RunScale.of(machine)
+    traj = push_trajectory(t, rng=rng, contact_s=t_contact, peak_force=float(f_pile.max()), load_scale=scale.load)
     f_v = traj["vertical_load"] + opts.payload_kg * G
     impl = synthesize_implement(t, f_pile, f_v, traj["boom_angle"], traj["bucket_angle"],
-                                rng=rng, params=machine.implement)
+                                rng=rng, params=machine.implement, friction=CylinderFriction().scaled(scale.load))
     cols.update(impl)
     if not opts.radar:
         del cols["vehicle_speed"]
@@ -307,7 +338,9 @@ def push_table(machine: MachineParams, scenario, r, cfg: SimConfig, *, seed: int
 
 
 def calibration_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
-    """Truth table of a load-cell calibration run: machine at rest against a load cell, implement working."""
+    """Truth table of a load-cell calibration run: machine at rest against a load cell, implement working; the
+    forces and payloads those of the reference's run × the weight ratio (`RunScale.load`), so the run covers the
+    forces of the machine's own pushes."""
     import pandas as pd
 
     duration = 60.0 if duration is None else check_duration(duration, 0.0)
@@ -315,9 +348,11 @@ def calibration_signals(machine: MachineParams, *, seed: int, duration: float | 
         raise TcalError(f"a calibration run needs at least 10 s, got --duration {duration}")
     t = np.arange(0.0, duration + 1e-9, 1.0 / SAMPLE_RATE_HZ)
     rng = np.random.default_rng(seed)
-    traj = calibration_trajectory(t, rng=rng)
+    scale = RunScale.of(machine)
+    traj = calibration_trajectory(t, rng=rng, load_scale=scale.load)
     impl = synthesize_implement(t, traj["push_force"], traj["vertical_load"], traj["boom_angle"],
-                                traj["bucket_angle"], rng=rng, params=machine.implement)
+                                traj["bucket_angle"], rng=rng, params=machine.implement,
+                                friction=CylinderFriction().scaled(scale.load))
     zeros = np.zeros_like(t)
     cols: dict[str, np.ndarray] = {"time": t, "push_force_ref": traj["push_force"],
                                    "drive_torque": zeros + 0.0, "vehicle_speed": zeros, "accel_x": zeros}
@@ -329,13 +364,20 @@ def calibration_signals(machine: MachineParams, *, seed: int, duration: float | 
     return pd.DataFrame(cols), {"push_force_true_peak_N": float(traj["push_force"].max())}, None, duration
 
 
-def add_sensor_noise(table, seed: int):
-    """Gaussian sensor noise (VEHICLE_NOISE, 1σ SI) added to the vehicle channels, seeded, in a fixed order."""
+def add_sensor_noise(table, seed: int, scale: RunScale | None = None):
+    """Gaussian sensor noise (VEHICLE_NOISE, 1σ SI) added to the vehicle channels, seeded, in a fixed order.
+
+    With `scale` (`RunScale.of(machine)`), the two signals whose range grows with the machine scale with it: the
+    drive-torque signal's noise × scale.torque and the load cell's × scale.load (the same share of their range);
+    speeds, accelerations and pressures are the same sensors on every machine. None: the reference's noise.
+    """
     rng = np.random.default_rng(seed)
+    scale = scale or RunScale()
+    gain = {"drive_torque": scale.torque, "push_force_ref": scale.load}
     out = table.copy()
     for name, sigma in VEHICLE_NOISE.items():
         if name in out.columns:
-            out[name] = out[name].to_numpy(float) + rng.normal(0.0, sigma, len(out))
+            out[name] = out[name].to_numpy(float) + rng.normal(0.0, sigma * gain.get(name, 1.0), len(out))
     return out
 
 
@@ -361,7 +403,7 @@ def synth_table(name: str, *, seed: int = 0, duration: float | None = None, mach
             raise TcalError(f"--throttle-lift and --payload apply to pushes, not to {name}")
         if not options.radar and "vehicle_speed" in table:
             table = table.drop(columns=["vehicle_speed"])
-    return add_sensor_noise(table, seed + 1), truth, surfaces, dur
+    return add_sensor_noise(table, seed + 1, RunScale.of(machine)), truth, surfaces, dur
 
 
 def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, duration: float | None = None,
@@ -469,7 +511,8 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
             boom = last_impl["boom_angle"] * (1 - x) + parts[0]["boom_angle"].iloc[0] * x
             bucket = last_impl["bucket_angle"] * (1 - x) + parts[0]["bucket_angle"].iloc[0] * x
             cols.update(synthesize_implement(tb, np.zeros_like(tb), np.zeros_like(tb), boom, bucket, rng=rng,
-                                             params=machine.implement))
+                                             params=machine.implement,
+                                             friction=CylinderFriction().scaled(RunScale.of(machine).load)))
             parts.append(pd.DataFrame({"time": tb, **cols}))
             offset = float(tb[-1]) + 1.0 / SAMPLE_RATE_HZ
     table = pd.concat(parts, ignore_index=True)
