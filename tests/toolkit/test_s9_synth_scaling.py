@@ -49,6 +49,40 @@ def test_scaled_implement_keeps_the_working_pressures_of_forces_per_weight():
     assert scaled_implement(base, 1.0) == base
 
 
+def test_implement_channels_of_similar_machines_are_the_same_pressures():
+    """Synthetic implement channels (seal friction on, lag and noise off) of a 2 t / 20 t implement under loads ∝ m g
+    and the same angle history equal the reference's pressures: the seals' Coulomb force ∝ the loads, the viscous
+    one too (rod speeds ∝ s), so friction stays the same share of the cylinder force."""
+    from tcal.toolkit.synth.implement import CylinderFriction, synthesize_implement
+
+    t = np.arange(0.0, 4.0, 0.005)
+    boom = -0.6 + 0.15 * np.sin(2 * np.pi * 0.3 * t)
+    bucket = 0.7 + 0.2 * np.sin(2 * np.pi * 0.45 * t + 1.0)
+    fp0 = 15e3 * (1.0 + np.sin(2 * np.pi * 0.2 * t))
+    fv0 = 3e3 * (1.0 + np.cos(2 * np.pi * 0.25 * t))
+    rng = np.random.default_rng(0)
+
+    def pressures(ratio: float) -> np.ndarray:
+        p = scaled_implement(ImplementParams(), ratio ** (1.0 / 3.0))
+        out = synthesize_implement(t, fp0 * ratio, fv0 * ratio, boom, bucket, rng=rng, params=p,
+                                   friction=CylinderFriction().scaled(ratio), noise=None, lag_s=0.0)
+        return np.stack([out[k] for k in ("boom_head_pressure", "boom_rod_pressure", "bucket_head_pressure",
+                                          "bucket_rod_pressure")])
+
+    ref = pressures(1.0)
+    frictionless = synthesize_implement(t, fp0, fv0, boom, bucket, rng=rng, friction=None, noise=None, lag_s=0.0)
+    assert np.abs(ref[0] - frictionless["boom_head_pressure"]).max() > 1e4  # friction is visible in the pressures
+    for ratio in (2000.0 / 3600.0, 20000.0 / 3600.0):
+        np.testing.assert_allclose(pressures(ratio), ref, rtol=1e-9, atol=1e-3, err_msg=f"mass ratio {ratio}")
+
+
+def test_drive_cycle_foot_brake_stays_below_the_valve_maximum():
+    from tcal.toolkit.synth.runs import RunScale, drive_cycle_inputs
+
+    _, foot = drive_cycle_inputs(10.0, 1e-3, RunScale(foot=10.0), max_pressure=1.2e7)
+    assert foot.max() == pytest.approx(1.2e7)
+
+
 def test_family_machines_carry_a_scaled_implement():
     for mass in SIZES:
         m = _machine(mass)
