@@ -141,6 +141,11 @@ def _effective_inflation(resid: np.ndarray) -> float:
     return (1.0 + rho) / (1.0 - rho)
 
 
+#: μ* above this, identified from a push, is no tyre on a pile or on the ground (rubber on dry asphalt ≈ 1.0–1.1;
+#: earth, gravel and rock piles 0.3–0.9): a force calibration or [implement] for another machine
+PILE_MU_MAX = 1.2
+
+
 def identify_surface(kappa: np.ndarray, mu: np.ndarray, *, rng: np.random.Generator, label: str,
                      n_draws: int = N_DRAWS) -> SurfaceEstimate:
     """Fit eq. 10 to (κ, μ) samples of the push; draws from the covariance, inflated for correlated residuals."""
@@ -765,6 +770,10 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
             warnings.append(f"the log's friction during the push (μ = ΣF_x/ΣF_z up to {mu_log:.2f}) is above the "
                             f"--tire curve's peak μ* {surface.nominal.mu_peak:.2f}: that curve does not describe "
                             "this surface, and the predicted gain with it is not this machine's")
+    if tire is None and surface.nominal.mu_peak > PILE_MU_MAX:
+        warnings.append(f"the log's friction peaks at μ* = ΣF_x/ΣF_z = {surface.nominal.mu_peak:.2f}, above any tyre "
+                        f"on a pile or on the ground (≤ {PILE_MU_MAX:g}): the pushing force is overstated — check the "
+                        "force calibration (--cal) and the machine file's [implement]")
     if not drive.identified:
         warnings.append(f"{drive.note}; the ES replay uses the logged torque, so it cannot show the extra "
                         "torque a converter delivers when the wheels are braked (gain understated)")

@@ -42,10 +42,21 @@ def _map(path: str | None, s: Mapping[str, Any]) -> None:
         raise TcalError(f"no signal of the DBC {dbc} is named like a canonical channel: give a map (--map)")
 
 
-def _cal(path: str, _s: Mapping[str, Any]) -> None:
-    from tcal.estimators.force_cal import load_calibration
+def _cal(path: str, s: Mapping[str, Any]) -> None:
+    """The calibration loads and, when the same settings' machine file loads, is that machine's (as replay and
+    estimate-force refuse a calibration of another machine)."""
+    from tcal.estimators.force_cal import load_calibration, load_calibration_for
+    from tcal.toolkit.params import load_machine
 
     load_calibration(path)
+    machine = s.get("machine")
+    if machine is None:
+        return
+    try:
+        m = load_machine(machine)
+    except TcalError:
+        return  # the machine file's own problem is reported on its row
+    load_calibration_for(path, m.name, m.implement)
 
 
 def _tire(path: str, s: Mapping[str, Any]) -> None:

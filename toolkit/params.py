@@ -220,6 +220,10 @@ PLAUSIBLE: dict[str, tuple[float, float]] = {
     "cg": (0.1, 0.9),  # l1 / (l1 + l2): the CG between the axles, away from either (0.55)
     "cg_height": (0.0, 1.5),  # h_CG / (l1 + l2) (0.52)
     "payload": (0.0, 1.0),  # rated load over the machine's mass (0.33)
+    # the implement against the chassis (a machine file without [implement] takes the 3.6 t reference's):
+    "lift_pressure": (1.2e6, 1.0e7),  # Pa, lift-cylinder pressure whose force equals m g (reference and family 3.5 MPa)
+    "implement_mass": (0.05, 0.5),  # (boom + bucket mass) over the machine's mass (0.17)
+    "tipping": (0.0, 1.0),  # rated load over the static tipping load at the push posture, m l1 / d (0.49)
 }
 
 
@@ -252,6 +256,7 @@ def plausibility(m: MachineParams) -> list[str]:
         "cg_height": (c.cg_height / c.wheelbase, "[chassis] cg_height over the wheelbase", "", ""),
         "payload": (c.rated_load / c.mass, "[chassis] rated_load over mass", "", ""),
     }
+    ratios.update(_implement_ratios(m))
     if p.stiffness > 0.0:
         ratios["pile"] = (weight / p.stiffness, "pile indentation under a force of the machine's weight, "
                           "m g / [pile] stiffness", "", " m")
@@ -264,8 +269,51 @@ def plausibility(m: MachineParams) -> list[str]:
             continue
         low_why, _, high_why = why.partition(" / ")
         reason = (low_why if value < lo else high_why) or "check the values and their units"
-        out.append(f"machine file: {what} is {value:.3g}{unit}, outside the {lo:g} … {hi:g}{unit} of a "
-                   f"wheel loader: {reason}")
+        scale = 1e-6 if unit == " MPa" else 1.0
+        out.append(f"machine file: {what} is {value * scale:.3g}{unit}, outside the {lo * scale:g} … "
+                   f"{hi * scale:g}{unit} of a wheel loader: {reason}")
+    return out
+
+
+#: the push posture's boom angle (rad): where the tipping load is taken (tcal.toolkit.synth.implement's)
+_PUSH_BOOM_ANGLE = -0.576
+
+
+def tipping_load(m: MachineParams) -> float:
+    """Static tipping load (kg) at the push posture: the bucket mass that lifts the rear axle, from the front
+    axle's moment balance m l1 = F_v d / g, d the cutting edge's distance ahead of the front axle
+    (`implement.edge_ahead_of_axle`, docs/model.md item 10); inf if the edge is not ahead of the axle."""
+    from .implement import edge_ahead_of_axle
+
+    d = float(edge_ahead_of_axle(m.implement, _PUSH_BOOM_ANGLE, -_PUSH_BOOM_ANGLE, m.chassis.boom_pivot_x))
+    return m.chassis.mass * m.chassis.cg_to_front / d if d > 0.0 else math.inf
+
+
+def _implement_ratios(m: MachineParams) -> dict[str, tuple[float, str, str, str]]:
+    """`plausibility`'s ratios of the [implement] against the chassis (value, what, low / high reason, unit).
+
+    A 19 t chassis with the 3.6 t reference implement (what a machine file without [implement] gets) reads its
+    pushing force through cylinders four times too small: every force, μ* and gain replay reports is wrong, and
+    the reference force calibration matches its implement. The lift-cylinder pressure that carries the weight
+    m g, m g / (lift_count π lift_bore² / 4), is 3.5 MPa on the reference and on every family machine (their
+    bores ∝ s^1.5); the tipping load is the front-axle moment balance m l1 / d, d the cutting edge ahead of the
+    front axle at the push posture (`tipping_load`; ISO 14397-1 rates a loader at half its tipping load)."""
+    c, imp = m.chassis, m.implement
+    other = "the [implement] is not this machine's (a machine file without [implement] takes the 3.6 t reference's)"
+    out: dict[str, tuple[float, str, str, str]] = {}
+    area = imp.lift_count * math.pi / 4.0 * imp.lift_bore ** 2
+    if area > 0.0:
+        out["lift_pressure"] = (c.mass * G / area, "the lift-cylinder pressure whose force equals the machine's "
+                                "weight, m g / ([implement] lift_count × π lift_bore² / 4)", f"{other} / {other}",
+                                " MPa")
+    out["implement_mass"] = ((imp.boom_mass + imp.bucket_mass) / c.mass,
+                             "[implement] boom_mass + bucket_mass over [chassis] mass", f"{other} / {other}", "")
+    tipping = tipping_load(m)
+    if 0.0 < tipping < math.inf and c.rated_load > 0.0:
+        out["tipping"] = (c.rated_load / tipping,
+                          "[chassis] rated_load over the static tipping load at the push posture, mass × cg_to_front "
+                          "/ the cutting edge's distance ahead of the front axle",
+                          " / the rated load would tip the machine onto its bucket", "")
     return out
 
 

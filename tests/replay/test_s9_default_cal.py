@@ -31,3 +31,36 @@ def test_a_named_cal_of_another_machine_keeps_the_mismatch_message(tmp_path):
     p = _replay(tmp_path, "--cal", str(CAL))
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "calibrated for machine 'reference'" in p.stderr and str(CAL.name) in p.stderr
+
+
+def test_config_lists_a_calibration_of_another_machine_as_a_problem(tmp_path):
+    log = tmp_path / LOG.name
+    shutil.copy(LOG, log)
+    p = subprocess.run([sys.executable, "-m", "tcal.cli.main", "config", str(log), "--machine", str(OTHER),
+                        "--json"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert p.returncode == 2
+    import json
+
+    cal = json.loads(p.stdout)["settings"]["cal"]
+    assert "calibrated for machine 'reference'" in cal["problem"] and "scaled-12t" in cal["problem"]
+    ok = subprocess.run([sys.executable, "-m", "tcal.cli.main", "config", str(log), "--json"],
+                        capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert ok.returncode == 0 and json.loads(ok.stdout)["settings"]["cal"]["problem"] is None
+
+
+def test_a_friction_no_tyre_has_warns_of_the_calibration(tmp_path):
+    """A calibration that overstates the pushing force threefold (another machine's map on the same implement)
+    makes the push's friction μ* ≈ 3 × 0.62: replay must say that no tyre has it, not report it silently."""
+    import json
+
+    d = json.loads(CAL.read_text())
+    d["weights"] = [3.0 * w for w in d["weights"]]
+    bad = tmp_path / "cal3.json"
+    bad.write_text(json.dumps(d))
+    from tcal.replay.pipeline import PILE_MU_MAX, replay_log
+
+    rep = replay_log(LOG, cal=bad)
+    assert rep.surface.nominal.mu_peak > PILE_MU_MAX
+    assert any("above any tyre" in w and "--cal" in w for w in rep.warnings)
+    good = replay_log(LOG)
+    assert not any("above any tyre" in w for w in good.warnings)
