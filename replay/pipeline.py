@@ -146,6 +146,29 @@ def _effective_inflation(resid: np.ndarray) -> float:
 PILE_MU_MAX = 1.2
 
 
+#: a logged drive torque above this multiple of the machine file's stall torque is another machine's log
+TORQUE_OVER_STALL_MAX = 1.5
+
+
+def machine_mismatch(torque: np.ndarray, machine: MachineParams, surface: MagicFormula | None) -> list[str]:
+    """Warnings that the log is not the machine file's (they lead replay's warnings): a drive torque well above the
+    file's converter stall torque (a converter delivers at most its stall torque, eq. 12), or a push surface whose
+    κ* lies beyond full slip (the forces and wheel loads it came from are another machine's)."""
+    out = []
+    tq = torque[np.isfinite(torque)]
+    stall = machine.drive.stall_torque
+    if tq.size and stall > 0:
+        peak = float(np.percentile(tq, 99))
+        if peak > TORQUE_OVER_STALL_MAX * stall:
+            out.append(f"the log's drive torque reaches {peak:.4g} N·m, {peak / stall:.1f} × the machine file's stall "
+                       f"torque ([drive] stall_torque {stall:.4g} N·m, machine {machine.name!r}): this log is not that "
+                       "machine's — pass its machine file (--machine) and force calibration (--cal)")
+    if surface is not None and surface.kappa_peak > 1.0:
+        out.append(f"the push's friction peaks at κ* = {surface.kappa_peak:.2f}, beyond full slip: no tyre does — the "
+                   "machine file (radius, mass) or the force calibration is not this log's machine's")
+    return out
+
+
 def identify_surface(kappa: np.ndarray, mu: np.ndarray, *, rng: np.random.Generator, label: str,
                      n_draws: int = N_DRAWS) -> SurfaceEstimate:
     """Fit eq. 10 to (κ, μ) samples of the push; draws from the covariance, inflated for correlated residuals."""
@@ -666,7 +689,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     `surface`: with a `tire` FIT.json of several surfaces, the one to use.
     """
     from tcal.estimators.force_cal import load_calibration_for
-    from tcal.toolkit.io.reference import reference_file
+    from tcal.toolkit.io.reference import builtin_file, reference_file
 
     step = progress or (lambda _x: None)
     if es_mode not in ("augmented", "standard"):
@@ -678,8 +701,11 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     if surface is not None and tire is None:
         raise TcalError("--surface picks one fit of a --tire FIT.json, but no --tire was given")
     src = str(log_path)
+    builtin_machine = False
     if not isinstance(machine, MachineParams):
-        machine = load_machine(reference_file("machine", log_path, machine))
+        m_path = reference_file("machine", log_path, machine)
+        builtin_machine = machine is None and m_path == builtin_file("machine")
+        machine = load_machine(m_path)
     cal_obj = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement,
                                    named=cal is not None)
     if tire is not None:
@@ -703,6 +729,9 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
                            controller=controller, feedback=feedback, tire_surface=surface)
                for k, c in chosen]
     head = max(reports, key=lambda r: r.baseline_force_N)
+    if builtin_machine:
+        head.notes.insert(0, f"machine: the built-in {machine.chassis.mass / 1000:.1f} t reference machine (no "
+                          "--machine, no tcal.toml naming one, no reference_machine.toml next to the log)")
     head.pushes = reports
     head.recording = _merge_recordings(full["time"].to_numpy(float), reports)
     step(1)
@@ -770,6 +799,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
             warnings.append(f"the log's friction during the push (μ = ΣF_x/ΣF_z up to {mu_log:.2f}) is above the "
                             f"--tire curve's peak μ* {surface.nominal.mu_peak:.2f}: that curve does not describe "
                             "this surface, and the predicted gain with it is not this machine's")
+    warnings[:0] = machine_mismatch(torque[sl], machine, surface.nominal if tire is None else None)
     if tire is None and surface.nominal.mu_peak > PILE_MU_MAX:
         warnings.append(f"the log's friction peaks at μ* = ΣF_x/ΣF_z = {surface.nominal.mu_peak:.2f}, above any tyre "
                         f"on a pile or on the ground (≤ {PILE_MU_MAX:g}): the pushing force is overstated — check the "

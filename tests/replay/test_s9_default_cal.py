@@ -64,3 +64,32 @@ def test_a_friction_no_tyre_has_warns_of_the_calibration(tmp_path):
     assert any("above any tyre" in w and "--cal" in w for w in rep.warnings)
     good = replay_log(LOG)
     assert not any("above any tyre" in w for w in good.warnings)
+
+
+def test_a_heavy_machines_log_with_the_builtin_machine_leads_with_the_mismatch(tmp_path):
+    """A 19 t machine's push replayed without its machine file: the built-in 3.6 t machine is named in a note and
+    the log's drive torque (the 19 t converter's, ≈ 4 × the reference's stall torque) leads the warnings."""
+    import numpy as np
+
+    from tcal.estimators.force import run_calibrate_force
+    from tcal.replay.pipeline import TORQUE_OVER_STALL_MAX, replay_log
+    from tcal.toolkit.es_tune import scaled_machine
+    from tcal.toolkit.params import MachineParams, machine_to_toml
+    from tcal.toolkit.synth.runs import synth_log
+
+    heavy = scaled_machine(MachineParams(), 19000.0, np.random.default_rng(19))
+    ratio = heavy.drive.stall_torque / MachineParams().drive.stall_torque
+    assert ratio > 2 * TORQUE_OVER_STALL_MAX  # the heavy converter's stall torque, well beyond the margin
+    log = tmp_path / "heavy.blf"
+    synth_log("push-high-mu", log, duration=5.0, machine=heavy)
+    rep = replay_log(log)  # no reference files next to it: the built-in machine and its calibration
+    assert rep.notes[0].startswith("machine: the built-in 3.6 t reference machine")
+    assert "× the machine file's stall torque" in rep.warnings[0], rep.warnings
+    cal = tmp_path / "cal.json"
+    synth_log("force-calibration", tmp_path / "cal.blf", duration=30.0, machine=heavy)
+    m_file = tmp_path / "heavy.toml"
+    m_file.write_text(machine_to_toml(heavy))
+    run_calibrate_force(tmp_path / "cal.blf", cal, machine=str(m_file))
+    own = replay_log(log, machine=heavy, cal=cal)
+    assert not any("stall torque" in w for w in own.warnings)
+    assert not any(n.startswith("machine: the built-in") for n in own.notes)
