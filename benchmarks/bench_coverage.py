@@ -6,6 +6,8 @@ widths and errors; `--plot FILE.png` draws the intervals against the truth (docs
 
 Run: python benchmarks/bench_coverage.py [N=30] [--plot docs/coverage.png] [--json out.json]
      (about 10 s of CPU per case)
+     python benchmarks/bench_coverage.py 40 --family [--json out.json]: the machine family (2–20 t, κ* 0.12–0.60,
+     κ0 0.1–0.8, each nominal machine with its own force calibration; `draw_family_case`), by mass band
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import time
 
 import numpy as np
 
-from tcal.replay.coverage import draw_case, run_case, summarise
+from tcal.replay.coverage import draw_case, draw_family_case, run_case, summarise, summarise_by_band
 
 
 def plot(rows: list[dict], path: str) -> None:
@@ -50,10 +52,14 @@ def main() -> None:
     ap.add_argument("--plot", default=None)
     ap.add_argument("--json", default=None)
     ap.add_argument("--replot", default=None, help="only redraw --plot from a --json file of an earlier run")
+    ap.add_argument("--family", action="store_true", help="the machine family (draw_family_case), not the reference")
     args = ap.parse_args()
     if args.replot:
         with open(args.replot, encoding="utf-8") as fh:
             plot(json.load(fh)["rows"], args.plot)
+        return
+    if args.family:
+        family(args)
         return
     rows = []
     t0 = time.process_time()
@@ -68,6 +74,31 @@ def main() -> None:
               f"{r['gain_lo']:+.3f}–{r['gain_hi']:+.3f}{'' if r['gain_covered'] else ' ✗'} | "
               f"{', '.join(r['largest'] or [])} |", flush=True)
     s = summarise(rows)
+    print(json.dumps(s, indent=1))
+    print(f"CPU {time.process_time() - t0:.0f} s for {len(rows)} cases")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"summary": s, "rows": rows}, fh, indent=1, default=float)
+    if args.plot:
+        plot(rows, args.plot)
+
+
+def family(args: argparse.Namespace) -> None:
+    """The family study: one row per case, then coverage, widths and errors overall and by mass band."""
+    rows = []
+    t0 = time.process_time()
+    print("| seed | mass t | κ* true | κ0 | κ* | 95 % | gain true | gain | 95 % | κ̂ end | settled |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for seed in range(args.first_seed, args.first_seed + args.n):
+        with tempfile.TemporaryDirectory() as d:
+            r = run_case(draw_family_case(seed), d)
+        rows.append(r)
+        print(f"| {seed} | {r['mass'] / 1e3:.1f} | {r['kappa_true']:.3f} | {r['kappa0']:.2f} | {r['kappa']:.3f} | "
+              f"{r['kappa_lo']:.3f}–{r['kappa_hi']:.3f}{'' if r['kappa_covered'] else ' ✗'} | "
+              f"{r['gain_true']:+.3f} | {r['gain']:+.3f} | {r['gain_lo']:+.3f}–{r['gain_hi']:+.3f}"
+              f"{'' if r['gain_covered'] else ' ✗'} | {r['kappa_hat_final']:.3f} | "
+              f"{'yes' if r['es_settled'] else 'no'} |", flush=True)
+    s = {"all": summarise(rows), "by_mass_band": summarise_by_band(rows)}
     print(json.dumps(s, indent=1))
     print(f"CPU {time.process_time() - t0:.0f} s for {len(rows)} cases")
     if args.json:

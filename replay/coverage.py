@@ -7,12 +7,20 @@ simulated on the true machine, written through the DBC like `tcal synth` (sensor
 rates; the drive-torque signal is the true torque / (1 + δ_torque)), and replayed with the *nominal* machine.
 A case is covered when the truth lies inside the replay's interval. Used by tests/replay/test_coverage.py
 (a seeded subset) and benchmarks/bench_coverage.py (the full study, figures in docs/replay.md).
+
+Family mode (`draw_family_case`): the nominal machine is itself drawn, 2–20 t log-uniform and scaled from the
+reference (`tcal.toolkit.es_tune.scaled_machine`), the surface has κ* 0.12–0.60 and a curvature E as the ES family
+(−1 … 0.9), the replay starts from a drawn setpoint κ0 0.1–0.8, and the true machine is perturbed from the nominal
+one by its [uncertainty] as above. The nominal machine gets its own force calibration, made as a user would:
+a load-cell run synthesised for it (`nominal_calibration`: the `tcal synth force-calibration --machine` run) and
+fitted by `tcal calibrate-force`'s `run_calibrate_force`; the push is replayed with that machine file and that
+calibration.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,16 +32,23 @@ from tcal.toolkit.tire import MagicFormula
 from .pipeline import UNCERTAIN_PARAMS
 
 KAPPA_RANGE = (0.15, 0.6)
+FAMILY_KAPPA_RANGE = (0.12, 0.60)  # the guide's surfaces
+FAMILY_E_RANGE = (-1.0, 0.9)  # the ES family's (toolkit.es_tune.SURFACE_RANGES): peaky to flat
+FAMILY_MASS_RANGE = (2000.0, 20000.0)  # kg, log-uniform
+FAMILY_KAPPA0_RANGE = (0.1, 0.8)  # replay --setpoint0
 
 
 @dataclass(frozen=True)
 class CoverageCase:
-    """One synthetic push: its seed, surface, relative parameter errors and the true machine."""
+    """One synthetic push: its seed, surface, relative parameter errors and the true machine; in family mode
+    also the nominal machine (the machine file replay gets; None: the reference) and the start setpoint."""
 
     seed: int
     surface: MagicFormula
     deltas: dict[str, float]
     machine_true: MachineParams
+    nominal: MachineParams | None = None
+    setpoint0: float = 0.4
 
 
 def surface_with_peak(kappa_peak: float, C: float, mu_peak: float, E: float = 0.0) -> MagicFormula:
@@ -49,6 +64,27 @@ def draw_case(seed: int, nominal: MachineParams | None = None,
     rng = np.random.default_rng(10_000 + seed)
     surf = surface_with_peak(float(rng.uniform(*kappa_range)), float(rng.uniform(1.4, 1.8)),
                              float(rng.uniform(0.35, 0.8)))
+    return _perturbed(seed, surf, nominal, rng)
+
+
+def draw_family_case(seed: int, mass: float | None = None) -> CoverageCase:
+    """A seeded family case (module docstring): nominal machine 2–20 t (or of `mass` kg), surface with κ*
+    0.12–0.60, μ* 0.35–0.8, C 1.4–1.8, E −1 … 0.9, start setpoint 0.1–0.8, true machine perturbed from the
+    nominal one by its [uncertainty]."""
+    from tcal.toolkit.es_tune import scaled_machine
+
+    rng = np.random.default_rng(20_000 + seed)
+    m = float(np.exp(rng.uniform(*np.log(FAMILY_MASS_RANGE))))
+    nominal = scaled_machine(MachineParams(), m if mass is None else float(mass), rng)
+    surf = surface_with_peak(float(rng.uniform(*FAMILY_KAPPA_RANGE)), float(rng.uniform(1.4, 1.8)),
+                             float(rng.uniform(0.35, 0.8)), float(rng.uniform(*FAMILY_E_RANGE)))
+    kappa0 = float(rng.uniform(*FAMILY_KAPPA0_RANGE))
+    case = _perturbed(seed, surf, nominal, rng)
+    return replace(case, nominal=nominal, setpoint0=kappa0)
+
+
+def _perturbed(seed: int, surf: MagicFormula, nominal: MachineParams, rng: np.random.Generator) -> CoverageCase:
+    """The case whose true machine is `nominal` with each [uncertainty] parameter off by δ ~ N(0, σ), |δ| ≤ 2σ."""
     deltas: dict[str, float] = {}
     values: dict[str, float] = {}
     for key, target in UNCERTAIN_PARAMS.items():
@@ -76,16 +112,68 @@ def case_log(case: CoverageCase, folder: str | os.PathLike[str]) -> tuple[Path, 
     return path, {"kappa_peak": case.surface.kappa_peak, "traction_gain": truth["traction_gain_true"]}
 
 
+REFERENCE_CAL_FORCE = (8e3, 32e3)  # N, the reference machine's load-cell run (synth.implement.calibration_trajectory)
+REFERENCE_CAL_PAYLOAD = (0.0, 900.0)  # kg, likewise
+CAL_DURATION_S = 60.0  # `tcal synth force-calibration`'s default length
+
+
+def nominal_calibration(nominal: MachineParams, folder: str | os.PathLike[str], seed: int) -> tuple[Path, Path]:
+    """(machine file, CAL.json) for `nominal`: its TOML, a load-cell run synthesised for it and written through the
+    DBC as `tcal synth force-calibration --machine` does, and the fit of `tcal calibrate-force` on that log.
+
+    The run's force and payload ranges are the reference's scaled by m g / (m_ref g), so that a calibration
+    covers the forces its own machine pushes with (the reference's 8–32 kN would be a fifth of a 20 t machine's).
+    """
+    from tcal.estimators.force import run_calibrate_force
+    from tcal.toolkit.io.writer import write_log
+    from tcal.toolkit.params import machine_to_toml
+    from tcal.toolkit.synth.implement import calibration_trajectory, synthesize_implement
+    from tcal.toolkit.synth.runs import LOG_START_EPOCH, add_sensor_noise, calibration_signals
+
+    folder = Path(folder)
+    toml = folder / f"machine_{seed}.toml"
+    toml.write_text(machine_to_toml(nominal), encoding="utf-8")
+    scale = nominal.chassis.mass / MachineParams().chassis.mass
+    table, _, _, _ = calibration_signals(nominal, seed=seed, duration=CAL_DURATION_S)
+    t = table["time"].to_numpy(float)
+    rng = np.random.default_rng(seed)  # the same draws as calibration_signals, on the scaled ranges
+    traj = calibration_trajectory(t, rng=rng, force_range=tuple(scale * x for x in REFERENCE_CAL_FORCE),
+                                  payload_range=tuple(scale * x for x in REFERENCE_CAL_PAYLOAD))
+    impl = synthesize_implement(t, traj["push_force"], traj["vertical_load"], traj["boom_angle"],
+                                traj["bucket_angle"], rng=rng, params=nominal.implement)
+    table["push_force_ref"] = traj["push_force"]
+    for k, v in impl.items():
+        table[k] = v
+    log = folder / f"calibration_{seed}.blf"
+    write_log(add_sensor_noise(table, seed + 1), log, seed=seed + 1, start_time=LOG_START_EPOCH)
+    cal = folder / f"cal_{seed}.json"
+    run_calibrate_force(log, cal, machine=str(toml))
+    return toml, cal
+
+
 def run_case(case: CoverageCase, folder: str | os.PathLike[str], nominal: MachineParams | None = None,
              **replay_options: Any) -> dict[str, Any]:
-    """Replay one case with the nominal machine; truth, estimates, intervals and whether they cover."""
+    """Replay one case with the nominal machine (a family case: with its own file and force calibration, from
+    its start setpoint); truth, estimates, intervals and whether they cover."""
     from .pipeline import replay_log
 
     log, truth = case_log(case, folder)
+    extra: dict[str, Any] = {}
+    if case.nominal is not None:
+        nominal = case.nominal
+        _, cal = nominal_calibration(nominal, folder, 50_000 + case.seed)
+        replay_options = {"cal": str(cal), "setpoint0": case.setpoint0, **replay_options}
+        extra = {"mass": nominal.chassis.mass, "kappa0": case.setpoint0, "E": case.surface.E,
+                 "mu_true": case.surface.mu_peak}
     r = replay_log(log, machine=nominal or MachineParams(), **replay_options)
     k_lo, k_hi = r.surface.ci95["kappa_peak"]
     g_lo, g_hi = r.traction_gain_ci95
-    return {"seed": case.seed, **{f"delta_{k}": v for k, v in case.deltas.items()},
+    if case.nominal is not None:
+        extra.update({"kappa_hat_final": r.kappa_setpoint_final, "es_settled": r.es_settled,
+                      "warning_texts": list(r.warnings),
+                      "kappa_1sigma": r.uncertainty_budget.get("kappa_peak_1sigma"),
+                      "gain_1sigma": r.uncertainty_budget.get("traction_gain_1sigma")})
+    return {"seed": case.seed, **extra, **{f"delta_{k}": v for k, v in case.deltas.items()},
             "kappa_true": truth["kappa_peak"], "kappa": r.surface.nominal.kappa_peak, "kappa_lo": k_lo,
             "kappa_hi": k_hi, "kappa_covered": bool(k_lo <= truth["kappa_peak"] <= k_hi),
             "gain_true": truth["traction_gain"], "gain": r.traction_gain, "gain_lo": g_lo, "gain_hi": g_hi,
@@ -113,3 +201,20 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, float]:
                                                      for r in rows])),
             "kappa_mean_error": float(np.mean([r["kappa"] - r["kappa_true"] for r in rows])),
             "gain_mean_error": float(np.mean([r["gain"] - r["gain_true"] for r in rows]))}
+
+
+MASS_BANDS = ((2000.0, 4000.0), (4000.0, 10000.0), (10000.0, 20000.0))  # kg, the family study's rows
+
+
+def summarise_by_band(rows: list[dict[str, Any]], bands: tuple[tuple[float, float], ...] = MASS_BANDS
+                      ) -> list[dict[str, Any]]:
+    """`summarise` over the family rows of each nominal-mass band [lo, hi) (the last band includes hi)."""
+    out = []
+    for i, (lo, hi) in enumerate(bands):
+        last = i == len(bands) - 1
+        sel = [r for r in rows if lo <= r["mass"] < hi or (last and r["mass"] == hi)]
+        if sel:
+            out.append({"mass_kg": [lo, hi], **summarise(sel),
+                        "gain_mean_abs_error": float(np.mean([abs(r["gain"] - r["gain_true"]) for r in sel])),
+                        "kappa_mean_abs_error": float(np.mean([abs(r["kappa"] - r["kappa_true"]) for r in sel]))})
+    return out
