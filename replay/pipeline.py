@@ -389,7 +389,11 @@ UNCERTAIN_PARAMS: dict[str, str | None] = {
     "mass": "chassis.mass", "wheel_inertia": "wheel.inertia", "brake_gain": "brake.torque_per_pressure",
     "drive_torque_scale": None,
 }
-ES_SETTLED_TOL = 0.15  # |κ̂_final − κ*| within which a replayed ES counts as settled
+# |κ̂_final / κ* − 1| within which a replayed ES counts as having found its surface's optimum. Relative, because
+# eq. 10 is one curve in κ/κ* for given C and E (B only scales slip): 0.15 of slip at κ* 0.4 (between the sample
+# logs' 0.36 and 0.50), where the absolute 0.15 was set. An absolute 0.15 let a replay on a κ* 0.13 surface end at
+# 0.22 — 1.6 κ*, well down the far side of the peak — and count that ES's path as a machine parameter's effect.
+ES_SETTLED_REL = 0.375
 CONFOUND_CORRELATION = 0.98  # |correlation| of two parameters' effects on the log above which they are confounded
 
 
@@ -917,12 +921,15 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     g_j: dict[str, list[float]] = {}
     k_j: dict[str, list[float]] = {}
     k_hat_end = closed["kappa_hat_fl"][:, -1]
-    nominal_settled = abs(float(k_hat_end[0]) - surface.nominal.kappa_peak) <= ES_SETTLED_TOL
+    def es_found(k_hat: float, kappa_peak: float) -> bool:
+        return abs(k_hat / kappa_peak - 1.0) <= ES_SETTLED_REL
+
+    nominal_settled = es_found(float(k_hat_end[0]), surface.nominal.kappa_peak)
     for r, (key, sign, ident) in enumerate(perturbed, start=1 + n_d):
         k_j.setdefault(key, []).append(abs(ident.surface.kappa_peak - surface.nominal.kappa_peak))
         b_j = float(ident.meas.fx_total[win_log].mean())
         g_j.setdefault(key, [])
-        if nominal_settled and abs(float(k_hat_end[r]) - ident.surface.kappa_peak) > ES_SETTLED_TOL:
+        if nominal_settled and not es_found(float(k_hat_end[r]), ident.surface.kappa_peak):
             # the ES of this replay does not find its surface's optimum within the push: a limit of the push's
             # length, not a sensitivity of the gain (the prediction assumes the TC settles)
             notes.append(f"with {key} {sign:+.0f}σ the replayed ES ends at κ̂ {float(k_hat_end[r]):.2f}, not at that "
