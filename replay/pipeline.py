@@ -394,6 +394,11 @@ UNCERTAIN_PARAMS: dict[str, str | None] = {
 # logs' 0.36 and 0.50), where the absolute 0.15 was set. An absolute 0.15 let a replay on a κ* 0.13 surface end at
 # 0.22 — 1.6 κ*, well down the far side of the peak — and count that ES's path as a machine parameter's effect.
 ES_SETTLED_REL = 0.375
+
+
+def es_found_optimum(k_hat: float, kappa_peak: float) -> bool:
+    """Whether a replayed ES that ends at `k_hat` found the optimum of a surface with peak slip `kappa_peak`."""
+    return bool(kappa_peak > 0) and abs(k_hat / kappa_peak - 1.0) <= ES_SETTLED_REL
 CONFOUND_CORRELATION = 0.98  # |correlation| of two parameters' effects on the log above which they are confounded
 
 
@@ -921,15 +926,12 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     g_j: dict[str, list[float]] = {}
     k_j: dict[str, list[float]] = {}
     k_hat_end = closed["kappa_hat_fl"][:, -1]
-    def es_found(k_hat: float, kappa_peak: float) -> bool:
-        return abs(k_hat / kappa_peak - 1.0) <= ES_SETTLED_REL
-
-    nominal_settled = es_found(float(k_hat_end[0]), surface.nominal.kappa_peak)
+    nominal_settled = es_found_optimum(float(k_hat_end[0]), surface.nominal.kappa_peak)
     for r, (key, sign, ident) in enumerate(perturbed, start=1 + n_d):
         k_j.setdefault(key, []).append(abs(ident.surface.kappa_peak - surface.nominal.kappa_peak))
         b_j = float(ident.meas.fx_total[win_log].mean())
         g_j.setdefault(key, [])
-        if nominal_settled and not es_found(float(k_hat_end[r]), ident.surface.kappa_peak):
+        if nominal_settled and not es_found_optimum(float(k_hat_end[r]), ident.surface.kappa_peak):
             # the ES of this replay does not find its surface's optimum within the push: a limit of the push's
             # length, not a sensitivity of the gain (the prediction assumes the TC settles)
             notes.append(f"with {key} {sign:+.0f}σ the replayed ES ends at κ̂ {float(k_hat_end[r]):.2f}, not at that "

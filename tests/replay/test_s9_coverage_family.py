@@ -70,3 +70,23 @@ def test_fit_only_intervals_miss_kappa(rows):
 def test_each_machine_gets_a_calibration_covering_its_push(rows):
     for r in rows:
         assert not [w for w in r["warning_texts"] if "calibrated range" in w], r["mass"]
+
+
+def test_a_replayed_es_is_judged_by_its_slip_relative_to_the_surface_peak():
+    """Eq. 10 is one curve in κ/κ* for given C, E (B only scales slip), so an ES that ends at the same κ̂/κ* loses
+    the same share of μ* on a κ* 0.13 surface as on a κ* 0.40 one and must be judged alike; an absolute slip
+    tolerance of 0.15 accepted κ̂ 0.22 on κ* 0.136 (a ±1σ replay of the family study, 1.6 κ*)."""
+    from tcal.replay.coverage import surface_with_peak
+    from tcal.replay.pipeline import es_found_optimum
+
+    for C, E in ((1.4, 0.0), (1.65, -0.5), (1.55, 0.6)):
+        low, high = surface_with_peak(0.13, C, 1.0, E), surface_with_peak(0.40, C, 1.0, E)
+        for ratio in (0.3, 0.5, 0.7, 1.2, 1.3, 1.6, 2.0):
+            loss_low = 1.0 - float(low.mu(ratio * low.kappa_peak)) / low.mu_peak
+            loss_high = 1.0 - float(high.mu(ratio * high.kappa_peak)) / high.mu_peak
+            assert loss_low == pytest.approx(loss_high, abs=1e-9)
+            assert es_found_optimum(ratio * low.kappa_peak, low.kappa_peak) == \
+                es_found_optimum(ratio * high.kappa_peak, high.kappa_peak)
+        assert es_found_optimum(high.kappa_peak, high.kappa_peak)
+    assert not es_found_optimum(0.22, 0.136)
+    assert es_found_optimum(0.4 + 0.1, 0.4)  # the sample logs' range keeps its verdicts (0.15 at κ* 0.4)
