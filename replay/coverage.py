@@ -100,16 +100,29 @@ def case_log(case: CoverageCase, folder: str | os.PathLike[str]) -> tuple[Path, 
     from tcal.toolkit.io.writer import write_log
     from tcal.toolkit.scenarios import Scenario
     from tcal.toolkit.simulate import SimConfig
-    from tcal.toolkit.synth.runs import LOG_START_EPOCH, SAMPLE_RATE_HZ, add_sensor_noise, simulate_push
+    from tcal.toolkit.synth.runs import (
+        LOG_START_EPOCH,
+        SAMPLE_RATE_HZ,
+        PushOptions,
+        add_sensor_noise,
+        simulate_push,
+    )
 
     scenario = Scenario(f"coverage-{case.seed}", (case.surface,) * 4)
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
-    table, truth, _, _ = simulate_push(case.machine_true, scenario, cfg, seed=case.seed)  # F_v on the axles
+    # a family case's truth is also bounded by what TC holding κ* reaches (a full pedal "lifted" to 1: the same
+    # push, and simulate_push's truth becomes min(Σ μ* F_z, ΣF_x with TC at κ*), see `case_truth`)
+    options = PushOptions(throttle_end=1.0) if case.nominal is not None else None
+    table, truth, _, _ = simulate_push(case.machine_true, scenario, cfg, seed=case.seed, options=options)
+    if options is not None:
+        table = table.drop(columns=["accelerator_pedal"])  # a constant full pedal: the log as without the option
     table = add_sensor_noise(table, case.seed + 1)
     table["drive_torque"] = table["drive_torque"] / (1.0 + case.deltas["drive_torque_scale"])
     path = Path(folder) / f"coverage_{case.seed}.blf"
     write_log(table, path, seed=case.seed + 1, start_time=LOG_START_EPOCH)
-    return path, {"kappa_peak": case.surface.kappa_peak, "traction_gain": truth["traction_gain_true"]}
+    out = {"kappa_peak": case.surface.kappa_peak, "traction_gain": truth["traction_gain_true"],
+           "traction_gain_peak_friction": truth["force_at_peak_friction_N"] / truth["baseline_force_true_N"] - 1.0}
+    return path, out
 
 
 REFERENCE_CAL_FORCE = (8e3, 32e3)  # N, the reference machine's load-cell run (synth.implement.calibration_trajectory)
@@ -170,6 +183,7 @@ def run_case(case: CoverageCase, folder: str | os.PathLike[str], nominal: Machin
     g_lo, g_hi = r.traction_gain_ci95
     if case.nominal is not None:
         extra.update({"kappa_hat_final": r.kappa_setpoint_final, "es_settled": r.es_settled,
+                      "gain_true_peak_friction": truth["traction_gain_peak_friction"],
                       "warning_texts": list(r.warnings),
                       "kappa_1sigma": r.uncertainty_budget.get("kappa_peak_1sigma"),
                       "gain_1sigma": r.uncertainty_budget.get("traction_gain_1sigma")})
