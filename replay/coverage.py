@@ -125,40 +125,22 @@ def case_log(case: CoverageCase, folder: str | os.PathLike[str]) -> tuple[Path, 
     return path, out
 
 
-REFERENCE_CAL_FORCE = (8e3, 32e3)  # N, the reference machine's load-cell run (synth.implement.calibration_trajectory)
-REFERENCE_CAL_PAYLOAD = (0.0, 900.0)  # kg, likewise
 CAL_DURATION_S = 60.0  # `tcal synth force-calibration`'s default length
 
 
 def nominal_calibration(nominal: MachineParams, folder: str | os.PathLike[str], seed: int) -> tuple[Path, Path]:
-    """(machine file, CAL.json) for `nominal`: its TOML, a load-cell run synthesised for it and written through the
-    DBC as `tcal synth force-calibration --machine` does, and the fit of `tcal calibrate-force` on that log.
-
-    The run's force and payload ranges are the reference's scaled by m g / (m_ref g), so that a calibration
-    covers the forces its own machine pushes with (the reference's 8–32 kN would be a fifth of a 20 t machine's).
-    """
+    """(machine file, CAL.json) for `nominal`: its TOML, the load-cell run of `tcal synth force-calibration
+    --machine` (`synth_log`: forces, payloads and noise scaled to the machine) and the fit of `tcal
+    calibrate-force` (`run_calibrate_force`) on that log."""
     from tcal.estimators.force import run_calibrate_force
-    from tcal.toolkit.io.writer import write_log
     from tcal.toolkit.params import machine_to_toml
-    from tcal.toolkit.synth.implement import calibration_trajectory, synthesize_implement
-    from tcal.toolkit.synth.runs import LOG_START_EPOCH, add_sensor_noise, calibration_signals
+    from tcal.toolkit.synth.runs import synth_log
 
     folder = Path(folder)
     toml = folder / f"machine_{seed}.toml"
     toml.write_text(machine_to_toml(nominal), encoding="utf-8")
-    scale = nominal.chassis.mass / MachineParams().chassis.mass
-    table, _, _, _ = calibration_signals(nominal, seed=seed, duration=CAL_DURATION_S)
-    t = table["time"].to_numpy(float)
-    rng = np.random.default_rng(seed)  # the same draws as calibration_signals, on the scaled ranges
-    traj = calibration_trajectory(t, rng=rng, force_range=tuple(scale * x for x in REFERENCE_CAL_FORCE),
-                                  payload_range=tuple(scale * x for x in REFERENCE_CAL_PAYLOAD))
-    impl = synthesize_implement(t, traj["push_force"], traj["vertical_load"], traj["boom_angle"],
-                                traj["bucket_angle"], rng=rng, params=nominal.implement)
-    table["push_force_ref"] = traj["push_force"]
-    for k, v in impl.items():
-        table[k] = v
     log = folder / f"calibration_{seed}.blf"
-    write_log(add_sensor_noise(table, seed + 1), log, seed=seed + 1, start_time=LOG_START_EPOCH)
+    synth_log("force-calibration", log, seed=seed, duration=CAL_DURATION_S, machine=nominal)
     cal = folder / f"cal_{seed}.json"
     run_calibrate_force(log, cal, machine=str(toml))
     return toml, cal
