@@ -14,7 +14,8 @@ reference (`tcal.toolkit.es_tune.scaled_machine`), the surface has κ* 0.12–0.
 one by its [uncertainty] as above. The nominal machine gets its own force calibration, made as a user would:
 a load-cell run synthesised for it (`nominal_calibration`: the `tcal synth force-calibration --machine` run) and
 fitted by `tcal calibrate-force`'s `run_calibrate_force`; the push is replayed with that machine file and that
-calibration.
+calibration. A family case's true gain is bounded by what TC holding κ* on the true machine reaches (a machine
+whose drive cannot reach Σ μ* F_z).
 """
 
 from __future__ import annotations
@@ -110,8 +111,8 @@ def case_log(case: CoverageCase, folder: str | os.PathLike[str]) -> tuple[Path, 
 
     scenario = Scenario(f"coverage-{case.seed}", (case.surface,) * 4)
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
-    # a family case's truth is also bounded by what TC holding κ* reaches (a full pedal "lifted" to 1: the same
-    # push, and simulate_push's truth becomes min(Σ μ* F_z, ΣF_x with TC at κ*), see `case_truth`)
+    # a family case's truth is also bounded by what TC holding κ* on the true machine reaches: a full pedal
+    # "lifted" to 1 is the same push, and simulate_push's truth then is min(Σ μ* F_z, ΣF_x with TC at κ*)
     options = PushOptions(throttle_end=1.0) if case.nominal is not None else None
     table, truth, _, _ = simulate_push(case.machine_true, scenario, cfg, seed=case.seed, options=options)
     if options is not None:
