@@ -67,10 +67,14 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
                                    "push; --fleet varies its logs itself")
         check_output_folder(run_name, "fleet folder", inputs=[machine])
         m = load_machine(machine)
+        calibrate = fleet_calibrator(m)
         with progress(f"simulating a fleet of {fleet} logs", None, enabled=not as_json):
-            res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=m)
+            res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=m, calibrate=calibrate)
         commit_pending()
         info(f"wrote {len(res.logs)} logs under {res.folder} (corrupt on purpose: {res.corrupt})")
+        if res.calibrations:
+            info(f"machine {m.name!r} is not the shipped calibration's: each unit has its own force calibration "
+                 "(a synthetic load-cell run, tcal calibrate-force) and a tcal.toml naming it and its machine.toml")
         warn(plausibility(m))
         emit(dict(res.to_dict(), warnings=plausibility(m)), as_json)
         return
@@ -88,3 +92,26 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
     warn(plausibility(m))
     emit(dict(res.to_dict(), warnings=plausibility(m)), as_json)
+
+
+def fleet_calibrator(machine):
+    """None when the shipped force calibration is for `machine` (same machine id: name + [implement]), else the
+    `tcal calibrate-force` path for a fleet unit's synthetic load-cell run (`synth_fleet(calibrate=…)`)."""
+    import json
+
+    from tcal.estimators.force import calibrate_force, es_objective
+    from tcal.estimators.force_cal import load_calibration, machine_identity
+    from tcal.toolkit.atomic import write_text_atomic
+    from tcal.toolkit.io.load import load_log
+    from tcal.toolkit.io.reference import builtin_file
+
+    if load_calibration(builtin_file("cal")).machine_id == machine_identity(machine.name, machine.implement):
+        return None
+
+    def calibrate(log, unit, out, source):
+        cal = calibrate_force(load_log(log).signals, unit.implement, machine_name=unit.name, source=source)
+        write_text_atomic(out, json.dumps(cal.to_dict(), indent=2))
+        return {"machine_id": cal.machine_id, "rmse_N": cal.validation["rmse_filtered_N"],
+                "peak_N": cal.validation["peak_N"], "es_objective": es_objective(cal, unit)}
+
+    return calibrate
