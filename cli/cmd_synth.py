@@ -22,9 +22,9 @@ from .common import FiniteFloat, emit, info, json_option, machine_option, progre
 @click.option("--throttle-lift-s", type=FiniteFloat(min=0, min_open=True), default=3.0, show_default=True,
               help="Duration of the throttle lift, ending with the push (at most the run's duration).")
 @click.option("--payload", "payload_kg", type=FiniteFloat(min=0), default=0.0, show_default=True,
-              help="Pushes: kg already in the bucket (carried on the axles) when the push starts; at most the "
-                   "machine's own mass (a wheel loader tips forward well below that: its static tipping load is "
-                   "a fraction of its operating mass).")
+              help="Pushes: kg already in the bucket (carried on the axles) when the push starts; below the "
+                   "machine's static tipping load at the push posture (mass × cg_to_front / the cutting edge's "
+                   "distance ahead of the front axle), a warning above its [chassis] rated_load.")
 @click.option("--no-radar", is_flag=True, help="Write the log without the radar (GroundSpeed) message.")
 @json_option
 def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, duration: float | None,
@@ -90,8 +90,9 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
         res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=m, options=opts)
     commit_pending()  # the log is on disk (or not, and this is the one error) before it is reported
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
-    warn(plausibility(m))
-    emit(dict(res.to_dict(), warnings=plausibility(m)), as_json)
+    warnings = plausibility(m) + opts.warnings_for(m)
+    warn(warnings)
+    emit(dict(res.to_dict(), warnings=warnings), as_json)
 
 
 def fleet_calibrator(machine):

@@ -98,7 +98,7 @@ def test_synth_fleet_refuses_a_bad_duration_before_creating_its_folder(tmp_path:
 
 def test_payload_is_bounded_by_the_machine_mass() -> None:
     m = MachineParams()  # 3600 kg
-    PushOptions(payload_kg=0.9 * m.chassis.mass).check_for(m, 10.0)
+    PushOptions(payload_kg=0.6 * m.chassis.mass).check_for(m, 10.0)  # below its tipping load (0.68 m)
     with pytest.raises(TcalError, match="own mass"):
         PushOptions(payload_kg=1.01 * m.chassis.mass).check_for(m, 10.0)
     heavy = m.with_values({"chassis.mass": 20000.0})

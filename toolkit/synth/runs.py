@@ -173,16 +173,40 @@ class PushOptions:
             raise TcalError(f"--payload must be a finite mass >= 0 kg, got {self.payload_kg}")
 
     def check_for(self, machine: MachineParams, duration: float) -> None:
-        """TcalError unless the options fit this machine and a push of `duration` s: the payload at most the
-        machine's own mass (a wheel loader's static tipping load is a fraction of its operating mass, so more
-        than that in the bucket is not a machine that pushes), the throttle lift no longer than the push."""
+        """TcalError unless the options fit this machine and a push of `duration` s: the payload below the
+        machine's static tipping load at the push posture (`params.tipping_load`: beyond it the rear axle lifts,
+        the machine stands on its bucket, and the quasi-static push model would write a "truth" for a state the
+        machine cannot be in) and at most its own mass; the throttle lift no longer than the push."""
+        from ..params import tipping_load
+
         mass = machine.chassis.mass
+        tipping = tipping_load(machine)
+        if self.payload_kg >= tipping:
+            ch = machine.chassis
+            more = (f"; it is also more than the machine's own mass ({mass:g} kg)" if self.payload_kg > mass else "")
+            raise TcalError(f"--payload {self.payload_kg:g} kg is at or above the machine's static tipping load "
+                            f"{tipping:.0f} kg at the push posture (mass {mass:g} kg × cg_to_front "
+                            f"{ch.cg_to_front:g} m / the cutting edge's {mass * ch.cg_to_front / tipping:.3g} m "
+                            "ahead of the front axle, the front axle's moment balance): the machine would stand on "
+                            f"its bucket, which the push model cannot simulate{more}")
         if self.payload_kg > mass:
             raise TcalError(f"--payload {self.payload_kg:g} kg is more than the machine's own mass ({mass:g} kg): "
                             "a loader tips forward long before that (its static tipping load is below its mass)")
         if self.throttle_end is not None and self.throttle_lift_s > duration:
             raise TcalError(f"--throttle-lift-s {self.throttle_lift_s:g} s is longer than the {duration:g} s push "
                             "(--duration)")
+
+    def warnings_for(self, machine: MachineParams) -> list[str]:
+        """What is legal but unusual for this machine: a payload above its `[chassis] rated_load` (the load it is
+        rated to carry, ISO 14397-1: half the static tipping load)."""
+        from ..params import tipping_load
+
+        rated = machine.chassis.rated_load
+        if self.payload_kg > rated > 0.0:
+            return [f"--payload {self.payload_kg:g} kg is above the machine's [chassis] rated_load {rated:g} kg "
+                    f"({self.payload_kg / rated:.2f} ×; its static tipping load at the push posture is "
+                    f"{tipping_load(machine):.0f} kg): the log is of an overloaded machine"]
+        return []
 
 
 # sample_logs/ beyond the plain runs: file stem → (run, options); `tcal synth RUN --… -o sample_logs/STEM.blf`
