@@ -136,7 +136,8 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
                   inputs=[log, dbc, mapping, machine, cal, tire, controller])  # before the long part
     with progress("replay", total=6 + (report_path is not None)) as advance:
         report = replay_log(log, dbc=dbc, mapping=mapping, machine=machine, cal=cal, tire=tire, setpoint0=k0,
-                            es_mode=es_mode, progress=advance, push_index=push_index, controller=ctl,
+                            es_mode=es_mode, progress=advance, push_index=push_index,
+                            controller=ctl if controller is not None else None,
                             feedback=feedback, surface=surface)
         result = report.to_dict()
         if rrd is not None:  # only with --no-rerun is it None here (a missing log failed in replay_log)

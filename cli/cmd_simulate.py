@@ -102,6 +102,10 @@ def simulate(scenario_name: str, es_mode: str, setpoint: float | None, duration:
                                  feedback=ctl.feedback)
     result = summary.to_dict()
     result["warnings"] = plausibility(m)
+    if controller is None:  # a controller file is the user's tuning: the defaults' family does not apply
+        from tcal.toolkit.es_tune import es_defaults_notice
+
+        result["warnings"] += [n for n in [es_defaults_notice(m, machine)] if n]
     if csv_path:
         with atomic_path(csv_path, suffix=".csv") as tmp:
             summary_frame(summary).to_csv(tmp, index=False)

@@ -26,6 +26,16 @@ def _human(d: dict) -> str:
     ])  # "wrote FILE" goes to stderr only (info), never into the result on stdout
 
 
+def _versus(d: dict) -> str:
+    """The defaults' figures next to the tuned controller's, one line (stderr, also with --json)."""
+    def fig(s: dict) -> str:
+        return (f"{100 * s['pass_share']:.1f} % of the cases reach 97 % of the best fixed setpoint's force, the "
+                f"worst {100 * s['worst_force_of_best_fixed']:.1f} %")
+
+    same = " (the defaults kept)" if d["chosen_index"] == 0 else ""
+    return f"defaults: {fig(d['default'])}; tuned{same}: {fig(d['tuned'])}"
+
+
 #: the size of one run: surfaces × candidates × feedbacks simulated 10 s pushes (× 3 start setpoints). Time and
 #: memory grow with the product (measured on 2 cores: 128 × 12 × 2 and 32 × 48 × 2 both ≈ 1 min and ≈ 3.6 GB,
 #: 16 × 12 × 2 ≈ 8 s and 0.6 GB), so the product is capped, and each factor on its own
@@ -72,7 +82,7 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
     from tcal.fit.surfaces import load_surfaces
     from tcal.toolkit.controller_file import ControllerConfig, write_controller
     from tcal.toolkit.errors import TcalError
-    from tcal.toolkit.es_tune import describe_controller
+    from tcal.toolkit.es_tune import describe_controller, es_defaults_notice
     from tcal.toolkit.es_tune import tune_es as run
     from tcal.toolkit.outputs import check_outputs, commit_pending
     from tcal.toolkit.params import load_machine, plausibility
@@ -99,7 +109,7 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
                   seed=seed, base=base, progress=advance)
     d = res.to_dict()
     d["description"] = describe_controller(res.chosen)
-    d["warnings"] = plausibility(m)
+    d["warnings"] = plausibility(m) + [n for n in [es_defaults_notice(m, machine, tuning=True)] if n]
     if out_path:
         header = (f"tcal tune-es on machine {m.name!r} ({d['cases']} cases, seed {seed}): cases reaching 97 % "
                   f"of the best fixed setpoint {d['tuned']['pass_share']:.1%} (defaults "
@@ -110,4 +120,5 @@ def tune_es(machine: str | None, out_path: str | None, surfaces_path: str | None
         d["output"] = out_path
         info(f"wrote {out_path}")
     warn(d["warnings"])
+    info(_versus(d))
     emit(d, as_json, _human)

@@ -556,7 +556,8 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
     k0 = float(k0) if k0 is not None else (ctl.setpoint0 if ctl.setpoint0 is not None else 0.4)
     report = replay_log(task.path, dbc=o.get("dbc"), mapping=o.get("mapping"), machine=o.get("machine"),
                         cal=o.get("cal"), tire=o.get("tire"), setpoint0=k0, es_mode=o.get("es") or "augmented",
-                        surface=o.get("surface"), controller=ctl)
+                        surface=o.get("surface"),
+                        controller=ctl if o.get("controller") is not None else None)  # None: the defaults
     d = report.to_dict()
     if "rerun" in outs:
         from .recording import write_recording

@@ -690,7 +690,9 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
 
     `dbc`, `mapping`, `machine`, `cal`: files (`machine` may also be MachineParams); None → the reference file
     next to the log, else the built-in one.
-    `controller`: a ControllerConfig (PID and ES from a controller file; `es_params` overrides its ES).
+    `controller`: a ControllerConfig (PID and ES from a controller file; `es_params` overrides its ES); None (and
+    no `es_params`): the defaults, with a warning where the machine lies outside the family they were tuned on
+    (`es_tune.es_defaults_notice`).
     `feedback`: what the replayed ES maximises (`FeedbackParams.source`): "estimated" (default) the pushing force
     from the cylinder pressures fused with the wheels' torque balance, "pressure" or "torque" either alone —
     with the errors of the log's force calibration, its channels and the machine file's [uncertainty]
@@ -711,10 +713,11 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         raise TcalError("--surface picks one fit of a --tire FIT.json, but no --tire was given")
     src = str(log_path)
     builtin_machine = False
+    machine_file = None
     if not isinstance(machine, MachineParams):
-        m_path = reference_file("machine", log_path, machine)
-        builtin_machine = machine is None and m_path == builtin_file("machine")
-        machine = load_machine(m_path)
+        machine_file = reference_file("machine", log_path, machine)
+        builtin_machine = machine is None and machine_file == builtin_file("machine")
+        machine = load_machine(machine_file)
     cal_obj = load_calibration_for(reference_file("cal", log_path, cal), machine.name, machine.implement,
                                    named=cal is not None)
     if tire is not None:
@@ -737,6 +740,12 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
                            setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params, progress=push_step,
                            controller=controller, feedback=feedback, tire_surface=surface)
                for k, c in chosen]
+    if controller is None and es_params is None:  # the ES defaults: say if they were not tuned on such a machine
+        from tcal.toolkit.es_tune import es_defaults_notice
+
+        notice = es_defaults_notice(machine, None if machine_file is None else str(machine_file))
+        for r in reports if notice else ():
+            r.warnings.append(notice)
     head = max(reports, key=lambda r: r.baseline_force_N)
     if builtin_machine:
         head.notes.insert(0, f"machine: the built-in {machine.chassis.mass / 1000:.1f} t reference machine (no "

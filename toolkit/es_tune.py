@@ -74,6 +74,91 @@ def scaled_machine(base: MachineParams, mass: float, rng: np.random.Generator) -
         name=f"{base.name}-scaled-{mass:.0f}kg")
 
 
+#: what `family_departures` compares, per key: (name, how it is computed, unit, format)
+FAMILY_PROPERTIES: dict[str, tuple[str, str, str, str]] = {
+    "mass": ("operating mass", "[chassis] mass", " kg", ".0f"),
+    "unloaded_speed": ("unloaded speed", "free_speed · r_d / R", " m/s", ".2f"),
+    "stall_force": ("stall tractive force per weight", "R T_stall / (r_d m g)", "", ".2f"),
+    "brake_capacity": ("brake capacity", "4 k_b p_max / (R T_stall)", "", ".2f"),
+    "pile_indentation": ("pile indentation", "m g / k_p", " m", ".2f"),
+    "pile_damping": ("pile damping ratio", "c_p / (2 √(k_p m))", "", ".3f"),
+    "brake_lag": ("brake time constant", "[brake] time_constant", " s", ".3f"),
+    "wheel_inertia": ("wheel inertia ratio", "I_w / (m r_d² / 4)", "", ".3f"),
+    "relaxation": ("relaxation length ratio", "B / r_d", "", ".2f"),
+    "rolling_resistance": ("rolling resistance", "[chassis] rolling_resistance", "", ".3f"),
+}
+
+
+def family_properties(m: MachineParams) -> dict[str, float]:
+    """The machine's values of `FAMILY_PROPERTIES` (SI, dimensionless where the unit is empty)."""
+    c, w, d, dr, b, p = m.chassis, m.wheel, m.driveline, m.drive, m.brake, m.pile
+    return {"mass": c.mass, "unloaded_speed": dr.free_speed * w.dynamic_radius / d.diff_ratio,
+            "stall_force": dr.stall_torque * d.diff_ratio / (w.dynamic_radius * c.mass * G),
+            "brake_capacity": 4.0 * b.torque_per_pressure * b.max_pressure / (dr.stall_torque * d.diff_ratio),
+            "pile_indentation": c.mass * G / p.stiffness,
+            "pile_damping": p.damping / (2.0 * math.sqrt(p.stiffness * c.mass)),
+            "brake_lag": b.time_constant, "wheel_inertia": w.inertia / (c.mass * w.dynamic_radius ** 2 / 4.0),
+            "relaxation": w.relaxation_length / w.dynamic_radius, "rolling_resistance": c.rolling_resistance}
+
+
+def family_ranges(base: MachineParams | None = None) -> dict[str, tuple[float, float]]:
+    """The ranges of `family_properties` over the machines the ES defaults were tuned on: `scaled_machine`'s
+    draws from `base` (the reference) over MASS_RANGE, and `base` itself (its brake capacity, 0.89, is below the
+    draws' 0.9). From scaled_machine's own spreads, s = (m/m_base)^⅓: unloaded speed 0.9–1.6 m/s, stall force
+    0.8–1.15, brake capacity 0.9–1.6, brake lag 30–70 ms, rolling resistance 0.015–0.035 as drawn; pile
+    indentation ∝ s and damping ratio ∝ s^−½ (k_p, c_p ∝ s², m ∝ s³); I_w/(m r_d²) × 0.8–1.25 over r_d's
+    0.9–1.1 squared, B/r_d × 0.8–1.25 over 0.9–1.1. The family does not vary the CG's position ratios, the brake
+    valve's maximum or the implement's shape, so those are not ranges and are not compared."""
+    ref = family_properties(base or MachineParams())
+    s_lo, s_hi = ((mass / (base or MachineParams()).chassis.mass) ** (1.0 / 3.0) for mass in MASS_RANGE)
+    drawn = {"mass": MASS_RANGE, "unloaded_speed": (0.9, 1.6), "stall_force": (0.8, 1.15),
+             "brake_capacity": (0.9, 1.6), "brake_lag": (0.03, 0.07), "rolling_resistance": (0.015, 0.035),
+             "pile_indentation": (ref["pile_indentation"] * s_lo, ref["pile_indentation"] * s_hi),
+             "pile_damping": (ref["pile_damping"] / math.sqrt(s_hi), ref["pile_damping"] / math.sqrt(s_lo)),
+             "wheel_inertia": (ref["wheel_inertia"] * 0.8 / 1.1 ** 2, ref["wheel_inertia"] * 1.25 / 0.9 ** 2),
+             "relaxation": (ref["relaxation"] * 0.8 / 1.1, ref["relaxation"] * 1.25 / 0.9)}
+    return {k: (min(lo, ref[k]), max(hi, ref[k])) for k, (lo, hi) in drawn.items()}
+
+
+def family_departures(m: MachineParams, rtol: float = 1e-9) -> list[tuple[str, float, float, float]]:
+    """Where `m` lies outside the family the ES defaults were tuned on (`family_ranges`): (key, value, low, high)
+    per property outside its range (by more than `rtol`, for the rounding of a machine file), in
+    FAMILY_PROPERTIES order; [] for the reference and every `scaled_machine` draw."""
+    ranges = family_ranges()
+    out = []
+    for k, v in family_properties(m).items():
+        lo, hi = ranges[k]
+        if not lo * (1.0 - rtol) <= v <= hi * (1.0 + rtol):
+            out.append((k, v, lo, hi))
+    return out
+
+
+def es_defaults_notice(m: MachineParams, machine_file: str | None = None, *, tuning: bool = False) -> str | None:
+    """One line saying where `m` lies outside the family the ES defaults were tuned on, and what to do (None when
+    it lies inside): for `simulate` and `replay` without a controller file, and `tune-es` (`tuning`: the
+    controller it writes is the remedy)."""
+    out = family_departures(m)
+    if not out:
+        return None
+
+    def span(k: str, lo: float, hi: float) -> str:
+        name, how, unit, fmt = FAMILY_PROPERTIES[k]
+        return f"{name} ({how}) {lo:{fmt}}–{hi:{fmt}}{unit}"
+
+    def value(k: str, v: float) -> str:
+        name, _, unit, fmt = FAMILY_PROPERTIES[k]
+        return f"{name} is {v:{fmt}}{unit}"
+
+    ranges = ", ".join(span(k, lo, hi) for k, _, lo, hi in out)
+    mine = ", ".join(value(k, v) for k, v, _, _ in out)
+    f = machine_file or "M.toml"
+    todo = ("compare the defaults' figures with the tuned controller's, write it with -o ctl.toml and pass "
+            "--controller ctl.toml to simulate and replay" if tuning else
+            f"run tcal tune-es --machine {f} -o ctl.toml and pass --controller ctl.toml")
+    return (f"the ES defaults were tuned on machines (2–20 t, es_tune.scaled_machine and the reference) with "
+            f"{ranges}; this machine's {mine}: {todo}")
+
+
 def surface_from_peak(kappa_star: float, mu_star: float, E: float, C: float) -> MagicFormula:
     """The Magic Formula with peak slip κ*, peak friction μ*, curvature E and shape C (B from κ*)."""
     return MagicFormula(B=float(kappa_peak(1.0, C, E)) / kappa_star, C=C, D=mu_star, E=E)
@@ -301,5 +386,6 @@ def describe_controller(cfg: ControllerConfig) -> str:
             f"significance {es.significance:.2f}; PID kp {cfg.pid.kp:.3g} Pa, ki {cfg.pid.ki:.3g} Pa/s")
 
 
-__all__ = ["Case", "Score", "TuneResult", "best_fixed", "choose", "evaluate", "family_cases",
+__all__ = ["Case", "Score", "TuneResult", "best_fixed", "choose", "es_defaults_notice", "evaluate", "family_cases",
+           "family_departures", "family_properties", "family_ranges",
            "run_cases", "scaled_machine", "surface_family", "surface_from_peak", "tune_es"]
