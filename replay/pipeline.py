@@ -987,6 +987,13 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     k_hat = closed["kappa_hat_fl"][0]
     es_diag = es_diagnostics(closed.time, k_hat, closed.wheels("braked")[0], es.hold_after_contact, fb)
     warnings += es_diag.pop("warnings")
+    if not nominal_settled:
+        k_end, k_star = float(k_hat_end[0]), surface.nominal.kappa_peak
+        warnings.append(f"the replayed ES ends at κ̂ {k_end:.2f}, {k_end / k_star:.2g} × the surface's κ* {k_star:.2f}: "
+                        f"it has not found the optimum within this {push.duration:.1f} s push, so the gain is what "
+                        "this ES reaches here, below what TC holding κ* would; the interval covers the machine's "
+                        "parameters, not the ES's path (a start setpoint nearer κ*, --setpoint0, or a tuned "
+                        "--controller shows how much more is there)")
     dec = max(1, int(round(0.1 / (closed.time[1] - closed.time[0]))))
     path = {"time_s": [float(x) for x in sim_t[::dec]], "kappa_hat": [float(x) for x in k_hat[::dec]]}
     report = ReplayReport(
