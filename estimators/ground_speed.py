@@ -12,7 +12,15 @@ a measurement of the ground speed:
   |R_diff T_E| / (r_d m g) (eq. 2 summed, the wheel-side ΣF_x over the weight) below `max_demand`. A wheel
   that transmits μ_d slips by κ ≈ μ_d / C_κ (C_κ = `slip_stiffness`, a conservative small-slip slope BCD
   of eq. 10), so R = σ_w² + ((κ + κ_0) z)²: the measurement is as good as the slip is small. An update
-  whose innovation exceeds `gate` standard deviations is refused (a spinning or skidding wheel).
+  whose innovation exceeds `gate` standard deviations is refused (a spinning or skidding wheel). A wheel whose
+  rim acceleration r_d ω̇ disagrees with a_x (`rolls_with_chassis`) is no measurement either: at a torque step
+  the drive spins the wheels up ahead of the ground while the tyre force (eq. 13) and so the demand lag.
+  The prior at the first sample is that sample's own slowest wheel.
+* `tcal decode` (`estimate_from_signals`) has no pushing force, so it takes the pile from the drive side:
+  F_ext = (R_diff T_E − ΣT_b − I_w Σω̇)/r_d − m a_x − f_rr m g (`drive_balance_push_force`), and where it
+  exceeds `max_demand` m g, eq. 5 differentiated (`pile_speed_measurement`, its model error counted once per
+  0.5 s window, not per sample). Without it a push is pure IMU integration from a bias learnt on the approach.
+* a_x enters as the trapezoid over each step, with its change in the step as process noise (an impact's jerk).
 * zero-velocity update: all four wheels below `still_speed` with no drive demand → z = 0 (a loader does
   not slide with its wheels stopped).
 
@@ -49,10 +57,11 @@ class GroundSpeedParams:
     still_speed: float = 0.05  # rad/s: all wheels slower than this (and no demand) → v = 0
     still_noise: float = 0.005  # m/s, 1σ of the zero-velocity update
     gate: float = 4.0  # innovation gate in standard deviations
+    rolling_window_s: float = 0.1  # s, window of the rim-vs-chassis acceleration check (a free wheel tracks a_x)
 
     def __post_init__(self) -> None:
         for name in ("accel_noise", "bias_walk", "bias0_std", "speed0_std", "wheel_noise", "slip_stiffness",
-                     "still_noise", "gate"):
+                     "still_noise", "gate", "rolling_window_s"):
             if not getattr(self, name) > 0:
                 raise TcalError(f"ground-speed filter: {name} must be > 0, got {getattr(self, name)}")
 
@@ -137,17 +146,18 @@ def estimate_ground_speed(time: np.ndarray, omega: np.ndarray, accel: np.ndarray
     has_free = np.isfinite(absw[np.arange(n), j])
     z_wheel = r_d * w[np.arange(n), j]
     still = np.all(np.abs(w) < p.still_speed, axis=1) & (mu_d < p.max_demand)
-    use_wheel = has_free & (mu_d < p.max_demand) & ~still
     kappa = np.where(np.isfinite(mu_d), mu_d, 0.0) / p.slip_stiffness + p.slip_floor
+    rolls = rolls_with_chassis(t, r_d * w[np.arange(n), j], a, kappa, p)
+    use_wheel = has_free & (mu_d < p.max_demand) & ~still & rolls
     r_wheel = p.wheel_noise ** 2 + (kappa * z_wheel) ** 2
     z_x, r_x = (np.full(n, np.nan), np.full(n, np.nan)) if extra is None else map(np.asarray, extra)
     use_x = np.isfinite(z_x) & np.isfinite(r_x) & ~use_wheel & ~still
 
     kf = KalmanFilter(dim_x=2, dim_z=1)
     kf.H = np.array([[1.0, 0.0]])
-    first = int(np.argmax(use_wheel | still)) if (use_wheel | still).any() else 0
-    kf.x = np.array([0.0 if still[first] else z_wheel[first], 0.0]) if (use_wheel | still).any() \
-        else np.array([0.0, 0.0])
+    # the prior at the first sample is that sample's own slowest wheel (0 if all stand): a wheel seen later would
+    # be this sample's speed only if the machine did not accelerate in between
+    kf.x = np.array([0.0 if still[0] or not has_free[0] else z_wheel[0], 0.0])
     kf.P = np.diag([p.speed0_std ** 2, p.bias0_std ** 2])
     xs = np.empty((n, 2))
     Ps = np.empty((n, 2, 2))
@@ -161,8 +171,11 @@ def estimate_ground_speed(time: np.ndarray, omega: np.ndarray, accel: np.ndarray
             F = np.array([[1.0, -dt], [0.0, 1.0]])
             kf.F = F
             kf.B = np.array([[dt], [0.0]])
-            kf.Q = np.diag([(p.accel_noise * dt) ** 2, p.bias_walk ** 2 * dt])
-            kf.predict(u=np.array([a[k - 1]]))
+            # a_x sampled: the trapezoid over the step, and as its error the change within the step (where in
+            # the step it happened is unknown: an impact's jerk is integrated to ± Δa dt / 2)
+            da = 0.5 * abs(a[k] - a[k - 1]) * dt
+            kf.Q = np.diag([(p.accel_noise * dt) ** 2 + da ** 2, p.bias_walk ** 2 * dt])
+            kf.predict(u=np.array([0.5 * (a[k - 1] + a[k])]))
             Fs[k] = F
         else:
             Fs[k] = np.eye(2)
@@ -181,10 +194,77 @@ def estimate_ground_speed(time: np.ndarray, omega: np.ndarray, accel: np.ndarray
     return GroundSpeedEstimate(t, xs[:, 0].copy(), std, xs[:, 1].copy(), measured, smooth)
 
 
+def ls_slope(t: np.ndarray, x: np.ndarray, window_s: float, x_std: np.ndarray | float = 0.0
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Slope of a centred least-squares line through x over `window_s` (uniform time base t), and its variance
+    for white noise of 1σ `x_std` per sample; the half window at each end uses the nearest full window."""
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    h = max(1, int(round(0.5 * window_s / dt)))
+    k = np.arange(-h, h + 1) * dt
+    wts = k / float(k @ k)
+    xp = np.pad(np.asarray(x, dtype=float), h, mode="edge")
+    var_in = np.pad(np.broadcast_to(np.asarray(x_std, dtype=float) ** 2, np.shape(x)), h, mode="edge")
+    slope = np.convolve(xp, wts[::-1], mode="valid")
+    var = np.convolve(var_in, (wts ** 2)[::-1], mode="valid")
+    return slope, var
+
+
+def rolls_with_chassis(t: np.ndarray, rim_speed: np.ndarray, accel: np.ndarray, kappa: np.ndarray,
+                       params: GroundSpeedParams) -> np.ndarray:
+    """True where the wheel's rim acceleration r_d ω̇ agrees with the accelerometer, as a wheel rolling at a
+    steady slip must: r_d ω = (1 + κ) v → r_d ω̇ ≈ (1 + κ) v̇. A wheel the drive spins up (or a brake or the
+    ground slows) faster than the chassis moves is not measuring the ground, whatever the traction demand says:
+    at a torque step the tyre force lags the slip by the relaxation length (eq. 13), so a wheel can run
+    tens of % ahead of the ground while the demand is small. Both slopes over `rolling_window_s`; the
+    allowance is `gate` × their noise (σ_w per wheel sample, σ_a per accelerometer sample) plus κ |a|.
+    """
+    p = params
+    if len(t) < 3:
+        return np.ones(len(t), bool)
+    s_w, v_w = ls_slope(t, rim_speed, p.rolling_window_s, p.wheel_noise)
+    a_bar, _ = ls_slope(t, np.cumsum(np.concatenate([[0.0], 0.5 * (accel[1:] + accel[:-1]) * np.diff(t)])),
+                        p.rolling_window_s)  # slope of ∫a: the window's mean a_x
+    dt = float(np.median(np.diff(t)))
+    n_win = max(3, int(round(p.rolling_window_s / dt)) + 1)
+    sd = np.sqrt(v_w + p.accel_noise ** 2 / n_win)
+    return np.abs(s_w - a_bar) <= p.gate * sd + kappa * np.abs(a_bar)
+
+
+def drive_balance_push_force(time: np.ndarray, omega: np.ndarray, accel: np.ndarray, drive_torque: np.ndarray,
+                             brake_pressure: np.ndarray | None, machine) -> tuple[np.ndarray, np.ndarray]:
+    """The resistance no flat-ground model explains, from the drive side (eq. 1 with eq. 2 summed over the wheels):
+    F_ext = (R_diff T_E − Σ T_b,i − I_w Σ ω̇_i)/r_d − m a_x − f_rr m g — on a pile push that is F_p (eq. 5).
+
+    On a grade the accelerometer reads the gravity component with the acceleration (specific force), so the grade
+    does not enter F_ext. The brake torque T_b = k_b p of a turning wheel opposes its rotation; a held braked wheel's
+    torque is unknown (NaN there). Returns F_ext (n,) N and the 1σ of its white noise per sample, from the data
+    (median absolute first difference / (0.6745 √2)), for `pile_speed_measurement`.
+    """
+    from tcal.toolkit.params import G
+
+    t = np.asarray(time, dtype=float)
+    w = np.asarray(omega, dtype=float)
+    ch, dl, wh = machine.chassis, machine.driveline, machine.wheel
+    torque = dl.diff_ratio * np.asarray(drive_torque, dtype=float)
+    if len(t) > 1:
+        torque = torque - wh.inertia * np.gradient(w, t, axis=0).sum(axis=1)
+    f = torque / wh.dynamic_radius - ch.mass * np.asarray(accel, dtype=float) - ch.rolling_resistance * ch.mass * G
+    if brake_pressure is not None:
+        pb = np.nan_to_num(np.asarray(brake_pressure, dtype=float))
+        turning = np.abs(w) >= GroundSpeedParams().still_speed
+        t_b = machine.brake.torque_per_pressure * pb * np.sign(w)
+        f = f - np.where(turning, t_b, 0.0).sum(axis=1) / wh.dynamic_radius
+        held = ((pb > GroundSpeedParams().brake_threshold) & ~turning).any(axis=1)
+        f = np.where(held, np.nan, f)
+    d = np.diff(f[np.isfinite(f)])
+    sd = float(np.median(np.abs(d - np.median(d))) / (0.6745 * np.sqrt(2.0))) if len(d) > 2 else 0.0
+    return f, np.full(len(t), sd)
+
+
 def pile_speed_measurement(time: np.ndarray, push_force: np.ndarray, push_force_std: np.ndarray,
                            accel: np.ndarray, stiffness: float, damping: float, in_contact: np.ndarray, *,
-                           window_s: float = 0.5, model_error: float = 0.5, floor: float = 0.02
-                           ) -> tuple[np.ndarray, np.ndarray]:
+                           window_s: float = 0.5, model_error: float = 0.5, floor: float = 0.02,
+                           per_window: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Speed from the pile while in contact, eq. 5 differentiated: Ḟ_p = k_p v + c_p a → v = (Ḟ_p − c_p a)/k_p.
 
     Ḟ_p is the slope of a least-squares line through F_p over `window_s` (centred); its variance follows from
@@ -201,6 +281,8 @@ def pile_speed_measurement(time: np.ndarray, push_force: np.ndarray, push_force_
     var = np.convolve(np.asarray(push_force_std, dtype=float) ** 2, (w ** 2)[::-1], mode="same")
     z = (slope - damping * np.asarray(accel, dtype=float)) / stiffness
     r = var / stiffness ** 2 + (model_error * z) ** 2 + floor ** 2
+    if per_window:  # the model error is shared by the 2h + 1 samples of a window: one window, one measurement
+        r = var / stiffness ** 2 + ((model_error * z) ** 2 + floor ** 2) * (2 * h + 1)
     ok = np.asarray(in_contact, bool).copy()
     ok[:h] = False
     ok[-h:] = False
@@ -251,8 +333,18 @@ def estimate_from_signals(signals, machine, *, params: GroundSpeedParams | None 
         brake = np.repeat(on_grid("foot_brake_pressure")[:, None], 4, axis=1)
     ch, dl, r_d = machine.chassis, machine.driveline, machine.wheel.dynamic_radius
     demand = traction_demand(torque, accel, dl.diff_ratio, r_d, ch.mass)
-    est = estimate_ground_speed(grid, omega, accel, r_d, demand=demand, brake_pressure=brake, params=params,
-                                smooth=smooth)
+    pile = None
+    if torque is not None and len(grid) > 10:
+        # the pile from the drive side: while the wheels push against a resistance (F_ext above the demand at
+        # which the wheels stop measuring the ground) eq. 5 gives the speed, v = (Ḟ_p − c_p a)/k_p
+        f_ext, f_std = drive_balance_push_force(grid, omega, accel, torque, brake, machine)
+        from tcal.toolkit.params import G
+        p = params or GroundSpeedParams()
+        contact = np.nan_to_num(f_ext, nan=-np.inf) > p.max_demand * ch.mass * G
+        pile = pile_speed_measurement(grid, np.nan_to_num(f_ext), f_std, accel, machine.pile.stiffness,
+                                      machine.pile.damping, contact, per_window=True)
+    est = estimate_ground_speed(grid, omega, accel, r_d, demand=demand, brake_pressure=brake, extra=pile,
+                                params=params, smooth=smooth)
     if len(grid) == len(t_all) and np.allclose(grid, t_all):
         return est
     back = np.interp

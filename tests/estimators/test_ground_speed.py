@@ -37,9 +37,11 @@ def test_bias_is_learnt_and_bridges_a_spin_phase():
     assert np.sqrt(np.mean(err ** 2)) < 0.01
     # without the bias state, 3 s of integration at 0.05 m/s² would be off by 0.15 m/s
     assert np.abs(err[spin]).max() < 0.03
-    # the 1σ grows in the gap and covers the error
-    assert est.speed_std[spin].max() > 2 * est.speed_std[~spin].min()
+    # the 1σ covers the error; the forward filter's 1σ grows in the gap (the smoother ties it to both ends)
     assert np.mean(np.abs(err) <= 2.5 * est.speed_std) > 0.9
+    fwd = estimate_ground_speed(t, omega, acc, R_D, demand=demand, smooth=False)
+    before = (t >= t[spin][0] - 0.5) & (t < t[spin][0])
+    assert fwd.speed_std[spin].max() > 2 * fwd.speed_std[before].mean()
 
 
 def test_braked_locked_wheel_is_not_the_slowest_measurement():
