@@ -10,7 +10,7 @@ import pandas as pd
 from helpers import run_cli
 
 from tcal.estimators.force_cal import load_calibration, machine_identity
-from tcal.toolkit.es_tune import scaled_machine
+from tcal.toolkit.es_tune import family_departures, scaled_machine
 from tcal.toolkit.params import MachineParams, load_machine, machine_to_toml
 
 REF = MachineParams()
@@ -49,6 +49,11 @@ def test_a_fleet_of_a_19_t_machine_replays_and_only_the_corrupt_log_fails(tmp_pa
         # the unit's own calibration: the 19 t machine's forces, not the 3.6 t reference's (72 % low with it)
         assert abs(row["baseline_force_N"] / t["baseline_force_true_N"] - 1.0) < 0.05
         assert abs(row["mu_peak"] / t["mu_peak_true"] - 1.0) < 0.08
+        # batch replay runs the ES defaults (no controller file): the unit (19 t ± 15 %, the same pile) is named
+        # where it lies outside the family they were tuned on, as `tcal replay` names it
+        rep = json.loads((tmp_path / "out" / f"{row['name']}.json").read_text())
+        notices = [w for w in rep["warnings"] if w.startswith("the ES defaults were tuned on")]
+        assert len(notices) == (1 if family_departures(unit_m) else 0)
 
 
 def test_a_fleet_for_the_reference_machine_file_is_the_default_fleet(tmp_path, capsys):
