@@ -33,6 +33,14 @@ def test_a_fleet_of_a_19_t_machine_replays_and_only_the_corrupt_log_fails(tmp_pa
     cal = load_calibration(unit / "force_cal.json")
     assert cal.machine_id == machine_identity(m19.name, m19.implement)
     assert res["calibrations"]["loader-01"]["cal"] == "loader-01/force_cal.json"
+    # the commands' own path gives the same file: tcal synth force-calibration --machine + tcal calibrate-force
+    seed = res["calibrations"]["loader-01"]["calibration_seed"]
+    run = tmp_path / "cal_run.blf"
+    assert run_cli(["synth", "force-calibration", "--machine", str(unit / "machine.toml"), "--seed", str(seed),
+                    "-o", str(run)], capsys)[0] == 0
+    assert run_cli(["calibrate-force", str(run), "--machine", str(unit / "machine.toml"), "-o",
+                    str(tmp_path / "cal.json")], capsys)[0] == 0
+    assert (tmp_path / "cal.json").read_bytes() == (unit / "force_cal.json").read_bytes()
     assert sorted(p.name for p in unit.iterdir()) == sorted(
         [Path(n).name for n in res["logs"]] + ["machine.toml", "force_cal.json", "tcal.toml"])  # no scratch left
 
