@@ -52,7 +52,8 @@ def _human(result: dict[str, Any]) -> str:
               help="Every DBC signal as a Message.Signal column (SI where the unit is known); no mapping.")
 @click.option("--absolute-time", is_flag=True, help="Add a UTC `timestamp` column (the log must record its start).")
 @click.option("--speed-estimate", is_flag=True,
-              help="Add vehicle_speed_est: ground speed from accel_x and the wheel speeds (no radar needed).")
+              help="Add vehicle_speed_est and its 1σ vehicle_speed_est_std: ground speed from accel_x, the wheel "
+                   "speeds and the drive torque (no radar needed).")
 @machine_option
 @json_option
 @config_defaults("log")

@@ -355,7 +355,8 @@ def estimate_from_signals(signals, machine, *, params: GroundSpeedParams | None 
 
 def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, machine=None, absolute_time=False,
                                **options) -> dict:
-    """`tcal decode --speed-estimate`: decode, add `vehicle_speed_est` (m/s, wheels + IMU) and write atomically;
+    """`tcal decode --speed-estimate`: decode, add `vehicle_speed_est` (m/s, wheels + IMU + the pile from the drive
+    balance) and its 1σ `vehicle_speed_est_std`, and write atomically;
     `absolute_time` adds the UTC `timestamp` column as decode's own table does.
 
     Returns the decode stats with `speed_estimate` (measured fraction, longest IMU-only gap, largest 1σ, bias).
@@ -372,11 +373,13 @@ def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, ma
     sig = result.signals.copy()
     est = estimate_from_signals(sig, machine or MachineParams(), source=str(log_path))
     sig["vehicle_speed_est"] = est.speed
+    sig["vehicle_speed_est_std"] = est.speed_std
     if absolute_time:
         sig = add_timestamp(sig, result.stats["start_time_utc"], log_path)
-    write_signals(sig, out_path, units={**result.stats["units"], "vehicle_speed_est": "m/s"},
+    write_signals(sig, out_path, units={**result.stats["units"], "vehicle_speed_est": "m/s",
+                                        "vehicle_speed_est_std": "m/s"},
                   start_time_utc=result.stats["start_time_utc"], source=str(log_path))  # as decode's own table
     stats = dict(result.stats, output=str(out_path), rows=int(len(sig)))
-    stats["channels"] = [*stats["channels"], "vehicle_speed_est"]
+    stats["channels"] = [*stats["channels"], "vehicle_speed_est", "vehicle_speed_est_std"]
     stats["speed_estimate"] = est.to_dict()
     return stats

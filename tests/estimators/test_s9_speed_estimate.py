@@ -31,11 +31,11 @@ def push20t(tmp_path_factory):
     res = synth_log("push-high-mu", log, seed=1, machine=machine)
     dbc, mapping = decode_files(log, None, None)
     sig = decode_log(log, dbc, mapping).signals.drop(columns=["vehicle_speed"])  # no radar
-    return machine, sig, res.truth
+    return machine, sig, res.truth, log
 
 
 def test_20t_push_estimate_within_its_sigma_and_zero_when_standing(push20t):
-    machine, sig, truth = push20t
+    machine, sig, truth, _ = push20t
     t_true, v_true = truth["vehicle_speed_series_m_s"]
     est = estimate_from_signals(sig, machine)
     v = np.interp(est.time, t_true, v_true)
@@ -52,7 +52,7 @@ def test_20t_push_estimate_within_its_sigma_and_zero_when_standing(push20t):
 
 def test_drive_balance_force_is_the_pile_force(push20t):
     """eq. 1 with eq. 2 summed, from the drive torque, a_x and the wheels, against the simulated pile force."""
-    machine, sig, truth = push20t
+    machine, sig, truth, _ = push20t
     t_f, f_pile = truth["push_force_series_N"]
     t = np.arange(0.0, float(sig["time"].iloc[-1]), 0.01)
 
@@ -88,3 +88,21 @@ def test_wheel_spun_up_by_a_torque_step_is_no_ground_measurement():
     est = estimate_ground_speed(t, omega, a, r_d, demand=demand)
     assert np.abs(est.speed - v).max() < 0.05, "the spun-up wheel was taken for the ground"
     assert not est.measured[excess > 0.2].any()
+
+
+def test_decode_writes_the_estimate_and_its_sigma(push20t, tmp_path):
+    """`tcal decode --speed-estimate` writes vehicle_speed_est_std beside the estimate; against the log's own radar
+    (3 mm/s of noise, not used by the estimate) the error stays within 3σ."""
+    import pandas as pd
+
+    from tcal.estimators.ground_speed import decode_with_speed_estimate
+
+    machine, _, _, log = push20t
+    out = tmp_path / "d.csv"
+    stats = decode_with_speed_estimate(log, out, machine=machine)
+    assert {"vehicle_speed_est", "vehicle_speed_est_std"} <= set(stats["channels"])
+    d = pd.read_csv(out)
+    ok = d["vehicle_speed"].notna()
+    err = (d["vehicle_speed_est"] - d["vehicle_speed"])[ok].to_numpy()
+    std = d["vehicle_speed_est_std"][ok].to_numpy()
+    assert np.all(std > 0) and np.all(np.abs(err) <= 3.0 * np.hypot(std, 0.003))

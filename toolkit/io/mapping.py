@@ -38,7 +38,7 @@ CANONICAL: dict[str, str] = {
 }
 #: channels tcal derives (not mapped from a DBC): ground speed from the IMU and the wheels when there is no radar
 #: (`tcal decode --speed-estimate`, estimators/ground_speed.py)
-DERIVED: dict[str, str] = {"vehicle_speed_est": "meter / second"}
+DERIVED: dict[str, str] = {"vehicle_speed_est": "meter / second", "vehicle_speed_est_std": "meter / second"}
 
 
 @dataclass(frozen=True)
