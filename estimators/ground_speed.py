@@ -11,7 +11,8 @@ a measurement of the ground speed:
   pressure below `brake_threshold`), taken only while the drive demands little traction: μ_d =
   |R_diff T_E| / (r_d m g) (eq. 2 summed, the wheel-side ΣF_x over the weight) below `max_demand`. A wheel
   that transmits μ_d slips by κ ≈ μ_d / C_κ (C_κ = `slip_stiffness`, a conservative small-slip slope BCD
-  of eq. 10), so R = σ_w² + ((κ + κ_0) z)²: the measurement is as good as the slip is small. An update
+  of eq. 10), so R = σ_w² + ((κ + κ_0) z)² × N, N the samples in the tyre's relaxation time B/|v| (eq. 13: the
+  slip error holds that long, it is not averaged away sample by sample): as good as the slip is small. An update
   whose innovation exceeds `gate` standard deviations is refused (a spinning or skidding wheel). A wheel whose
   rim acceleration r_d ω̇ disagrees with a_x (`rolls_with_chassis`) is no measurement either: at a torque step
   the drive spins the wheels up ahead of the ground while the tyre force (eq. 13) and so the demand lag.
@@ -21,8 +22,9 @@ a measurement of the ground speed:
   exceeds `max_demand` m g, eq. 5 differentiated (`pile_speed_measurement`, its model error counted once per
   0.5 s window, not per sample). Without it a push is pure IMU integration from a bias learnt on the approach.
 * a_x enters as the trapezoid over each step, with its change in the step as process noise (an impact's jerk).
-* zero-velocity update: all four wheels below `still_speed` with no drive demand → z = 0 (a loader does
-  not slide with its wheels stopped).
+* zero-velocity update: all four wheels below `still_speed` with no drive demand and the accelerometer calm
+  over `still_window_s` → z = 0 (a loader does not slide with its wheels stopped; while it still rocks on its
+  tyres after a braked stop a_x says so). Not gated: it is the physics, not a wheel that may slip.
 
 Offline (replay, `tcal decode`) the forward pass is followed by a Rauch–Tung–Striebel smoother. filterpy's
 `rts_smoother` forms the prediction as F x and so drops the control input B u (the measured a_x); the
@@ -37,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from scipy.ndimage import maximum_filter1d
 
 from tcal.toolkit.errors import TcalError
 
@@ -56,12 +59,14 @@ class GroundSpeedParams:
     brake_threshold: float = 1.0e5  # Pa: a wheel above this caliper pressure is braked
     still_speed: float = 0.05  # rad/s: all wheels slower than this (and no demand) → v = 0
     still_noise: float = 0.005  # m/s, 1σ of the zero-velocity update
+    relaxation_length: float = 0.25  # m, B of eq. 13 (the machine's, from `estimate_from_signals`)
+    still_window_s: float = 0.5  # s, the accelerometer must be calm over this window for a zero-velocity update
     gate: float = 4.0  # innovation gate in standard deviations
     rolling_window_s: float = 0.1  # s, window of the rim-vs-chassis acceleration check (a free wheel tracks a_x)
 
     def __post_init__(self) -> None:
         for name in ("accel_noise", "bias_walk", "bias0_std", "speed0_std", "wheel_noise", "slip_stiffness",
-                     "still_noise", "gate", "rolling_window_s"):
+                     "still_noise", "gate", "rolling_window_s", "still_window_s", "relaxation_length"):
             if not getattr(self, name) > 0:
                 raise TcalError(f"ground-speed filter: {name} must be > 0, got {getattr(self, name)}")
 
@@ -145,11 +150,20 @@ def estimate_ground_speed(time: np.ndarray, omega: np.ndarray, accel: np.ndarray
     j = np.argmin(absw, axis=1)
     has_free = np.isfinite(absw[np.arange(n), j])
     z_wheel = r_d * w[np.arange(n), j]
-    still = np.all(np.abs(w) < p.still_speed, axis=1) & (mu_d < p.max_demand)
+    # standing: every wheel held or turning slowly, no drive demand, and the accelerometer calm (within its bias
+    # prior and `gate` × its noise) at every sample of a `still_window_s` window: wheels held while the chassis
+    # still rocks on its tyres after a braked stop are not a standstill
+    win = max(1, int(round(p.still_window_s / float(np.median(dts))))) if n > 1 else 1
+    calm = maximum_filter1d(np.abs(a), size=win, mode="nearest") <= p.bias0_std + p.gate * p.accel_noise
+    still = np.all(np.abs(w) < p.still_speed, axis=1) & (mu_d < p.max_demand) & calm
     kappa = np.where(np.isfinite(mu_d), mu_d, 0.0) / p.slip_stiffness + p.slip_floor
     rolls = rolls_with_chassis(t, r_d * w[np.arange(n), j], a, kappa, p)
     use_wheel = has_free & (mu_d < p.max_demand) & ~still & rolls
-    r_wheel = p.wheel_noise ** 2 + (kappa * z_wheel) ** 2
+    # the slip is no white noise: it holds while the tyre's slip does, B/|v| (eq. 13), so the samples within that
+    # time carry one sample's information about it (its variance × the samples it spans; |v| ≥ 0.1 m/s)
+    n_corr = (np.maximum(1.0, p.relaxation_length / np.maximum(np.abs(z_wheel), 0.1) / float(np.median(dts)))
+              if n > 1 else np.ones(n))
+    r_wheel = p.wheel_noise ** 2 + (kappa * z_wheel) ** 2 * n_corr
     z_x, r_x = (np.full(n, np.nan), np.full(n, np.nan)) if extra is None else map(np.asarray, extra)
     use_x = np.isfinite(z_x) & np.isfinite(r_x) & ~use_wheel & ~still
 
@@ -184,7 +198,9 @@ def estimate_ground_speed(time: np.ndarray, omega: np.ndarray, accel: np.ndarray
             z, r = ((0.0, p.still_noise ** 2) if still[k] else (z_wheel[k], r_wheel[k]) if use_wheel[k]
                     else (z_x[k], r_x[k]))
             s = kf.P[0, 0] + r
-            if (z - kf.x[0]) ** 2 <= p.gate ** 2 * s:
+            # a standstill is not gated: held wheels and a calm accelerometer are the physics, and an estimate
+            # that drifted while the machine was braked must not lock it out
+            if still[k] or (z - kf.x[0]) ** 2 <= p.gate ** 2 * s:
                 kf.update(np.array([z]), R=np.array([[r]]))
                 measured[k] = True
         xs[k], Ps[k] = kf.x.copy(), kf.P.copy()
@@ -333,18 +349,18 @@ def estimate_from_signals(signals, machine, *, params: GroundSpeedParams | None 
         brake = np.repeat(on_grid("foot_brake_pressure")[:, None], 4, axis=1)
     ch, dl, r_d = machine.chassis, machine.driveline, machine.wheel.dynamic_radius
     demand = traction_demand(torque, accel, dl.diff_ratio, r_d, ch.mass)
+    p = params or GroundSpeedParams(relaxation_length=machine.wheel.relaxation_length)
     pile = None
     if torque is not None and len(grid) > 10:
         # the pile from the drive side: while the wheels push against a resistance (F_ext above the demand at
         # which the wheels stop measuring the ground) eq. 5 gives the speed, v = (Ḟ_p − c_p a)/k_p
         f_ext, f_std = drive_balance_push_force(grid, omega, accel, torque, brake, machine)
         from tcal.toolkit.params import G
-        p = params or GroundSpeedParams()
         contact = np.nan_to_num(f_ext, nan=-np.inf) > p.max_demand * ch.mass * G
         pile = pile_speed_measurement(grid, np.nan_to_num(f_ext), f_std, accel, machine.pile.stiffness,
                                       machine.pile.damping, contact, per_window=True)
     est = estimate_ground_speed(grid, omega, accel, r_d, demand=demand, brake_pressure=brake, extra=pile,
-                                params=params, smooth=smooth)
+                                params=p, smooth=smooth)
     if len(grid) == len(t_all) and np.allclose(grid, t_all):
         return est
     back = np.interp

@@ -48,6 +48,10 @@ def test_20t_push_estimate_within_its_sigma_and_zero_when_standing(push20t):
     assert np.abs(v[stand]).max() < 0.02
     assert np.abs(est.speed[stand]).max() < 0.03
     assert abs(est.to_dict()["accel_bias_m_s2"]) < 0.02  # the synthetic accelerometer has no bias
+    # the pile measurement needs the torque's changes, not its scale: a torque signal 30 % low still stands still
+    low = estimate_from_signals(sig.assign(drive_torque=0.7 * sig["drive_torque"]), machine)
+    assert np.abs(low.speed[stand]).max() < 0.03
+    assert np.all(np.abs(low.speed - v) <= 3.0 * low.speed_std)
 
 
 def test_drive_balance_force_is_the_pile_force(push20t):
@@ -106,3 +110,28 @@ def test_decode_writes_the_estimate_and_its_sigma(push20t, tmp_path):
     err = (d["vehicle_speed_est"] - d["vehicle_speed"])[ok].to_numpy()
     std = d["vehicle_speed_est_std"][ok].to_numpy()
     assert np.all(std > 0) and np.all(np.abs(err) <= 3.0 * np.hypot(std, 0.003))
+
+
+def _braked_stop():
+    """2 m/s braked to a stop at 2 m/s² (t = 1 s), then the chassis rocks on its tyres with the wheels held
+    (±0.1 m/s, 1.5 Hz, decaying in 0.4 s), then stands; brakes released at 3 s. The accelerometer reads 3 % high
+    (its sensitivity error), so the integration is 6 cm/s off when the machine stops."""
+    t = np.arange(0.0, 6.0, 0.01)
+    v = np.where(t < 1.0, 2.0 - 2.0 * t, 0.0)
+    late = t >= 1.0
+    v[late] = 0.1 * np.sin(2 * np.pi * 1.5 * (t[late] - 1.0)) * np.exp(-(t[late] - 1.0) / 0.4)
+    a = np.gradient(v, t)
+    r_d = 0.5
+    omega = np.repeat((np.where(t < 1.0, v, 0.0) / r_d)[:, None], 4, axis=1)
+    brake = np.zeros((t.size, 4))
+    brake[(t > 0.0) & (t < 3.0)] = 3e6
+    return t, v, 1.03 * a, omega, brake, r_d
+
+
+def test_standstill_after_a_braked_stop_reads_zero():
+    t, v, acc, omega, brake, r_d = _braked_stop()
+    est = estimate_ground_speed(t, omega, acc, r_d, demand=np.abs(acc) / 9.81, brake_pressure=brake)
+    standing = t > 3.0
+    assert np.abs(est.speed[standing]).max() < 0.01
+    rocking = (t > 1.0) & (t < 2.0)  # wheels held, chassis moving: no zero-velocity update here
+    assert not est.measured[rocking & (np.abs(v) > 0.02)].any()
