@@ -232,7 +232,8 @@ def rolls_with_chassis(t: np.ndarray, rim_speed: np.ndarray, accel: np.ndarray, 
     ground slows) faster than the chassis moves is not measuring the ground, whatever the traction demand says:
     at a torque step the tyre force lags the slip by the relaxation length (eq. 13), so a wheel can run
     tens of % ahead of the ground while the demand is small. Both slopes over `rolling_window_s`; the
-    allowance is `gate` × their noise (σ_w per wheel sample, σ_a per accelerometer sample) plus κ |a|.
+    allowance is `gate` × their noise (σ_w per wheel sample, σ_a per accelerometer sample) plus κ |a|; the test
+    must hold over ± `rolling_window_s` around the sample.
     """
     p = params
     if len(t) < 3:
@@ -243,7 +244,10 @@ def rolls_with_chassis(t: np.ndarray, rim_speed: np.ndarray, accel: np.ndarray, 
     dt = float(np.median(np.diff(t)))
     n_win = max(3, int(round(p.rolling_window_s / dt)) + 1)
     sd = np.sqrt(v_w + p.accel_noise ** 2 / n_win)
-    return np.abs(s_w - a_bar) <= p.gate * sd + kappa * np.abs(a_bar)
+    bad = np.abs(s_w - a_bar) > p.gate * sd + kappa * np.abs(a_bar)
+    # over the whole neighbourhood: a wheel that rocks with the driveline matches a_x at its speed peaks only
+    win = max(1, int(round(2 * p.rolling_window_s / dt)) + 1)
+    return ~maximum_filter1d(bad, size=win, mode="nearest")
 
 
 def drive_balance_push_force(time: np.ndarray, omega: np.ndarray, accel: np.ndarray, drive_torque: np.ndarray,
