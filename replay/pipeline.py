@@ -218,7 +218,12 @@ def ground_speed(sig, omega: np.ndarray, accel: np.ndarray | None, torque: np.nd
     if "vehicle_speed" in sig and sig["vehicle_speed"].notna().any():
         v = sig["vehicle_speed"].to_numpy(float)
         return SpeedSource(v, np.zeros_like(v), False)
-    from tcal.estimators.ground_speed import estimate_ground_speed, pile_speed_measurement, traction_demand
+    from tcal.estimators.ground_speed import (
+        GroundSpeedParams,
+        estimate_ground_speed,
+        pile_speed_measurement,
+        traction_demand,
+    )
     from tcal.toolkit.params import G
 
     t = sig["time"].to_numpy(float)
@@ -229,7 +234,8 @@ def ground_speed(sig, omega: np.ndarray, accel: np.ndarray | None, torque: np.nd
                                   contact)
     ch, dl, r_d = machine.chassis, machine.driveline, machine.wheel.dynamic_radius
     demand = traction_demand(torque, accel, dl.diff_ratio, r_d, ch.mass, G)
-    e = estimate_ground_speed(t, omega, accel, r_d, demand=demand, brake_pressure=brake, extra=pile)
+    e = estimate_ground_speed(t, omega, accel, r_d, demand=demand, brake_pressure=brake, extra=pile,
+                              params=GroundSpeedParams(relaxation_length=machine.wheel.relaxation_length))
     return SpeedSource(e.speed, e.speed_std, True, e)
 
 
