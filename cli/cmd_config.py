@@ -61,7 +61,8 @@ def config(log: str | None, dbc: str | None, map_path: str | None, machine: str 
     found = find_config(log if log is not None else ".")
     res = resolve_settings(log, flags, with_defaults=True)
     values = {k: s.value for k, s in res.items()}
-    problems = check_settings(values)
+    defaulted = {k for k, s in res.items() if s.source in ("built in", "next to the log")}
+    problems = check_settings(values, defaulted=defaulted)
     warnings = setting_warnings(values, problems)
     settings = {k: s.to_dict() | {"problem": problems.get(k), "warnings": warnings.get(k, [])} for k, s in res.items()}
     emit({"log": log, "config": None if found is None else str(found), "settings": settings,

@@ -277,8 +277,9 @@ def load_calibration_for(path: str | os.PathLike[str], machine_name: str, implem
     mid = machine_identity(machine_name, implement)
     if cal.machine_id != mid and not named:
         raise TcalError(f"no force calibration for machine {machine_name!r}: no --cal was given, and the default "
-                        f"({path}) is machine {cal.machine_name!r}'s; calibrate this machine from a load-cell run "
-                        "(tcal calibrate-force RUN.blf --machine M.toml -o CAL.json) and pass --cal CAL.json")
+                        f"({path}) is the calibration of machine {cal.machine_name!r}; calibrate this machine from a "
+                        "load-cell run (tcal calibrate-force RUN.blf --machine M.toml -o CAL.json) and pass --cal "
+                        "CAL.json")
     if cal.machine_id != mid:
         raise TcalError(f"calibrated for machine {cal.machine_name!r} (id {cal.machine_id}), but this machine is "
                         f"{machine_name!r} (id {mid}){_identity_diff(cal, machine_name, implement)}; recalibrate or "

@@ -11,6 +11,7 @@ torque–speed curve identified from the log → report per push with intervals 
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -148,14 +149,19 @@ PILE_MU_MAX = 1.2
 
 #: a logged drive torque above this multiple of the machine file's stall torque is another machine's log
 TORQUE_OVER_STALL_MAX = 1.5
+#: a push whose drive torque stays below this share of the stall torque has a torque signal in the wrong unit/scale
+#: (a pile push loads the converter towards stall: the sample pushes reach 0.35–0.6 of it)
+TORQUE_UNDER_STALL_MIN = 0.05
 
 
 def machine_mismatch(torque: np.ndarray, machine: MachineParams, surface: MagicFormula | None) -> list[str]:
     """Warnings that the log is not the machine file's (they lead replay's warnings): a drive torque well above the
-    file's converter stall torque (a converter delivers at most its stall torque, eq. 12), or a push surface whose
-    κ* lies beyond full slip (the forces and wheel loads it came from are another machine's)."""
+    file's converter stall torque (a converter delivers at most its stall torque, eq. 12) or far below anything its
+    drive produces in a push (a kN·m signal read as N·m), or a push surface whose κ* lies beyond full slip (the
+    forces and wheel loads it came from are another machine's). A κ* that is not finite is no mismatch: the wheels
+    never passed the friction peak (a drive-limited push), which `identify_surface`'s callers say."""
     out = []
-    tq = torque[np.isfinite(torque)]
+    tq = np.abs(torque[np.isfinite(torque)])
     stall = machine.drive.stall_torque
     if tq.size and stall > 0:
         peak = float(np.percentile(tq, 99))
@@ -163,7 +169,12 @@ def machine_mismatch(torque: np.ndarray, machine: MachineParams, surface: MagicF
             out.append(f"the log's drive torque reaches {peak:.4g} N·m, {peak / stall:.1f} × the machine file's stall "
                        f"torque ([drive] stall_torque {stall:.4g} N·m, machine {machine.name!r}): this log is not that "
                        "machine's — pass its machine file (--machine) and force calibration (--cal)")
-    if surface is not None and surface.kappa_peak > 1.0:
+        elif peak < TORQUE_UNDER_STALL_MIN * stall:
+            out.append(f"the log's drive torque peaks at {peak:.4g} N·m during the push, {peak / stall:.2%} of the "
+                       f"machine file's stall torque ([drive] stall_torque {stall:.4g} N·m): a pile push needs far "
+                       "more — check drive_torque's unit and scale in the map/DBC (kN·m read as N·m?) and the machine "
+                       "file")
+    if surface is not None and math.isfinite(surface.kappa_peak) and surface.kappa_peak > 1.0:
         out.append(f"the push's friction peaks at κ* = {surface.kappa_peak:.2f}, beyond full slip: no tyre does — the "
                    "machine file (radius, mass) or the force calibration is not this log's machine's")
     return out
@@ -993,7 +1004,11 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     k_hat = closed["kappa_hat_fl"][0]
     es_diag = es_diagnostics(closed.time, k_hat, closed.wheels("braked")[0], es.hold_after_contact, fb)
     warnings += es_diag.pop("warnings")
-    if not nominal_settled:
+    if not math.isfinite(surface.nominal.kappa_peak):
+        warnings.append("κ* is not identified from this push: the wheels never passed the friction peak (the drive "
+                        "limits the push, not the ground), so traction control, which only brakes, has little to add; "
+                        "pass the surface's curve with --tire for a prediction at its κ*")
+    elif not nominal_settled:
         k_end, k_star = float(k_hat_end[0]), surface.nominal.kappa_peak
         warnings.append(f"the replayed ES ends at κ̂ {k_end:.2f}, {k_end / k_star:.2g} × the surface's κ* {k_star:.2f}: "
                         f"it has not found the optimum within this {push.duration:.1f} s push, so the gain is what "

@@ -42,9 +42,10 @@ def _map(path: str | None, s: Mapping[str, Any]) -> None:
         raise TcalError(f"no signal of the DBC {dbc} is named like a canonical channel: give a map (--map)")
 
 
-def _cal(path: str, s: Mapping[str, Any]) -> None:
+def _cal(path: str, s: Mapping[str, Any], named: bool = True) -> None:
     """The calibration loads and, when the same settings' machine file loads, is that machine's (as replay and
-    estimate-force refuse a calibration of another machine)."""
+    estimate-force refuse a calibration of another machine; `named` False: the user named none, and the message
+    says the machine has no calibration yet, as replay's)."""
     from tcal.estimators.force_cal import load_calibration, load_calibration_for
     from tcal.toolkit.params import load_machine
 
@@ -56,7 +57,7 @@ def _cal(path: str, s: Mapping[str, Any]) -> None:
         m = load_machine(machine)
     except TcalError:
         return  # the machine file's own problem is reported on its row
-    load_calibration_for(path, m.name, m.implement)
+    load_calibration_for(path, m.name, m.implement, named=named)
 
 
 def _tire(path: str, s: Mapping[str, Any]) -> None:
@@ -92,10 +93,12 @@ CHECKS: dict[str, Callable[[str, Mapping[str, Any]], None]] = {
     "controller": _controller, "tz": _tz}
 
 
-def check_settings(values: Mapping[str, str | None]) -> dict[str, str | None]:
+def check_settings(values: Mapping[str, str | None], defaulted: set[str] | frozenset[str] = frozenset()
+                   ) -> dict[str, str | None]:
     """Per setting (dbc, map, machine, cal, tire, controller, tz): None if its value is unset or loads, else the
     one-line problem (a missing file, a directory, or the loader's own error). The map is checked against the
-    DBC of the same settings (without a map: the DBC's signals named like canonical channels)."""
+    DBC of the same settings (without a map: the DBC's signals named like canonical channels). `defaulted`: the
+    keys whose value is a default the user did not name (built in or next to the log)."""
     out: dict[str, str | None] = {}
     for key, value in values.items():
         check = CHECKS.get(key)
@@ -118,7 +121,10 @@ def check_settings(values: Mapping[str, str | None]) -> dict[str, str | None]:
                 out[key] = f"{value}: not a file"
                 continue
         try:
-            check(value, values)
+            if key == "cal":
+                _cal(value, values, named=key not in defaulted)
+            else:
+                check(value, values)
             out[key] = None
         except TcalError as exc:
             out[key] = str(exc)

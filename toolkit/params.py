@@ -223,6 +223,7 @@ PLAUSIBLE: dict[str, tuple[float, float]] = {
     # the implement against the chassis (a machine file without [implement] takes the 3.6 t reference's):
     "lift_pressure": (1.2e6, 1.0e7),  # Pa, lift-cylinder pressure whose force equals m g (reference and family 3.5 MPa)
     "implement_mass": (0.05, 0.5),  # (boom + bucket mass) over the machine's mass (0.17)
+    "edge": (0.2, 2.5),  # the cutting edge ahead of the front axle at the push posture over the wheelbase (0.8)
     "tipping": (0.0, 1.0),  # rated load over the static tipping load at the push posture, m l1 / d (0.49)
 }
 
@@ -283,10 +284,16 @@ def tipping_load(m: MachineParams) -> float:
     """Static tipping load (kg) at the push posture: the bucket mass that lifts the rear axle, from the front
     axle's moment balance m l1 = F_v d / g, d the cutting edge's distance ahead of the front axle
     (`implement.edge_ahead_of_axle`, docs/model.md item 10); inf if the edge is not ahead of the axle."""
+    d = edge_ahead(m)
+    return m.chassis.mass * m.chassis.cg_to_front / d if d > 0.0 else math.inf
+
+
+def edge_ahead(m: MachineParams) -> float:
+    """The cutting edge's distance (m) ahead of the front axle at the push posture (`implement.edge_ahead_of_axle`
+    with [chassis] boom_pivot_x); ≤ 0 is no wheel loader (its bucket works ahead of the front axle)."""
     from .implement import edge_ahead_of_axle
 
-    d = float(edge_ahead_of_axle(m.implement, _PUSH_BOOM_ANGLE, -_PUSH_BOOM_ANGLE, m.chassis.boom_pivot_x))
-    return m.chassis.mass * m.chassis.cg_to_front / d if d > 0.0 else math.inf
+    return float(edge_ahead_of_axle(m.implement, _PUSH_BOOM_ANGLE, -_PUSH_BOOM_ANGLE, m.chassis.boom_pivot_x))
 
 
 def _implement_ratios(m: MachineParams) -> dict[str, tuple[float, str, str, str]]:
@@ -308,6 +315,10 @@ def _implement_ratios(m: MachineParams) -> dict[str, tuple[float, str, str, str]
                                 " MPa")
     out["implement_mass"] = ((imp.boom_mass + imp.bucket_mass) / c.mass,
                              "[implement] boom_mass + bucket_mass over [chassis] mass", f"{other} / {other}", "")
+    out["edge"] = (edge_ahead(m) / c.wheelbase, "the cutting edge's distance ahead of the front axle at the push "
+                   "posture over the wheelbase ([chassis] boom_pivot_x plus the [implement] reach)",
+                   "a loader's bucket works ahead of its front axle: check boom_pivot_x's sign (negative: the pivot "
+                   "is behind the axle) and the [implement] lengths / the bucket reaches implausibly far ahead", "")
     tipping = tipping_load(m)
     if 0.0 < tipping < math.inf and c.rated_load > 0.0:
         out["tipping"] = (c.rated_load / tipping,

@@ -42,7 +42,12 @@ def test_config_lists_a_calibration_of_another_machine_as_a_problem(tmp_path):
     import json
 
     cal = json.loads(p.stdout)["settings"]["cal"]
-    assert "calibrated for machine 'reference'" in cal["problem"] and "scaled-12t" in cal["problem"]
+    # the built-in calibration the user never named: the machine has none yet, as replay says
+    assert "no force calibration for machine 'scaled-12t'" in cal["problem"] and "calibrate-force" in cal["problem"]
+    named = subprocess.run([sys.executable, "-m", "tcal.cli.main", "config", str(log), "--machine", str(OTHER),
+                            "--cal", str(CAL), "--json"], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert named.returncode == 2
+    assert "calibrated for machine 'reference'" in json.loads(named.stdout)["settings"]["cal"]["problem"]
     ok = subprocess.run([sys.executable, "-m", "tcal.cli.main", "config", str(log), "--json"],
                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert ok.returncode == 0 and json.loads(ok.stdout)["settings"]["cal"]["problem"] is None
@@ -93,3 +98,24 @@ def test_a_heavy_machines_log_with_the_builtin_machine_leads_with_the_mismatch(t
     own = replay_log(log, machine=heavy, cal=cal)
     assert not any("stall torque" in w for w in own.warnings)
     assert not any(n.startswith("machine: the built-in") for n in own.notes)
+
+
+def test_a_torque_signal_in_the_wrong_unit_and_an_unidentified_peak():
+    """machine_mismatch: a push torque at a thousandth of the stall torque (kN·m read as N·m) leads the warnings; a
+    κ* that is not finite (the wheels never passed the peak) is no 'beyond full slip' mismatch."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from tcal.replay.pipeline import machine_mismatch
+    from tcal.toolkit.params import MachineParams
+
+    m = MachineParams()
+    stall = m.drive.stall_torque
+    push = np.linspace(0.0, 0.6 * stall, 500)  # what the sample pushes reach
+    assert machine_mismatch(push, m, None) == []
+    w = machine_mismatch(push / 1000.0, m, None)
+    assert len(w) == 1 and "unit and scale" in w[0] and "stall torque" in w[0]
+    assert machine_mismatch(-push, m, None) == []  # a sign convention is not a unit error
+    assert machine_mismatch(push, m, SimpleNamespace(kappa_peak=float("inf"))) == []
+    assert "beyond full slip" in machine_mismatch(push, m, SimpleNamespace(kappa_peak=1.3))[0]

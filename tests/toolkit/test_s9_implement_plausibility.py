@@ -52,3 +52,11 @@ def test_a_rated_load_above_the_tipping_load_warns():
     assert any("tip the machine" in w for w in plausibility(over))
     under = replace(REF, chassis=replace(REF.chassis, rated_load=0.9 * tipping_load(REF)))
     assert not any("tip the machine" in w for w in plausibility(under))
+
+
+def test_a_cutting_edge_behind_the_front_axle_warns():
+    from tcal.toolkit.params import edge_ahead
+
+    back = replace(REF, chassis=replace(REF.chassis, boom_pivot_x=-8.0))
+    assert edge_ahead(back) < 0 and tipping_load(back) == float("inf")
+    assert any("ahead of its front axle" in w and "boom_pivot_x" in w for w in plausibility(back))
