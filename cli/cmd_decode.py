@@ -7,7 +7,7 @@ from typing import Any
 import click
 
 from . import common
-from .common import config_defaults, dbc_option, emit, info, json_option, machine_option, map_option, progress
+from .common import config_defaults, dbc_option, emit, info, json_option, log_machine_option, map_option, progress, warn
 
 
 def _human_list(result: dict[str, Any]) -> str:
@@ -54,7 +54,7 @@ def _human(result: dict[str, Any]) -> str:
 @click.option("--speed-estimate", is_flag=True,
               help="Add vehicle_speed_est and its 1σ vehicle_speed_est_std: ground speed from accel_x, the wheel "
                    "speeds and the drive torque (no radar needed).")
-@machine_option
+@log_machine_option
 @json_option
 @config_defaults("log")
 def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | None, rate: float | None,
@@ -100,11 +100,10 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
     with progress("decoding", None, enabled=not as_json):
         if speed_estimate:
             from tcal.estimators.ground_speed import decode_with_speed_estimate
-            from tcal.toolkit.params import load_machine
 
             if all_signals:
                 raise click.UsageError("--speed-estimate adds to the canonical channels; leave out --all-signals")
-            result = decode_with_speed_estimate(log, output, dbc, mapping, machine=load_machine(machine),
+            result = decode_with_speed_estimate(log, output, dbc, mapping, machine=machine,
                                                 absolute_time=absolute_time, **opts)
         else:
             result = decode_to_file(log, output, dbc, mapping, **opts, all_signals=all_signals,
@@ -113,4 +112,5 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
     info("wrote " + " and ".join(str(p) for p in written if p.exists()))
     for n in result["notes"]:
         info(f"note: {n}")
+    warn(result.get("warnings", []))
     emit(result, as_json, _human)

@@ -35,7 +35,7 @@ replay turns into a wider interval.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -63,10 +63,12 @@ class GroundSpeedParams:
     still_window_s: float = 0.5  # s, the accelerometer must be calm over this window for a zero-velocity update
     gate: float = 4.0  # innovation gate in standard deviations
     rolling_window_s: float = 0.1  # s, window of the rim-vs-chassis acceleration check (a free wheel tracks a_x)
+    proof_accel: float = 0.3  # m/s², |a_x| at which a wheel that follows the chassis shows it rolls (no drive torque)
 
     def __post_init__(self) -> None:
         for name in ("accel_noise", "bias_walk", "bias0_std", "speed0_std", "wheel_noise", "slip_stiffness",
-                     "still_noise", "gate", "rolling_window_s", "still_window_s", "relaxation_length"):
+                     "still_noise", "gate", "rolling_window_s", "still_window_s", "relaxation_length",
+                     "proof_accel"):
             if not getattr(self, name) > 0:
                 raise TcalError(f"ground-speed filter: {name} must be > 0, got {getattr(self, name)}")
 
@@ -81,6 +83,7 @@ class GroundSpeedEstimate:
     bias: np.ndarray  # m/s², estimated accelerometer bias
     measured: np.ndarray  # bool (n,): a wheel (or the zero-velocity update) corrected the speed here
     smoothed: bool
+    warnings: list[str] = field(default_factory=list)  # e.g. the drive balance could not be used
 
     @property
     def measured_fraction(self) -> float:
@@ -120,8 +123,13 @@ def traction_demand(drive_torque: np.ndarray | None, accel: np.ndarray, diff_rat
 def estimate_ground_speed(time: np.ndarray, omega: np.ndarray, accel: np.ndarray, r_d: float, *,
                           demand: np.ndarray | None = None, brake_pressure: np.ndarray | None = None,
                           extra: tuple[np.ndarray, np.ndarray] | None = None,
-                          params: GroundSpeedParams | None = None, smooth: bool = True) -> GroundSpeedEstimate:
+                          params: GroundSpeedParams | None = None, smooth: bool = True,
+                          demand_known: bool = True) -> GroundSpeedEstimate:
     """Ground speed from a_x (n,) m/s² and wheel speeds ω (n, 4) rad/s on a common time base (see the module).
+
+    demand_known=False (no usable drive torque: the demand is only the |a_x|/g lower bound): a wheel that turns
+    steadily on a chassis stalled against a pile looks like a free wheel at steady speed, so a wheel is a
+    ground measurement only after it was seen to roll with the chassis (`proven_rolling`).
 
     demand: μ_d (n,) (`traction_demand`; None = 0); brake_pressure: (n, 4) Pa at the calipers (None = unbraked);
     extra: another speed measurement (z, R) (n,) each, NaN where there is none (e.g. `pile_speed_measurement`),
@@ -159,6 +167,8 @@ def estimate_ground_speed(time: np.ndarray, omega: np.ndarray, accel: np.ndarray
     kappa = np.where(np.isfinite(mu_d), mu_d, 0.0) / p.slip_stiffness + p.slip_floor
     rolls = rolls_with_chassis(t, r_d * w[np.arange(n), j], a, kappa, p)
     use_wheel = has_free & (mu_d < p.max_demand) & ~still & rolls
+    if not demand_known:
+        use_wheel &= proven_rolling(t, r_d * w[np.arange(n), j], a, kappa, mu_d, still, p)
     # the slip is no white noise: it holds while the tyre's slip does, B/|v| (eq. 13), so the samples within that
     # time carry one sample's information about it (its variance × the samples it spans; |v| ≥ 0.1 m/s)
     n_corr = (np.maximum(1.0, p.relaxation_length / np.maximum(np.abs(z_wheel), 0.1) / float(np.median(dts)))
@@ -235,9 +245,17 @@ def rolls_with_chassis(t: np.ndarray, rim_speed: np.ndarray, accel: np.ndarray, 
     allowance is `gate` × their noise (σ_w per wheel sample, σ_a per accelerometer sample) plus κ |a|; the test
     must hold over ± `rolling_window_s` around the sample.
     """
-    p = params
     if len(t) < 3:
         return np.ones(len(t), bool)
+    bad, _, _ = _roll_disagreement(t, rim_speed, accel, kappa, params)
+    # over the whole neighbourhood: a wheel that rocks with the driveline matches a_x at its speed peaks only
+    win = max(1, int(round(2 * params.rolling_window_s / float(np.median(np.diff(t))))) + 1)
+    return ~maximum_filter1d(bad, size=win, mode="nearest")
+
+
+def _roll_disagreement(t: np.ndarray, rim_speed: np.ndarray, accel: np.ndarray, kappa: np.ndarray,
+                       p: GroundSpeedParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample: rim acceleration disagrees with a_x (bool), the window's mean a_x, the allowance's 1σ."""
     s_w, v_w = ls_slope(t, rim_speed, p.rolling_window_s, p.wheel_noise)
     a_bar, _ = ls_slope(t, np.cumsum(np.concatenate([[0.0], 0.5 * (accel[1:] + accel[:-1]) * np.diff(t)])),
                         p.rolling_window_s)  # slope of ∫a: the window's mean a_x
@@ -245,9 +263,32 @@ def rolls_with_chassis(t: np.ndarray, rim_speed: np.ndarray, accel: np.ndarray, 
     n_win = max(3, int(round(p.rolling_window_s / dt)) + 1)
     sd = np.sqrt(v_w + p.accel_noise ** 2 / n_win)
     bad = np.abs(s_w - a_bar) > p.gate * sd + kappa * np.abs(a_bar)
-    # over the whole neighbourhood: a wheel that rocks with the driveline matches a_x at its speed peaks only
-    win = max(1, int(round(2 * p.rolling_window_s / dt)) + 1)
-    return ~maximum_filter1d(bad, size=win, mode="nearest")
+    return bad, a_bar, sd
+
+
+def proven_rolling(t: np.ndarray, rim_speed: np.ndarray, accel: np.ndarray, kappa: np.ndarray, demand: np.ndarray,
+                   still: np.ndarray, params: GroundSpeedParams) -> np.ndarray:
+    """Where a wheel has been seen to roll with the chassis and has not parted from it since (for a log without a
+    usable drive torque). Seen: the chassis accelerates or brakes (|mean a_x| ≥ `proof_accel` and above the check's
+    noise) at a small demand (|a_x|/g < `max_demand`) and the rim follows it over ± `rolling_window_s`, or the
+    machine stands still. Parted: any sample where the rim's acceleration disagrees with a_x (a wheel the drive
+    spins up against a pile, eq. 13). A wheel spinning steadily on a stalled chassis is never seen to roll: the
+    kinematics of wheel and chassis cannot tell it from a free wheel at steady speed — only the drive balance can.
+    """
+    p = params
+    n = len(t)
+    if n < 3:
+        return np.zeros(n, bool)
+    bad, a_bar, sd = _roll_disagreement(t, rim_speed, accel, kappa, p)
+    win = max(1, int(round(2 * p.rolling_window_s / float(np.median(np.diff(t))))) + 1)
+    parted = maximum_filter1d(bad, size=win, mode="nearest")
+    seen = (~parted & (np.abs(a_bar) >= np.maximum(p.proof_accel, p.gate * sd)) & (demand < p.max_demand)) | still
+    out = np.zeros(n, bool)
+    ok = False
+    for k in range(n):
+        ok = bool(seen[k]) or (ok and not parted[k])
+        out[k] = ok
+    return out
 
 
 def drive_balance_push_force(time: np.ndarray, omega: np.ndarray, accel: np.ndarray, drive_torque: np.ndarray,
@@ -293,8 +334,14 @@ def pile_speed_measurement(time: np.ndarray, push_force: np.ndarray, push_force_
     """
     t = np.asarray(time, dtype=float)
     fp = np.asarray(push_force, dtype=float)
+    n = len(t)
+    nan = np.full(n, np.nan)
+    if n < 5:  # no slope over a window of at least 5 samples fits: no pile measurement
+        return nan, nan.copy()
     dt = float(np.median(np.diff(t)))
-    h = max(2, int(round(0.5 * window_s / dt)))
+    # a log shorter than the window: the window shrinks to the data (np.convolve's "same" would otherwise
+    # return the window's length, not the log's)
+    h = min(max(2, int(round(0.5 * window_s / dt))), (n - 1) // 2)
     k = np.arange(-h, h + 1) * dt
     w = k / float(k @ k)  # LS slope weights
     slope = np.convolve(fp, w[::-1], mode="same")
@@ -346,6 +393,13 @@ def estimate_from_signals(signals, machine, *, params: GroundSpeedParams | None 
     omega = np.stack([on_grid(f"wheel_speed_{x}") for x in WHEELS], axis=1)
     accel = on_grid("accel_x")
     torque = on_grid("drive_torque") if "drive_torque" in signals and signals["drive_torque"].notna().any() else None
+    warnings: list[str] = []
+    reason = drive_torque_unusable(torque, machine)
+    if reason:
+        torque = None
+        warnings.append(f"drive_torque {reason}: the drive balance (eq. 1/2) cannot be used — no pile measurement, "
+                        "and a wheel counts as a ground measurement only after it was seen to roll with the "
+                        "chassis; during a push the estimate is the integrated a_x and its 1σ grows accordingly")
     cols = [f"brake_pressure_{x}" for x in WHEELS]
     brake = (np.stack([on_grid(c) for c in cols], axis=1)
              if all(c in signals and signals[c].notna().any() for c in cols) else None)
@@ -364,13 +418,48 @@ def estimate_from_signals(signals, machine, *, params: GroundSpeedParams | None 
         pile = pile_speed_measurement(grid, np.nan_to_num(f_ext), f_std, accel, machine.pile.stiffness,
                                       machine.pile.damping, contact, per_window=True)
     est = estimate_ground_speed(grid, omega, accel, r_d, demand=demand, brake_pressure=brake, extra=pile,
-                                params=p, smooth=smooth)
+                                params=p, smooth=smooth, demand_known=torque is not None)
+    est.warnings = warnings
     if len(grid) == len(t_all) and np.allclose(grid, t_all):
         return est
     back = np.interp
     meas = np.interp(t_all, grid, est.measured.astype(float)) > 0.5
     return GroundSpeedEstimate(t_all, back(t_all, grid, est.speed), back(t_all, grid, est.speed_std),
-                               back(t_all, grid, est.bias), meas, smooth)
+                               back(t_all, grid, est.bias), meas, smooth, warnings)
+
+
+#: a drive torque whose largest |T| over the log is below this share of [drive] stall_torque is no drive torque
+#: of that machine (a DBC scale giving kN·m as N·m: 0.1 %); a loader's drive reaches well above it on any move
+DRIVE_TORQUE_MIN_SHARE = 0.05
+#: a logged drive torque above this multiple of the machine file's stall torque is another machine's log (a
+#: converter delivers at most its stall torque, eq. 12)
+TORQUE_OVER_STALL_MAX = 1.5
+
+
+def drive_torque_unusable(torque: np.ndarray | None, machine) -> str | None:
+    """Why the log's drive torque cannot enter the drive balance (None if it can): missing, or its largest |T|
+    below `DRIVE_TORQUE_MIN_SHARE` of the machine's stall torque."""
+    if torque is None or not np.isfinite(torque).any():
+        return "is missing (no such channel in the log or the map)"
+    peak = float(np.nanmax(np.abs(torque)))
+    stall = machine.drive.stall_torque
+    if stall > 0 and peak < DRIVE_TORQUE_MIN_SHARE * stall:
+        return (f"reaches only max |T| {peak:.4g} N·m, {100 * peak / stall:.2g} % of [drive] stall_torque "
+                f"{stall:.4g} N·m (below {100 * DRIVE_TORQUE_MIN_SHARE:g} %: a wrong DBC scale or unit?)")
+    return None
+
+
+def torque_over_stall(torque: np.ndarray, machine) -> float | None:
+    """The log's drive torque peak (99th percentile) if it exceeds `TORQUE_OVER_STALL_MAX` × the machine's stall
+    torque — the log is not that machine's — else None."""
+    tq = np.asarray(torque, dtype=float)
+    tq = tq[np.isfinite(tq)]
+    stall = machine.drive.stall_torque
+    if tq.size and stall > 0:
+        peak = float(np.percentile(tq, 99))
+        if peak > TORQUE_OVER_STALL_MAX * stall:
+            return peak
+    return None
 
 
 def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, machine=None, absolute_time=False,
@@ -379,19 +468,37 @@ def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, ma
     balance) and its 1σ `vehicle_speed_est_std`, and write atomically;
     `absolute_time` adds the UTC `timestamp` column as decode's own table does.
 
-    Returns the decode stats with `speed_estimate` (measured fraction, longest IMU-only gap, largest 1σ, bias).
+    `machine`: MachineParams, a machine file, or None → the reference machine file next to the log, else the
+    built-in one (as replay; a note says when it is the built-in one).
+
+    Returns the decode stats with `speed_estimate` (measured fraction, longest IMU-only gap, largest 1σ, bias),
+    `warnings` (the drive torque unusable for the drive balance, or another machine's) and extra `notes`.
     """
     from tcal.toolkit.io.decode import add_timestamp, check_matches, decode_log, table_outputs, write_signals
-    from tcal.toolkit.io.reference import decode_files
+    from tcal.toolkit.io.reference import builtin_file, decode_files, reference_file
     from tcal.toolkit.outputs import check_outputs
-    from tcal.toolkit.params import MachineParams
+    from tcal.toolkit.params import MachineParams, load_machine
 
+    builtin = False
+    if not isinstance(machine, MachineParams):
+        machine_file = reference_file("machine", log_path, machine)
+        builtin = machine is None and machine_file == builtin_file("machine")
+        machine = load_machine(machine_file)
     check_outputs(table_outputs(out_path), inputs=[log_path, dbc, mapping])
     dbc_p, map_p = decode_files(log_path, dbc, mapping)
     result = decode_log(log_path, dbc_p, map_p, **options)
     check_matches(result.stats, log_path, dbc_p)
     sig = result.signals.copy()
-    est = estimate_from_signals(sig, machine or MachineParams(), source=str(log_path))
+    est = estimate_from_signals(sig, machine, source=str(log_path))
+    warnings = list(est.warnings)
+    if "drive_torque" in sig:
+        peak = torque_over_stall(sig["drive_torque"].to_numpy(float), machine)
+        if peak is not None:
+            stall = machine.drive.stall_torque
+            warnings.insert(0, f"the log's drive torque reaches {peak:.4g} N·m, {peak / stall:.1f} × the machine "
+                            f"file's stall torque ([drive] stall_torque {stall:.4g} N·m, machine {machine.name!r}): "
+                            "this log is not that machine's — pass its machine file (--machine); the speed "
+                            "estimate uses its wheel radius, mass and tyre")
     sig["vehicle_speed_est"] = est.speed
     sig["vehicle_speed_est_std"] = est.speed_std
     if absolute_time:
@@ -402,4 +509,9 @@ def decode_with_speed_estimate(log_path, out_path, dbc=None, mapping=None, *, ma
     stats = dict(result.stats, output=str(out_path), rows=int(len(sig)))
     stats["channels"] = [*stats["channels"], "vehicle_speed_est", "vehicle_speed_est_std"]
     stats["speed_estimate"] = est.to_dict()
+    stats["warnings"] = [*stats.get("warnings", []), *warnings]
+    if builtin:
+        stats["notes"] = [f"machine: the built-in {machine.chassis.mass / 1000:.1f} t reference machine (no "
+                          "--machine, no tcal.toml naming one, no reference_machine.toml next to the log)",
+                          *stats["notes"]]
     return stats
