@@ -336,12 +336,13 @@ def pile_speed_measurement(time: np.ndarray, push_force: np.ndarray, push_force_
     fp = np.asarray(push_force, dtype=float)
     n = len(t)
     nan = np.full(n, np.nan)
-    if n < 5:  # no slope over a window of at least 5 samples fits: no pile measurement
+    if n < 9:  # no window of 5 samples fits with its whole span in contact: no pile measurement
         return nan, nan.copy()
     dt = float(np.median(np.diff(t)))
-    # a log shorter than the window: the window shrinks to the data (np.convolve's "same" would otherwise
-    # return the window's length, not the log's)
-    h = min(max(2, int(round(0.5 * window_s / dt))), (n - 1) // 2)
+    # a log shorter than twice the window: the window shrinks to the data (a sample is measured only if its whole
+    # window lies inside the log's inner part, [2h, n − 1 − 2h]; np.convolve's "same" would otherwise return the
+    # window's length, not the log's)
+    h = min(max(2, int(round(0.5 * window_s / dt))), (n - 1) // 4)
     k = np.arange(-h, h + 1) * dt
     w = k / float(k @ k)  # LS slope weights
     slope = np.convolve(fp, w[::-1], mode="same")
