@@ -20,7 +20,9 @@ a measurement of the ground speed:
 * `tcal decode` (`estimate_from_signals`) has no pushing force, so it takes the pile from the drive side:
   F_ext = (R_diff T_E − ΣT_b − I_w Σω̇)/r_d − m a_x − f_rr m g (`drive_balance_push_force`), and where it
   exceeds `max_demand` m g, eq. 5 differentiated (`pile_speed_measurement`, its model error counted once per
-  0.5 s window, not per sample). Without it a push is pure IMU integration from a bias learnt on the approach.
+  0.5 s window, not per sample). Without a usable drive torque (missing, or max |T| < 5 % of the stall torque:
+  `drive_torque_unusable`) there is no pile measurement, the estimate warns, and a wheel counts only once seen to
+  roll with the chassis (`proven_rolling`): a push is then IMU integration with its growing 1σ.
 * a_x enters as the trapezoid over each step, with its change in the step as process noise (an impact's jerk).
 * zero-velocity update: all four wheels below `still_speed` with no drive demand and the accelerometer calm
   over `still_window_s` → z = 0 (a loader does not slide with its wheels stopped; while it still rocks on its
@@ -451,10 +453,10 @@ def drive_torque_unusable(torque: np.ndarray | None, machine) -> str | None:
 
 
 def torque_over_stall(torque: np.ndarray, machine) -> float | None:
-    """The log's drive torque peak (99th percentile) if it exceeds `TORQUE_OVER_STALL_MAX` × the machine's stall
-    torque — the log is not that machine's — else None."""
+    """The drive torque peak (99th percentile of |T|, as replay's `machine_mismatch`) if it exceeds
+    `TORQUE_OVER_STALL_MAX` × the machine's stall torque — the log is not that machine's — else None."""
     tq = np.asarray(torque, dtype=float)
-    tq = tq[np.isfinite(tq)]
+    tq = np.abs(tq[np.isfinite(tq)])
     stall = machine.drive.stall_torque
     if tq.size and stall > 0:
         peak = float(np.percentile(tq, 99))

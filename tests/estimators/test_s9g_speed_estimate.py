@@ -89,7 +89,7 @@ def test_builtin_machine_is_named_and_another_machines_torque_warned(push, tmp_p
     stats = decode_with_speed_estimate(log, tmp_path / "a.parquet")
     assert stats["notes"][0].startswith("machine: the built-in 3.6 t reference machine")
     assert not any("stall torque" in w for w in stats["warnings"])  # the reference's own log
-    peak = float(np.percentile(sig["drive_torque"].dropna(), 99))
+    peak = float(np.percentile(np.abs(sig["drive_torque"].dropna()), 99))
     small = replace(machine, drive=replace(machine.drive, stall_torque=peak / 3.0))
     stats = decode_with_speed_estimate(log, tmp_path / "b.parquet", machine=small)
     assert not any(n.startswith("machine:") for n in stats["notes"])
