@@ -69,7 +69,8 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
         m = load_machine(machine)
         calibrate = fleet_calibrator(m)
         with progress(f"simulating a fleet of {fleet} logs", None, enabled=not as_json):
-            res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=m, calibrate=calibrate)
+            res = synth_fleet(fleet, run_name, seed=seed, duration=duration, machine=m, calibrate=calibrate,
+                              machine_file=machine)
         commit_pending()
         info(f"wrote {len(res.logs)} logs under {res.folder} (corrupt on purpose: {res.corrupt})")
         if res.calibrations:

@@ -5,6 +5,7 @@ given N, seed, duration and machine."""
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +43,8 @@ class FleetResult:
 
 
 def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, duration: float | None = None,
-                machine: MachineParams | None = None, calibrate: Calibrate | None = None) -> FleetResult:
+                machine: MachineParams | None = None, calibrate: Calibrate | None = None,
+                machine_file: str | os.PathLike[str] | None = None) -> FleetResult:
     """Write `n` varied push logs under `folder` for trying `tcal batch` (deterministic for `seed`).
 
     Machines: one folder per unit (`loader-01`, …, six logs each), each with its own machine file:
@@ -61,14 +63,12 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
     a scratch file and fitted by `calibrate` into `loader-NN/force_cal.json`; the unit's machine file is then
     `machine.toml` (it is not the reference machine) and `loader-NN/tcal.toml` names both, so `tcal batch replay`
     and `tcal replay` of the unit's logs use them. fleet.json then also lists the calibrations.
-    """
-    import gzip
-    import io
-    import json
 
-    from ..atomic import atomic_path, write_text_atomic
-    from ..outputs import immediate_writes
-    from ..params import machine_to_toml
+    `folder` must be new or empty (TcalError otherwise: an earlier fleet's logs would stay and mix in). A unit's
+    mass draw is clamped into `params.PHYSICAL_RANGES` (a machine file at the range's edge stays a valid
+    fleet for every seed); any other unit the variation makes invalid is refused before `folder` is created,
+    naming `machine_file` (the --machine file), the unit and its variation.
+    """
     from ..scenarios import check_duration
 
     if n < 2:
@@ -79,26 +79,59 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
         check_duration(duration, 1.5, " (pile contact is near t = 1 s)")
     base = machine or MachineParams()
     root = Path(folder)
-    root.mkdir(parents=True, exist_ok=True)
+    if root.is_dir() and any(root.iterdir()):  # old logs left in DIR would be batch-replayed with the new fleet's
+        raise TcalError("the fleet folder exists and is not empty (an earlier fleet's logs would stay and be "
+                        "batch-replayed with this one's): give a new or empty folder", path=root)
+    # every unit's machine and every push's length, drawn (in the order they always were) before DIR exists:
+    # a unit the machine file's ±15 % cannot make leaves nothing behind
     rng = np.random.default_rng(seed)
-    logs: list[str] = []
-    truth: dict[str, dict[str, object]] = {}
     units: dict[int, MachineParams] = {}
-    calibrations: dict[str, dict[str, object]] = {}
+    durations: list[float] = []
     for i in range(n):
         u = i // FLEET_LOGS_PER_MACHINE
         if u not in units:
-            m = base.with_values({"chassis.mass": base.chassis.mass * float(rng.uniform(0.85, 1.15)),
-                                  "chassis.rolling_resistance": float(rng.uniform(0.015, 0.03))})
-            units[u] = m
-            unit = root / f"loader-{u + 1:02d}"
-            unit.mkdir(exist_ok=True)
+            units[u] = _unit_machine(base, u, float(rng.uniform(0.85, 1.15)), float(rng.uniform(0.015, 0.03)),
+                                     machine_file)
+        durations.append(float(duration) if duration is not None else float(np.round(rng.uniform(7.0, 12.0), 1)))
+    created = not root.exists()
+    root.mkdir(parents=True, exist_ok=True)
+    try:
+        return _write_fleet(root, n, seed, units, durations, calibrate)
+    except TcalError:  # a refusal part-way (a unit's calibration, a push's check) leaves nothing behind either
+        if created:
+            shutil.rmtree(root, ignore_errors=True)
+        else:  # it was empty
+            for p in root.iterdir():
+                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        raise
+
+
+def _write_fleet(root: Path, n: int, seed: int, units: dict[int, MachineParams], durations: list[float],
+                 calibrate: Calibrate | None) -> FleetResult:
+    """`synth_fleet`'s writing part, into the (new or empty) folder `root`."""
+    import gzip
+    import io
+    import json
+
+    from ..atomic import atomic_path, write_text_atomic
+    from ..outputs import immediate_writes
+    from ..params import machine_to_toml
+
+    logs: list[str] = []
+    truth: dict[str, dict[str, object]] = {}
+    calibrations: dict[str, dict[str, object]] = {}
+    for i in range(n):
+        u = i // FLEET_LOGS_PER_MACHINE
+        unit = root / f"loader-{u + 1:02d}"
+        if not unit.exists():
+            unit.mkdir()
+            m = units[u]
             if calibrate is None:
                 write_text_atomic(unit / "reference_machine.toml", machine_to_toml(m))
             else:
                 calibrations[unit.name] = _unit_calibration(unit, m, calibrate, seed=seed * 1000 + 900 + u)
         run = "push-high-mu" if i % 2 == 0 else "push-low-mu"
-        dur = float(duration) if duration is not None else float(np.round(rng.uniform(7.0, 12.0), 1))
+        dur = durations[i]
         last = i == n - 1
         suffix = ".asc.gz" if i == 3 else (".asc" if i % 4 == 1 and not last else ".blf")
         name = f"loader-{u + 1:02d}/push_{i + 1:03d}{suffix}"
@@ -128,6 +161,24 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
         doc["calibrations"] = calibrations
     write_text_atomic(root / "fleet.json", json.dumps(doc, indent=2) + "\n")
     return FleetResult(folder=str(root), logs=logs, corrupt=logs[-1], truth=truth, calibrations=calibrations)
+
+
+def _unit_machine(base: MachineParams, u: int, mass_factor: float, rolling: float,
+                  machine_file: str | os.PathLike[str] | None) -> MachineParams:
+    """Unit `u`'s machine: `base` with its mass × `mass_factor` (clamped into PHYSICAL_RANGES: a unit heavier
+    than 1e6 kg or lighter than 100 kg is no machine, and the fleet must not fail for one --seed and pass for
+    another) and rolling resistance `rolling`; a TcalError naming the file and the unit if it is still invalid."""
+    from ..params import PHYSICAL_RANGES
+
+    lo, hi, _ = PHYSICAL_RANGES[("chassis", "mass")]
+    mass = min(max(base.chassis.mass * mass_factor, lo), hi)
+    try:
+        return base.with_values({"chassis.mass": mass, "chassis.rolling_resistance": rolling})
+    except TcalError as e:
+        src = f"--machine {os.fspath(machine_file)}" if machine_file is not None else "the fleet's machine"
+        raise TcalError(f"{src}: fleet unit loader-{u + 1:02d} (the file's mass {base.chassis.mass:g} kg × "
+                        f"{mass_factor:.3f} = {mass:g} kg, rolling resistance {rolling:.4f}; a fleet varies its "
+                        f"units' mass ±15 %) is not a valid machine: {e}") from None
 
 
 def _unit_calibration(unit: Path, machine: MachineParams, calibrate: Calibrate, *, seed: int) -> dict[str, object]:
