@@ -149,6 +149,15 @@ ENGINE_HIGH_IDLE = 230.0  # rad/s (2200 rpm): governed engine speed at full peda
 ENGINE_LOW_IDLE = 85.0  # rad/s (810 rpm): at zero pedal
 
 
+_UNDEFINED_TIP = ("undefined: the cutting edge is not ahead of the front axle at the push posture (check [chassis] "
+                  "boom_pivot_x and the [implement] lengths)")
+
+
+def _tipping_text(tipping: float) -> str:
+    """A static tipping load (`params.tipping_load`, kg) for a message: never "inf kg"."""
+    return f"{tipping:.0f} kg" if math.isfinite(tipping) else _UNDEFINED_TIP
+
+
 @dataclass(frozen=True)
 class PushOptions:
     """What makes a synthetic push differ from the plain one (`tcal synth` options).
@@ -190,8 +199,11 @@ class PushOptions:
                             "ahead of the front axle, the front axle's moment balance): the machine would stand on "
                             f"its bucket, which the push model cannot simulate{more}")
         if self.payload_kg > mass:
+            why = ("a loader tips forward long before that (its static tipping load is below its mass)"
+                   if math.isfinite(tipping) else
+                   f"a loader tips forward long before that (this machine's static tipping load is {_UNDEFINED_TIP})")
             raise TcalError(f"--payload {self.payload_kg:g} kg is more than the machine's own mass ({mass:g} kg): "
-                            "a loader tips forward long before that (its static tipping load is below its mass)")
+                            + why)
         if self.throttle_end is not None and self.throttle_lift_s > duration:
             raise TcalError(f"--throttle-lift-s {self.throttle_lift_s:g} s is longer than the {duration:g} s push "
                             "(--duration)")
@@ -205,7 +217,7 @@ class PushOptions:
         if self.payload_kg > rated > 0.0:
             return [f"--payload {self.payload_kg:g} kg is above the machine's [chassis] rated_load {rated:g} kg "
                     f"({self.payload_kg / rated:.2f} ×; its static tipping load at the push posture is "
-                    f"{tipping_load(machine):.0f} kg): the log is of an overloaded machine"]
+                    f"{_tipping_text(tipping_load(machine))}): the log is of an overloaded machine"]
         return []
 
 
@@ -284,6 +296,7 @@ def simulate_push(machine: MachineParams, scenario, cfg: SimConfig, *, seed: int
         return np.stack([dfz_f[k], dfz_r[k]], axis=1)
 
     r = _simulate_push(machine, scenario, cfg, pedal, fz_extra)
+    _check_rear_axle(machine, r, t_contact, opts)
     table, truth, surfaces, dur = push_table(machine, scenario, r, cfg, seed=seed, options=opts, t_contact=t_contact)
     if opts.throttle_end is not None:
         # with the pedal lifted the drive may not reach Σ μ* F_z: the truth is TC holding κ* under the same pedal
@@ -293,6 +306,29 @@ def simulate_push(machine: MachineParams, scenario, cfg: SimConfig, *, seed: int
         truth["traction_gain_true"] = float(min(truth["force_at_peak_friction_N"], truth["force_tc_at_kappa_peak_N"])
                                             / truth["baseline_force_true_N"] - 1.0)
     return table, truth, surfaces, dur
+
+
+def _check_rear_axle(machine: MachineParams, r, t_contact: float, opts: PushOptions) -> None:
+    """TcalError if the simulated push (`r`, carrying the implement's F_v) lifts the rear axle: a rear wheel
+    load of 0 (the kernel's lifted state) anywhere in the run. The static tipping load (`PushOptions.check_for`)
+    counts the payload only; during the push the pile's vertical reaction at the cutting edge adds to it, so
+    payloads from ≈ 85 % of it already stand the machine on its bucket, for which no "truth" can be written."""
+    from ..params import tipping_load
+
+    rear = r.wheels("fz")[0][:, 2:].min(axis=1)  # WHEELS: fl, fr, rl, rr
+    lifted = rear <= 0.0
+    if not lifted.any():
+        return
+    pushing = r.time >= t_contact
+    share = float(lifted[pushing].mean()) if pushing.any() else float(lifted.mean())
+    tip = tipping_load(machine)
+    static = _tipping_text(tip)
+    what = (f"--payload {opts.payload_kg:g} kg" if opts.payload_kg > 0.0
+            else "the implement's own load (no --payload)")
+    raise TcalError(f"{what} lifts the rear axle in the simulated push: the rear wheels are off the ground in "
+                    f"{share:.0%} of the push after pile contact (the pile's vertical reaction at the cutting edge "
+                    f"adds to the bucket load; the static tipping load, {static}, counts the payload only): the "
+                    "machine would stand on its bucket, which the push model cannot simulate; use a smaller payload")
 
 
 def _contact(t: np.ndarray, f_pile: np.ndarray) -> float:
