@@ -76,8 +76,9 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
         if res.calibrations:
             info(f"machine {m.name!r} is not the shipped calibration's: each unit has its own force calibration "
                  "(a synthetic load-cell run, tcal calibrate-force) and a tcal.toml naming it and its machine.toml")
-        warn(plausibility(m))
-        emit(dict(res.to_dict(), warnings=plausibility(m)), as_json)
+        warnings = plausibility(m) + res.warnings
+        warn(warnings)
+        emit(dict(res.to_dict(), warnings=warnings), as_json)
         return
     if out_path is None:
         raise click.UsageError("missing -o OUT.blf|OUT.asc (or --fleet N DIR)")
@@ -91,7 +92,7 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
         res = synth_log(run_name, out_path, seed=seed, duration=duration, machine=m, options=opts)
     commit_pending()  # the log is on disk (or not, and this is the one error) before it is reported
     info(f"wrote {res.path}: {res.frames} frames, {res.duration_s:g} s")
-    warnings = plausibility(m) + opts.warnings_for(m)
+    warnings = plausibility(m) + opts.warnings_for(m) + res.warnings
     warn(warnings)
     emit(dict(res.to_dict(), warnings=warnings), as_json)
 

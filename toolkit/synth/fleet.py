@@ -33,6 +33,7 @@ class FleetResult:
     corrupt: str
     truth: dict[str, dict[str, object]]
     calibrations: dict[str, dict[str, object]] = field(default_factory=dict)  # unit folder → its CAL.json
+    warnings: list[str] = field(default_factory=list)  # per log, "loader-NN/push_…: …" (drive-limited pushes)
 
     def to_dict(self) -> dict[str, object]:
         d: dict[str, object] = {"folder": self.folder, "n_logs": len(self.logs), "logs": self.logs,
@@ -120,6 +121,7 @@ def _write_fleet(root: Path, n: int, seed: int, units: dict[int, MachineParams],
     logs: list[str] = []
     truth: dict[str, dict[str, object]] = {}
     calibrations: dict[str, dict[str, object]] = {}
+    warnings: list[str] = []
     for i in range(n):
         u = i // FLEET_LOGS_PER_MACHINE
         unit = root / f"loader-{u + 1:02d}"
@@ -156,11 +158,15 @@ def _write_fleet(root: Path, n: int, seed: int, units: dict[int, MachineParams],
         logs.append(name)
         truth[name] = {"run": run, "duration_s": dur, "machine_mass_kg": units[u].chassis.mass,
                        "corrupt": last, **{k: v for k, v in res.truth.items() if isinstance(v, float)}}
+        if res.warnings:  # e.g. a drive-limited push: its truth is what TC holding κ* reaches under the drive
+            truth[name]["warnings"] = res.warnings
+            warnings += [f"{name}: {w}" for w in res.warnings]
     doc: dict[str, object] = {"seed": seed, "logs": truth}
     if calibrations:
         doc["calibrations"] = calibrations
     write_text_atomic(root / "fleet.json", json.dumps(doc, indent=2) + "\n")
-    return FleetResult(folder=str(root), logs=logs, corrupt=logs[-1], truth=truth, calibrations=calibrations)
+    return FleetResult(folder=str(root), logs=logs, corrupt=logs[-1], truth=truth, calibrations=calibrations,
+                       warnings=warnings)
 
 
 def _unit_machine(base: MachineParams, u: int, mass_factor: float, rolling: float,

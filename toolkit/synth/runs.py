@@ -71,17 +71,18 @@ class RunScale:
 
 
 def drive_cycle_inputs(duration: float, dt: float, scale: RunScale = RunScale(),
-                       max_pressure: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+                       max_pressure: float = math.inf, max_torque: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
     """Transfer-case torque T_E (N·m) and foot-valve pressure (Pa) per step of a validation drive cycle.
 
     Repeating 10 s pattern: idle, accelerate (80–140 N·m × scale.torque: 0.09–0.15 of the weight as tractive
-    force, eq. 2 summed over the wheels), coast, foot-brake stop (2–4 MPa × scale.foot, at most `max_pressure`:
+    force, eq. 2 summed over the wheels; at most `max_torque`, the converter's stall torque: it cannot deliver
+    more), coast, foot-brake stop (2–4 MPa × scale.foot, at most `max_pressure`:
     0.14–0.29 g), smoothed so the torque has no steps faster than 0.2 s. `RunScale()`: the reference machine's.
     """
     t = np.arange(int(round(duration / dt))) * dt
     phase = t % 10.0
     cycle = (t // 10.0).astype(int)
-    level = np.array([110.0, 80.0, 140.0])[cycle % 3] * scale.torque
+    level = np.minimum(np.array([110.0, 80.0, 140.0])[cycle % 3] * scale.torque, max_torque)
     press = np.minimum(np.array([3.0e6, 2.0e6, 4.0e6])[cycle % 3] * scale.foot, max_pressure)
     torque = np.where((phase >= 1.0) & (phase < 5.0), level, 0.0)
     foot = np.where((phase >= 6.0) & (phase < 8.5), press, 0.0)
@@ -98,7 +99,8 @@ def drive_cycle_signals(machine: MachineParams, *, seed: int, duration: float | 
     if duration < 5.0:
         raise TcalError(f"a drive cycle needs at least 5 s, got --duration {duration}")
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
-    torque, foot = drive_cycle_inputs(duration + 0.1, cfg.dt, RunScale.of(machine), machine.brake.max_pressure)
+    torque, foot = drive_cycle_inputs(duration + 0.1, cfg.dt, RunScale.of(machine), machine.brake.max_pressure,
+                                      machine.drive.stall_torque)
     r = simulate(machine, NO_TC, SimInputs(surfaces=surfaces_array(HIGH_MU), torque=torque, foot=foot), duration, cfg)
     t = np.concatenate([[0.0], r.time])
 
@@ -124,6 +126,7 @@ class SynthResult:
     duration_s: float
     surfaces: list[MagicFormula] | None = None
     truth: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)  # what is unusual about the run's truth (drive-limited)
 
     def to_dict(self) -> dict[str, object]:
         """JSON summary."""
@@ -298,14 +301,38 @@ def simulate_push(machine: MachineParams, scenario, cfg: SimConfig, *, seed: int
     r = _simulate_push(machine, scenario, cfg, pedal, fz_extra)
     _check_rear_axle(machine, r, t_contact, opts)
     table, truth, surfaces, dur = push_table(machine, scenario, r, cfg, seed=seed, options=opts, t_contact=t_contact)
-    if opts.throttle_end is not None:
-        # with the pedal lifted the drive may not reach Σ μ* F_z: the truth is TC holding κ* under the same pedal
+    stall = stall_tractive_force(machine)
+    # the friction optimum near (or beyond) what the converter can push with: TC (brakes only, no drive torque)
+    # may not reach Σ μ* F_z; with the pedal lifted, neither. The truth is then TC holding κ* under the same drive
+    near_stall = truth["force_at_peak_friction_N"] >= DRIVE_LIMITED_SHARE * stall
+    if opts.throttle_end is not None or near_stall:
         tc = _simulate_push(machine, scenario, cfg, pedal, fz_extra, tc_setpoint=truth["kappa_peak_true"])
         last = tc.time >= tc.time[-1] - 1.0
         truth["force_tc_at_kappa_peak_N"] = float(tc.total_fx()[0][last].mean())
         truth["traction_gain_true"] = float(min(truth["force_at_peak_friction_N"], truth["force_tc_at_kappa_peak_N"])
                                             / truth["baseline_force_true_N"] - 1.0)
+    base, best = truth["baseline_force_true_N"], truth["force_at_peak_friction_N"]
+    if near_stall and (base >= DRIVE_LIMITED_SHARE * stall or truth["force_tc_at_kappa_peak_N"] < 0.98 * best):
+        truth["stall_tractive_force_N"] = stall
+        truth["warnings"] = [
+            f"the push is drive-limited: its baseline force {base:.0f} N is {base / stall:.0%} and the friction "
+            f"optimum Σ μ* F_z {best:.0f} N {best / stall:.0%} of the drive's stall tractive force {stall:.0f} N "
+            "([drive] stall_torque × [driveline] diff_ratio / [wheel] dynamic_radius); TC (brakes only) adds at "
+            f"most what holding κ* reaches under that drive ({truth['force_tc_at_kappa_peak_N']:.0f} N), so "
+            f"traction_gain_true is {truth['traction_gain_true']:+.1%}, not Σ μ* F_z / baseline − 1 "
+            f"({best / base - 1.0:+.1%})"]
     return table, truth, surfaces, dur
+
+
+#: a push whose friction optimum Σ μ* F_z reaches this share of the drive's stall tractive force may be
+#: drive-limited (its truth is then bounded by TC holding κ* under the drive); with its baseline there, it is
+DRIVE_LIMITED_SHARE = 0.9
+
+
+def stall_tractive_force(machine: MachineParams) -> float:
+    """The drive's stall tractive force (N), R T_stall / r_d: the most the converter can push with (eq. 2 summed
+    over the wheels at zero wheel acceleration and no brake)."""
+    return machine.drive.stall_torque * machine.driveline.diff_ratio / machine.wheel.dynamic_radius
 
 
 def _check_rear_axle(machine: MachineParams, r, t_contact: float, opts: PushOptions) -> None:
@@ -475,10 +502,11 @@ def synth_log(name: str, out_path: str | os.PathLike[str], *, seed: int = 0, dur
     if suffix not in ("blf", "asc"):
         raise TcalError("output must end in .blf or .asc", path=out_path)
     table, truth, surfaces, dur = synth_table(name, seed=seed, duration=duration, machine=machine, options=options)
+    warnings = list(truth.pop("warnings", []))
     omit = () if options is None or options.radar else ("GroundSpeed",)
     frames = write_log(table, out_path, seed=seed + 1, start_time=LOG_START_EPOCH, omit_messages=omit)
     return SynthResult(name=name, path=os.fspath(out_path), frames=frames, duration_s=float(dur),
-                       surfaces=surfaces, truth=truth)
+                       surfaces=surfaces, truth=truth, warnings=warnings)
 
 
 # --- a loading cycle: several pushes, backing off between them -------------------------------------------
@@ -550,6 +578,7 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
     parts = []
     pushes = []
+    cycle_warnings: list[str] = []
     offset = 0.0
     rng = np.random.default_rng(seed)
     for k, (surf, opts) in enumerate(zip(LOADING_CYCLE, LOADING_CYCLE_OPTIONS, strict=True)):
@@ -561,6 +590,7 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
                        "t_end_s": offset + CYCLE_PUSH_S, "kappa_peak_true": surf.kappa_peak,
                        "mu_peak_true": surf.mu_peak, "baseline_force_true_N": truth["baseline_force_true_N"],
                        "traction_gain_true": truth["traction_gain_true"], "throttle_end": opts.throttle_end})
+        cycle_warnings += [f"push {k + 1}: {w}" for w in truth.get("warnings", [])]
         offset += CYCLE_PUSH_S
         if k < len(LOADING_CYCLE) - 1:
             tb = offset + np.arange(1, int(round(CYCLE_BACKOFF_S * SAMPLE_RATE_HZ)) + 1) / SAMPLE_RATE_HZ
@@ -581,4 +611,6 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
     governed = (table["engine_speed"] - ENGINE_LOW_IDLE) / (ENGINE_HIGH_IDLE - ENGINE_LOW_IDLE)
     table["accelerator_pedal"] = table["accelerator_pedal"].fillna(governed.clip(0.0, 1.0))
     truth = {"pushes": pushes, "n_pushes": len(pushes)}
+    if cycle_warnings:
+        truth["warnings"] = cycle_warnings
     return table, truth, list(LOADING_CYCLE), float(table["time"].iloc[-1])
