@@ -12,7 +12,8 @@ from .common import FiniteFloat, emit, info, json_option, machine_option, progre
 @click.option("-o", "--output", "out_path", type=click.Path(dir_okay=False), default=None,
               help="Log to write: .blf or .asc.")
 @click.option("--fleet", type=click.IntRange(min=2), default=None, metavar="N",
-              help="Write N varied push logs (machines, surfaces, formats, one corrupt) into the folder DIR.")
+              help="Write N varied push logs (surfaces, formats, one corrupt; 6 logs per machine, so N <= 6 is "
+                   "one machine) into the new or empty folder DIR.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the sensor noise.")
 @click.option("--duration", type=FiniteFloat(), default=None,
               help="Length in s (push runs default 10, calibration 60; fleet pushes 7–12 s).")
@@ -24,7 +25,8 @@ from .common import FiniteFloat, emit, info, json_option, machine_option, progre
 @click.option("--payload", "payload_kg", type=FiniteFloat(min=0), default=0.0, show_default=True,
               help="Pushes: kg already in the bucket (carried on the axles) when the push starts; below the "
                    "machine's static tipping load at the push posture (mass × cg_to_front / the cutting edge's "
-                   "distance ahead of the front axle), a warning above its [chassis] rated_load.")
+                   "distance ahead of the front axle) and refused if the simulated push lifts the rear axle "
+                   "(the pile's vertical reaction at the edge adds to it), a warning above its [chassis] rated_load.")
 @click.option("--no-radar", is_flag=True, help="Write the log without the radar (GroundSpeed) message.")
 @json_option
 def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, duration: float | None,
@@ -35,9 +37,12 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     RUN is push-high-mu, push-low-mu (pile pushes without traction control), force-calibration (a load-cell
     run with push_force_ref) or drive-cycle (accelerations and foot-brake stops, no pile, for `tcal validate`).
     Sensor noise, DBC quantisation and message rates are realistic; the output is deterministic for a given
-    RUN, --seed and --duration. With --fleet N the argument is a folder DIR that receives N push logs from
-    several machines (one sub-folder per unit), a fleet.json with each log's truth, and one corrupt log, to
-    try `tcal batch` on.
+    RUN, --seed and --duration. With --fleet N the argument is a new or empty folder DIR that receives N push
+    logs, six per machine (one sub-folder loader-NN per unit, its mass ±15 %; N <= 6 is one machine), a
+    fleet.json with each log's truth, and one corrupt log, to try `tcal batch` on. --machine M.toml makes the
+    fleet's units of that machine; if the shipped force calibration is not for it, each unit also gets its own
+    force_cal.json (fitted on a synthetic load-cell run), machine.toml and a tcal.toml naming both, so
+    `tcal batch replay DIR` uses them.
 
     \b
     A push can carry what field logs show: --throttle-lift (the operator lifts the pedal over the last
@@ -51,6 +56,7 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
       tcal synth push-low-mu --no-radar -o push_no_radar.blf --json
       tcal synth force-calibration -o cal.blf --seed 3 --json
       tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/
+      tcal synth --fleet 12 fleet19/ --machine my_19t.toml
     """
     from tcal.toolkit.outputs import check_output_folder, check_outputs, commit_pending
     from tcal.toolkit.params import load_machine, plausibility

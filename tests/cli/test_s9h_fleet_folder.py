@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 from helpers import run_cli
 
 from tcal.toolkit.params import PHYSICAL_RANGES, MachineParams, load_machine, machine_to_toml
@@ -33,14 +32,12 @@ def test_a_non_empty_fleet_folder_is_refused_and_left_as_it_was(tmp_path: Path, 
                                                                              "loader-01/push_002.blf"}
 
 
-@pytest.mark.parametrize("edge", ["low", "high"])
-def test_a_machine_at_the_mass_range_edge_gives_a_fleet_for_every_seed(edge: str, tmp_path: Path, capsys) -> None:
+def test_a_machine_at_the_mass_range_edge_gives_a_fleet_for_every_seed(tmp_path: Path, capsys) -> None:
     lo, hi, _ = PHYSICAL_RANGES[("chassis", "mass")]
-    mass = lo if edge == "low" else hi
     mfile = tmp_path / "m.toml"
-    mfile.write_text(machine_to_toml(MachineParams().with_values({"chassis.mass": mass})))
-    # seeds whose first unit draws a mass factor that leaves the range (the fleet's draw: ±15 %)
-    seeds = [s for s in range(6) if (np.random.default_rng(s).uniform(0.85, 1.15) < 1.0) == (edge == "low")][:2]
+    mfile.write_text(machine_to_toml(MachineParams().with_values({"chassis.mass": hi})))
+    # seeds whose first unit draws a mass factor above 1 (the fleet's draw: ±15 %): beyond the range's top
+    seeds = [s for s in range(6) if np.random.default_rng(s).uniform(0.85, 1.15) > 1.0][:2]
     assert seeds
     for seed in seeds:
         fleet = tmp_path / f"fleet{seed}"
@@ -48,9 +45,21 @@ def test_a_machine_at_the_mass_range_edge_gives_a_fleet_for_every_seed(edge: str
                                 "--seed", str(seed)], capsys)
         assert code == 0, err
         unit = load_machine(fleet / "loader-01" / "reference_machine.toml")
-        assert unit.chassis.mass == mass  # clamped to the range's edge: the nearest valid unit
+        assert unit.chassis.mass == hi  # clamped to the range's edge: the nearest valid unit
         truth = json.loads((fleet / "fleet.json").read_text())["logs"]
-        assert all(t["machine_mass_kg"] == mass for t in truth.values())
+        assert all(t["machine_mass_kg"] == hi for t in truth.values())
+    # the bottom edge: the unit is clamped too (a 0.9 × draw of a 100 kg machine is 100 kg) ...
+    from tcal.toolkit.synth.fleet import _unit_machine
+
+    assert _unit_machine(MachineParams().with_values({"chassis.mass": lo}), 0, 0.9, 0.02, None).chassis.mass == lo
+    # ... but a 100 kg chassis under the reference's 3.6 t implement stands on its bucket in the push (the run's
+    # rear wheel load 0): refused part-way through the fleet, and nothing is left behind
+    mfile.write_text(machine_to_toml(MachineParams().with_values({"chassis.mass": lo})))
+    fleet = tmp_path / "low"
+    code, out, err = run_cli(["synth", "--fleet", "2", str(fleet), "--machine", str(mfile), "--duration", "2"],
+                             capsys)
+    assert code == 2 and out == "" and err.count("\n") == 1 and "rear axle" in err
+    assert not fleet.exists()
 
 
 def test_an_invalid_unit_is_refused_naming_the_file_and_the_unit_before_the_folder_exists(tmp_path, capsys,
@@ -78,3 +87,13 @@ def test_an_invalid_unit_is_refused_naming_the_file_and_the_unit_before_the_fold
     assert code == 2 and err.count("\n") == 1
     assert str(mfile) in err and "loader-01" in err and "±15 %" in err and "rolling_resistance" in err
     assert not fleet.exists()
+
+
+def test_synth_help_says_what_a_fleet_holds_and_what_machine_adds(capsys) -> None:
+    code, out, _ = run_cli(["synth", "--help"], capsys)
+    text = " ".join(out.split())
+    assert code == 0
+    assert "six per machine" in text and "N <= 6 is one machine" in text
+    for name in ("force_cal.json", "machine.toml", "tcal.toml"):
+        assert name in text
+    assert "new or empty folder DIR" in text

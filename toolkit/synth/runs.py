@@ -312,7 +312,7 @@ def simulate_push(machine: MachineParams, scenario, cfg: SimConfig, *, seed: int
         truth["traction_gain_true"] = float(min(truth["force_at_peak_friction_N"], truth["force_tc_at_kappa_peak_N"])
                                             / truth["baseline_force_true_N"] - 1.0)
     base, best = truth["baseline_force_true_N"], truth["force_at_peak_friction_N"]
-    if near_stall and (base >= DRIVE_LIMITED_SHARE * stall or truth["force_tc_at_kappa_peak_N"] < 0.98 * best):
+    if near_stall and base >= DRIVE_LIMITED_SHARE * stall:  # drive-limited: the baseline is at the stall force
         truth["stall_tractive_force_N"] = stall
         truth["warnings"] = [
             f"the push is drive-limited: its baseline force {base:.0f} N is {base / stall:.0%} and the friction "
