@@ -59,6 +59,7 @@ def test_a_machine_at_the_mass_range_edge_gives_a_fleet_for_every_seed(tmp_path:
     code, out, err = run_cli(["synth", "--fleet", "2", str(fleet), "--machine", str(mfile), "--duration", "2"],
                              capsys)
     assert code == 2 and out == "" and err.count("\n") == 1 and "rear axle" in err
+    assert str(mfile) in err and "loader-01" in err and "±15 %" in err and "too light for its [implement]" in err
     assert not fleet.exists()
 
 

@@ -44,7 +44,7 @@ def test_a_payload_below_the_static_tipping_load_that_lifts_the_rear_axle_is_ref
         runs.push_signals("paper-low-mu", REF, seed=0, duration=6.0, options=runs.PushOptions(payload_kg=heavy))
     msg = str(exc.value)
     assert f"--payload {heavy:g} kg" in msg and "rear axle" in msg and "\n" not in msg
-    assert int(re.search(r"in (\d+)% of the push", msg).group(1)) == round(100 * share)
+    assert float(re.search(r"in ([\d.]+)% of the push after pile contact", msg).group(1)) == round(100 * share, 1)
     light = 0.5 * tip  # a payload whose run keeps load on the rear wheels is still accepted
     assert _rear_lifted_share(light, monkeypatch) == 0.0
     runs.push_signals("paper-low-mu", REF, seed=0, duration=6.0, options=runs.PushOptions(payload_kg=light))

@@ -98,25 +98,28 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
     root.mkdir(parents=True, exist_ok=True)
     try:
         return _write_fleet(root, n, seed, units, durations, calibrate)
-    except TcalError:  # a refusal part-way (a unit's calibration, a push's check) leaves nothing behind either
+    except TcalError as e:  # a refusal part-way (a unit's calibration, a push's check) leaves nothing behind either
         if created:
             shutil.rmtree(root, ignore_errors=True)
         else:  # it was empty
             for p in root.iterdir():
                 shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
-        raise
+        unit = getattr(e, "fleet_unit", None)
+        if unit is None:
+            raise
+        src = f"--machine {os.fspath(machine_file)}" if machine_file is not None else "the fleet's machine"
+        m = units[unit]
+        raise TcalError(f"{src}: fleet unit loader-{unit + 1:02d} (mass {m.chassis.mass:g} kg = "
+                        f"{m.chassis.mass / base.chassis.mass:.3f} × the file's {base.chassis.mass:g} kg; a fleet "
+                        f"varies its units' mass ±15 %): {e}") from None
 
 
 def _write_fleet(root: Path, n: int, seed: int, units: dict[int, MachineParams], durations: list[float],
                  calibrate: Calibrate | None) -> FleetResult:
     """`synth_fleet`'s writing part, into the (new or empty) folder `root`."""
-    import gzip
-    import io
     import json
 
-    from ..atomic import atomic_path, write_text_atomic
-    from ..outputs import immediate_writes
-    from ..params import machine_to_toml
+    from ..atomic import write_text_atomic
 
     logs: list[str] = []
     truth: dict[str, dict[str, object]] = {}
@@ -124,49 +127,68 @@ def _write_fleet(root: Path, n: int, seed: int, units: dict[int, MachineParams],
     warnings: list[str] = []
     for i in range(n):
         u = i // FLEET_LOGS_PER_MACHINE
-        unit = root / f"loader-{u + 1:02d}"
-        if not unit.exists():
-            unit.mkdir()
-            m = units[u]
-            if calibrate is None:
-                write_text_atomic(unit / "reference_machine.toml", machine_to_toml(m))
-            else:
-                calibrations[unit.name] = _unit_calibration(unit, m, calibrate, seed=seed * 1000 + 900 + u)
-        run = "push-high-mu" if i % 2 == 0 else "push-low-mu"
-        dur = durations[i]
-        last = i == n - 1
-        suffix = ".asc.gz" if i == 3 else (".asc" if i % 4 == 1 and not last else ".blf")
-        name = f"loader-{u + 1:02d}/push_{i + 1:03d}{suffix}"
-        target = root / name
-        if suffix == ".asc.gz" or last:  # written to a scratch file, read back, then staged like the others
-            scratch = target.with_name(f".scratch-{target.name.removesuffix('.gz')}")
-            try:
-                with immediate_writes():
-                    res = synth_log(run, scratch, seed=seed * 1000 + i, duration=dur, machine=units[u])
-                data = scratch.read_bytes()
-            finally:
-                scratch.unlink(missing_ok=True)
-            if suffix == ".asc.gz":  # mtime 0 and the target's name in the header: reproducible bytes
-                buf = io.BytesIO()
-                with gzip.GzipFile(filename=target.name, fileobj=buf, mode="wb", mtime=0) as dst:
-                    dst.write(data)
-                data = buf.getvalue()
-            with atomic_path(target) as tmp:
-                tmp.write_bytes(data[: len(data) // 2] if last else data)  # the last, corrupt one: cut in half
-        else:
-            res = synth_log(run, target, seed=seed * 1000 + i, duration=dur, machine=units[u])
-        logs.append(name)
-        truth[name] = {"run": run, "duration_s": dur, "machine_mass_kg": units[u].chassis.mass,
-                       "corrupt": last, **{k: v for k, v in res.truth.items() if isinstance(v, float)}}
-        if res.warnings:  # e.g. a drive-limited push: its truth is what TC holding κ* reaches under the drive
-            truth[name]["warnings"] = res.warnings
-            warnings += [f"{name}: {w}" for w in res.warnings]
+        try:
+            _write_fleet_log(root, i, u, n, seed, units, durations, calibrate, logs, truth, calibrations, warnings)
+        except TcalError as e:
+            e.fleet_unit = u  # type: ignore[attr-defined]  # synth_fleet names the unit and the machine file
+            raise
     doc: dict[str, object] = {"seed": seed, "logs": truth}
     if calibrations:
         doc["calibrations"] = calibrations
     write_text_atomic(root / "fleet.json", json.dumps(doc, indent=2) + "\n")
     return FleetResult(folder=str(root), logs=logs, corrupt=logs[-1], truth=truth, calibrations=calibrations,
                        warnings=warnings)
+
+
+def _write_fleet_log(root: Path, i: int, u: int, n: int, seed: int, units: dict[int, MachineParams],
+                     durations: list[float], calibrate: Calibrate | None, logs: list[str],
+                     truth: dict[str, dict[str, object]], calibrations: dict[str, dict[str, object]],
+                     warnings: list[str]) -> None:
+    """Log `i` of the fleet (unit `u`'s folder and files first if they are not there yet), appended to the lists."""
+    import gzip
+    import io
+
+    from ..atomic import atomic_path, write_text_atomic
+    from ..outputs import immediate_writes
+    from ..params import machine_to_toml
+
+    unit = root / f"loader-{u + 1:02d}"
+    if not unit.exists():
+        unit.mkdir()
+        m = units[u]
+        if calibrate is None:
+            write_text_atomic(unit / "reference_machine.toml", machine_to_toml(m))
+        else:
+            calibrations[unit.name] = _unit_calibration(unit, m, calibrate, seed=seed * 1000 + 900 + u)
+    run = "push-high-mu" if i % 2 == 0 else "push-low-mu"
+    dur = durations[i]
+    last = i == n - 1
+    suffix = ".asc.gz" if i == 3 else (".asc" if i % 4 == 1 and not last else ".blf")
+    name = f"loader-{u + 1:02d}/push_{i + 1:03d}{suffix}"
+    target = root / name
+    if suffix == ".asc.gz" or last:  # written to a scratch file, read back, then staged like the others
+        scratch = target.with_name(f".scratch-{target.name.removesuffix('.gz')}")
+        try:
+            with immediate_writes():
+                res = synth_log(run, scratch, seed=seed * 1000 + i, duration=dur, machine=units[u])
+            data = scratch.read_bytes()
+        finally:
+            scratch.unlink(missing_ok=True)
+        if suffix == ".asc.gz":  # mtime 0 and the target's name in the header: reproducible bytes
+            buf = io.BytesIO()
+            with gzip.GzipFile(filename=target.name, fileobj=buf, mode="wb", mtime=0) as dst:
+                dst.write(data)
+            data = buf.getvalue()
+        with atomic_path(target) as tmp:
+            tmp.write_bytes(data[: len(data) // 2] if last else data)  # the last, corrupt one: cut in half
+    else:
+        res = synth_log(run, target, seed=seed * 1000 + i, duration=dur, machine=units[u])
+    logs.append(name)
+    truth[name] = {"run": run, "duration_s": dur, "machine_mass_kg": units[u].chassis.mass,
+                   "corrupt": last, **{k: v for k, v in res.truth.items() if isinstance(v, float)}}
+    if res.warnings:  # e.g. a drive-limited push: its truth is what TC holding κ* reaches under the drive
+        truth[name]["warnings"] = res.warnings
+        warnings += [f"{name}: {w}" for w in res.warnings]
 
 
 def _unit_machine(base: MachineParams, u: int, mass_factor: float, rolling: float,

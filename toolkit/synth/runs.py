@@ -347,15 +347,19 @@ def _check_rear_axle(machine: MachineParams, r, t_contact: float, opts: PushOpti
     if not lifted.any():
         return
     pushing = r.time >= t_contact
-    share = float(lifted[pushing].mean()) if pushing.any() else float(lifted.mean())
-    tip = tipping_load(machine)
-    static = _tipping_text(tip)
-    what = (f"--payload {opts.payload_kg:g} kg" if opts.payload_kg > 0.0
-            else "the implement's own load (no --payload)")
+    if lifted[pushing].any():
+        where = f"{lifted[pushing].mean():.1%} of the push after pile contact"
+    else:
+        where = f"{lifted.mean():.1%} of the run, before pile contact"
+    static = _tipping_text(tipping_load(machine))
+    if opts.payload_kg > 0.0:
+        what, fix = f"--payload {opts.payload_kg:g} kg", "use a smaller payload"
+    else:
+        what, fix = "the implement's own load (no --payload)", "the [chassis] is too light for its [implement]"
     raise TcalError(f"{what} lifts the rear axle in the simulated push: the rear wheels are off the ground in "
-                    f"{share:.0%} of the push after pile contact (the pile's vertical reaction at the cutting edge "
-                    f"adds to the bucket load; the static tipping load, {static}, counts the payload only): the "
-                    "machine would stand on its bucket, which the push model cannot simulate; use a smaller payload")
+                    f"{where} (the pile's vertical reaction at the cutting edge adds to the bucket load; the static "
+                    f"tipping load, {static}, counts the payload only): the machine would stand on its bucket, "
+                    f"which the push model cannot simulate; {fix}")
 
 
 def _contact(t: np.ndarray, f_pile: np.ndarray) -> float:
