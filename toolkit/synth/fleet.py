@@ -110,8 +110,7 @@ def synth_fleet(n: int, folder: str | os.PathLike[str], *, seed: int = 0, durati
         src = f"--machine {os.fspath(machine_file)}" if machine_file is not None else "the fleet's machine"
         m = units[unit]
         raise TcalError(f"{src}: fleet unit loader-{unit + 1:02d} (mass {m.chassis.mass:g} kg = "
-                        f"{m.chassis.mass / base.chassis.mass:.3f} × the file's {base.chassis.mass:g} kg; a fleet "
-                        f"varies its units' mass ±15 %): {e}") from None
+                        f"{m.chassis.mass / base.chassis.mass:.3f} × the file's, ±15 %): {e}") from None
 
 
 def _write_fleet(root: Path, n: int, seed: int, units: dict[int, MachineParams], durations: list[float],

@@ -356,10 +356,9 @@ def _check_rear_axle(machine: MachineParams, r, t_contact: float, opts: PushOpti
         what, fix = f"--payload {opts.payload_kg:g} kg", "use a smaller payload"
     else:
         what, fix = "the implement's own load (no --payload)", "the [chassis] is too light for its [implement]"
-    raise TcalError(f"{what} lifts the rear axle in the simulated push: the rear wheels are off the ground in "
-                    f"{where} (the pile's vertical reaction at the cutting edge adds to the bucket load; the static "
-                    f"tipping load, {static}, counts the payload only): the machine would stand on its bucket, "
-                    f"which the push model cannot simulate; {fix}")
+    raise TcalError(f"{what} lifts the rear axle in the simulated push: rear wheels off the ground in {where} "
+                    f"(the pile's vertical edge reaction adds to the bucket load; the static tipping load, {static}, "
+                    f"counts the payload only): the machine would stand on its bucket; {fix}")
 
 
 def _contact(t: np.ndarray, f_pile: np.ndarray) -> float:
