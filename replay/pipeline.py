@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from tcal.estimators.ground_speed import DRIVE_TORQUE_MIN_SHARE, TORQUE_OVER_STALL_MAX
 from tcal.toolkit.control import FEEDBACKS, SETTLING_NOISE, Controller, ESParams, FeedbackParams, PIDParams
 from tcal.toolkit.errors import TcalError
 from tcal.toolkit.filters import zero_phase_lowpass
@@ -147,11 +148,11 @@ def _effective_inflation(resid: np.ndarray) -> float:
 PILE_MU_MAX = 1.2
 
 
-#: a logged drive torque above this multiple of the machine file's stall torque is another machine's log
-TORQUE_OVER_STALL_MAX = 1.5
-#: a push whose drive torque stays below this share of the stall torque has a torque signal in the wrong unit/scale
-#: (a pile push loads the converter towards stall: the sample pushes reach 0.35–0.6 of it)
-TORQUE_UNDER_STALL_MIN = 0.05
+#: a logged drive torque above TORQUE_OVER_STALL_MAX × the machine file's stall torque is another machine's log; a
+#: push whose drive torque stays below TORQUE_UNDER_STALL_MIN of it has a torque signal in the wrong unit/scale (a pile
+#: push loads the converter towards stall: the sample pushes reach 0.35–0.6 of it). The same rules as decode's
+#: speed estimate (one definition, in estimators.ground_speed).
+TORQUE_UNDER_STALL_MIN = DRIVE_TORQUE_MIN_SHARE
 
 
 def machine_mismatch(torque: np.ndarray, machine: MachineParams, surface: MagicFormula | None) -> list[str]:
