@@ -35,7 +35,8 @@ def synth(run_name: str, out_path: str | None, fleet: int | None, seed: int, dur
     """Simulate a run and write it as a CAN log (BLF or ASC) through the reference DBC.
 
     RUN is push-high-mu, push-low-mu (pile pushes without traction control), force-calibration (a load-cell
-    run with push_force_ref) or drive-cycle (accelerations and foot-brake stops, no pile, for `tcal validate`).
+    run with push_force_ref), drive-cycle (accelerations and foot-brake stops, no pile, for `tcal validate`) or
+    loading-cycle (three pushes on three surfaces, backing off between them).
     Sensor noise, DBC quantisation and message rates are realistic; the output is deterministic for a given
     RUN, --seed and --duration. With --fleet N the argument is a new or empty folder DIR that receives N push
     logs, six per machine (one sub-folder loader-NN per unit, its mass ±15 %; N <= 6 is one machine), a
