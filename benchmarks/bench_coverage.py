@@ -59,46 +59,47 @@ def main() -> None:
             plot(json.load(fh)["rows"], args.plot)
         return
     if args.family:
-        family(args)
-        return
-    rows = []
-    t0 = time.process_time()
-    print("| seed | κ* true | κ* | 95 % | gain true | gain | 95 % | largest |")
-    print("|---|---|---|---|---|---|---|---|")
-    for seed in range(args.first_seed, args.first_seed + args.n):
-        with tempfile.TemporaryDirectory() as d:
-            r = run_case(draw_case(seed), d)
-        rows.append(r)
-        print(f"| {seed} | {r['kappa_true']:.3f} | {r['kappa']:.3f} | {r['kappa_lo']:.3f}–{r['kappa_hi']:.3f}"
-              f"{'' if r['kappa_covered'] else ' ✗'} | {r['gain_true']:+.3f} | {r['gain']:+.3f} | "
-              f"{r['gain_lo']:+.3f}–{r['gain_hi']:+.3f}{'' if r['gain_covered'] else ' ✗'} | "
-              f"{', '.join(r['largest'] or [])} |", flush=True)
-    s = summarise(rows)
-    print(json.dumps(s, indent=1))
-    print(f"CPU {time.process_time() - t0:.0f} s for {len(rows)} cases")
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"summary": s, "rows": rows}, fh, indent=1, default=float)
-    if args.plot:
-        plot(rows, args.plot)
+        study(args, draw_family_case, FAMILY_HEADER, family_row, lambda rows: {"all": summarise(rows),
+                                                                              "by_mass_band": summarise_by_band(rows)})
+    else:
+        study(args, draw_case, REFERENCE_HEADER, reference_row, summarise)
 
 
-def family(args: argparse.Namespace) -> None:
-    """The family study: one row per case, then coverage, widths and errors overall and by mass band."""
+REFERENCE_HEADER = "| seed | κ* true | κ* | 95 % | gain true | gain | 95 % | largest |"
+FAMILY_HEADER = "| seed | mass t | κ* true | κ0 | κ* | 95 % | gain true | gain | 95 % | κ̂ end | settled |"
+
+
+def _mark(ok: bool) -> str:
+    return "" if ok else " ✗"
+
+
+def reference_row(seed: int, r: dict) -> str:
+    """One reference-study case as a table row."""
+    return (f"| {seed} | {r['kappa_true']:.3f} | {r['kappa']:.3f} | {r['kappa_lo']:.3f}–{r['kappa_hi']:.3f}"
+            f"{_mark(r['kappa_covered'])} | {r['gain_true']:+.3f} | {r['gain']:+.3f} | "
+            f"{r['gain_lo']:+.3f}–{r['gain_hi']:+.3f}{_mark(r['gain_covered'])} | {', '.join(r['largest'] or [])} |")
+
+
+def family_row(seed: int, r: dict) -> str:
+    """One family-study case as a table row."""
+    return (f"| {seed} | {r['mass'] / 1e3:.1f} | {r['kappa_true']:.3f} | {r['kappa0']:.2f} | {r['kappa']:.3f} | "
+            f"{r['kappa_lo']:.3f}–{r['kappa_hi']:.3f}{_mark(r['kappa_covered'])} | "
+            f"{r['gain_true']:+.3f} | {r['gain']:+.3f} | {r['gain_lo']:+.3f}–{r['gain_hi']:+.3f}"
+            f"{_mark(r['gain_covered'])} | {r['kappa_hat_final']:.3f} | {'yes' if r['es_settled'] else 'no'} |")
+
+
+def study(args: argparse.Namespace, draw, header: str, row, summary) -> None:  # noqa: ANN001
+    """Run the cases `draw(seed)` for the seeds of `args`: one row per case, then the summary (and --json/--plot)."""
     rows = []
     t0 = time.process_time()
-    print("| seed | mass t | κ* true | κ0 | κ* | 95 % | gain true | gain | 95 % | κ̂ end | settled |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print(header)
+    print("|" + "---|" * (header.count("|") - 1))
     for seed in range(args.first_seed, args.first_seed + args.n):
         with tempfile.TemporaryDirectory() as d:
-            r = run_case(draw_family_case(seed), d)
+            r = run_case(draw(seed), d)
         rows.append(r)
-        print(f"| {seed} | {r['mass'] / 1e3:.1f} | {r['kappa_true']:.3f} | {r['kappa0']:.2f} | {r['kappa']:.3f} | "
-              f"{r['kappa_lo']:.3f}–{r['kappa_hi']:.3f}{'' if r['kappa_covered'] else ' ✗'} | "
-              f"{r['gain_true']:+.3f} | {r['gain']:+.3f} | {r['gain_lo']:+.3f}–{r['gain_hi']:+.3f}"
-              f"{'' if r['gain_covered'] else ' ✗'} | {r['kappa_hat_final']:.3f} | "
-              f"{'yes' if r['es_settled'] else 'no'} |", flush=True)
-    s = {"all": summarise(rows), "by_mass_band": summarise_by_band(rows)}
+        print(row(seed, r), flush=True)
+    s = summary(rows)
     print(json.dumps(s, indent=1))
     print(f"CPU {time.process_time() - t0:.0f} s for {len(rows)} cases")
     if args.json:
