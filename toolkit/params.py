@@ -328,6 +328,19 @@ def _implement_ratios(m: MachineParams) -> dict[str, tuple[float, str, str, str]
     return out
 
 
+def _rated_load_if_unstated(m: MachineParams, chassis: Any) -> MachineParams:
+    """A machine file whose [chassis] does not state `rated_load` gets half its own static tipping load at the push
+    posture (ISO 14397-1's rated operating load; `tipping_load`), not the 3.6 t reference's 1200 kg: a 19 t file
+    would otherwise read as overloaded at 3 t. Unchanged when the tipping load is undefined (the edge not ahead of
+    the front axle: plausibility warns of that)."""
+    if not isinstance(chassis, dict) or "rated_load" in chassis:
+        return m  # stated, or no [chassis] at all: the reference's chassis, rated load included
+    tip = tipping_load(m)
+    if not (0.0 < tip < math.inf):
+        return m
+    return replace(m, chassis=replace(m.chassis, rated_load=0.5 * tip))
+
+
 def machine_from_dict(data: dict[str, Any], *, source: str = "<machine>") -> MachineParams:
     """Build MachineParams from parsed TOML; unknown sections/keys and bad values are TcalErrors."""
     secs = _sections()
@@ -359,6 +372,7 @@ def machine_from_dict(data: dict[str, Any], *, source: str = "<machine>") -> Mac
             kwargs[section] = secs[section](**vals)
         m = MachineParams(**kwargs, name=name)
         validate(m)
+        m = _rated_load_if_unstated(m, data.get("chassis"))
     except TcalError as exc:
         raise TcalError(str(exc), path=source) from None
     return m

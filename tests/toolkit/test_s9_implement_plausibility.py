@@ -60,3 +60,20 @@ def test_a_cutting_edge_behind_the_front_axle_warns():
     back = replace(REF, chassis=replace(REF.chassis, boom_pivot_x=-8.0))
     assert edge_ahead(back) < 0 and tipping_load(back) == float("inf")
     assert any("ahead of its front axle" in w and "boom_pivot_x" in w for w in plausibility(back))
+
+
+def test_a_file_without_rated_load_gets_half_its_own_tipping_load(tmp_path):
+    """ISO 14397-1 rates a loader at half its static tipping load; a 19 t file that does not state rated_load must
+    not get the 3.6 t reference's 1200 kg (it would read as overloaded at 3 t)."""
+    from tcal.toolkit.params import machine_to_toml
+
+    heavy = scaled_machine(REF, 19000.0, np.random.default_rng(19))
+    text = "\n".join(line for line in machine_to_toml(heavy).splitlines() if not line.startswith("rated_load"))
+    f = tmp_path / "m.toml"
+    f.write_text(text)
+    m = load_machine(f)
+    assert m.chassis.rated_load == pytest.approx(0.5 * tipping_load(m), rel=1e-12)
+    assert m.chassis.rated_load > 5 * REF.chassis.rated_load
+    stated = tmp_path / "s.toml"
+    stated.write_text(machine_to_toml(heavy))
+    assert load_machine(stated).chassis.rated_load == pytest.approx(heavy.chassis.rated_load)
