@@ -319,8 +319,9 @@ def simulate_push(machine: MachineParams, scenario, cfg: SimConfig, *, seed: int
             f"optimum Σ μ* F_z {best:.0f} N {best / stall:.0%} of the drive's stall tractive force {stall:.0f} N "
             "([drive] stall_torque × [driveline] diff_ratio / [wheel] dynamic_radius); TC (brakes only) adds at "
             f"most what holding κ* reaches under that drive ({truth['force_tc_at_kappa_peak_N']:.0f} N), so "
-            f"traction_gain_true is {truth['traction_gain_true']:+.1%}, not Σ μ* F_z / baseline − 1 "
-            f"({best / base - 1.0:+.1%})"]
+            f"traction_gain_true is {truth['traction_gain_true']:+.1%}"
+            + (f", not Σ μ* F_z / baseline − 1 ({best / base - 1.0:+.1%})"
+               if abs(truth["traction_gain_true"] - (best / base - 1.0)) >= 0.0005 else "")]
     return table, truth, surfaces, dur
 
 
