@@ -49,15 +49,15 @@ def _cal(path: str, s: Mapping[str, Any], named: bool = True) -> None:
     from tcal.estimators.force_cal import load_calibration, load_calibration_for
     from tcal.toolkit.params import load_machine
 
-    load_calibration(path)
     machine = s.get("machine")
-    if machine is None:
-        return
     try:
-        m = load_machine(machine)
+        m = None if machine is None else load_machine(machine)
     except TcalError:
-        return  # the machine file's own problem is reported on its row
-    load_calibration_for(path, m.name, m.implement, named=named)
+        m = None  # the machine file's own problem is reported on its row
+    if m is None:
+        load_calibration(path)
+    else:
+        load_calibration_for(path, m.name, m.implement, named=named)  # loads it too: read once
 
 
 def _tire(path: str, s: Mapping[str, Any]) -> None:
