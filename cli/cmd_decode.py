@@ -47,6 +47,9 @@ def _human(result: dict[str, Any]) -> str:
 @common.format_option
 @common.keep_going_option
 @click.option("--allow-empty", is_flag=True, help="Accept a log without frames (writes an empty table).")
+@click.option("--bus", type=click.IntRange(min=0), default=None,
+              help="Decode only this bus channel (0-based, as tcal info lists them); without it a message seen "
+                   "on several buses is taken from its busiest, with a note.")
 @click.option("--list", "list_only", is_flag=True, help="Only list the DBC's messages and signals.")
 @click.option("--all-signals", is_flag=True,
               help="Every DBC signal as a Message.Signal column (SI where the unit is known); no mapping.")
@@ -59,8 +62,8 @@ def _human(result: dict[str, Any]) -> str:
 @config_defaults("log")
 def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | None, rate: float | None,
            start: float | None, stop: float | None, tz: str | None, fmt: str | None, keep_going: bool,
-           allow_empty: bool, list_only: bool, all_signals: bool, absolute_time: bool, speed_estimate: bool,
-           machine: str | None, as_json: bool) -> None:
+           allow_empty: bool, bus: int | None, list_only: bool, all_signals: bool, absolute_time: bool,
+           speed_estimate: bool, machine: str | None, as_json: bool) -> None:
     """Decode a CAN log with a DBC into canonical SI channels.
 
     Writes a wide table: `time` (s from the first frame) and one column per mapped channel, each at its
@@ -76,6 +79,7 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
       tcal decode run.blf -o run.csv --rate 100 --json
       tcal decode run.MF4 --dbc j1939.dbc --all-signals --absolute-time -o run.parquet
       tcal decode run.blf -o run.parquet --rate 100 --speed-estimate
+      tcal decode two_networks.MF4 --dbc j1939.dbc --bus 1 -o bus1.parquet
       tcal decode --list --dbc machine.dbc
     """
     if list_only:
@@ -97,6 +101,8 @@ def decode(log: str | None, dbc: str | None, mapping: str | None, output: str | 
 
     written = check_outputs(table_outputs(output), inputs=[log, dbc, mapping, machine])  # the CSV's sidecar too
     opts = dict(rate=rate, start=start, stop=stop, tz=tz, fmt=fmt, keep_going=keep_going, allow_empty=allow_empty)
+    if bus is not None:
+        opts["bus"] = bus
     with progress("decoding", None, enabled=not as_json):
         if speed_estimate:
             from tcal.estimators.ground_speed import decode_with_speed_estimate

@@ -20,14 +20,16 @@ def _human(d: dict[str, Any]) -> str:
              f"duration    {d['duration_s']:.3f} s",
              f"frames      {d['frames']} data, {d['error_frames']} error, {d['remote_frames']} remote; "
              f"{d['matched_frames']} match {d['dbc']}",
+             f"buses       {', '.join(str(b) for b in d['buses']) or '-'} (0-based)",
              "",
              f"{'id':<11} {'count':>8} {'rate':>10} {'dlc':>4} {'pgn':>7} {'sa':>4}  message"]
     for r in d["ids"]:
         pgn = "-" if r["pgn"] is None else f"{r['pgn']:d}"
         sa = "-" if r["source_address"] is None else f"0x{r['source_address']:02X}"
         dlc = str(r["dlc"]) + ("*" if "dlcs" in r else "")
+        buses = f"  (buses {', '.join(f'{b}: {k}' for b, k in r['bus_counts'].items())})" if "bus_counts" in r else ""
         lines.append(f"{r['id']:<11} {r['count']:>8d} {_rate(r['rate_hz']):>10} {dlc:>4} {pgn:>7} {sa:>4}  "
-                     f"{r['message'] or '-'}")
+                     f"{r['message'] or '-'}{buses}")
     if any("dlcs" in r for r in d["ids"]):
         lines.append("* several data lengths in the log (see --json `dlcs`)")
     for t in d["transport"]:

@@ -41,6 +41,24 @@ _ALIASES: dict[str, str] = {
     "kPa": "kilopascal",
     "MPa": "megapascal",
     "kN": "kilonewton",
+    # pint would read these with an SI prefix: kilo-mph (447 m/s), kilo-nanometre
+    "kmph": "kilometer / hour",
+    "kNm": "kilonewton * meter",
+    "daNm": "decanewton * meter",
+}
+
+#: spellings pint reads as something no vehicle DBC means (an SI prefix on another unit, or another unit): a
+#: TcalError saying what to write, never a factor of 10^3..10^11 (--all-signals keeps them unscaled, noted)
+AMBIGUOUS: dict[str, str] = {
+    "Grad": "German 'Grad' is degrees, pint reads gigaradian: write 'deg'",
+    "grad": "German 'grad' is degrees, pint reads gradian (gon): write 'deg', or 'gon' for gradians",
+    "Mbar": "millibar or megabar? write 'mbar'",
+    "MBAR": "millibar or megabar? write 'mbar'",
+    "Gs": "g-force (g's) or gigasecond? write 'g0' for standard gravity",
+    "pa": "pascal or pint's pico-year? write 'Pa'",
+    "mpa": "millipascal or megapascal? write 'MPa' or 'mPa'",
+    "Mpa": "megapascal? write 'MPa'",
+    "NM": "newton metre or nautical mile? write 'Nm'",
 }
 
 # Canonical SI unit of each dimensionality that tcal uses.
@@ -76,11 +94,14 @@ _CASELESS: dict[str, str] = {
     "degc": "degC", "rad": "radian", "rad/s": "radian / second", "deg/s": "degree / second",
     "m/s": "meter / second", "m/s2": "meter / second ** 2", "m/s^2": "meter / second ** 2",
     "mps": "meter / second", "u/min": "revolution / minute", "1/min": "revolution / minute",
+    "kmph": "kilometer / hour",
 }
 
 
 def _parse(unit: str) -> Any:
     reg = ureg()
+    if unit.strip() in AMBIGUOUS:
+        raise TcalError(f"ambiguous unit {unit.strip()!r} ({AMBIGUOUS[unit.strip()]})")
     text = _ALIASES.get(unit.strip(), unit.strip())
     try:
         return reg.parse_units(text)

@@ -210,6 +210,7 @@ class _Rows:
     length: np.ndarray
     data: np.ndarray
     frame_no: np.ndarray  # index in the log's frames (TP messages: their last TP.DT frame)
+    bus: np.ndarray  # 0-based bus channel (TP messages: that of their last TP.DT frame)
 
 
 def _pick_source(m: MessagePlan, sa: np.ndarray, cmap: ChannelMap, notes: list[str]) -> np.ndarray | None:
@@ -233,8 +234,41 @@ def _pick_source(m: MessagePlan, sa: np.ndarray, cmap: ChannelMap, notes: list[s
     return sa == chosen
 
 
+def _pick_bus(m: MessagePlan, bus: np.ndarray, cmap: ChannelMap, notes: list[str]) -> np.ndarray | None:
+    """Row mask for the bus the channel's frames come from (None: all rows): the mapping's `bus`, else, when the
+    message is on several buses (two networks, a gateway's copy), the one with most of its frames, with a note —
+    two ECUs' values interleaved in one column would be a sawtooth of wrong numbers."""
+    if cmap.bus is not None:
+        return bus == cmap.bus
+    if bus.size == 0 or np.all(bus == bus[0]):
+        return None
+    present, counts = np.unique(bus, return_counts=True)
+    chosen = int(present[np.argmax(counts)])
+    others = ", ".join(f"{int(p)} ({int(c)})" for p, c in zip(present, counts, strict=True) if p != chosen)
+    notes.append(f"{m.name} is on several buses: using bus {chosen} ({int(counts.max())} frames; also bus {others}); "
+                 "--bus or bus = N in the mapping chooses")
+    return bus == chosen
+
+
+def _pick_rows(m: MessagePlan, sa: np.ndarray, bus: np.ndarray, cmap: ChannelMap,
+               notes: list[str]) -> np.ndarray | None:
+    """Indices of the rows of message `m` the channel uses (None: all): a named source address first, then one
+    bus (`_pick_bus`), then one sender among what is left (`_pick_source`)."""
+    rows = np.arange(sa.size)
+    if cmap.source_address is not None and m.j1939:
+        rows = rows[sa == cmap.source_address]
+    mask = _pick_bus(m, bus[rows], cmap, notes)
+    if mask is not None:
+        rows = rows[mask]
+    if cmap.source_address is None:
+        mask = _pick_source(m, sa[rows], cmap, notes)
+        if mask is not None:
+            rows = rows[mask]
+    return None if rows.size == sa.size else rows
+
+
 def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *, rate: float | None = None,
-                  start: float | None = None, stop: float | None = None) -> DecodeResult:
+                  start: float | None = None, stop: float | None = None, bus: int | None = None) -> DecodeResult:
     """Decode `frames` with `plan` and `mapping` (see `decode_log`)."""
     check_window(rate, start, stop)
     n_total = len(frames)
@@ -248,24 +282,32 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     t0 = float(np.min(frames.time)) if n_total else 0.0
     rel = frames.time - t0
     edge_of: np.ndarray | None = None  # per kept frame: a neighbour just outside the window (for --rate)
-    if start is not None or stop is not None:
-        keep = np.ones(n_total, bool)
+    on_bus = None
+    if bus is not None:
+        on_bus = frames.channel == bus
+        if n_total and not on_bus.any():
+            have = ", ".join(str(int(b)) for b in np.unique(frames.channel))
+            raise TcalError(f"--bus {bus}: no frame on that bus (the log's buses: {have}; see tcal info)",
+                            path=frames.source or None)
+    if start is not None or stop is not None or on_bus is not None:
+        keep = np.ones(n_total, bool) if on_bus is None else on_bus.copy()
         if start is not None:
             keep &= rel >= start
         if stop is not None:
             keep &= rel <= stop
         if n_total and not keep.any():
-            span = float(rel.max())
+            span = float(rel[on_bus].max() if on_bus is not None else rel.max())
             raise TcalError(f"the window --start {start if start is not None else 0:g} … --stop "
                             f"{stop if stop is not None else span:g} s holds no frame (the log spans 0 … {span:.6g} s "
                             "from its first frame)", path=frames.source or None)
         inside = keep
         if rate is not None:  # the samples just outside the window interpolate the grid's first and last rows
-            keep = keep | _edge_frames(frames, rel, plan, start, stop)
+            edges = _edge_frames(frames, rel, plan, start, stop)
+            keep = keep | (edges if on_bus is None else edges & on_bus)
         frames = frames.select(keep)
         frame_no = np.flatnonzero(keep)
         rel = rel[keep]
-        if rate is not None:
+        if rate is not None and (start is not None or stop is not None):
             edge_of = ~inside[keep]
     else:
         frame_no = np.arange(n_total)
@@ -287,15 +329,16 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
             np.concatenate([np.pad(frames.data[plain], ((0, 0), (0, width - frames.data.shape[1]))),
                             np.pad(tp.data, ((0, 0), (0, width - tp.data.shape[1])))]),
             np.concatenate([frame_no[plain], frame_no[np.minimum(tp_frame, max(n - 1, 0))]]),
+            np.concatenate([frames.channel[plain], frames.channel[np.minimum(tp_frame, max(n - 1, 0))]]),
         )
         from_tp = np.concatenate([np.zeros(int(plain.sum()), bool), np.ones(tp.time.size, bool)])
     else:
         plain = ~tp.consumed if tp is not None else np.ones(n, bool)
         if plain.all():
-            rows = _Rows(rel, frames.arbitration_id, frames.is_extended, dlc, frames.data, frame_no)
+            rows = _Rows(rel, frames.arbitration_id, frames.is_extended, dlc, frames.data, frame_no, frames.channel)
         else:
             rows = _Rows(rel[plain], frames.arbitration_id[plain], frames.is_extended[plain], dlc[plain],
-                         frames.data[plain], frame_no[plain])
+                         frames.data[plain], frame_no[plain], frames.channel[plain])
         from_tp = None
     n_transport = int(tp.consumed.sum()) if tp is not None else 0
 
@@ -317,7 +360,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     decoded = 0
     errors = tp.incomplete if tp is not None else 0
     error_examples: list[str] = list(tp.examples) if tp is not None else []
-    per_msg: dict[str, tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
+    per_msg: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
     fast_packet: dict[str, int] = {}
     for i, m in enumerate(plan.messages):
         sel = order[bounds[i]:bounds[i + 1]]
@@ -348,13 +391,13 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
                                       f"0x{int(rows.can_id[r]):X} {m.name}): {why}")
         if m.name in wanted:
             keep = res.ok
-            per_msg[m.name] = (sel[keep], (rows.can_id[sel[keep]] & 0xFF).astype(np.int64),
+            per_msg[m.name] = (sel[keep], (rows.can_id[sel[keep]] & 0xFF).astype(np.int64), rows.bus[sel[keep]],
                                {k: v[keep] for k, v in res.values.items()},
                                {k: v[keep] for k, v in res.raw_na.items()})
 
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     absent: dict[str, list[str]] = {}
-    picked: dict[tuple[str, int | None], tuple[np.ndarray, np.ndarray | None]] = {}
+    picked: dict[tuple[str, int | None, int | None], tuple[np.ndarray, np.ndarray | None]] = {}
     for c in mapping:
         if c.channel in series and series[c.channel][0].size:
             continue  # an earlier alternative of this channel is in the log
@@ -362,17 +405,19 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
             series[c.channel] = (np.zeros(0), np.zeros(0))
             absent.setdefault(c.message, []).append(c.channel)
             continue
-        sel, sa, values, raw_na = per_msg[c.message]
-        key = (c.message, c.source_address)
-        if key not in picked:  # rows (and their time order) shared by every channel of this message/source
-            mask = _pick_source(plan.message(c.message), sa, c, notes)
-            rows_k = None if mask is None else np.flatnonzero(mask)
+        sel, sa, on, values, raw_na = per_msg[c.message]
+        key = (c.message, c.source_address, c.bus)
+        if key not in picked:  # rows (and their time order) shared by every channel of this message/source/bus
+            rows_k = _pick_rows(plan.message(c.message), sa, on, c, notes)
             t = rows.time[sel] if rows_k is None else rows.time[sel[rows_k]]
             if t.size > 1 and np.any(np.diff(t) < 0):
                 o = np.argsort(t, kind="stable")
                 rows_k, t = (o if rows_k is None else rows_k[o]), t[o]
-            if t.size == 0 and c.source_address is not None:
-                notes.append(f"{c.channel}: no {c.message} frames from source address 0x{c.source_address:02X}")
+            if t.size == 0 and (c.source_address is not None or c.bus is not None):
+                where = " and ".join(w for w in (c.source_address is not None and
+                                                 f"source address 0x{c.source_address:02X}",
+                                                 c.bus is not None and f"bus {c.bus}") if w)
+                notes.append(f"{c.channel}: no {c.message} frames from {where}")
             elif rate is None and t.size > 1 and np.any(t[1:] == t[:-1]):
                 notes.append(f"{int(np.sum(t[1:] == t[:-1]))} {c.message} frame(s) share a time stamp with another "
                              "of the same message: the table keeps the last at each time (use --rate to see both)")
@@ -698,7 +743,7 @@ def write_signals(signals: Any, path: str | Path, *, units: dict[str, str] | Non
 def decode_log(log_path: str | Path, dbc: str | Path | None = None, mapping: str | Path | None = None, *,
                rate: float | None = None, start: float | None = None, stop: float | None = None,
                tz: str | None = None, fmt: str | None = None, keep_going: bool = False,
-               all_signals: bool = False, allow_empty: bool = False) -> DecodeResult:
+               all_signals: bool = False, allow_empty: bool = False, bus: int | None = None) -> DecodeResult:
     """Read a CAN log and decode it into canonical SI channels (or, with `all_signals`, every DBC signal as a
     `Message.Signal` column, SI where its unit is known: see `mapping.all_signals_mapping`).
 
@@ -707,12 +752,15 @@ def decode_log(log_path: str | Path, dbc: str | Path | None = None, mapping: str
     `rate` resamples every channel onto a common grid (linear; previous value for enums/choices);
     `start`/`stop` (s from the first frame) cut the log; `tz`, `fmt`, `keep_going` go to the reader — with
     `keep_going` the frames read before a fault are decoded and the fault is listed in `stats["notes"]`.
-    A log without frames is an error unless `allow_empty`.
+    A log without frames is an error unless `allow_empty`. `bus` (0-based, as `tcal info` lists them) decodes
+    only that bus's frames; without it a message seen on several buses is taken from its busiest (a note).
     """
     check_window(rate, start, stop)
+    if bus is not None and (isinstance(bus, bool) or not isinstance(bus, int) or bus < 0):
+        raise TcalError(f"--bus must be an integer >= 0 (the 0-based bus channel tcal info lists), got {bus!r}")
     plan, channels = resolve_inputs(dbc, mapping, all_signals)
     frames = cut_at_clock_jump(_read(log_path, fmt, tz, keep_going, allow_empty), keep_going)
-    return decode_frames(frames, plan, channels, rate=rate, start=start, stop=stop)
+    return decode_frames(frames, plan, channels, rate=rate, start=start, stop=stop, bus=bus)
 
 
 def check_matches(stats: dict[str, Any], log_path: str | Path, dbc: str | Path | None) -> None:

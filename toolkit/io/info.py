@@ -29,7 +29,9 @@ def id_table(frames: Frames) -> list[dict[str, Any]]:
     """One row per (identifier, 11/29-bit): count, mean rate, DLC; PGN and source address for 29-bit ids.
 
     rate_hz = (count - 1) / (last - first timestamp of that id); None for a single frame or zero span.
-    dlc is the most frequent data length; `dlcs` lists every length seen when there are several.
+    dlc is the most frequent data length; `dlcs` lists every length seen when there are several; `buses` the
+    0-based bus channels it is on (with `bus_counts` when several: two networks or a gateway's copy, which
+    decode does not mix).
     Rows are ordered by identifier (11-bit first).
     """
     if len(frames) == 0:
@@ -40,6 +42,7 @@ def id_table(frames: Frames) -> list[dict[str, Any]]:
     uniq, first, counts = np.unique(k_sorted, return_index=True, return_counts=True)
     t_sorted = frames.time[order]
     dlc_sorted = frames.dlc[order]
+    bus_sorted = frames.channel[order]
     rows = []
     for u, f, c in zip(uniq.tolist(), first.tolist(), counts.tolist(), strict=True):
         span = float(t_sorted[f + c - 1] - t_sorted[f])
@@ -56,6 +59,10 @@ def id_table(frames: Frames) -> list[dict[str, Any]]:
         }
         if dl.size > 1:
             row["dlcs"] = [int(x) for x in dl]
+        bu, bn = np.unique(bus_sorted[f:f + c], return_counts=True)
+        row["buses"] = [int(x) for x in bu]
+        if bu.size > 1:
+            row["bus_counts"] = {str(int(x)): int(k) for x, k in zip(bu, bn, strict=True)}
         rows.append(row)
     return rows
 
@@ -135,6 +142,12 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
         "matched_frames": int(sum(r["count"] for r in rows if r["message"])),
         "channels": channels, "unmatched_channels": missing, "notes": list(frames.notes),
     }
+    out["buses"] = sorted({int(b) for b in np.unique(frames.channel)}) if n else []
+    shared = [r["id"] for r in rows if len(r["buses"]) > 1]
+    if shared:
+        out["notes"].append(f"{len(shared)} identifier(s) on several buses ({', '.join(shared[:5])}"
+                            f"{' …' if len(shared) > 5 else ''}): decode takes each message from its busiest bus "
+                            "unless --bus or bus = N in the mapping chooses")
     backwards = order_note(frames.time)
     if backwards:
         out["notes"].append(backwards)

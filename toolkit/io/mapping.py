@@ -56,6 +56,7 @@ class ChannelMap:
     si_offset: float = 0.0
     is_enum: bool = False
     si_unit: str = ""  # unit of the channel's values ("" : the canonical channel's SI unit, CANONICAL)
+    bus: int | None = None  # the bus channel (0-based, as `tcal info` lists them) to take the frames from
 
     def to_si(self, phys: Any) -> Any:
         return (phys * self.scale + self.offset) * self.si_scale + self.si_offset
@@ -72,7 +73,7 @@ def check_spec(channel: str, spec: Any, where: str) -> dict[str, Any]:
         spec = {"signal": spec}
     if not isinstance(spec, dict) or "signal" not in spec:
         raise TcalError(f"channel {channel!r}: expected \"Message.Signal\" or a table with 'signal'", path=where)
-    extra = set(spec) - {"signal", "unit", "scale", "offset", "source_address"}
+    extra = set(spec) - {"signal", "unit", "scale", "offset", "source_address", "bus"}
     if extra:
         raise TcalError(f"channel {channel!r}: unknown key(s) {', '.join(sorted(extra))}", path=where)
     dotted = spec["signal"]
@@ -90,6 +91,10 @@ def check_spec(channel: str, spec: Any, where: str) -> dict[str, Any]:
         raise TcalError(f"channel {channel!r}: source_address must be an integer 0..255", path=where)
     if "unit" in spec and not isinstance(spec["unit"], str):
         raise TcalError(f"channel {channel!r}: unit must be a string", path=where)
+    bus = spec.get("bus")
+    if bus is not None and (isinstance(bus, bool) or not isinstance(bus, int) or not 0 <= bus <= 32767):
+        raise TcalError(f"channel {channel!r}: bus must be an integer >= 0 (the 0-based bus channel tcal info "
+                        "lists)", path=where)
     return spec
 
 
@@ -146,7 +151,7 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
         raise TcalError(f"channel {channel!r} ({dotted}): unit {unit!r} is not an angle or angular speed; "
                         f"{unit_hint(channel, dotted)}", path=where)
     return ChannelMap(channel, msg.name, sig.name, unit, scale, offset, sa, k, c,
-                      sig.has_choices or sig.is_multiplexer)
+                      sig.has_choices or sig.is_multiplexer, bus=spec.get("bus"))
 
 
 #: pint's name of standard gravity (9.80665 m/s²): what "g" means on an acceleration channel
@@ -182,6 +187,13 @@ def unit_notes(mapping: list[ChannelMap]) -> list[str]:
         notes.append(f"kept in unit 'g' as the DBC writes it (gram, or g-force?): {', '.join(kept[:8])}"
                      + (f" and {len(kept) - 8} more" if len(kept) > 8 else "")
                      + "; map a g-force signal to accel_x (unit \"g\" or \"g0\") for m/s²")
+    from ..units import AMBIGUOUS
+
+    odd = [c for c in mapping if c.channel not in CANONICAL and c.unit.strip() in AMBIGUOUS]
+    if odd:
+        notes.append("kept unscaled in an ambiguous DBC unit: " + "; ".join(
+            f"{c.channel} ({c.unit.strip()!r}: {AMBIGUOUS[c.unit.strip()]})" for c in odd[:8])
+            + (f" and {len(odd) - 8} more" if len(odd) > 8 else ""))
     return notes
 
 
