@@ -74,6 +74,7 @@ def parse_asc_date(text: str, tz: str | None) -> float | None:
 
 
 _ASC_TIME = re.compile(r"^\d+\.\d+$")
+_ASC_TIME_COMMA = re.compile(r"^\d+,\d+$")  # a time written in a decimal-comma locale (German exports)
 
 
 class _AscState:
@@ -88,6 +89,7 @@ class _AscState:
         self.in_header = True
         self.notes: list[str] = []
         self.open_block = False  # inside `Begin Triggerblock` … `End TriggerBlock`
+        self.comma_times = False  # a decimal-comma time stamp was seen (noted once)
 
     @property
     def fast(self) -> bool:
@@ -115,6 +117,13 @@ def _asc_line(line: str, lineno: int, st: _AscState, out: FrameColumns) -> None:
                 st.relative = True
                 st.notes.append("ASC 'timestamps relative': times accumulated from per-event deltas")
             return
+    if not _ASC_TIME.match(tok[0]) and _ASC_TIME_COMMA.match(tok[0]):
+        # the same time in a decimal-comma locale: a line skipped as a comment would drop its frame silently
+        if not st.comma_times:
+            st.comma_times = True
+            st.notes.append(f"line {lineno}: time stamp {tok[0]!r} has a decimal comma (the exporting tool's "
+                            "locale): read as a decimal point, here and on every later such line")
+        tok[0] = tok[0].replace(",", ".")
     if not _ASC_TIME.match(tok[0]):
         if len(tok) >= 2 and tok[1].lower() == "triggerblock":
             low = tok[0].lower()
@@ -302,7 +311,7 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
     out = FrameColumns(min(chunk_frames, 65536))
     fault: str | None = None
     lineno = 0
-    first = True
+    sent = 0  # notes already yielded with an earlier chunk (a note found later goes with the next chunk)
     blocks = _TextBlocks(path)
     try:
         for data, buf in blocks:
@@ -320,8 +329,8 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
                     if out.cap < chunk_frames:
                         out = out.grown(chunk_frames)
                     else:
-                        yield out.frames(src, st.start, st.notes if first else [])
-                        first = False
+                        yield out.frames(src, st.start, st.notes[sent:])
+                        sent = len(st.notes)
                         out = FrameColumns(chunk_frames, out.data.shape[1])
                     continue
                 if status != 2:
@@ -352,7 +361,7 @@ def iter_asc(path: Path, *, tz: str | None, keep_going: bool, chunk_frames: int)
             raise _TruncatedError(f"no 'End TriggerBlock' after line {lineno}: the log is truncated")
     except (_LineError, _TruncatedError, EOFError, OSError, gzip.BadGzipFile) as exc:
         fault = _fault(exc, lineno, path, keep_going)
-    yield out.frames(src, st.start, st.notes if first else [])
+    yield out.frames(src, st.start, st.notes[sent:])
     if fault is not None:
         raise PartialDataError(fault, path=path)
 
