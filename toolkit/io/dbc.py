@@ -148,6 +148,9 @@ _SENTINEL = "\nBS_:\n"
 _NS_SYMBOL = re.compile(r"[A-Za-z_][A-Za-z0-9_]*$")
 
 
+_BO_LINE = re.compile(r"^[ \t]*BO_[ \t]+(\d+)[ \t]+(\w+)", re.M)
+
+
 def _line_of(text: str, offset: int) -> int:
     return text.count("\n", 0, offset) + 1
 
@@ -188,6 +191,11 @@ def load_dbc(path: str | Path) -> Any:
     if problem is not None:
         raise TcalError(problem, path=path)
     db = Database(strict=True)
+    import logging
+
+    log = logging.getLogger("cantools")
+    level = log.level
+    log.setLevel(logging.ERROR)  # its "Overwriting message …" warning: a duplicate id is our one-line error below
     try:
         db.add_dbc_string(text + _SENTINEL)
     except Exception as exc:  # textparser's ParseError, cantools' ValueError, KeyError...
@@ -199,7 +207,29 @@ def load_dbc(path: str | Path) -> Any:
                             "incomplete: the DBC is truncated", path=path) from None
         msg = " ".join(str(exc).split())
         raise TcalError(f"cannot parse DBC: {msg[:300]}", path=path) from None
+    finally:
+        log.setLevel(level)
+    problem = duplicate_ids(db, text)
+    if problem is not None:
+        raise TcalError(problem, path=path)
     return db
+
+
+def duplicate_ids(db: Any, text: str) -> str | None:
+    """Two messages with one identifier (and the same 11/29-bit kind): cantools decodes such frames as the last
+    of them, other tools as the first, so no choice is safe — what is wrong, with the lines, or None."""
+    seen: dict[tuple[int, bool], str] = {}
+    for msg in db.messages:
+        key = (int(msg.frame_id), bool(msg.is_extended_frame))
+        if key in seen:
+            lines = {m.group(2): _line_of(text, m.start()) for m in _BO_LINE.finditer(text)}
+            first, second = seen[key], msg.name
+            where = " and ".join(f"{n} (line {lines[n]})" if n in lines else n for n in (first, second))
+            return (f"messages {where} have the same {'29' if key[1] else '11'}-bit identifier 0x{key[0]:X}: "
+                    "a frame cannot be decoded as both (cantools takes the last, other tools the first); remove or "
+                    "renumber one")
+        seen[key] = msg.name
+    return None
 
 
 def _is_j1939_db(db: Any) -> bool:
