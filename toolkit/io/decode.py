@@ -362,6 +362,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     error_examples: list[str] = list(tp.examples) if tp is not None else []
     per_msg: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
     fast_packet: dict[str, int] = {}
+    short: dict[str, tuple[int, int, list[int]]] = {}  # message → (frames too short, frames, lengths seen)
     for i, m in enumerate(plan.messages):
         sel = order[bounds[i]:bounds[i + 1]]
         if sel.size == 0:
@@ -383,6 +384,10 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         decoded += n_ok
         if n_ok < int(counted.sum()):
             errors += int(counted.sum()) - n_ok
+            cut = (res.error_kind == 1) & counted
+            if cut.any():
+                short[m.name] = (int(cut.sum()), int(counted.sum()),
+                                 sorted({int(x) for x in np.unique(rows.length[sel][cut])}))
             for k in np.flatnonzero(~res.ok & counted)[: max(0, _MAX_EXAMPLES - len(error_examples))]:
                 r = sel[k]
                 why = (f"{int(rows.length[r])} data bytes, DBC says {m.length}" if res.error_kind[k] == 1
@@ -427,11 +432,16 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         t, v = _own_samples(t, v, raw_na.get(c.signal), rows_k)
         series[c.channel] = (t, c.to_si(v))
 
+    for name, (k, of, lengths) in short.items():
+        notes.append(f"{name}: {k} of {of} frame(s) have {'/'.join(map(str, lengths))} data bytes, the DBC says "
+                     f"{plan.message(name).length}: not decoded (their values are missing; a DBC for another "
+                     "variant of the ECU?)")
     if fast_packet:
         notes.append("NMEA 2000 fast-packet messages are not reassembled: " + ", ".join(
             f"{k} ({v} frame(s))" for k, v in fast_packet.items()) + " were not decoded (8-byte fragments of a "
-            "longer message)")
-    absent = {k: kept for k, v in absent.items() if (kept := [c for c in v if not series[c][0].size])}
+            "longer message; their columns are NaN)")
+    absent = {k: kept for k, v in absent.items()
+              if k not in fast_packet and (kept := [c for c in v if not series[c][0].size])}
     if absent:
         notes.append("no frames in the log for " + "; ".join(f"{k} ({', '.join(v)})" for k, v in absent.items())
                      + " — these columns are NaN")

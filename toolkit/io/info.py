@@ -79,6 +79,9 @@ def _match_messages(rows: list[dict[str, Any]], plan: Any) -> None:
     idx = match_messages(plan, ids, ext)
     for r, i in zip(rows, idx.tolist(), strict=True):
         r["message"] = plan.messages[i].name if i >= 0 else None
+        if i >= 0 and min(r.get("dlcs", [r["dlc"]])) < plan.messages[i].length and not (
+                plan.messages[i].is_extended and plan.messages[i].length > 8):  # J1939 multi-packet: variable
+            r["dbc_length"] = plan.messages[i].length  # decode refuses the shorter frames
 
 
 def _transport(frames: Frames) -> list[dict[str, Any]]:
@@ -143,6 +146,11 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
         "channels": channels, "unmatched_channels": missing, "notes": list(frames.notes),
     }
     out["buses"] = sorted({int(b) for b in np.unique(frames.channel)}) if n else []
+    short = [f"{r['id']} {r['message']} ({'/'.join(map(str, r.get('dlcs', [r['dlc']])))} vs {r['dbc_length']})"
+             for r in rows if "dbc_length" in r]
+    if short:
+        out["notes"].append(f"{len(short)} identifier(s) have frames shorter than their DBC message, which decode "
+                            f"does not decode: {', '.join(short[:5])}{' …' if len(short) > 5 else ''}")
     shared = [r["id"] for r in rows if len(r["buses"]) > 1]
     if shared:
         out["notes"].append(f"{len(shared)} identifier(s) on several buses ({', '.join(shared[:5])}"
