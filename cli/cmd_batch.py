@@ -49,6 +49,10 @@ _batch_options = compose(
 )
 
 
+#: warning lines the human summary prints (a fleet's table has them all)
+MAX_WARNING_LINES = 20
+
+
 def _error_line(log: str, error: str) -> str:
     """The error, prefixed by the log unless it already names it."""
     return error if log in error else f"{log}: {error}"
@@ -88,6 +92,11 @@ def _human(d: dict[str, Any]) -> str:
              f"table: {d['table']}"]
     if d.get("push_table"):
         lines.append(f"pushes: {d['push_table']}")
+    warned = d.get("warnings", [])
+    lines += [f"warning: {_error_line(w['log'], w['warning'])}" for w in warned[:MAX_WARNING_LINES]]
+    if len(warned) > MAX_WARNING_LINES:
+        lines.append(f"… and {len(warned) - MAX_WARNING_LINES} more warnings (the `warnings` column of the table; "
+                     "--json lists them all)")
     lines += [f"failed: {_error_line(f['log'], f['error'])}" for f in d["failures"]]
     return "\n".join(lines)
 
@@ -146,12 +155,16 @@ def batch_replay(es_mode: str, **kw: Any) -> int:
 @batch.command("decode", help="Decode every log (tcal decode): OUT_DIR/<log>.parquet per log.\n"
                + _example("tcal batch decode fleet/ -o decoded/ --rate 100",
                           "tcal batch decode 'fleet/**/*.blf' -o decoded/ --csv --start 1 --stop 6 --json",
-                          "tcal batch decode runs/ -o decoded/ --dbc machine.dbc --map machine_map.toml"))
+                          "tcal batch decode runs/ -o decoded/ --dbc machine.dbc --map machine_map.toml",
+                          "tcal batch decode fleet/ -o decoded/ --rate 100 --speed-estimate"))
 @_batch_options
 @common.window_options
 @common.keep_going_option
 @click.option("--csv", "table_format", flag_value="csv", default=None,
               help="Write OUT_DIR/<log>.csv instead of .parquet.")
+@click.option("--speed-estimate", is_flag=True,
+              help="Add vehicle_speed_est and its 1σ vehicle_speed_est_std per log, as tcal decode --speed-estimate "
+                   "(ground speed from accel_x, the wheels and the drive torque, with the log's machine).")
 def batch_decode(**kw: Any) -> int:
     return _run("decode", **kw)
 

@@ -41,13 +41,14 @@ MANIFEST_DIR = ".tcal-batch"
 MANIFEST_FORMAT = 1
 TABLE = "batch.parquet"
 PUSH_TABLE = "pushes.parquet"
-BASE_COLUMNS = ("log", "name", "machine", "status", "error", "duration_s", "outputs")
+BASE_COLUMNS = ("log", "name", "machine", "status", "error", "duration_s", "outputs", "warnings")
 #: headline columns per command (all present in every row of that command's table; NaN / "" when unknown)
 HEADLINE: dict[str, tuple[str, ...]] = {
     "replay": ("n_pushes", "traction_gain", "traction_gain_ci95_low", "traction_gain_ci95_high", "kappa_peak",
                "mu_peak", "kappa_setpoint_final", "baseline_force_N", "predicted_force_N", "median_gain",
                "push_t_start_s", "push_t_end_s", "n_warnings"),
-    "decode": ("frames", "decoded", "unknown_id", "errors", "log_duration_s", "rows", "n_channels"),
+    "decode": ("frames", "decoded", "unknown_id", "errors", "log_duration_s", "rows", "n_channels", "n_warnings",
+               "speed_measured_fraction", "speed_longest_gap_s", "speed_std_max_m_s"),
     "estimate-force": ("n", "push_force_max_N", "rmse_N", "sigma_coverage", "n_warnings"),
     "validate": ("log_duration_s", "fit_pct_mean", "fit_pct_min", "worst_channel", "rmse_vehicle_speed",
                  "n_warnings"),
@@ -494,8 +495,12 @@ def headline(command: str, d: dict[str, Any]) -> dict[str, Any]:
                 "median_gain": _num(median), "push_t_start_s": _num(push.get("t_start_s")),
                 "push_t_end_s": _num(push.get("t_end_s")), "n_warnings": n_warnings}
     if command == "decode":
+        se = d.get("speed_estimate") or {}  # --speed-estimate only (NaN without it)
         return {**{k: _num(d.get(k)) for k in ("frames", "decoded", "unknown_id", "errors", "rows")},
-                "log_duration_s": _num(d.get("duration_s")), "n_channels": float(len(d.get("channels") or []))}
+                "log_duration_s": _num(d.get("duration_s")), "n_channels": float(len(d.get("channels") or [])),
+                "n_warnings": n_warnings, "speed_measured_fraction": _num(se.get("measured_fraction")),
+                "speed_longest_gap_s": _num(se.get("longest_gap_s")),
+                "speed_std_max_m_s": _num(se.get("speed_std_max_m_s"))}
     if command == "estimate-force":
         return {**{k: _num(d.get(k)) for k in ("n", "push_force_max_N", "rmse_N", "sigma_coverage")},
                 "n_warnings": n_warnings}
@@ -520,11 +525,16 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
 
     o = task.options
     if task.command == "decode":
+        window = dict(rate=o.get("rate"), start=o.get("start"), stop=o.get("stop"), tz=o.get("tz"),
+                      fmt=o.get("format"), keep_going=bool(o.get("keep_going")))
+        if o.get("speed_estimate"):  # as `tcal decode --speed-estimate`: the same function, machine and warnings
+            from tcal.estimators.ground_speed import decode_with_speed_estimate
+
+            return decode_with_speed_estimate(task.path, outs["table"], o.get("dbc"), o.get("mapping"),
+                                              machine=o.get("machine"), **window)
         from tcal.toolkit.io.decode import decode_to_file
 
-        return decode_to_file(task.path, outs["table"], o.get("dbc"), o.get("mapping"), rate=o.get("rate"),
-                              start=o.get("start"), stop=o.get("stop"), tz=o.get("tz"), fmt=o.get("format"),
-                              keep_going=bool(o.get("keep_going")))
+        return decode_to_file(task.path, outs["table"], o.get("dbc"), o.get("mapping"), **window)
     if task.command == "estimate-force":
         from tcal.estimators.force import run_estimate_force
 
@@ -594,7 +604,7 @@ def _limit_threads() -> None:
 
 def empty_row(command: str, ref: LogRef | LogTask) -> dict[str, Any]:
     row: dict[str, Any] = {"log": ref.path, "name": ref.name, "machine": "", "status": "failed", "error": "",
-                           "duration_s": 0.0, "outputs": ""}
+                           "duration_s": 0.0, "outputs": "", "warnings": ""}
     for c in HEADLINE[command]:
         row[c] = "" if c in STRING_HEADLINE else float("nan")
     return row
@@ -631,6 +641,7 @@ def run_task(task: LogTask) -> dict[str, Any]:
         row["machine"] = _machine_name(work.path, task.options)
         result = _guarded(work, outs)
         row.update(headline(task.command, result))
+        row["warnings"] = "\n".join(str(w) for w in result.get("warnings") or [])  # one line each, as printed
         if task.command == "replay":
             row["pushes"] = push_rows(result)
         row["status"] = "ok"
@@ -895,7 +906,9 @@ class BatchResult:
         return {"command": self.command, "out_dir": self.out_dir, "table": self.table,
                 "push_table": self.push_table, "logs": len(self.rows), **c, "wall_s": self.wall_s,
                 "workers": self.workers, "executor": self.executor,
-                "failures": [{"log": r["log"], "error": r["error"]} for r in self.rows if r["status"] == "failed"]}
+                "failures": [{"log": r["log"], "error": r["error"]} for r in self.rows if r["status"] == "failed"],
+                "warnings": [{"log": r["log"], "warning": w} for r in self.rows
+                             for w in (r.get("warnings") or "").splitlines()]}
 
 
 def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
