@@ -112,22 +112,52 @@ def _run(command: str, inputs: tuple[str, ...], out_dir: str, workers: int | Non
 
     def on_plan(plan: Any) -> None:
         total = len(plan.tasks) + len(plan.skipped)
+        state["total"] = total
         info(f"{total} logs: {len(plan.skipped)} up to date, {len(plan.tasks)} to run")
+        for i, f in enumerate(plan.ignored):
+            if i == MAX_WARNING_LINES:
+                info(f"left out {len(plan.ignored) - i} more files (--json lists them)")
+                break
+            info(f"left out {f['path']}: {f['reason']}")
         state["bar"] = _progress(total, not as_json)
         state["advance"] = state["bar"].__enter__()
 
     def on_row(row: dict[str, Any]) -> None:
+        state["finished"] = state.get("finished", 0) + 1
         state["advance"](row)
+
+    from tcal.toolkit.outputs import Terminated
 
     try:
         result = run_batch_command(command, inputs, out_dir, options, workers=workers, dask=dask_address,
                                    force=force, suffixes=suffixes or None, on_plan=on_plan, on_row=on_row)
+    except (KeyboardInterrupt, Terminated) as exc:
+        if "total" not in state:
+            raise  # before any log ran: nothing of the batch was written
+        _interrupted(state, out_dir, as_json, 143 if isinstance(exc, Terminated) else 130)
     finally:
         if "bar" in state:
             state["bar"].__exit__(None, None, None)
     d = result.to_dict()
     emit(d, as_json, _human)
     return 1 if d["failed"] else 0
+
+
+def _interrupted(state: dict[str, Any], out_dir: str, as_json: bool, code: int) -> None:
+    """Ctrl-C / SIGTERM mid-batch: the finished logs' outputs and the table are written (execute saw to it);
+    say so, and how to go on, instead of the single commands' "nothing written"."""
+    import json
+
+    done, total = state.get("finished", 0), state["total"]
+    what = "terminated" if code == 143 else "interrupted"
+    msg = (f"{what}: {done} of {total} logs finished (their outputs and {out_dir}/batch.parquet are written, no "
+           "log is half-written); run the same command again to do the rest")
+    if "bar" in state:
+        state.pop("bar").__exit__(None, None, None)
+    info(f"tcal batch: {msg}")
+    if as_json:
+        click.echo(json.dumps({"error": msg, "exit_code": code}, ensure_ascii=False))
+    sys.exit(code)
 
 
 @click.group("batch", help=_BATCH_HELP, context_settings={"help_option_names": ["-h", "--help"]})

@@ -29,6 +29,7 @@ import os
 import statistics
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -105,26 +106,57 @@ def _inside(p: Path, root: Path) -> bool:
         return False
 
 
-def _walk(root: Path, suffixes: Sequence[str], exclude: Path | None) -> Iterator[Path]:
-    """Files under `root` with a known suffix, sorted, skipping hidden entries and the `exclude` subtree."""
-    for dirpath, dirnames, filenames in os.walk(root):
+def _walk(root: Path, suffixes: Sequence[str], exclude: Path | None,
+          ignored: list[dict[str, str]] | None = None) -> Iterator[Path]:
+    """Files under `root` with a known suffix, sorted, skipping hidden entries and the `exclude` subtree.
+
+    Folder links are followed (data on another disk linked into a campaign folder), each real folder once (a link
+    to a parent is no loop). Left out, and listed in `ignored` with the reason: what is not a regular file (a FIFO
+    would block the batch, a dangling link is no log) and a file whose content is not a CAN log of its suffix's
+    kind (`_foreign`: a tyre-test .csv, a notes.txt or a program's .log)."""
+    seen: set[Path] = set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
         d = Path(dirpath)
-        dirnames[:] = sorted(n for n in dirnames if not n.startswith(".")
-                             and not (exclude is not None and (d / n).resolve() == exclude))
+        real = d.resolve()
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
+        dirnames[:] = sorted((n for n in dirnames if not n.startswith(".")
+                              and not (exclude is not None and _inside((d / n).resolve(), exclude))),
+                             key=lambda n: ((d / n).is_symlink(), n))  # real folders first: their names win
         for n in sorted(filenames):
-            if not n.startswith(".") and _has_suffix(n, suffixes) and not _foreign_csv(d / n):
-                yield d / n
+            if n.startswith(".") or not _has_suffix(n, suffixes):
+                continue
+            f = d / n
+            why = _foreign(f)
+            if why:
+                if ignored is not None:
+                    ignored.append({"path": str(f), "reason": why})
+                continue
+            yield f
 
 
-def _foreign_csv(path: Path) -> bool:
-    """A .csv whose header is not the CAN-frame CSV header (a tyre-test table, a signal export): a folder search
-    leaves it out (a file named as an input is still taken as given, and its reader says what is wrong)."""
-    if not path.name.lower().endswith(".csv"):
-        return False
-    from tcal.toolkit.io.readers import csv_header, is_can_csv_header
+def _foreign(path: Path) -> str:
+    """Why a file a folder search found is not a CAN log ("" when it may be one): not a regular file, a .csv whose
+    header is not the CAN-frame CSV header, or a .txt/.log (candump suffixes) that is plain text without a
+    candump line in its first lines. An empty or binary file stays a log (it fails and says why: a logger that
+    wrote nothing, a damaged capture); a file named as an input is always taken as given."""
+    if not path.is_file():
+        return "broken link" if path.is_symlink() and not path.exists() else "not a regular file"
+    low = path.name.lower()
+    if low.endswith(".csv"):
+        from tcal.toolkit.io.readers import csv_header, is_can_csv_header
 
-    head = csv_header(path)
-    return head is not None and not is_can_csv_header(head)
+        head = csv_header(path)
+        return "not a CAN-frame CSV (its header is not the python-can one)" if (
+            head is not None and not is_can_csv_header(head)) else ""
+    if low.endswith((".txt", ".log")):
+        from tcal.toolkit.io.readers import sniff_format
+
+        fmt, what = sniff_format(path)
+        return "plain text, not a candump log" if fmt is None and what == "text" else ""
+    return ""
 
 
 def _glob_root(pattern: str) -> Path:
@@ -178,7 +210,8 @@ def _collect_url(url: str, sfx: Sequence[str]) -> list[LogRef]:
 
 
 def collect_logs(inputs: Sequence[str | os.PathLike[str]], *, out_dir: str | os.PathLike[str] | None = None,
-                 suffixes: Sequence[str] | None = None) -> list[LogRef]:
+                 suffixes: Sequence[str] | None = None, ignored: list[dict[str, str]] | None = None
+                 ) -> list[LogRef]:
     """Expand INPUTS into logs. Files are taken as given; folders are searched recursively for `suffixes`
     (default: every suffix the readers know); globs (`*`, `?`, `[`; `**` recursive) keep their matching
     files. fsspec URLs (`memory://`, `file://`, `s3://` with s3fs, …) work the same way. A folder search
@@ -202,9 +235,14 @@ def collect_logs(inputs: Sequence[str | os.PathLike[str]], *, out_dir: str | os.
             root = p.resolve()
             if out is not None and _inside(root, out):
                 raise TcalError("input folder lies inside OUT_DIR; choose an OUT_DIR outside the inputs", path=p)
-            hits = [LogRef(str(f.resolve()), f.relative_to(p).as_posix()) for f in _walk(p, sfx, out)]
+            left: list[dict[str, str]] = []
+            hits = [LogRef(str(f.resolve()), f.relative_to(p).as_posix()) for f in _walk(p, sfx, out, left)]
             if not hits:
-                raise TcalError(f"no log files ({', '.join(sfx)}) in this folder", path=p)
+                why = f" (left out: {left[0]['path']}: {left[0]['reason']}" + (
+                    f", and {len(left) - 1} more)" if len(left) > 1 else ")") if left else ""
+                raise TcalError(f"no log files ({', '.join(sfx)}) in this folder{why}", path=p)
+            if ignored is not None:
+                ignored.extend(left)
             found.extend(hits)
             continue
         if any(c in text for c in GLOB_CHARS):
@@ -704,6 +742,7 @@ class BatchPlan:
     tasks: list[LogTask] = field(default_factory=list)
     skipped: list[dict[str, Any]] = field(default_factory=list)
     order: list[str] = field(default_factory=list)  # log names in input order (the table's row order)
+    ignored: list[dict[str, str]] = field(default_factory=list)  # files a folder search left out (path, reason)
 
 
 def _load_manifest(path: Path) -> dict[str, Any] | None:
@@ -797,39 +836,102 @@ def default_workers() -> int:
 
 
 def _worker_init() -> None:
+    """A local worker: one thread per library; SIGINT ignored (the parent stops its workers itself, with SIGTERM)
+    and SIGTERM a `Terminated` exception, so a stopped worker removes its temporary files on the way out."""
+    import signal
+
+    from tcal.toolkit.outputs import Terminated
+
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def _terminated(_signum: int, _frame: object) -> None:
+        raise Terminated()
+
+    signal.signal(signal.SIGTERM, _terminated)
+
+
+#: the row error of a log whose local worker process died under it (SIGKILL, the OOM killer, a native crash)
+WORKER_DIED = ("worker failed: its process died while this log ran (killed, e.g. out of memory, or crashed; the "
+               "other logs running then fail with it); the next run retries it")
+
+
+class _WorkerDied(Exception):
+    """The outcome of a task whose worker process died (the pool is restarted for the others)."""
 
 
 class _LocalPool:
-    """concurrent.futures process pool (spawned workers, one numba thread each); 1 worker runs in-process."""
+    """concurrent.futures process pool (spawned workers, one numba thread each); 1 worker runs in-process.
 
-    def __init__(self, workers: int) -> None:
+    At most `workers` tasks are in flight, so when a worker process dies (killed for memory, a crash in native
+    code) the logs that fail with it are exactly the ones running then: they get `WORKER_DIED`, a fresh pool
+    runs the rest. `fn` is the task function (run_task; a test passes its own)."""
+
+    def __init__(self, workers: int, fn: Callable[[Any], Any] | None = None) -> None:
         self.workers = workers
-        self.pool = None
-        if workers > 1:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
+        self.fn = fn or run_task
+        self.pool = self._new_pool() if workers > 1 else None
 
-            self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                            initializer=_worker_init)
+    def _new_pool(self):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_worker_init)
 
     def run(self, tasks: Iterable[LogTask]) -> Iterator[tuple[LogTask, Any]]:
-        tasks = list(tasks)
-        if self.pool is None:
-            for t in tasks:
-                yield t, run_task(t)
-            return
-        from concurrent.futures import as_completed
+        from collections import deque
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
 
-        futs = {self.pool.submit(run_task, t): t for t in tasks}
-        for f in as_completed(futs):
-            yield futs[f], f
+        pending = deque(tasks)
+        if self.pool is None:
+            while pending:
+                t = pending.popleft()
+                yield t, self.fn(t)
+            return
+        running: dict[Any, LogTask] = {}
+        while pending or running:
+            while pending and len(running) < self.workers:
+                t = pending.popleft()
+                running[self.pool.submit(self.fn, t)] = t
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            broken = False
+            for f in done:
+                t = running.pop(f)
+                if isinstance(f.exception(), BrokenProcessPool):
+                    broken = True
+                    yield t, _WorkerDied()
+                else:
+                    yield t, f
+            if broken:  # the dead pool fails every task it still holds: they were running with the dead one
+                for f, t in list(running.items()):
+                    wait([f])
+                    yield t, (f if not isinstance(f.exception(), BrokenProcessPool) else _WorkerDied())
+                running.clear()
+                self.pool.shutdown(wait=True)
+                self.pool = self._new_pool()
 
     def close(self, cancel: bool = False) -> None:
-        if self.pool is not None:
-            self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        """Shut the pool down; `cancel` (an interrupt): stop the running workers with SIGTERM (they remove their
+        temporary files) and wait for them, so no worker outlives the batch."""
+        if self.pool is None:
+            return
+        procs = list(getattr(self.pool, "_processes", {}).values()) if cancel else []
+        if cancel:
+            for p in procs:
+                try:
+                    p.terminate()
+                except (OSError, ValueError):  # already gone
+                    pass
+        self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+        for p in procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout=5)
 
 
 class _DaskPool:
@@ -849,6 +951,7 @@ class _DaskPool:
             except (OSError, TimeoutError, ValueError) as exc:
                 raise TcalError(f"cannot connect to the Dask scheduler at {address} ({exc})") from None
         self.workers = max(1, sum(self.client.nthreads().values()))
+        self.futures: list[Any] = []
 
     def run(self, tasks: Iterable[LogTask]) -> Iterator[tuple[LogTask, Any]]:
         from distributed import as_completed
@@ -858,25 +961,38 @@ class _DaskPool:
             return
         futs = self.client.map(run_task, tasks, pure=False, key=[f"tcal-batch-{i}-{t.name}" for i, t in
                                                                   enumerate(tasks)])
+        self.futures.extend(futs)
         index = {f.key: t for f, t in zip(futs, tasks, strict=True)}
         for f in as_completed(futs):
             yield index[f.key], f
 
     def close(self, cancel: bool = False) -> None:
+        if cancel and self.futures:  # an interrupt: the cluster drops what this batch still had queued
+            try:
+                self.client.cancel(self.futures)
+            except Exception:  # noqa: BLE001 - the scheduler may be gone already
+                pass
         if self.own:
             self.client.close()
 
 
 def _gather(task: LogTask, outcome: Any) -> dict[str, Any]:
-    """A row from a finished task; a worker that died (pool broken, KilledWorker) is a failed row too."""
+    """A row from a finished task; a worker that died (local: `_WorkerDied`; Dask: KilledWorker, a lost
+    scheduler) or was stopped on its own (a SIGTERM to one worker) is a failed row too."""
     if isinstance(outcome, dict):
         return outcome
+    row = empty_row(task.command, task)
+    row["pushes"] = []
+    if isinstance(outcome, _WorkerDied):
+        row["error"] = WORKER_DIED
+        return row
     try:
         return outcome.result()
-    except Exception as exc:  # noqa: BLE001
-        row = empty_row(task.command, task)
-        row["pushes"] = []
-        row["error"] = f"worker failed: {type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc) else ''}"
+    except BaseException as exc:  # noqa: BLE001 - raised in the worker (an interrupt here stops before result())
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        if isinstance(exc, SystemExit):
+            msg = f"the worker was stopped (exit status {exc.code})"
+        row["error"] = f"worker failed: {type(exc).__name__}: {msg}"
         return row
 
 
@@ -892,6 +1008,7 @@ class BatchResult:
     wall_s: float
     workers: int
     executor: str
+    ignored: list[dict[str, str]] = field(default_factory=list)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -908,7 +1025,34 @@ class BatchResult:
                 "workers": self.workers, "executor": self.executor,
                 "failures": [{"log": r["log"], "error": r["error"]} for r in self.rows if r["status"] == "failed"],
                 "warnings": [{"log": r["log"], "warning": w} for r in self.rows
-                             for w in (r.get("warnings") or "").splitlines()]}
+                             for w in (r.get("warnings") or "").splitlines()],
+                "ignored": list(self.ignored)}
+
+
+@contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """In the main thread: SIGTERM raises `Terminated` (exit 143) once, so `execute` stops its workers and writes
+    the table of the logs finished so far; a second SIGTERM while it does so is ignored."""
+    import signal
+    import threading
+
+    from tcal.toolkit.outputs import Terminated
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    hit = []
+
+    def handler(_signum: int, _frame: object) -> None:
+        if not hit:
+            hit.append(True)
+            raise Terminated()
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
@@ -930,21 +1074,22 @@ def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
         if on_row:
             on_row(r)
     cancel = False
-    try:
-        for task, outcome in _pilot_first(pool, plan.tasks):
-            row = _gather(task, outcome)
-            rows[task.name] = row
-            if on_row:
-                on_row(row)
-    except BaseException:
-        cancel = True
-        raise
-    finally:
-        pool.close(cancel=cancel)
-        ordered = [rows[n] for n in plan.order if n in rows]
-        table, push_table = write_tables(plan.command, plan.out_dir, ordered)
+    with _sigterm_raises():  # SIGTERM (a job's time limit, systemd, kill) stops the batch as Ctrl-C does
+        try:
+            for task, outcome in _pilot_first(pool, plan.tasks):
+                row = _gather(task, outcome)
+                rows[task.name] = row
+                if on_row:
+                    on_row(row)
+        except BaseException:
+            cancel = True
+            raise
+        finally:
+            pool.close(cancel=cancel)  # on an interrupt: the workers are stopped and waited for
+            ordered = [rows[n] for n in plan.order if n in rows]
+            table, push_table = write_tables(plan.command, plan.out_dir, ordered)
     return BatchResult(plan.command, plan.out_dir, ordered, table, push_table, time.perf_counter() - t0,
-                       pool.workers, executor)
+                       pool.workers, executor, list(plan.ignored))
 
 
 KERNEL_MODULES = {"replay": ("tcal.toolkit._kernel",), "validate": ("tcal.toolkit._kernel",)}
@@ -1051,10 +1196,12 @@ def run_batch_command(command: str, inputs: Sequence[str | os.PathLike[str]], ou
     check_options(command, options)
     if workers is not None:
         check_workers(workers)
-    logs = collect_logs(inputs, out_dir=out_dir, suffixes=suffixes)
+    ignored: list[dict[str, str]] = []
+    logs = collect_logs(inputs, out_dir=out_dir, suffixes=suffixes, ignored=ignored)
     pool = _DaskPool(dask) if dask is not None and not isinstance(dask, _DaskPool) else dask
     try:
         plan = plan_batch(command, logs, out_dir, options, force=force)
+        plan.ignored = ignored
         if on_plan:
             on_plan(plan)
     except BaseException:

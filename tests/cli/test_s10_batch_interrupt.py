@@ -1,0 +1,81 @@
+"""SIGTERM to `tcal batch` mid-run (session 10, finding 1: a job's time limit, systemd, `kill`): exit 143, the table
+of the logs finished so far is written, no worker process outlives the batch, no temporary file is left, and the
+next run skips the finished logs. Before, the batch died without its table and its spawned workers stayed alive."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
+N_LOGS = 40
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                kids.append(int(d.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_sigterm_mid_batch_writes_the_table_and_stops_the_workers(tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    for i in range(N_LOGS):
+        shutil.copy(SAMPLES / "push_high_mu.blf", src / f"run_{i:02d}.blf")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", "import sys; from tcal.cli.main import main; sys.exit(main())",
+           "batch", "decode", str(src), "-o", str(out), "--workers", "2"]
+    env = dict(os.environ, TCAL_NO_CONFIG="1")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    manifests = out / ".tcal-batch"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (manifests.is_dir() and any(manifests.iterdir())):
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    workers = _children(proc.pid)
+    proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=60)
+        time.sleep(0.5)
+        orphans = [p for p in workers if _alive(p)]
+    finally:  # never leave a process behind, even when this test fails
+        for p in [proc.pid, *workers]:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and "run the same command again" in err
+    assert workers and not orphans
+    table = pd.read_parquet(out / "batch.parquet")
+    done = sorted(p.name for p in manifests.iterdir())
+    assert 0 < len(table) < N_LOGS and set(table["status"]) == {"ok"}
+    assert sorted(f"{n}.json" for n in table["name"]) == done
+    assert not [p for p in out.rglob(".*") if p != manifests]  # no temporary file anywhere
+    for name in table["name"]:
+        assert pd.read_parquet(out / f"{name}.parquet").shape[0] > 0
+    # the next run skips the finished logs and does the rest
+    rerun = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"{len(done)} up to date, {N_LOGS - len(done)} to run" in rerun.stderr
+    assert (pd.read_parquet(out / "batch.parquet")["status"] != "failed").all()
