@@ -934,6 +934,56 @@ class _LocalPool:
                 p.join(timeout=5)
 
 
+#: the tcal folders whose files decide a task's result (code and shipped data: reference machine, DBC, maps)
+FINGERPRINT_PACKAGES = ("toolkit", "estimators", "fit", "replay")
+FINGERPRINT_SUFFIXES = (".py", ".toml", ".dbc", ".json")
+
+
+def code_fingerprint() -> dict[str, str]:
+    """This process's tcal: its version and a SHA-256 over the code and data files that compute a row (run on each
+    Dask worker and compared with the client's: a worker with another tcal would compute with its own code)."""
+    import importlib
+    import importlib.metadata
+
+    h = hashlib.sha256()
+    for pkg in FINGERPRINT_PACKAGES:
+        for root in importlib.import_module(f"tcal.{pkg}").__path__:
+            base = Path(root)
+            for f in sorted(base.rglob("*")):
+                if f.suffix in FINGERPRINT_SUFFIXES and "__pycache__" not in f.parts and f.is_file():
+                    h.update(f"{pkg}/{f.relative_to(base).as_posix()}\0".encode())
+                    h.update(f.read_bytes())
+    try:
+        version = importlib.metadata.version("tcal")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - run from a source tree
+        version = "unknown"
+    return {"version": version, "code": h.hexdigest()}
+
+
+def _client_fingerprint() -> dict[str, str]:
+    return code_fingerprint()
+
+
+def check_dask_workers(client: Any, where: str) -> None:
+    """TcalError (exit 2, before OUT_DIR exists) unless every connected worker runs this tcal: same version and the
+    same code and data files (`code_fingerprint`). A worker that cannot run it at all (no tcal, no numpy…) is
+    named with its error. Workers that join later are not checked."""
+    local = _client_fingerprint()
+    try:
+        remote = client.run(code_fingerprint)
+    except Exception as exc:  # noqa: BLE001 - whatever the worker raised (ModuleNotFoundError, …)
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise TcalError(f"the Dask workers at {where} cannot run tcal ({type(exc).__name__}: {msg}); install this "
+                        "tcal with its dask extra on every worker") from None
+    bad = sorted((w, f) for w, f in remote.items() if f != local)
+    if bad:
+        w, f = bad[0]
+        raise TcalError(f"Dask worker {w} runs another tcal (version {f.get('version')}, code "
+                        f"{str(f.get('code'))[:12]}) than this client (version {local['version']}, code "
+                        f"{local['code'][:12]}); {len(bad)} of {len(remote)} workers differ: install the same tcal "
+                        "on every worker (docs/batch.md)")
+
+
 class _DaskPool:
     """A Dask distributed cluster at `address` (or a given Client): `client.map(run_task, tasks)`."""
 
@@ -950,8 +1000,21 @@ class _DaskPool:
                 self.client, self.own = Client(address, timeout="10s"), True
             except (OSError, TimeoutError, ValueError) as exc:
                 raise TcalError(f"cannot connect to the Dask scheduler at {address} ({exc})") from None
+        try:
+            check_dask_workers(self.client, address if isinstance(address, str) else "the given client")
+        except TcalError:
+            if self.own:
+                self.client.close()
+            raise
         self.workers = max(1, sum(self.client.nthreads().values()))
         self.futures: list[Any] = []
+        # a scheduler that goes away mid-batch fails the rows (`scheduler-connection-lost`); distributed's client
+        # would also log its reconnect attempts as tracebacks on stderr
+        import logging
+
+        self._log = logging.getLogger("distributed.client")
+        self._log_level = self._log.level
+        self._log.setLevel(logging.CRITICAL)
 
     def run(self, tasks: Iterable[LogTask]) -> Iterator[tuple[LogTask, Any]]:
         from distributed import as_completed
@@ -974,6 +1037,7 @@ class _DaskPool:
                 pass
         if self.own:
             self.client.close()
+        self._log.setLevel(self._log_level)
 
 
 def _gather(task: LogTask, outcome: Any) -> dict[str, Any]:
@@ -992,6 +1056,10 @@ def _gather(task: LogTask, outcome: Any) -> dict[str, Any]:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         if isinstance(exc, SystemExit):
             msg = f"the worker was stopped (exit status {exc.code})"
+        if "scheduler-connection-lost" in msg or type(exc).__name__ == "CommClosedError":
+            row["error"] = ("worker failed: the connection to the Dask scheduler was lost before this log finished; "
+                            "the next run retries it")
+            return row
         row["error"] = f"worker failed: {type(exc).__name__}: {msg}"
         return row
 
