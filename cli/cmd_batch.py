@@ -108,12 +108,21 @@ def _run(command: str, inputs: tuple[str, ...], out_dir: str, workers: int | Non
 
     if workers is not None and dask_address is not None:
         raise click.UsageError("--workers is for the local pool; a Dask cluster has its own workers")
+    from tcal.replay.batch import default_workers
+
+    cores = default_workers()
+    if workers is not None and workers > cores:
+        info(f"note: --workers {workers} is more than the {cores} cores this process may use: the extra workers "
+             "make no log faster and each costs its start-up and memory (≈ 0.4–1 GB for hour-long logs)")
     state: dict[str, Any] = {}
 
     def on_plan(plan: Any) -> None:
         total = len(plan.tasks) + len(plan.skipped)
         state["total"] = total
         info(f"{total} logs: {len(plan.skipped)} up to date, {len(plan.tasks)} to run")
+        if plan.other_tcal:
+            info(f"note: {len(plan.other_tcal)} of the up-to-date logs (e.g. {plan.other_tcal[0]}) were made by "
+                 "another tcal (version or code): they are skipped as before; --force redoes them with this one")
         for i, f in enumerate(plan.ignored):
             if i == MAX_WARNING_LINES:
                 info(f"left out {len(plan.ignored) - i} more files (--json lists them)")

@@ -686,7 +686,8 @@ def run_task(task: LogTask) -> dict[str, Any]:
         row["outputs"] = ";".join(os.path.relpath(p, task.out_dir) for p in outs.values())
         row["duration_s"] = time.perf_counter() - t0
         manifest = {"format": MANIFEST_FORMAT, "command": task.command, "key": task.key, "sha256": digest,
-                    **stamp, "outputs": [str(p) for p in outs.values()], "row": {k: v for k, v in row.items()}}
+                    **stamp, "tcal": _cached_fingerprint(), "outputs": [str(p) for p in outs.values()],
+                    "row": {k: v for k, v in row.items()}}
         mp = manifest_path(task.out_dir, task.name)
         mp.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomic(mp, to_json(manifest) + "\n")
@@ -743,6 +744,7 @@ class BatchPlan:
     skipped: list[dict[str, Any]] = field(default_factory=list)
     order: list[str] = field(default_factory=list)  # log names in input order (the table's row order)
     ignored: list[dict[str, str]] = field(default_factory=list)  # files a folder search left out (path, reason)
+    other_tcal: list[str] = field(default_factory=list)  # skipped logs whose outputs another tcal made
 
 
 def _load_manifest(path: Path) -> dict[str, Any] | None:
@@ -812,6 +814,8 @@ def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[
                 if row[c] is None:
                     row[c] = "" if c in STRING_HEADLINE else float("nan")
             plan.skipped.append(row)
+            if m.get("tcal") != _cached_fingerprint():
+                plan.other_tcal.append(ref.name)
         else:
             plan.tasks.append(LogTask(command, ref.path, ref.name, plan.out_dir, opts, key))
     return plan
@@ -958,6 +962,16 @@ def code_fingerprint() -> dict[str, str]:
     except importlib.metadata.PackageNotFoundError:  # pragma: no cover - run from a source tree
         version = "unknown"
     return {"version": version, "code": h.hexdigest()}
+
+
+_FINGERPRINT: list[dict[str, str]] = []
+
+
+def _cached_fingerprint() -> dict[str, str]:
+    """`code_fingerprint` once per process (a manifest records the tcal that made the outputs)."""
+    if not _FINGERPRINT:
+        _FINGERPRINT.append(code_fingerprint())
+    return _FINGERPRINT[0]
 
 
 def _client_fingerprint() -> dict[str, str]:

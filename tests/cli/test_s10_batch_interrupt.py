@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
 N_LOGS = 40
@@ -39,7 +40,9 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def test_sigterm_mid_batch_writes_the_table_and_stops_the_workers(tmp_path):
+@pytest.mark.parametrize("how", ["sigterm-main", "sigint-group"])
+def test_an_interrupt_mid_batch_writes_the_table_and_stops_the_workers(tmp_path, how):
+    """SIGTERM to the batch process (a job's time limit); SIGINT to its process group (Ctrl-C in a terminal)."""
     src = tmp_path / "in"
     src.mkdir()
     for i in range(N_LOGS):
@@ -48,14 +51,18 @@ def test_sigterm_mid_batch_writes_the_table_and_stops_the_workers(tmp_path):
     cmd = [sys.executable, "-c", "import sys; from tcal.cli.main import main; sys.exit(main())",
            "batch", "decode", str(src), "-o", str(out), "--workers", "2"]
     env = dict(os.environ, TCAL_NO_CONFIG="1")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
     manifests = out / ".tcal-batch"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (manifests.is_dir() and any(manifests.iterdir())):
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.02)
     workers = _children(proc.pid)
-    proc.send_signal(signal.SIGTERM)
+    if how == "sigterm-main":
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(proc.pid, signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=60)
         time.sleep(0.5)
@@ -64,7 +71,7 @@ def test_sigterm_mid_batch_writes_the_table_and_stops_the_workers(tmp_path):
         for p in [proc.pid, *workers]:
             if _alive(p):
                 os.kill(p, signal.SIGKILL)
-    assert proc.returncode == 143, err
+    assert proc.returncode == (143 if how == "sigterm-main" else 130), err
     assert "Traceback" not in err and "run the same command again" in err
     assert workers and not orphans
     table = pd.read_parquet(out / "batch.parquet")

@@ -75,3 +75,21 @@ def test_speed_estimate_is_part_of_the_options_key(tmp_path, capsys, monkeypatch
     assert "vehicle_speed_est" in pd.read_parquet(out / "run.blf.parquet")
     assert run_cli([*base, "--speed-estimate"], capsys)[0] == 0
     assert pd.read_parquet(out / "batch.parquet").iloc[0]["status"] == "skipped"
+
+
+def test_more_workers_than_cores_is_noted(tmp_path, capsys, monkeypatch):
+    """--workers above the cores (finding 8): said on stderr (each worker is a process with its own memory)."""
+    import os
+
+    monkeypatch.setenv("TCAL_NO_CONFIG", "1")
+    root = tmp_path / "in"
+    root.mkdir()
+    shutil.copy(SAMPLES / "push_high_mu.blf", root / "run.blf")
+    cores = len(os.sched_getaffinity(0))
+    code, _, err = run_cli(["batch", "decode", str(root), "-o", str(tmp_path / "out"), "--workers", str(cores + 7)],
+                           capsys)
+    assert code == 0, err
+    assert f"--workers {cores + 7} is more than the {cores} cores" in err
+    code, _, err = run_cli(["batch", "decode", str(root), "-o", str(tmp_path / "out"), "--workers", str(cores)],
+                           capsys)
+    assert code == 0 and "more than the" not in err
