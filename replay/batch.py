@@ -669,7 +669,14 @@ def run_task(task: LogTask) -> dict[str, Any]:
             stamp = url_stamp(task.path)
             work = replace(task, path=str(local / Path(task.name).name))
         else:
-            st = os.stat(task.path)
+            try:
+                st = os.stat(task.path)
+            except FileNotFoundError:
+                import socket
+
+                raise TcalError(f"no such file on {socket.gethostname()}, the host that ran this log (deleted since "
+                                "the batch started? on a cluster every worker must see the inputs at the same path)",
+                                path=task.path) from None
             stamp = {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
             work = task
         digest = file_digest(work.path)
@@ -978,6 +985,30 @@ def _client_fingerprint() -> dict[str, str]:
     return code_fingerprint()
 
 
+def missing_paths(paths: Sequence[str]) -> list[str]:
+    """The paths this process cannot see (run on each Dask worker)."""
+    return [p for p in paths if not os.path.exists(p)]
+
+
+def check_dask_visibility(client: Any, paths: Sequence[str]) -> None:
+    """TcalError unless every connected worker sees `paths` (a log, OUT_DIR or the folder it goes in): tasks carry
+    paths, not data, so a worker without the shared filesystem would fail every log."""
+    if not paths:
+        return
+    try:
+        seen = client.run(missing_paths, list(paths))
+    except Exception as exc:  # noqa: BLE001 - a worker that cannot run this tcal's function
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise TcalError(f"the Dask workers cannot run this tcal ({type(exc).__name__}: {msg}); install the same tcal "
+                        "on every worker and restart them") from None
+    missing = {w: m for w, m in seen.items() if m}
+    if missing:
+        w, m = sorted(missing.items())[0]
+        raise TcalError(f"Dask worker {w} does not see {m[0]} ({len(missing)} of {len(client.nthreads())} workers "
+                        "miss paths): the inputs, the option files and OUT_DIR must be on a filesystem every worker "
+                        "mounts at the same path (docs/batch.md)")
+
+
 def check_dask_workers(client: Any, where: str) -> None:
     """TcalError (exit 2, before OUT_DIR exists) unless every connected worker runs this tcal: same version and the
     same code and data files (`code_fingerprint`). A worker that cannot run it at all (no tcal, no numpy…) is
@@ -1282,6 +1313,12 @@ def run_batch_command(command: str, inputs: Sequence[str | os.PathLike[str]], ou
     logs = collect_logs(inputs, out_dir=out_dir, suffixes=suffixes, ignored=ignored)
     pool = _DaskPool(dask) if dask is not None and not isinstance(dask, _DaskPool) else dask
     try:
+        if pool is not None:  # a log and where OUT_DIR goes must be visible on every worker (before OUT_DIR exists)
+            local = [r.path for r in logs if not is_url(r.path)][:1]
+            anchor = Path(out_dir).resolve()
+            while not anchor.exists() and anchor != anchor.parent:
+                anchor = anchor.parent
+            check_dask_visibility(pool.client, [*local, str(anchor)])
         plan = plan_batch(command, logs, out_dir, options, force=force)
         plan.ignored = ignored
         if on_plan:

@@ -93,3 +93,18 @@ def test_a_scheduler_that_goes_away_fails_the_rest_in_one_line_each(tmp_path):
     assert len(lost) and lost["error"].str.contains("connection to the Dask scheduler was lost").all()
     assert (rows["status"].isin(["ok", "failed"])).all()
     assert "Traceback" not in err
+
+
+def test_workers_that_do_not_see_the_files_are_refused(tmp_path, capsys, monkeypatch):
+    """Tasks carry paths: a worker without the shared filesystem failed every log with `internal error:
+    FileNotFoundError`. Now the batch is refused up front naming the worker and the path (the workers see what the
+    client sees here, so the client is made to ask about a path nobody has), and a log that vanished says where."""
+    src = _logs(tmp_path / "in", 1)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as c:
+        with distributed.Client(c.scheduler_address) as client:
+            batch.check_dask_visibility(client, [str(src / "run_00.blf"), str(tmp_path)])  # seen: no error
+            with pytest.raises(batch.TcalError, match="does not see .*nowhere.blf .*1 of 1 workers"):
+                batch.check_dask_visibility(client, [str(tmp_path / "nowhere.blf")])
+    task = batch.LogTask("decode", str(tmp_path / "gone.blf"), "gone.blf", str(tmp_path / "out"), {}, "k")
+    row = batch.run_task(task)
+    assert row["status"] == "failed" and "no such file on" in row["error"] and "internal error" not in row["error"]
