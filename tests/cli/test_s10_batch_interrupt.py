@@ -76,11 +76,13 @@ def test_an_interrupt_mid_batch_writes_the_table_and_stops_the_workers(tmp_path,
     assert workers and not orphans
     table = pd.read_parquet(out / "batch.parquet")
     done = sorted(p.name for p in manifests.iterdir())
-    assert 0 < len(table) < N_LOGS and set(table["status"]) == {"ok"}
-    assert sorted(f"{n}.json" for n in table["name"]) == done
+    # the table has the logs whose rows reached the parent; a worker may have finished one more (its outputs and
+    # manifest are complete) just before the signal: that log is skipped by the next run
+    assert 0 < len(done) < N_LOGS and len(table) <= len(done) and set(table["status"]) <= {"ok"}
+    assert {f"{n}.json" for n in table["name"]} <= set(done)
     assert not [p for p in out.rglob(".*") if p != manifests]  # no temporary file anywhere
-    for name in table["name"]:
-        assert pd.read_parquet(out / f"{name}.parquet").shape[0] > 0
+    for name in done:
+        assert pd.read_parquet(out / f"{name.removesuffix('.json')}.parquet").shape[0] > 0
     # the next run skips the finished logs and does the rest
     rerun = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
