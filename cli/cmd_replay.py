@@ -55,6 +55,8 @@ def _human(d: dict) -> str:
                         f"{p['traction_gain']:+.1%} ({lo_p:+.1%} … {hi_p:+.1%})  κ* {k['kappa_peak']:.3f}  "
                         f"κ̂ final {p['kappa_setpoint_final']:.3f}" + (f"  [{len(p['warnings'])} warning(s)]"
                                                                       if p["warnings"] else ""))
+    for sk in d.get("skipped_pushes", []):
+        rows.append(f"  push {sk['index']}: {sk['t_start_s']:7.2f} – {sk['t_end_s']:7.2f} s  skipped (see warnings)")
     return "\n".join(rows)  # notes and warnings go to stderr (`replay`, docs/cli.md)
 
 

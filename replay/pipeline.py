@@ -181,6 +181,44 @@ def machine_mismatch(torque: np.ndarray, machine: MachineParams, surface: MagicF
     return out
 
 
+class PushSkipped(TcalError):
+    """One push of a log that replay can say nothing about (too short in the tractive force, already under way
+    when the log starts, not pushing over its last second): the other pushes are still replayed."""
+
+
+def torque_scale_fault(torque: np.ndarray, machine: MachineParams) -> str | None:
+    """Why the push cannot be found in the tractive force when the logged drive torque is not on the machine
+    file's scale: its 99th percentile of |T| beyond TORQUE_OVER_STALL_MAX × or below TORQUE_UNDER_STALL_MIN × the
+    file's stall torque (the wheel side of the fused ΣF_x, R_diff T_E / r_d, is then off by that factor). None when
+    the torque is on scale."""
+    tq = np.abs(torque[np.isfinite(torque)])
+    stall = machine.drive.stall_torque
+    if not tq.size or stall <= 0:
+        return None
+    peak = float(np.percentile(tq, 99))
+    if TORQUE_UNDER_STALL_MIN * stall <= peak <= TORQUE_OVER_STALL_MAX * stall:
+        return None
+    return (f"the log's drive torque reaches {peak:.4g} N·m, {peak / stall:.3g} × the machine file's stall torque "
+            f"([drive] stall_torque {stall:.4g} N·m, machine {machine.name!r}), so the wheels' torque balance "
+            f"R_diff T_E / r_d is off by that factor — check drive_torque's unit and scale in the map/DBC (N·m vs "
+            "kN·m, the DBC factor) or pass this log's machine file (--machine)")
+
+
+RANGE_WARNING = "leaves the calibrated range"  # estimators.force.range_warnings' messages
+
+
+def push_range_warnings(sig: Any, cal: Any, t: np.ndarray, t0: float, t1: float) -> list[str]:
+    """The force calibration's range warnings (`estimators.force.range_warnings`) over the rows the push is
+    replayed on, t0 … t1, not over the whole crop: in a V-cycle the crop's lead-in holds the previous back-off,
+    where the boom is raised to dump far outside any push posture, which says nothing about this push's force."""
+    from tcal.estimators.force import range_warnings
+    from tcal.estimators.force_cal import PRESSURES
+
+    rows = (t >= t0) & (t <= t1)
+    chans = {c: sig[c].to_numpy(float)[rows] for c in (*PRESSURES, "boom_angle", "bucket_angle")}
+    return range_warnings(cal, chans, cal.implement) if rows.any() else []
+
+
 def identify_surface(kappa: np.ndarray, mu: np.ndarray, *, rng: np.random.Generator, label: str,
                      n_draws: int = N_DRAWS) -> SurfaceEstimate:
     """Fit eq. 10 to (κ, μ) samples of the push; draws from the covariance, inflated for correlated residuals."""
@@ -320,6 +358,7 @@ class ReplayReport:
     es_active_fraction: float | None = None  # share of the replayed push during which κ̂ was updating
     es_settled: bool | None = None  # κ̂ stayed within ES_SETTLE_BAND over the end of the push
     feedback: str = "estimated"  # what the replayed ES maximised (control.FEEDBACKS): ΣF_x or an estimate of it
+    skipped: list[dict[str, Any]] = field(default_factory=list)  # pushes found but not replayable (PushSkipped)
 
     def push_dict(self) -> dict[str, Any]:
         """The contract's per-push object (`pushes` list)."""
@@ -336,7 +375,7 @@ class ReplayReport:
         """`n_pushes`, `median_gain`, `gain_range` over the replayed pushes (and which one heads the report)."""
         g = [p.traction_gain for p in (self.pushes or [self])]
         return {"n_pushes": len(g), "median_gain": float(np.median(g)), "gain_range": [float(min(g)), float(max(g))],
-                "headline_push": self.index}
+                "headline_push": self.index, "n_skipped": len(self.skipped)}
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -368,8 +407,9 @@ class ReplayReport:
             "uncertainty_budget": self.uncertainty_budget,
             "wheel": None if self.wheel is None else self.wheel.to_dict(),
             "pushes": [p.push_dict() for p in (self.pushes or [self])],
+            "skipped_pushes": self.skipped,
             "summary": self.summary(),
-            "warnings": self.warnings,
+            "warnings": [f"skipped: {sk['reason']}" for sk in self.skipped] + self.warnings,
             "notes": self.notes,
             "ground_speed": self.ground_speed,
         }
@@ -379,7 +419,7 @@ class ReplayReport:
         ΣF_x; the paper's figs. 10–12) to a .png, .pdf or .html, written atomically."""
         from .report_plot import pages_from_report, write_report
 
-        write_report(path, pages_from_report(self))
+        write_report(path, pages_from_report(self), skipped=self.skipped)
 
 
 def fit_metrics(y: np.ndarray, yhat: np.ndarray, t: np.ndarray) -> dict[str, float]:
@@ -754,10 +794,22 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     def push_step(x: float) -> None:
         step(x * share)
 
-    reports = [replay_push(full, c, k, len(coarse), machine=machine, cal=cal_obj, source=src, tire=tire,
-                           setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params, progress=push_step,
-                           controller=controller, feedback=feedback, tire_surface=surface)
-               for k, c in chosen]
+    reports, skipped, first_skip = [], [], None
+    for k, c in chosen:
+        try:
+            reports.append(replay_push(full, c, k, len(coarse), machine=machine, cal=cal_obj, source=src, tire=tire,
+                                       setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params,
+                                       progress=push_step, controller=controller, feedback=feedback,
+                                       tire_surface=surface))
+        except PushSkipped as exc:  # `--push N` of such a push, or a log of only such pushes, is refused below
+            if push_index is not None:
+                raise
+            first_skip = first_skip or exc
+            why = str(exc).split(": ", 1)[1] if str(exc).startswith(src) else str(exc)
+            skipped.append({"index": k, "t_start_s": c.t_start, "t_end_s": c.t_end, "reason": why})
+            push_step(3)
+    if not reports:
+        raise first_skip
     if controller is None and es_params is None:  # the ES defaults: say if they were not tuned on such a machine
         from tcal.toolkit.es_tune import es_defaults_notice
 
@@ -765,6 +817,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
         for r in reports if notice else ():
             r.warnings.append(notice)
     head = max(reports, key=lambda r: r.baseline_force_N)
+    head.skipped = skipped
     if builtin_machine:
         head.notes.insert(0, f"machine: the built-in {machine.chassis.mass / 1000:.1f} t reference machine (no "
                           "--machine, no tcal.toml naming one, no reference_machine.toml next to the log)")
@@ -800,7 +853,9 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
                accel=sig["accel_x"].to_numpy(float) if "accel_x" in sig else None,
                push_force=est.push_force, push_force_std=est.push_force_std, source=src,
                engine=sig["engine_speed"].to_numpy(float), f_v=f_v, lever=lever)
-    warnings = plausibility(machine) + list(est.warnings)  # a machine file unlike a wheel loader, first
+    # a machine file unlike a wheel loader first; the calibrated-range warnings follow once the push is known
+    warnings = plausibility(machine) + [w for w in est.warnings if RANGE_WARNING not in w]
+    n_first = len(warnings)
     notes: list[str] = []
     speed = ground_speed(sig, log.omega, log.accel, log.torque, log.brake, est, machine)
     log.v_x = speed.speed
@@ -808,8 +863,24 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         notes.append(f"no radar: ground speed estimated from a_x and the wheels (Kalman filter; "
                      f"1σ up to {speed.std.max():.3f} m/s), the interval includes it")
     omega, v_x, torque, brake, meas_t = log.omega, log.v_x, log.torque, log.brake, t
-    base = _identify(log, machine, None, (coarse.t_start, coarse.t_end), fit=False)
+    where = f"push {index} ({coarse.t_start:.2f}–{coarse.t_end:.2f} s)"
+    try:
+        base = _identify(log, machine, None, (coarse.t_start, coarse.t_end), fit=False)
+    except TcalError as exc:  # no push in the tractive force: a torque on another scale says why, for every push
+        fault = torque_scale_fault(log.torque, machine)
+        if fault is not None:
+            raise TcalError(f"{where}: no push phase in the tractive force: {fault}", path=src) from None
+        why = str(exc).split("no push phase: ", 1)[-1]
+        raise PushSkipped(f"{where}: the cylinder pressures show a push, but the tractive force against the pile does "
+                          f"not ({why}): too short to replay", path=src) from None
     push = replace(base.push, n_pushes=n_pushes)
+    t_log0, t_log1 = float(full["time"].iloc[0]), float(full["time"].iloc[-1])
+    t_contact = _contact_time(t, base.f_pile, push)
+    if t_contact - t_log0 < LEAD_IN_S:
+        raise PushSkipped(f"{where}: already under way when the log starts (pile contact at {t_contact:.2f} s, "
+                          f"{t_contact - t_log0:.2f} s after the first sample; the replay starts from the log's state "
+                          f"{LEAD_IN_S:g} s before contact): nothing to replay it from", path=src)
+    warnings[n_first:n_first] = push_range_warnings(sig, cal, t, t_contact - LEAD_IN_S, push.t_end)
     sl = slice(push.i_start, push.i_end + 1)
     rng = np.random.default_rng(seed)
     wheel = None
@@ -845,6 +916,9 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
                         "torque a converter delivers when the wheels are braked (gain understated)")
     if not pile.identified:
         warnings.append(f"pile force does not follow eq. 5 (R² {pile.r2:.2f}); using the machine file's pile")
+    if push.t_end >= t_log1 - 2.0 / DECODE_RATE_HZ:
+        notes.append(f"push {index} runs to the end of the log ({t_log1:.2f} s): its baseline and prediction are "
+                        "the log's last second, not the end of the push")
     if push.duration < 4.0:
         warnings.append(f"push lasts {push.duration:.1f} s: extremum seeking needs ≈ 3–5 s to converge")
     # the same push replayed with each uncertain machine parameter at ±1σ (the surface refitted from the log)
@@ -932,7 +1006,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     win_sim = (sim_t >= t[push.i_end] - WINDOW_S - 1e-9) & (sim_t <= t[push.i_end] + 1e-9)
     baseline = float(meas.fx_total[win_log].mean())
     if baseline <= 0:
-        raise TcalError(f"push {index}: the logged tractive force over the last second is {baseline:.0f} N; no gain "
+        raise PushSkipped(f"push {index}: the logged tractive force over the last second is {baseline:.0f} N; no gain "
                         "can be predicted from a push that does not push", path=src)
     baseline_std = float(np.sqrt(np.mean(est.push_force_std[win_log] ** 2)))
     fx = closed.total_fx()
@@ -1023,7 +1097,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         traction_gain_ci95=ci, kappa_setpoint_final=float(k_hat[-1]), surface=surface, push=push,
         open_loop=ol, drive=drive, pile=pile, setpoint_path=path, es_mode=es_mode, setpoint0=setpoint0,
         baseline_std_N=baseline_std, warnings=warnings, notes=notes, index=index,
-        t_contact=_contact_time(t, base.f_pile, push), uncertainty_budget=budget, wheel=wheel,
+        t_contact=t_contact, uncertainty_budget=budget, wheel=wheel,
         ground_speed=speed.to_dict(),
         es_active_fraction=es_diag["active_fraction"], es_settled=es_diag["settled"], feedback=feedback)
     report.recording = _recording(meas_t, omega, v_x, meas, brake, est.push_force, sim_t, closed, m_sim)

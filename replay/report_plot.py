@@ -138,10 +138,18 @@ def _draw_page(axes: list[Any], page: ReportPage) -> None:
             ax.legend(fontsize=6, ncol=3 if len(handles) > 5 else 2, loc="best", framealpha=0.8)
 
 
+def _push_number(page: ReportPage, k: int, n: int) -> tuple[int, int]:
+    """(the push's own number in the log, the log's pushes): what the JSON's `pushes[].index` says, not the page's
+    place (pages skip the pushes `--push` left out or replay skipped)."""
+    push = page.summary.get("push", {})
+    return int(push.get("index") or k + 1), int(push.get("pushes_in_log") or n)
+
+
 def _page_title(page: ReportPage, k: int, n: int) -> str:
     s = page.summary
     lo, hi = s.get("traction_gain_ci95") or (float("nan"), float("nan"))
-    head = f"push {k + 1} of {n}: " if n > 1 else ""
+    num, of = _push_number(page, k, n)
+    head = f"push {num} of {of}: " if of > 1 else ""
     return (f"{head}{Path(str(s.get('log', ''))).name}  {s['push']['t_start_s']:.2f}–{s['push']['t_end_s']:.2f} s   "
             f"gain {s['traction_gain']:+.1%} (95 % {lo:+.1%} … {hi:+.1%})   κ_final {s['kappa_setpoint_final']:.3f}")
 
@@ -186,7 +194,7 @@ def _table_rows(s: dict[str, Any]) -> list[tuple[str, str]]:
     return rows
 
 
-def _html(pages: list[ReportPage]) -> str:
+def _html(pages: list[ReportPage], skipped: list[dict[str, Any]] | None = None) -> str:
     parts = ["<!doctype html><html><head><meta charset='utf-8'><title>tcal replay report</title>",
              "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
              "td{padding:2px 10px;border-bottom:1px solid #ddd}img{max-width:100%}</style></head><body>",
@@ -204,11 +212,15 @@ def _html(pages: list[ReportPage]) -> str:
                 parts.append(f"<h3>{kind}</h3><ul>" + "".join(f"<li>{html.escape(str(x))}</li>" for x in s[kind])
                              + "</ul>")
         parts.append("</section>")
+    if skipped:
+        parts.append("<section class='skipped'><h2>skipped pushes</h2><ul>" + "".join(
+            f"<li>{html.escape(str(sk['reason']))}</li>" for sk in skipped) + "</ul></section>")
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
-def write_report(path: str | os.PathLike[str], pages: list[ReportPage], *, dpi: int = 110) -> Path:
+def write_report(path: str | os.PathLike[str], pages: list[ReportPage], *, dpi: int = 110,
+                 skipped: list[dict[str, Any]] | None = None) -> Path:
     """Write the report atomically as PNG, PDF (one page per push) or HTML, by suffix; returns the path."""
     from tcal.toolkit.atomic import atomic_path
     from tcal.toolkit.outputs import check_output
@@ -226,8 +238,9 @@ def write_report(path: str | os.PathLike[str], pages: list[ReportPage], *, dpi: 
             with PdfPages(tmp) as pdf:
                 for k, page in enumerate(pages):
                     fig = report_figure([page])
-                    fig.suptitle(f"push {k + 1} of {len(pages)}", fontsize=8)
+                    num, of = _push_number(page, k, len(pages))
+                    fig.suptitle(f"push {num} of {of}", fontsize=8)
                     pdf.savefig(fig)
         else:
-            Path(tmp).write_text(_html(pages), encoding="utf-8")
+            Path(tmp).write_text(_html(pages, skipped), encoding="utf-8")
     return p

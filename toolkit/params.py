@@ -198,6 +198,10 @@ def validate(m: MachineParams) -> None:
             _check_value(section, f, getattr(sec, f.name))
     if m.chassis.wheelbase <= 0:
         raise TcalError("[chassis] cg_to_front + cg_to_rear (wheelbase l1 + l2) must be > 0")
+    if not m.chassis.rated_load > 0:  # 0 would switch the payload checks off (synth --payload, plausibility)
+        raise TcalError(f"[chassis] rated_load = {m.chassis.rated_load:g} kg is no rated load (a loader rated to carry "
+                        "nothing): state the machine's rated operating load in kg, or leave the key out for half its "
+                        "static tipping load at the push posture (ISO 14397-1)")
     for (section, key), (lo, hi, unit) in PHYSICAL_RANGES.items():
         v = float(getattr(getattr(m, section), key))
         if not lo <= v <= hi:

@@ -529,9 +529,11 @@ CYCLE_PUSH_S = 8.0  # each push (approach from 0.95 m before the pile at 1 m/s, 
 CYCLE_BACKOFF_S = 6.0  # between pushes: wheels stop, reverse 2 m, stop, creep up to the approach speed
 
 
-def _backoff(machine: MachineParams, t: np.ndarray, end: dict[str, float], v_next: float) -> dict[str, np.ndarray]:
+def _backoff(machine: MachineParams, t: np.ndarray, end: dict[str, float], v_next: float,
+             reverse: bool = True) -> dict[str, np.ndarray]:
     """Vehicle channels of a back-off between pushes (no pile): the operator leaves the pedal and brakes the
-    spinning wheels to rest within 0.6 s, reverses 2 m, stops, then creeps forward to the next approach speed.
+    spinning wheels to rest within 0.6 s, reverses 2 m (`reverse`; else stays), stops, then creeps forward to the
+    next approach speed.
 
     Kinematic, but consistent with eqs. 1–2 summed over the wheels: the drive torque and the foot brake are
     what make R_diff T_E − I_w Σω̇ − ΣT_B = r_d (m a_x + F_roll), so no tractive force appears that the
@@ -545,7 +547,8 @@ def _backoff(machine: MachineParams, t: np.ndarray, end: dict[str, float], v_nex
     T = t[-1] - t[0]
     v = np.zeros_like(t)
     rev = (tau > 0.8) & (tau < 3.8)
-    v[rev] = -1.33 * np.sin(np.pi * (tau[rev] - 0.8) / 3.0) ** 2  # 2 m back
+    if reverse:
+        v[rev] = -1.33 * np.sin(np.pi * (tau[rev] - 0.8) / 3.0) ** 2  # 2 m back
     fwd = tau >= T - 1.5
     v[fwd] = v_next * smoothstep((tau[fwd] - (T - 1.5)) / 1.5)
     a = np.gradient(v, t)
@@ -566,6 +569,62 @@ def _backoff(machine: MachineParams, t: np.ndarray, end: dict[str, float], v_nex
     return cols
 
 
+@dataclass(frozen=True)
+class CyclePush:
+    """One push of a synthetic loading cycle (`cycle_signals`) and the back-off after it.
+
+    push_s: the push run from its approach (the machine `pile_x` m before the pile at `v0` m/s) to its end;
+    backoff_s: what follows it (ignored after the last push): brake to rest, reverse 2 m (`reverse`), stand, creep
+    to the next approach — a longer back-off is idle time at standstill; `dump`: the fill stays in the bucket while
+    reversing, the boom lifts to dump height and the bucket empties, as in a V- or Y-cycle (else the bucket is
+    emptied as the back-off starts).
+    """
+
+    surface: MagicFormula
+    push_s: float = CYCLE_PUSH_S
+    options: PushOptions = PushOptions()
+    v0: float = 1.0
+    pile_x: float = 0.95
+    backoff_s: float = CYCLE_BACKOFF_S
+    reverse: bool = True
+    dump: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.push_s) and self.push_s > 0):
+            raise TcalError(f"a cycle push must last a finite time > 0 s, got {self.push_s}")
+        if self.dump and self.backoff_s < 6.0:
+            raise TcalError(f"a back-off that dumps the bucket needs at least 6 s, got {self.backoff_s}")
+        if not self.backoff_s >= 1.6:
+            raise TcalError(f"a back-off needs at least 1.6 s (braking to rest, creeping up), got {self.backoff_s}")
+
+
+DUMP_BOOM_RISE = 0.9  # rad the boom lifts above its push posture to dump (a loader's dump height)
+DUMP_BUCKET_TILT = -0.9  # rad the bucket tips out at dump height
+
+
+def _backoff_implement(t: np.ndarray, end: dict[str, float], home: tuple[float, float], f_v_end: float,
+                       dump: bool) -> dict[str, np.ndarray]:
+    """True loads and angles over a back-off: back to the push posture `home` (boom, bucket) within 2 s with the
+    bucket empty; or (`dump`) the fill `f_v_end` (N) carried while the boom lifts to dump height, emptied there,
+    and the boom lowered back to `home` by the end."""
+    tb = t - t[0]
+    zero = np.zeros_like(t)
+    if not dump:
+        x = smoothstep(tb / 2.0)
+        return {"push_force": zero, "vertical_load": zero,
+                "boom_angle": end["boom_angle"] * (1 - x) + home[0] * x,
+                "bucket_angle": end["bucket_angle"] * (1 - x) + home[1] * x}
+    T = tb[-1]
+    up = smoothstep((tb - 0.5) / 2.5)  # lift while reversing
+    tip = smoothstep((tb - 3.2) / 0.8)  # dump
+    down = smoothstep((tb - 4.2) / max(T - 5.8, 0.2))  # lower to the push posture before creeping in
+    boom = end["boom_angle"] + (home[0] + DUMP_BOOM_RISE - end["boom_angle"]) * up - DUMP_BOOM_RISE * down
+    boom = np.where(tb >= 4.2, home[0] + DUMP_BOOM_RISE * (1 - down), boom)
+    bucket = end["bucket_angle"] + (DUMP_BUCKET_TILT - end["bucket_angle"]) * tip
+    bucket = np.where(tb >= 4.2, DUMP_BUCKET_TILT + (home[1] - DUMP_BUCKET_TILT) * down, bucket)
+    return {"push_force": zero, "vertical_load": f_v_end * (1.0 - tip), "boom_angle": boom, "bucket_angle": bucket}
+
+
 def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float | None = None):
     """Truth table of a loading cycle (LOADING_CYCLE): each push simulated from its approach like
     `push-high-mu`, on its own surface and with its own pedal (LOADING_CYCLE_OPTIONS); backing off between pushes.
@@ -573,39 +632,48 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
     The truth has `pushes`: per push its start and contact time in the log, surface, κ*, baseline force and
     true gain (Σ μ* F_z over the last second / baseline − 1, as for the single pushes).
     """
-    import pandas as pd
-
-    from ..scenarios import Scenario
-
     if duration is not None:
         raise TcalError("loading-cycle has a fixed length (3 pushes); leave out --duration")
+    return cycle_signals(machine, [CyclePush(s, options=o) for s, o in zip(LOADING_CYCLE, LOADING_CYCLE_OPTIONS,
+                                                                          strict=True)], seed=seed)
+
+
+def cycle_signals(machine: MachineParams, pushes: list[CyclePush], *, seed: int):
+    """Truth table of a loading cycle of the given pushes (`CyclePush`: surface, length, pedal, approach,
+    back-off), as `loading_cycle_signals`; the truth's `pushes` as there."""
+    import pandas as pd
+
+    from ..params import G
+    from ..scenarios import Scenario
+
+    if not pushes:
+        raise TcalError("a loading cycle needs at least one push")
     cfg = SimConfig(record_dt=1.0 / SAMPLE_RATE_HZ)
     parts = []
-    pushes = []
+    truths = []
     cycle_warnings: list[str] = []
     offset = 0.0
     rng = np.random.default_rng(seed)
-    for k, (surf, opts) in enumerate(zip(LOADING_CYCLE, LOADING_CYCLE_OPTIONS, strict=True)):
-        sc = Scenario(f"cycle-{k + 1}", (surf,) * 4, duration=CYCLE_PUSH_S)
-        table, truth, _, _ = simulate_push(machine, sc, cfg, seed=seed + 10 * k, options=opts)
+    for k, cp in enumerate(pushes):
+        sc = Scenario(f"cycle-{k + 1}", (cp.surface,) * 4, v0=cp.v0, pile_x=cp.pile_x, duration=cp.push_s)
+        table, truth, _, _ = simulate_push(machine, sc, cfg, seed=seed + 10 * k, options=cp.options)
         table["time"] = table["time"] + offset
         parts.append(table)
-        pushes.append({"index": k + 1, "t_start_s": offset, "t_contact_s": offset + truth["t_contact_s"],
-                       "t_end_s": offset + CYCLE_PUSH_S, "kappa_peak_true": surf.kappa_peak,
-                       "mu_peak_true": surf.mu_peak, "baseline_force_true_N": truth["baseline_force_true_N"],
-                       "traction_gain_true": truth["traction_gain_true"], "throttle_end": opts.throttle_end})
+        truths.append({"index": k + 1, "t_start_s": offset, "t_contact_s": offset + truth["t_contact_s"],
+                       "t_end_s": offset + cp.push_s, "kappa_peak_true": cp.surface.kappa_peak,
+                       "mu_peak_true": cp.surface.mu_peak, "baseline_force_true_N": truth["baseline_force_true_N"],
+                       "traction_gain_true": truth["traction_gain_true"], "throttle_end": cp.options.throttle_end})
         cycle_warnings += [f"push {k + 1}: {w}" for w in truth.get("warnings", [])]
-        offset += CYCLE_PUSH_S
-        if k < len(LOADING_CYCLE) - 1:
-            tb = offset + np.arange(1, int(round(CYCLE_BACKOFF_S * SAMPLE_RATE_HZ)) + 1) / SAMPLE_RATE_HZ
+        offset += cp.push_s
+        if k < len(pushes) - 1:
+            tb = offset + np.arange(1, int(round(cp.backoff_s * SAMPLE_RATE_HZ)) + 1) / SAMPLE_RATE_HZ
             end = table.iloc[-1]
-            cols = _backoff(machine, tb, end, 1.0)
-            last_impl = {c: end[c] for c in ("boom_angle", "bucket_angle")}
-            x = smoothstep((tb - tb[0]) / 2.0)
-            boom = last_impl["boom_angle"] * (1 - x) + parts[0]["boom_angle"].iloc[0] * x
-            bucket = last_impl["bucket_angle"] * (1 - x) + parts[0]["bucket_angle"].iloc[0] * x
-            cols.update(synthesize_implement(tb, np.zeros_like(tb), np.zeros_like(tb), boom, bucket, rng=rng,
-                                             params=machine.implement,
+            cols = _backoff(machine, tb, end, pushes[k + 1].v0, reverse=cp.reverse)
+            home = (float(parts[0]["boom_angle"].iloc[0]), float(parts[0]["bucket_angle"].iloc[0]))
+            f_v_end = truth["vertical_load_end_N"] - cp.options.payload_kg * G
+            traj = _backoff_implement(tb, end, home, f_v_end, cp.dump)
+            cols.update(synthesize_implement(tb, traj["push_force"], traj["vertical_load"], traj["boom_angle"],
+                                             traj["bucket_angle"], rng=rng, params=machine.implement,
                                              friction=CylinderFriction().scaled(RunScale.of(machine).load)))
             parts.append(pd.DataFrame({"time": tb, **cols}))
             offset = float(tb[-1]) + 1.0 / SAMPLE_RATE_HZ
@@ -613,8 +681,10 @@ def loading_cycle_signals(machine: MachineParams, *, seed: int, duration: float 
     # the pedal goes out all the time (as on a real bus), not only in the push that lifts it: where a part does
     # not set it, it is the pedal the governor's engine speed stands for
     governed = (table["engine_speed"] - ENGINE_LOW_IDLE) / (ENGINE_HIGH_IDLE - ENGINE_LOW_IDLE)
+    if "accelerator_pedal" not in table:
+        table["accelerator_pedal"] = np.nan
     table["accelerator_pedal"] = table["accelerator_pedal"].fillna(governed.clip(0.0, 1.0))
-    truth = {"pushes": pushes, "n_pushes": len(pushes)}
+    truth = {"pushes": truths, "n_pushes": len(truths)}
     if cycle_warnings:
         truth["warnings"] = cycle_warnings
-    return table, truth, list(LOADING_CYCLE), float(table["time"].iloc[-1])
+    return table, truth, [cp.surface for cp in pushes], float(table["time"].iloc[-1])
