@@ -163,3 +163,112 @@ def fit_pile(time: np.ndarray, v_x: np.ndarray, push_force: np.ndarray, phase: P
     if r2 < 0.5 or k <= 0:
         return PileFit(default[0], default[1], r2, False)
     return PileFit(float(k), float(c), r2, True)
+
+
+DRIVE_LAG_MAX_S = 0.3  # the drive torque's lag against the wheel speeds is searched within ±this
+DRIVE_LAG_STEP_S = 0.01  # one 100 Hz sample
+DRIVE_LAG_MIN_S = 0.03  # a lag below this (three samples) is left alone
+DRIVE_LAG_GAIN = 2.0  # aligning must cut the converter fit's unexplained variance 1 − R² by at least this factor
+
+
+@dataclass(frozen=True)
+class DriveLag:
+    """How late the logged drive torque is against the wheel speeds (s; > 0: the torque lags), from the converter
+    characteristic: the fit's R² unshifted (`r2_logged`) and at the best shift (`r2_aligned`); `significant` when
+    the lag is at least DRIVE_LAG_MIN_S and aligning cuts 1 − R² by DRIVE_LAG_GAIN."""
+
+    lag_s: float
+    r2_logged: float
+    r2_aligned: float
+    significant: bool
+
+
+def drive_lag(time: np.ndarray, shaft_speed: np.ndarray, torque: np.ndarray, engine_speed: np.ndarray | None,
+              window: np.ndarray) -> DriveLag:
+    """The shift of the drive torque (and the engine speed with it: one ECU's message) that best fits the converter
+    characteristic T_E = c₀ ω_e² + c₁ ω_e ω_DS to the driveshaft speed over `window` (`fit_drive_curve`).
+
+    A torque converter's torque follows its speed ratio instantaneously (the turbine's inertia is in the
+    driveline, not in T_E), so a drive torque read late against the wheel speeds shows as a lower R²: at pile
+    contact the wheels slow and the converter's torque rises within tens of ms. A 100 ms lag of the drive-torque
+    channel made replay predict +118 % for a true +47 %; the fit's R² falls from 0.999 to 0.95 there.
+    """
+    t = np.asarray(time, dtype=float)
+    tq = np.asarray(torque, dtype=float)
+    we = None if engine_speed is None else np.asarray(engine_speed, dtype=float)
+
+    def r2_at(lag: float) -> float:
+        tq_s = np.interp(t + lag, t, tq)  # the torque that belongs to time t, read `lag` later
+        we_s = None if we is None else np.interp(t + lag, t, we)[window]
+        return fit_drive_curve(shaft_speed[window], tq_s[window], we_s).r2
+
+    n = int(round(DRIVE_LAG_MAX_S / DRIVE_LAG_STEP_S))
+    lags = np.arange(-n, n + 1) * DRIVE_LAG_STEP_S
+    r2 = np.array([r2_at(float(x)) for x in lags])
+    r2 = np.where(np.isfinite(r2), r2, -np.inf)
+    k = int(np.argmax(r2))
+    r0, rb = float(r2[n]), float(r2[k])
+    sig = bool(abs(lags[k]) >= DRIVE_LAG_MIN_S - 1e-9 and rb > 0 and (1.0 - r0) >= DRIVE_LAG_GAIN * (1.0 - rb))
+    return DriveLag(float(lags[k]), r0, rb, sig)
+
+
+WHEEL_LAG_MIN_SPREAD = 0.5  # m/s of ground-speed change the rolling rows must span for the wheels' lag to be told
+ROLLING_DEMAND_MAX = 0.1  # traction demand R |T_E| / (r_d m g) below which a wheel rolls with the ground
+
+
+@dataclass(frozen=True)
+class WheelLag:
+    """How late the wheel speeds are against the radar's ground speed (s; > 0: the wheels lag), from the rows where
+    the wheels roll with the ground; `identified` False when those rows do not span WHEEL_LAG_MIN_SPREAD of speed
+    change (a push approached at constant speed), `significant` as `DriveLag`'s, on the rolling residual."""
+
+    lag_s: float
+    rows: int
+    identified: bool
+    significant: bool
+
+
+def wheel_lag(time: np.ndarray, omega: np.ndarray, v_x: np.ndarray, rolling: np.ndarray,
+              dynamic_radius: float) -> WheelLag:
+    """The shift of the wheel speeds that best makes the rolling wheels' mean rim speed r_d ω̄ equal the ground speed
+    v over the `rolling` rows (unbraked, little traction demand, moving): a wheel rolling without slip has
+    r_d ω = v (eq. 13 at κ = 0), so a lag shows as r_d ω̄(t) = v(t − lag) while the machine speeds up or slows."""
+    t = np.asarray(time, dtype=float)
+    rim = dynamic_radius * np.asarray(omega, dtype=float).mean(axis=1)
+    v = np.asarray(v_x, dtype=float)
+    n = int(round(DRIVE_LAG_MAX_S / DRIVE_LAG_STEP_S))
+    lags = np.arange(-n, n + 1) * DRIVE_LAG_STEP_S
+    inner = rolling & (t >= t[0] + DRIVE_LAG_MAX_S) & (t <= t[-1] - DRIVE_LAG_MAX_S)
+    if inner.sum() < 50 or np.ptp(v[inner]) < WHEEL_LAG_MIN_SPREAD:
+        return WheelLag(0.0, int(inner.sum()), False, False)
+    ssr = np.array([float(np.sum((np.interp(t[inner] + x, t, rim) - v[inner]) ** 2)) for x in lags])
+    k = int(np.argmin(ssr))
+    sig = bool(abs(lags[k]) >= DRIVE_LAG_MIN_S - 1e-9 and ssr[n] >= DRIVE_LAG_GAIN * max(ssr[k], 1e-300))
+    return WheelLag(float(lags[k]), int(inner.sum()), True, sig)
+
+
+PRESSURE_LAG_MIN_S = 0.05  # the implement sensors' own first-order lag (≈ 20 ms) is the calibration's, left alone
+
+
+@dataclass(frozen=True)
+class ShiftFit:
+    """The shift (s) of a signal x that best matches y over a window (least squares), and the SSR ratio
+    unshifted / shifted; `significant` when |shift| ≥ the given minimum and the ratio ≥ DRIVE_LAG_GAIN."""
+
+    lag_s: float
+    ssr_ratio: float
+    significant: bool
+
+
+def best_shift(time: np.ndarray, x: np.ndarray, y: np.ndarray, window: np.ndarray, min_lag: float) -> ShiftFit:
+    """x(t + lag) ≈ y(t) over `window`, lag within ±DRIVE_LAG_MAX_S in 10 ms steps (x lags y by `lag` > 0)."""
+    t = np.asarray(time, dtype=float)
+    n = int(round(DRIVE_LAG_MAX_S / DRIVE_LAG_STEP_S))
+    lags = np.arange(-n, n + 1) * DRIVE_LAG_STEP_S
+    ok = window & np.isfinite(y)
+    if ok.sum() < 50:
+        return ShiftFit(0.0, 1.0, False)
+    ssr = np.array([float(np.sum((np.interp(t[ok] + s, t, x) - y[ok]) ** 2)) for s in lags])
+    k = int(np.argmin(ssr))
+    ratio = float(ssr[n] / max(ssr[k], 1e-300))
+    return ShiftFit(float(lags[k]), ratio, bool(abs(lags[k]) >= min_lag - 1e-9 and ratio >= DRIVE_LAG_GAIN))

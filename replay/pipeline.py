@@ -28,14 +28,19 @@ from tcal.toolkit.tire import MagicFormula
 from tcal.toolkit.vehicle import WHEELS, implement_axle_loads
 
 from .identify import (
+    PRESSURE_LAG_MIN_S,
     PUSH_MIN_FORCE_N,
+    ROLLING_DEMAND_MAX,
     DriveCurve,
     PileFit,
     PushPhase,
+    best_shift,
+    drive_lag,
     find_push,
     find_pushes,
     fit_drive_curve,
     fit_pile,
+    wheel_lag,
 )
 
 DECODE_RATE_HZ = 100.0
@@ -81,6 +86,106 @@ def coarse_pushes(sig, cal, *, source: str) -> list[PushPhase]:
     fs = 1.0 / float(np.median(np.diff(t)))
     z = zero_phase_lowpass(z, fs, min(2.0, 0.4 * fs))
     return find_pushes(t, z, source=source)
+
+
+def align_wheel_speeds(full, machine: MachineParams) -> tuple[Any, str]:
+    """The log with its wheel speeds moved onto the radar's time when, where the wheels roll with the ground
+    (unbraked, traction demand under 0.1, moving), they lag or lead it (`identify.wheel_lag`; the back-offs and
+    approaches of a loading cycle span enough speed change, a single push approached at constant speed does not),
+    and a note; unchanged (and "") without a radar or a significant lag. Slip (eq. 13) needs ω and v of the
+    same instant: wheel speeds 80 ms late gave κ* 0.68 for a true 0.50."""
+    from tcal.estimators.ground_speed import traction_demand
+    from tcal.toolkit.params import G
+
+    if "vehicle_speed" not in full or not full["vehicle_speed"].notna().all():
+        return full, ""
+    t = full["time"].to_numpy(float)
+    cols = [f"wheel_speed_{w}" for w in WHEELS]
+    omega = np.stack([full[c].to_numpy(float) for c in cols], axis=1)
+    v = full["vehicle_speed"].to_numpy(float)
+    accel = full["accel_x"].to_numpy(float) if "accel_x" in full else np.gradient(v, t)
+    ch, r_d = machine.chassis, machine.wheel.dynamic_radius
+    demand = traction_demand(full["drive_torque"].to_numpy(float), accel, machine.driveline.diff_ratio, r_d, ch.mass,
+                             G)
+    brakes = [f"brake_pressure_{w}" for w in WHEELS] + ["foot_brake_pressure"]
+    braked = np.zeros(len(t), dtype=bool)
+    for c in brakes:
+        if c in full:
+            braked |= np.nan_to_num(full[c].to_numpy(float)) >= 1e5  # 1 bar
+    rolling = ~braked & (demand < ROLLING_DEMAND_MAX) & (np.abs(v) > 0.1)
+    lag = wheel_lag(t, omega, v, rolling, r_d)
+    if not lag.significant:
+        return full, ""
+    full = full.copy()
+    for c, k in zip(cols, range(4), strict=True):
+        full[c] = np.interp(t + lag.lag_s, t, omega[:, k])
+    return full, (f"the wheel speeds {'lag' if lag.lag_s > 0 else 'lead'} the radar's ground speed by "
+                  f"{abs(lag.lag_s) * 1e3:.0f} ms where the wheels roll ({lag.rows} rows): aligned to it for the "
+                  "slip — check the channels' timestamps (message latency, gateway buffering)")
+
+
+def align_drive_torque(sig, t: np.ndarray, coarse: PushPhase, machine: MachineParams) -> tuple[Any, str]:
+    """The push's rows with `drive_torque` and `engine_speed` moved onto the wheel speeds' time when the converter
+    characteristic says they lag (`identify.drive_lag`, over the approach and the push), and a note saying so;
+    unchanged (and "") otherwise. Everything downstream — the torque balance, the drive curve, the replay's
+    converter — needs torque and wheel speed of the same instant."""
+    omega = np.stack([sig[f"wheel_speed_{w}"].to_numpy(float) for w in WHEELS], axis=1)
+    shaft = 0.25 * machine.driveline.diff_ratio * omega.sum(axis=1)
+    window = (t >= coarse.t_start - DRIVE_FIT_LEAD_S) & (t <= coarse.t_end)
+    lag = drive_lag(t, shaft, sig["drive_torque"].to_numpy(float), sig["engine_speed"].to_numpy(float), window)
+    if not lag.significant:
+        return sig, ""
+    sig = sig.copy()
+    for c in ("drive_torque", "engine_speed"):
+        sig[c] = np.interp(t + lag.lag_s, t, sig[c].to_numpy(float))
+    return sig, (f"drive_torque and engine_speed {'lag' if lag.lag_s > 0 else 'lead'} the wheel speeds by "
+                 f"{abs(lag.lag_s) * 1e3:.0f} ms (the converter characteristic fits with R² {lag.r2_logged:.3f} as "
+                 f"logged, {lag.r2_aligned:.3f} shifted): aligned to the wheel speeds for this push — check the "
+                 "channels' timestamps (message latency, gateway buffering)")
+
+
+IMPLEMENT_SENSORS = ("boom_head_pressure", "boom_rod_pressure", "bucket_head_pressure", "bucket_rod_pressure",
+                     "boom_angle", "bucket_angle")
+
+
+def align_implement(sig, t: np.ndarray, coarse: PushPhase, machine: MachineParams, cal: Any) -> tuple[Any, str]:
+    """The push's rows with the cylinder pressures and implement angles moved onto the drive's time when the
+    pile force they give lags (or leads) the one the wheels' torque balance sees, and a note; unchanged and ""
+    otherwise. Around pile contact the pile's damping steps F_p by c_p v within milliseconds; the drive side,
+    (R_diff T_E − I_w Σω̇ − ΣT_B)/r_d − m a_x − F_roll (eqs. 1–2 summed), sees the same step, so the static
+    pressure estimate shifted by the lag matches it (`identify.best_shift`, −1 … +2 s around the coarse push
+    start). The implement sensors' own ≈ 20 ms lag is the force calibration's and left alone (PRESSURE_LAG_MIN_S).
+    Pressures 150 ms late gave gains 0.13–0.23 low with every interval missing."""
+    from tcal.estimators.force import static_estimate
+    from tcal.estimators.traction import measure_traction
+
+    t_z, z = static_estimate(sig, cal)
+    if len(t_z) != len(t):
+        return sig, ""
+    omega = np.stack([sig[f"wheel_speed_{w}"].to_numpy(float) for w in WHEELS], axis=1)
+    if "vehicle_speed" in sig and sig["vehicle_speed"].notna().all():
+        v = sig["vehicle_speed"].to_numpy(float)
+    else:  # only F_roll's sign needs it here
+        v = np.clip(machine.wheel.dynamic_radius * omega.min(axis=1), 0.0, None)
+    accel = sig["accel_x"].to_numpy(float) if "accel_x" in sig else None
+    bp = [f"brake_pressure_{w}" for w in WHEELS]
+    brake = np.stack([sig[c].to_numpy(float) for c in bp], axis=1) if all(c in sig for c in bp) else None
+    zero = np.zeros_like(t)
+    meas = measure_traction(t, omega, v, sig["drive_torque"].to_numpy(float), zero, machine, accel=accel,
+                            brake_pressure=brake)
+    drive_pile = meas.fx_wheel - meas.fx_chassis  # chassis side with F_p = 0: m a_x + F_roll
+    window = (t >= coarse.t_start - 1.0) & (t <= coarse.t_start + 2.0)
+    fit = best_shift(t, z, drive_pile, window, PRESSURE_LAG_MIN_S)
+    if not fit.significant:
+        return sig, ""
+    sig = sig.copy()
+    for c in IMPLEMENT_SENSORS:
+        if c in sig:
+            sig[c] = np.interp(t + fit.lag_s, t, sig[c].to_numpy(float))
+    return sig, (f"the cylinder pressures and implement angles {'lag' if fit.lag_s > 0 else 'lead'} the drive by "
+                 f"{abs(fit.lag_s) * 1e3:.0f} ms at pile contact (the pile force from the pressures matches the "
+                 f"torque balance's {fit.ssr_ratio:.1f} × better shifted): aligned for this push — check the "
+                 "channels' timestamps")
 
 
 def crop_to_push(sig, coarse: PushPhase, *, before_s: float = CROP_BEFORE_S, after_s: float = CROP_AFTER_S):
@@ -781,6 +886,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     if tire is not None:
         surface_from_tire(tire, surface, machine)  # a --tire without a traction-side peak is refused before any work
     full = replay_signals(log_path, dbc, mapping)
+    full, wheel_note = align_wheel_speeds(full, machine)
     coarse = coarse_pushes(full, cal_obj, source=src)
     if push_index is not None:
         if not 1 <= push_index <= len(coarse):
@@ -818,6 +924,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
             r.warnings.append(notice)
     head = max(reports, key=lambda r: r.baseline_force_N)
     head.skipped = skipped
+    if wheel_note:
+        head.notes.insert(0, wheel_note)
     if builtin_machine:
         head.notes.insert(0, f"machine: the built-in {machine.chassis.mass / 1000:.1f} t reference machine (no "
                           "--machine, no tcal.toml naming one, no reference_machine.toml next to the log)")
@@ -840,6 +948,8 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     src = source
     sig = crop_to_push(full, coarse)
     t = sig["time"].to_numpy(float)
+    sig, lag_note = align_drive_torque(sig, t, coarse, machine)
+    sig, impl_note = align_implement(sig, t, coarse, machine, cal)
     foot = sig["foot_brake_pressure"].to_numpy(float) if "foot_brake_pressure" in sig else np.zeros_like(t)
     bp_cols = [f"brake_pressure_{w}" for w in WHEELS]
     est = estimate_force(sig, cal, smooth=True, source=src)
@@ -856,7 +966,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     # a machine file unlike a wheel loader first; the calibrated-range warnings follow once the push is known
     warnings = plausibility(machine) + [w for w in est.warnings if RANGE_WARNING not in w]
     n_first = len(warnings)
-    notes: list[str] = []
+    notes: list[str] = [n for n in (lag_note, impl_note) if n]
     speed = ground_speed(sig, log.omega, log.accel, log.torque, log.brake, est, machine)
     log.v_x = speed.speed
     if speed.estimated:
