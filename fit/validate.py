@@ -30,6 +30,11 @@ KAPPA0_V_MIN = 1.0
 INTERPOLATIONS = ("linear", "zoh")
 MAX_RECORD_BYTES = 2.5e8  # cap on the simulator's recorded arrays per run_batch call
 INPUT_GAP_NOTE_S = 0.25  # an input channel with a longer gap between samples gets a note
+# A pile push shows in the measurement itself: the wheels spin against a stalled machine. Drive cycles of the
+# 3.2–12 t machine files have measured slip above PILE_SLIP on 2–5 % of their driving time, pile pushes and the
+# loading cycle on 93–100 % (s10b FINDINGS 2); half the driving time separates them.
+PILE_SLIP = 0.15
+PILE_SHARE = 0.5
 
 # Machine parameters that act on the open-loop drive model (dotted keys).
 FITTABLE = (
@@ -74,12 +79,26 @@ class LogInputs:
         return self.t0 + np.arange(self.n_steps) * self.dt
 
 
-def _column(signals: Any, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+def _numbers(signals: Any, name: str, source: str) -> np.ndarray:
+    """Column `name` as floats; a cell that is not a number is a TcalError naming the column and row."""
+    try:
+        return np.asarray(signals[name], dtype=float)
+    except (TypeError, ValueError):
+        import pandas as pd
+
+        raw = pd.Series(list(signals[name]))
+        bad = pd.to_numeric(raw, errors="coerce").isna() & raw.notna()
+        i = int(np.flatnonzero(bad.to_numpy())[0]) if bad.any() else 0
+        where = f"line {i + 2}" if str(source).lower().endswith(".csv") else f"row {i}"  # CSV: after the header
+        raise TcalError(f"column {name!r} is not numeric: {raw.iloc[i]!r}", path=source, where=where) from None
+
+
+def _column(signals: Any, name: str, source: str = "log") -> tuple[np.ndarray, np.ndarray] | None:
     """(time, values) of the finite samples of channel `name`, or None if it has none."""
     if name not in signals.columns:
         return None
-    t = np.asarray(signals["time"], dtype=float)
-    y = np.asarray(signals[name], dtype=float)
+    t = _numbers(signals, "time", source)
+    y = _numbers(signals, name, source)
     ok = np.isfinite(y) & np.isfinite(t)
     if not ok.any():
         return None
@@ -106,13 +125,13 @@ def resample(t: np.ndarray, y: np.ndarray, grid: np.ndarray, interp: str = "line
 Series = dict[str, tuple[np.ndarray, np.ndarray]]
 
 
-def _brake_series(signals: Any) -> tuple[Series, str, list[str]]:
+def _brake_series(signals: Any, source: str = "log") -> tuple[Series, str, list[str]]:
     """The brake input: the four caliper pressures if logged, else the foot-valve pressure, else none."""
-    calipers = {c: _column(signals, c) for c in CALIPERS}
+    calipers = {c: _column(signals, c, source) for c in CALIPERS}
     present = {c: s for c, s in calipers.items() if s is not None}
     if len(present) == 4:
         return present, "brake_pressure_fl/fr/rl/rr (mean of the four calipers)", []
-    foot = _column(signals, "foot_brake_pressure")
+    foot = _column(signals, "foot_brake_pressure", source)
     if foot is not None:
         note = ("" if not present else f" (only {', '.join(present)} of the caliper pressures logged)")
         return {"foot_brake_pressure": foot}, "foot_brake_pressure" + note, []
@@ -146,12 +165,12 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
     if interp not in INTERPOLATIONS:
         raise TcalError(f"unknown interpolation {interp!r} (use {' or '.join(INTERPOLATIONS)})")
     needed = ("drive_torque",) + SPEED_CHANNELS
-    cols = {c: _column(signals, c) for c in needed}
+    cols = {c: _column(signals, c, source) for c in needed}
     missing = [c for c, s in cols.items() if s is None]
     if missing:
         raise TcalError(f"no samples of {', '.join(missing)} (validate needs drive_torque, vehicle_speed and "
                         "the four wheel speeds)", path=source)
-    brakes, brake_source, notes = _brake_series(signals)
+    brakes, brake_source, notes = _brake_series(signals, source)
     used = [s for s in cols.values() if s is not None] + list(brakes.values())
     t0 = max(float(t[0]) for t, _ in used)
     t1 = min(float(t[-1]) for t, _ in used)
@@ -315,6 +334,21 @@ def speed_residuals(inputs: LogInputs, predicted: dict[str, np.ndarray], r_d: fl
     """(S, N) simulated − measured speeds in m/s: vehicle speed, then the four wheel speeds × r_d (fixed)."""
     return np.concatenate([(1.0 if c == "vehicle_speed" else r_d) * (predicted[c] - inputs.measured[c][1][None, :])
                            for c in SPEED_CHANNELS], axis=1)
+
+
+def pile_share(inputs: LogInputs, r_d: float) -> float:
+    """Share of the driving time (drive torque above 20 % of its largest value) in which the measured slip
+    (r_d·mean wheel speed − v)/max(|v|, 0.5 m/s) exceeds `PILE_SLIP`: near 1 for a pile push (the wheels spin
+    against a stalled machine), a few % on a drive cycle. NaN without driving."""
+    tv, v = inputs.measured["vehicle_speed"]
+    if tv.size == 0:
+        return float("nan")
+    w = np.mean([np.interp(tv, *inputs.measured[f"wheel_speed_{c}"]) for c in WHEELS], axis=0)
+    slip = (r_d * w - v) / np.maximum(np.abs(v), 0.5)
+    tq = np.interp(tv, inputs.grid, inputs.torque)
+    peak = float(np.max(tq)) if tq.size else 0.0
+    drive = tq > 0.2 * peak if peak > 0 else np.zeros(tv.size, dtype=bool)
+    return float(np.mean(slip[drive] > PILE_SLIP)) if drive.any() else float("nan")
 
 
 # ------------------------------------------------------------------------------------------ calibration
@@ -544,12 +578,22 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
         result.notes.append(coeffs.pop("note"))
     if keys:
         worse = [c for c, m in result.metrics.items() if m.fit_pct == m.fit_pct and m.fit_pct < 0.0]
-        if worse:  # checked after the (cheap) open-loop run, before the (slow) calibration and any output
+        share = pile_share(inputs, machine.wheel.dynamic_radius)
+        if worse and share > PILE_SHARE:  # after the (cheap) open-loop run, before the (slow) calibration
             raise TcalError(f"--fit-params needs a log the model can follow: fit % is below 0 on {', '.join(worse)} "
-                            "before calibration (a pile push or a loading cycle? validate has no pile); calibrating "
+                            f"before calibration and the wheels slip more than {PILE_SLIP:g} on {100 * share:.0f} % "
+                            "of the driving time (a pile push or a loading cycle? validate has no pile); calibrating "
                             "on it would fit the pile force into the machine parameters — use a drive cycle",
                             path=log_path)
+        # A drive cycle the starting machine cannot follow (a mass 2× off) is what calibration is for; the
+        # result is judged instead: still below 0 after it, the cause is not in these parameters.
         result.calibration = calibrate(inputs, machine, surfaces, keys, callback=callback)
+        still = [c for c, m in result.calibration.metrics_after.items() if m.fit_pct == m.fit_pct
+                 and m.fit_pct < 0.0]
+        if still:
+            raise TcalError(f"--fit-params {','.join(fit_params or [])}: the calibrated model still cannot follow "
+                            f"the log (fit % below 0 on {', '.join(still)}); check the machine file, the tyre and "
+                            "the torque channel's sign and scale — nothing written", path=log_path)
         result.machine_warnings += [f"after --fit-params: {w}" for w in plausibility(result.calibration.machine)
                                     if w not in result.machine_warnings]
         if output is not None:
