@@ -66,16 +66,21 @@ def _dropped(result: dict[str, Any]) -> str:
 @click.option("--slip-col", default="slip_ratio", show_default=True, help="Slip-ratio column.")
 @click.option("--fx-col", default=None, help="Longitudinal force column, N.  [default: fx]")
 @click.option("--fz-col", default=None, help="Wheel load column, N.  [default: fz]")
+@click.option("--slip-unit", default=None, metavar="ratio|%",
+              help="Unit of the slip column (default: its header's [unit], else ratio).")
+@click.option("--force-unit", default=None, metavar="UNIT",
+              help="Unit of fx and fz: N, kN, lbf, kgf … (default: the headers' [unit], else N).")
 @click.option("--mu-col", default=None, help="Friction column μ = Fx/Fz.  [default: mu, used without fx/fz; "
               "given explicitly it is used even when fx/fz exist]")
 @json_option
 def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, bootstrap: int, seed: int,
              load_model: str, fnomin: float | None, slip_col: str, fx_col: str | None, fz_col: str | None,
-             mu_col: str | None, as_json: bool) -> None:
+             mu_col: str | None, slip_unit: str | None, force_unit: str | None, as_json: bool) -> None:
     """Fit Magic Formula (eq. 10) coefficients B, C, D, E with 95 % intervals and the peak κ*, μ*.
 
     DATA is a CSV or parquet table with slip_ratio, fx, fz (N) or slip_ratio, mu; an optional
-    surface column gives one fit per surface. A CSV may be separated by , ; tab or | (a decimal comma
+    surface column gives one fit per surface. Units in the headers are read ('slip [%]', 'Fx [kN]',
+    'Fz (lbf)') or given by --slip-unit / --force-unit. A CSV may be separated by , ; tab or | (a decimal comma
     with ; or tab, as spreadsheets write it in Europe).
 
     \b
@@ -83,6 +88,7 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
       tcal fit-tire tyre_test.csv -o fit.json -o fit.tir --plot fit.png
       tcal fit-tire tyre_test.csv --loss soft_l1 --bootstrap 200 --seed 1 --json
       tcal fit-tire tyre_test.csv --load-model mf61 --fnomin 9000
+      tcal fit-tire rig.csv --slip-col slip_pct --slip-unit % --force-unit kN
     """
     from tcal.fit.tire_io import fit_tire_file
     from tcal.toolkit.outputs import commit_pending
@@ -90,7 +96,8 @@ def fit_tire(data: str, outputs: tuple[str, ...], plot: str | None, loss: str, b
     with progress("bootstrap", total=None if not bootstrap else bootstrap, enabled=bootstrap > 0) as advance:
         result = fit_tire_file(data, outputs=outputs, plot=plot, loss=loss, bootstrap=bootstrap, seed=seed,
                                load_model=load_model, fnomin=fnomin, slip_col=slip_col, fx_col=fx_col,
-                               fz_col=fz_col, mu_col=mu_col, progress=advance)
+                               fz_col=fz_col, mu_col=mu_col, slip_unit=slip_unit, force_unit=force_unit,
+                               progress=advance)
     for w in result["warnings"]:
         info(f"tcal fit-tire: warning: {w}")
     commit_pending()  # every output is on disk (or none, and this is the one error) before anything is reported

@@ -337,7 +337,7 @@ def check_coefficients(p: LongitudinalMF, curve: bool = True) -> None:
 UNIT_KINDS: dict[str, str] = {"LENGTH": "meter", "FORCE": "newton", "ANGLE": "radian", "MASS": "kilogram",
                               "TIME": "second", "PRESSURE": "pascal"}
 #: ADAMS / MF-Tool spellings (lower case) → pint names; anything else is tried on pint as written
-_UNIT_SPELLINGS: dict[str, str] = {
+UNIT_SPELLINGS: dict[str, str] = {
     "meter": "meter", "meters": "meter", "metre": "meter", "metres": "meter", "m": "meter",
     "millimeter": "millimeter", "millimeters": "millimeter", "millimetre": "millimeter", "mm": "millimeter",
     "centimeter": "centimeter", "cm": "centimeter", "kilometer": "kilometer", "km": "kilometer",
@@ -374,7 +374,7 @@ def unit_factors(tir: TirFile) -> dict[str, float]:
         if not isinstance(entry.value, str):
             raise TcalError(f"[UNITS] {key} = {entry.value!r} is not a unit name", path=tir.source, where=where)
         raw = entry.value.strip()
-        name = _UNIT_SPELLINGS.get(raw.lower(), raw)
+        name = UNIT_SPELLINGS.get(raw.lower(), raw)
         if name == UNIT_KINDS[key]:  # already SI: no need to build pint's registry (≈ 0.5 s)
             continue
         try:

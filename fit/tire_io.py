@@ -452,6 +452,47 @@ PERCENT_SLIP_MAX = 100.0
 #: candidate CSV separators, most common first (a tie goes to the earlier one)
 _SEPARATORS = {",": "','", ";": "';'", "\t": "tab", "|": "'|'"}
 
+#: slip units a column header or --slip-unit may give → factor to the slip ratio
+SLIP_UNITS: dict[str, float] = {"ratio": 1.0, "-": 1.0, "1": 1.0, "": 1.0, "%": 0.01, "percent": 0.01, "pct": 0.01}
+#: header names (case-insensitive, without a unit) found when the default column names are absent
+_ALIASES: dict[str, tuple[str, ...]] = {"slip_ratio": ("slip_ratio", "slip", "kappa", "longitudinal_slip"),
+                                        "fx": ("fx",), "fz": ("fz",), "mu": ("mu",)}
+
+
+def split_unit(name: str) -> tuple[str, str | None]:
+    """A header 'Fx [kN]' or 'slip (%)' → ('Fx', 'kN') / ('slip', '%'); a name without brackets → (name, None)."""
+    import re
+
+    m = re.fullmatch(r"\s*(.*?)\s*[\[(]\s*([^\[\]()]*?)\s*[\])]\s*", name)
+    return (m.group(1), m.group(2)) if m and m.group(1) else (name, None)
+
+
+def slip_factor(unit: str, what: str, path: Path) -> float:
+    """Factor from `unit` (ratio, %, percent) to the slip ratio; anything else is a TcalError."""
+    f = SLIP_UNITS.get(unit.strip().lower())
+    if f is None:
+        raise TcalError(f"{what}: slip unit {unit!r} is not one tcal knows (ratio or %)", path=path)
+    return f
+
+
+def force_factor(unit: str, what: str, path: Path) -> float:
+    """Factor from the force unit `unit` (N, kN, lbf, kgf, daN … any pint force) to newtons."""
+    from tcal.toolkit.units import si_factor
+
+    from .tir import UNIT_SPELLINGS
+
+    raw = unit.strip()
+    name = UNIT_SPELLINGS.get(raw.lower(), raw)
+    if name == "newton":
+        return 1.0
+    try:
+        scale, offset, _ = si_factor(name, "newton")
+    except TcalError:
+        raise TcalError(f"{what}: {raw!r} is not a force unit tcal knows (N, kN, lbf, kgf …)", path=path) from None
+    if offset != 0.0 or not (math.isfinite(scale) and scale > 0):
+        raise TcalError(f"{what}: {raw!r} is not a plain scale of newtons", path=path)
+    return scale
+
 
 @dataclass
 class TireData:
@@ -468,6 +509,7 @@ class TireData:
     columns: dict[str, str]
     rows: int = 0
     csv_format: dict[str, str] | None = None
+    units: dict[str, str] = field(default_factory=dict)  # role → the unit the table gave (converted to SI)
 
 
 def sniff_csv(head: str) -> tuple[str, str]:
@@ -558,32 +600,84 @@ def _missing(what: str, have: list[str], hint: str) -> str:
     return f"missing {what} (have: {', '.join(have) or 'none'}); {hint}"
 
 
+def _find(have: list[str], name: str, path: Path) -> str:
+    """The header naming column `name`: `name` itself, else (for a default name) the one header whose name
+    without a bracketed unit is one of its aliases, case-insensitive ('Fx [kN]' for fx, 'slip [%]' for
+    slip_ratio); `name` unchanged when there is none."""
+    if name in have or name not in _ALIASES:
+        return name
+    hits = [h for h in have if split_unit(h)[0].strip().lower() in _ALIASES[name]]
+    if len(hits) > 1:
+        raise TcalError(f"columns {', '.join(map(repr, hits))} could each be {name!r}: name one with "
+                        f"--{'slip' if name == 'slip_ratio' else name}-col", path=path)
+    return hits[0] if hits else name
+
+
 def _choose_columns(have: list[str], path: Path, slip_col: str, fx_col: str | None, fz_col: str | None,
-                    mu_col: str | None) -> str:
-    """"force" (fx/fz) or "mu": an explicit `mu_col` wins over fx/fz, explicit fx/fz columns with it are a
-    conflict; with the default names fx/fz win when both kinds exist (contract §4)."""
+                    mu_col: str | None) -> tuple[str, dict[str, str]]:
+    """("force" (fx/fz) or "mu", role → header): an explicit `mu_col` wins over fx/fz, explicit fx/fz columns
+    with it are a conflict; with the default names fx/fz win when both kinds exist (contract §4). Default names
+    also find a header with a unit in brackets ('Fx [kN]', `_find`)."""
+    slip_col = _find(have, slip_col, path)
     if slip_col not in have:
         raise TcalError(_missing(f"column {slip_col!r}", have, "use --slip-col"), path=path)
-    fx, fz = fx_col or "fx", fz_col or "fz"
+    fx, fz = _find(have, fx_col or "fx", path), _find(have, fz_col or "fz", path)
     if mu_col is not None:
         if fx_col is not None or fz_col is not None:
             raise TcalError("--mu-col and --fx-col/--fz-col name two sources of μ: give one", path=path)
         if mu_col not in have:
             raise TcalError(_missing(f"column {mu_col!r} (--mu-col)", have, "check --mu-col"), path=path)
-        return "mu"
+        return "mu", {"slip": slip_col, "mu": mu_col}
     if fx in have and fz in have:
-        return "force"
-    if fx_col is None and fz_col is None and "mu" in have:
-        return "mu"
+        return "force", {"slip": slip_col, "fx": fx, "fz": fz}
+    mu = _find(have, "mu", path)
+    if fx_col is None and fz_col is None and mu in have:
+        return "mu", {"slip": slip_col, "mu": mu}
     missing = [c for c in (fx, fz) if c not in have]
     alt = "" if fx_col is not None or fz_col is not None else " and no 'mu' column"
     raise TcalError(_missing(f"column {' and '.join(map(repr, missing))}{alt}", have,
                              "use --fx-col/--fz-col or --mu-col"), path=path)
 
 
+def column_units(cols: dict[str, str], slip_unit: str | None, force_unit: str | None, path: Path
+                 ) -> tuple[dict[str, str], dict[str, float]]:
+    """(role → unit as given, role → factor to SI) for the chosen columns: `slip_unit` / `force_unit` (fx and
+    fz) when given, else the header's bracketed unit ('Fx [kN]'), else ratio / N. An option that contradicts
+    the header's unit is a TcalError (which one is right cannot be known)."""
+    units: dict[str, str] = {}
+    factors: dict[str, float] = {}
+    for role, header in cols.items():
+        given = slip_unit if role == "slip" else force_unit if role in ("fx", "fz") else None
+        conv = force_factor if role in ("fx", "fz") else slip_factor
+        what = f"column {header!r}"
+        _, in_header = split_unit(header)
+        if in_header is not None and given is not None:
+            try:
+                f_header = conv(in_header, what, path)
+            except TcalError:  # brackets that are no unit ('fx (measured)'): the option says what it is
+                f_header = None
+            f_given = conv(given, "--slip-unit" if role == "slip" else "--force-unit", path)
+            if f_header is not None and not math.isclose(f_header, f_given, rel_tol=1e-9):
+                raise TcalError(f"{what} says its unit is {in_header!r} but --"
+                                f"{'slip' if role == 'slip' else 'force'}-unit says {given!r}: give one", path=path)
+            units[role], factors[role] = given, f_given
+        elif given is not None:
+            units[role] = given
+            factors[role] = conv(given, "--slip-unit" if role == "slip" else "--force-unit", path)
+        elif in_header is not None:
+            units[role], factors[role] = in_header, conv(in_header, what, path)
+        else:
+            units[role], factors[role] = ("N" if role in ("fx", "fz") else "ratio"), 1.0
+    return units, factors
+
+
 def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio", fx_col: str | None = None,
-                   fz_col: str | None = None, mu_col: str | None = None, surface_col: str = "surface") -> TireData:
+                   fz_col: str | None = None, mu_col: str | None = None, surface_col: str = "surface",
+                   slip_unit: str | None = None, force_unit: str | None = None) -> TireData:
     """Read a CSV/parquet tyre table (contract §4; a CSV's separator and decimal comma are sniffed).
+
+    Units: `slip_unit` (ratio, %) and `force_unit` (N, kN, lbf …, for fx and fz) when given, else a unit in
+    the header's brackets ('Fx [kN]', 'slip (%)'), else slip ratio and N (`column_units`); the data are SI.
 
     μ comes from `fx`/`fz` (default names "fx", "fz") or from `mu_col` (default "mu"): a `mu_col` given
     explicitly wins; with the defaults fx/fz win when both exist. Rows with a non-finite value (NaN or ±inf),
@@ -594,22 +688,19 @@ def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio"
     df, fmt = _read_table(p)
     csv = fmt is not None
     have = list(df.columns)
-    kind = _choose_columns(have, p, slip_col, fx_col, fz_col, mu_col)
-    kappa = _numeric(df, slip_col, p, csv)
+    kind, cols = _choose_columns(have, p, slip_col, fx_col, fz_col, mu_col)
+    units, factors = column_units(cols, slip_unit, force_unit, p)
+    kappa = _numeric(df, cols["slip"], p, csv) * factors["slip"]
     if kind == "force":
-        fx_name, fz_name = fx_col or "fx", fz_col or "fz"
-        fx = _numeric(df, fx_name, p, csv)
-        fz: np.ndarray | None = _numeric(df, fz_name, p, csv)
+        fx = _numeric(df, cols["fx"], p, csv) * factors["fx"]
+        fz: np.ndarray | None = _numeric(df, cols["fz"], p, csv) * factors["fz"]
         with np.errstate(divide="ignore", invalid="ignore"):
             mu = fx / fz
         finite = np.isfinite(kappa) & np.isfinite(fx) & np.isfinite(fz)
-        cols = {"slip": slip_col, "fx": fx_name, "fz": fz_name}
     else:
-        mu_name = mu_col or "mu"
-        mu = _numeric(df, mu_name, p, csv)
+        mu = _numeric(df, cols["mu"], p, csv) * factors["mu"]
         fz = None
         finite = np.isfinite(kappa) & np.isfinite(mu)
-        cols = {"slip": slip_col, "mu": mu_name}
     nan = ~finite
     surface = None
     dropped = {"nan": int(nan.sum())}
@@ -620,7 +711,7 @@ def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio"
         no_label = ~nan & (labels.isna().to_numpy() | (surface == ""))
         dropped["no_surface"] = int(no_label.sum())
     considered = ~nan & ~no_label
-    _refuse_percent_slip(kappa[considered], slip_col, p)
+    _refuse_percent_slip(kappa[considered], cols["slip"], p)
     out_range = considered & (np.abs(kappa) > MAX_ABS_SLIP)
     bad_fz = considered & ~out_range & (fz <= 0) if fz is not None else np.zeros_like(nan)
     keep = considered & ~out_range & ~bad_fz
@@ -629,7 +720,7 @@ def read_tire_data(path: str | os.PathLike[str], *, slip_col: str = "slip_ratio"
         raise TcalError(f"no usable rows: {len(kappa)} rows, {dropped_counts(dropped)}", path=p)
     return TireData(kappa=kappa[keep], mu=mu[keep], fz=None if fz is None else fz[keep],
                     surface=None if surface is None else surface[keep], dropped=dropped, source=str(p), columns=cols,
-                    rows=len(kappa), csv_format=fmt)
+                    rows=len(kappa), csv_format=fmt, units=units)
 
 
 def _refuse_percent_slip(kappa: np.ndarray, slip_col: str, path: Path) -> None:
@@ -638,8 +729,8 @@ def _refuse_percent_slip(kappa: np.ndarray, slip_col: str, path: Path) -> None:
     pct = int(np.sum((a > MAX_ABS_SLIP) & (a <= PERCENT_SLIP_MAX)))
     if kappa.size and pct > 0.5 * kappa.size:
         raise TcalError(f"{pct} of {kappa.size} rows have {MAX_ABS_SLIP:g} < |{slip_col}| ≤ {PERCENT_SLIP_MAX:g} "
-                        f"(largest {a.max():.4g}): slip in percent? divide by 100 (eq. 12's slip ratio is −1 at a "
-                        "locked wheel)", path=path)
+                        f"(largest {a.max():.4g}): slip in percent? divide by 100, or give --slip-unit % (or "
+                        "'slip [%]' in the header; eq. 12's slip ratio is −1 at a locked wheel)", path=path)
 
 
 # ------------------------------------------------------------------------------------------ commands
@@ -662,7 +753,8 @@ def check_units(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None, fnomin
         if med < MIN_WHEEL_LOAD:
             cause = "fz in kN while fx is in N?" if np.max(np.abs(mu)) > 3.0 else "fx and fz in kN?"
             raise TcalError(f"wheel loads of {np.min(fz):.4g}–{np.max(fz):.4g} N (median {med:.4g} N) are lighter than "
-                            f"any tyre test (a loaded bicycle wheel carries about 400 N): {cause} give forces in N",
+                            f"any tyre test (a loaded bicycle wheel carries about 400 N): {cause} give --force-unit kN "
+                            "(or 'fz [kN]' in the header)",
                             path=label)
     amax = float(np.max(np.abs(mu)))
     if amax < MU_MIN and float(np.max(np.abs(kappa))) >= MU_MIN_SLIP:
@@ -724,8 +816,8 @@ def _fit_warnings(d: dict[str, Any]) -> list[str]:
 def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = (), plot: str | None = None,
                   loss: str = "linear", bootstrap: int = 0, seed: int = 0, load_model: str = "none",
                   fnomin: float | None = None, slip_col: str = "slip_ratio", fx_col: str | None = None,
-                  fz_col: str | None = None, mu_col: str | None = None,
-                  progress: Callable[[float], None] | None = None) -> dict[str, Any]:
+                  fz_col: str | None = None, mu_col: str | None = None, slip_unit: str | None = None,
+                  force_unit: str | None = None, progress: Callable[[float], None] | None = None) -> dict[str, Any]:
     """`tcal fit-tire`: read, fit (per surface), write `-o` outputs (.json and/or .tir) and the plot.
 
     Every output, the per-surface FIT_<surface>.tir too, is checked (`check_outputs`) before any fit runs.
@@ -737,7 +829,8 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
     from .tir import write_tir
 
     _check_plan(_output_plan(outputs, plot, [None]), path)  # what is known before reading: refuse it at once
-    data = read_tire_data(path, slip_col=slip_col, fx_col=fx_col, fz_col=fz_col, mu_col=mu_col)
+    data = read_tire_data(path, slip_col=slip_col, fx_col=fx_col, fz_col=fz_col, mu_col=mu_col,
+                          slip_unit=slip_unit, force_unit=force_unit)
     groups: list[tuple[str | None, np.ndarray]]
     if data.surface is None:
         groups = [(None, np.ones(data.kappa.size, dtype=bool))]
@@ -778,7 +871,7 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
     warnings = ([f"dropped {n_dropped} of {data.rows} rows ({dropped_counts(data.dropped)})"] if n_dropped else [])
     warnings += [w if name is None else f"surface {name}: {w}" for name, d in fits.items() for w in d["warnings"]]
     extras: dict[str, Any] = {"dropped": data.dropped, "n_dropped": n_dropped, "source": data.source,
-                              "columns": data.columns}
+                              "columns": data.columns, "units": data.units}
     if data.csv_format is not None:
         extras["csv_format"] = data.csv_format
     if data.surface is None:
