@@ -125,8 +125,12 @@ def curve_from_tir_params(p: LongitudinalMF, fz: float | None = None) -> TireCur
         k_star, m_star = float("nan"), float("nan")
         method = "none: no traction-side (κ > 0) peak at this load"
     elif p.kpumin is not None and p.kpumax is not None and not (p.kpumin <= k_star <= p.kpumax):
+        kb_star = extras["kappa_peak_braking"]
+        braking = (f" (the braking-side peak at κ = {kb_star:.4g} is inside: the traction side is the braking "
+                   "measurement's mirror" + ("" if lp.E_braking == lp.E and lp.shx == 0 else ", with PEX4/SHx")
+                   + ")") if math.isfinite(kb_star) and p.kpumin <= kb_star <= p.kpumax else ""
         warnings.append(f"κ* = {k_star:.4g} lies outside the file's valid slip range KPUMIN..KPUMAX = "
-                        f"{p.kpumin:g}..{p.kpumax:g}: extrapolated")
+                        f"{p.kpumin:g}..{p.kpumax:g}: extrapolated{braking}")
     if p.fzmin is not None and p.fzmax is not None and not (p.fzmin <= load <= p.fzmax):
         warnings.append(f"Fz = {load:.6g} N lies outside the file's FZMIN..FZMAX = {p.fzmin:g}..{p.fzmax:g} N: "
                         "extrapolated")
@@ -316,9 +320,20 @@ def _fit_range_warnings(fit: dict[str, Any], curve: TireCurve) -> list[str]:
                    " extrapolated")
     k = curve.kappa_peak
     if _pair(sr) and math.isfinite(k) and not min(sr[0], 0.0) <= k <= max(sr[1], 0.0):
-        out.append(f"κ* = {k:.4g} lies outside the fit's measured slip range slip_range = {sr[0]:g}..{sr[1]:g}: "
-                   "extrapolated")
+        out.append(mirror_note(k, sr) or f"κ* = {k:.4g} lies outside the fit's measured slip range slip_range = "
+                   f"{sr[0]:g}..{sr[1]:g}: extrapolated")
     return out
+
+
+def mirror_note(k_star: float, slip_range: Any) -> str | None:
+    """The caveat of a fit whose data stop short of κ* on the traction side but hold its braking mirror −κ*
+    (braking-only tyre tests): the fitted curve is eq. 10, odd, so κ* is measured, on the other side."""
+    lo, hi = float(slip_range[0]), float(slip_range[1])
+    if not (math.isfinite(k_star) and k_star > max(hi, 0.0) and lo <= -k_star):
+        return None
+    return (f"κ* = {k_star:.4g} is the mirror of the braking-side peak at κ = {-k_star:.4g} inside the measured "
+            f"slip range {lo:g}..{hi:g}: the traction side was not measured (eq. 10 is odd, so traction and "
+            "braking are taken as one curve)")
 
 
 def _pair(v: Any) -> bool:
@@ -809,7 +824,8 @@ def _fit_warnings(d: dict[str, Any]) -> list[str]:
     if d.get("peak_in_data") is False:
         out.append(str(d["peak_note"]))
     elif d.get("kappa_peak") is not None and d.get("mu_peak") is not None:
-        out += peak_plausibility(float(d["kappa_peak"]), float(d["mu_peak"]))
+        note = mirror_note(float(d["kappa_peak"]), d["slip_range"]) if _pair(d.get("slip_range")) else None
+        out += ([note] if note else []) + peak_plausibility(float(d["kappa_peak"]), float(d["mu_peak"]))
     return out
 
 
