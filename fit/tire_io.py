@@ -616,12 +616,12 @@ def _missing(what: str, have: list[str], hint: str) -> str:
 
 
 def _find(have: list[str], name: str, path: Path) -> str:
-    """The header naming column `name`: `name` itself, else (for a default name) the one header whose name
-    without a bracketed unit is one of its aliases, case-insensitive ('Fx [kN]' for fx, 'slip [%]' for
-    slip_ratio); `name` unchanged when there is none."""
+    """The header naming column `name`: `name` itself, else (for a default name) the one header with a
+    bracketed unit whose name is one of its aliases, case-insensitive ('Fx [kN]' for fx, 'slip [%]' for
+    slip_ratio; a bare 'slip' is not taken); `name` unchanged when there is none."""
     if name in have or name not in _ALIASES:
         return name
-    hits = [h for h in have if split_unit(h)[0].strip().lower() in _ALIASES[name]]
+    hits = [h for h in have if split_unit(h)[1] is not None and split_unit(h)[0].strip().lower() in _ALIASES[name]]
     if len(hits) > 1:
         raise TcalError(f"columns {', '.join(map(repr, hits))} could each be {name!r}: name one with "
                         f"--{'slip' if name == 'slip_ratio' else name}-col", path=path)

@@ -56,7 +56,7 @@ def test_mu_column_renamed_columns_and_parquet(tmp_path):
 
 
 @pytest.mark.parametrize(("frame", "pattern"), [
-    (pd.DataFrame({"s": [0.1], "fx": [1.0], "fz": [1.0]}), "missing column 'slip_ratio'"),
+    (pd.DataFrame({"slip": [0.1], "fx": [1.0], "fz": [1.0]}), "missing column 'slip_ratio'"),
     (pd.DataFrame({"slip_ratio": [0.1], "fx": [1.0]}), "missing column 'fz'"),
     (pd.DataFrame({"slip_ratio": [np.nan] * 5, "mu": [np.nan] * 5}),
      r"no usable rows: 5 rows, 5 non-finite \(NaN or inf\)"),
