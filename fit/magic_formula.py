@@ -335,6 +335,143 @@ def _delta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -
     return out
 
 
+# --------------------------------------------------------------------------------- profile likelihood
+PROFILED = ("B", "C", "E", "kappa_peak")
+_KSTAR_SEARCH = 50.0  # the κ* profile looks up to this many times the largest measured |κ| (else: no bound)
+
+
+def _profile_solver(j: int, kappa: np.ndarray, mu: np.ndarray) -> Callable[[float, np.ndarray],
+                                                                           tuple[np.ndarray, float]]:
+    """solve(value, free0) → (free parameters, Σr²) of eq. 10 with one quantity held at `value`: θ_j
+    (j = 0..3: B, C, D, E; analytic Jacobian) or, j = 4, κ* (B = x*(C, E)/κ*, C ∈ (1, 2], free C, D, E)."""
+    from scipy.optimize import least_squares
+
+    lo_all, hi_all = np.array(CONSTANT.lower), np.array(CONSTANT.upper)
+    if j < 4:
+        idx = [i for i in range(4) if i != j]
+        lo, hi = lo_all[idx], hi_all[idx]
+
+        def full(x: np.ndarray, v: float) -> np.ndarray:
+            th = np.empty(4)
+            th[idx], th[j] = x, v
+            return th
+
+        def solve(v: float, x0: np.ndarray) -> tuple[np.ndarray, float]:
+            x0 = np.clip(x0, lo + 1e-12 * (1 + np.abs(lo)), hi - 1e-12 * (1 + np.abs(hi)))
+            with np.errstate(all="ignore"):
+                r = least_squares(lambda x: predict(CONSTANT, full(x, v), kappa) - mu, x0,
+                                  jac=lambda x: jacobian(CONSTANT, full(x, v), kappa)[:, idx], bounds=(lo, hi),
+                                  method="trf", x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=200)
+            return r.x, 2.0 * float(r.cost)
+        return solve
+    lo = np.array([1.0 + 1e-6, lo_all[2], lo_all[3]])
+    hi = np.array([hi_all[1], hi_all[2], 1.0 - 1e-6])
+
+    def theta_of(x: np.ndarray, ks: float) -> np.ndarray:
+        return np.array([float(kappa_peak(1.0, x[0], x[2])) / ks, x[0], x[1], x[2]])
+
+    def solve_k(ks: float, x0: np.ndarray) -> tuple[np.ndarray, float]:
+        x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+        with np.errstate(all="ignore"):
+            r = least_squares(lambda x: predict(CONSTANT, theta_of(x, ks), kappa) - mu, x0, bounds=(lo, hi),
+                              method="trf", x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=300)
+        return r.x, 2.0 * float(r.cost)
+    return solve_k
+
+
+def _profile_end(solve: Callable[[float, np.ndarray], tuple[np.ndarray, float]], x_hat: float, free: np.ndarray,
+                 first: float, bound: float, side: int, ssr_min: float, s2: float, tq: float) -> float | None:
+    """Where the signed-root profile deviance √((SSR(x) − SSR_min)/s²) reaches the t quantile on one side of
+    the estimate: march out from the delta-method end `first` (steps × 1.8) until it is passed, then regula
+    falsi (Illinois) inside the bracket to 1 % of t. The profile of eq. 10 need not be monotone (a second
+    basin along the C–E ridge), so it is bracketed first. `bound` when it stays below up to the bound; None
+    when a solve fails or nothing is found within 25 steps (the caller keeps the delta end)."""
+    def dev(x: float, x0: np.ndarray) -> tuple[float, np.ndarray]:
+        fr, ssr = solve(x, x0)
+        return (float(np.sqrt(max(ssr - ssr_min, 0.0) / s2)) if np.isfinite(ssr) else float("nan")), fr
+
+    a, ra, h = x_hat, 0.0, abs(first - x_hat)
+    x = first
+    for _ in range(25):
+        x = max(x, bound) if side < 0 else min(x, bound)
+        r, fr = dev(x, free)
+        if not np.isfinite(r):
+            return None
+        if r >= tq:
+            break
+        a, ra, free = x, r, fr
+        if x == bound:
+            return bound
+        h *= 1.8
+        x = x_hat + side * h
+    else:
+        return None
+    b, rb = x, r
+    fa, fb = ra - tq, rb - tq
+    c = b
+    for _ in range(20):
+        if abs(fb) <= 0.01 * tq:
+            return b
+        c = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+        rc, frc = dev(c, free)
+        if not np.isfinite(rc):
+            return None
+        fc = rc - tq
+        if abs(fc) <= 0.01 * tq:
+            return c
+        if fc > 0:  # outside: the new outer end; Illinois halves the kept end's weight
+            b, fb, fa = c, fc, 0.5 * fa
+        else:
+            a, fa, free = c, fc, frc
+    return c
+
+
+def profile_intervals(theta: np.ndarray, kappa: np.ndarray, mu: np.ndarray, ci: dict[str, list[float]]
+                      ) -> dict[str, list[float]]:
+    """95 % profile-likelihood intervals of B, C, E and κ* for eq. 10 fitted by least squares (constant
+    coefficients): {θ : SSR_prof(θ) ≤ SSR_min·(1 + t²/(n − p))}, t the 0.975 quantile with n − p dof.
+
+    The C–E–B ridge of eq. 10 is curved: the delta method's ellipse covered B, C, E in 87–88 % of a family of
+    surfaces (κ* 0.12–0.6, E −1…0.9, 3 % noise), and the rule "C interval reaches 1 → κ* unbounded" gave κ*
+    no upper bound in 16 % of them although the data showed the peak (docs/fit.md). Starts from `ci` (the delta
+    intervals) and keeps an end of it where the profile search does not settle. κ*'s upper end is ∞ when the
+    profile stays below the threshold up to 50 × the largest measured |κ| (no peak can be excluded)."""
+    from scipy.special import stdtrit
+
+    theta = np.asarray(theta, dtype=float)
+    n, p = kappa.size, CONSTANT.p
+    ssr_min = float(np.sum((predict(CONSTANT, theta, kappa) - mu) ** 2))
+    if n <= p or not ssr_min > 0:
+        return ci
+    s2, tq = ssr_min / (n - p), float(stdtrit(n - p, 0.975))
+    lo_all, hi_all = np.array(CONSTANT.lower), np.array(CONSTANT.upper)
+    ks_hat = float(kappa_peak(theta[0], theta[1], theta[3]))
+    out = {k: list(v) for k, v in ci.items()}
+    for name in PROFILED:
+        if name == "kappa_peak":
+            if not (np.isfinite(ks_hat) and theta[1] > 1.0):
+                continue
+            j, x_hat, free = 4, ks_hat, theta[[1, 2, 3]]
+            bounds = (1e-9, _KSTAR_SEARCH * float(np.max(np.abs(kappa))))
+        else:
+            j = CONSTANT.names.index(name)
+            x_hat, free = float(theta[j]), np.delete(theta, j)
+            bounds = (float(lo_all[j]), float(hi_all[j]))
+        solve = _profile_solver(j, kappa, mu)
+        step = max(abs(x_hat) * 1e-3, 1e-6)
+        for k, side in enumerate((-1, 1)):
+            d_end = ci[name][k]
+            first = d_end if np.isfinite(d_end) and (d_end - x_hat) * side > step else x_hat + side * max(
+                abs(x_hat) * 0.2, 1e-3)
+            end = _profile_end(solve, x_hat, free, first, bounds[k], side, ssr_min, s2, tq)
+            if end is None:
+                continue
+            if name == "kappa_peak" and side > 0 and end == bounds[1]:
+                end = float("inf")
+            out[name][k] = float(end)
+    return out
+
+
 def _theta_intervals(model: Model, theta: np.ndarray, cov: np.ndarray, n: int) -> dict[str, list[float]]:
     from scipy.special import stdtrit  # = scipy.stats.t.ppf, without importing scipy.stats
 
@@ -486,8 +623,11 @@ def check_friction_data(kappa: np.ndarray, mu: np.ndarray, from_forces: bool, la
 
 def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, loss: str = "linear",
            load_model: str = "none", fnomin: float | None = None, bootstrap: int = 0, seed: int | None = 0,
-           progress: Callable[[float], None] | None = None, label: str = "data") -> FitResult:
+           progress: Callable[[float], None] | None = None, label: str = "data", profile: bool = True) -> FitResult:
     """Fit eq. 10 (or the mf61 load model) to μ(κ) samples; see the module docstring.
+
+    `profile`: profile-likelihood intervals for B, C, E, κ* (constant model, linear loss, no bootstrap;
+    `profile_intervals`); False keeps the delta method (callers that use only θ and its covariance).
 
     `label` names the data set in error messages. `progress(k)` is called as bootstrap resamples finish.
     """
@@ -567,6 +707,11 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
     vals = derived(model, theta)
     ci = _delta_intervals(model, theta, cov, n)
     ci_method = "delta (Jacobian covariance, t quantile)"
+    theta_ci = _theta_intervals(model, theta, cov, n)
+    if profile and model is CONSTANT and loss == "linear" and not bootstrap:
+        ci = profile_intervals(theta, kappa, mu, ci)
+        theta_ci.update({k: ci[k] for k in ("B", "C", "E")})
+        ci_method = "profile likelihood (B, C, E, κ*; t quantile), delta method (D, μ*)"
     failures = 0
     if bootstrap and bootstrap > 0:
         rng = np.random.default_rng(seed)
@@ -604,5 +749,5 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
     return FitResult(model=model, theta=theta, cov=cov, values=dict(zip(DERIVED, map(float, vals), strict=True)),
                      slip_max=slip_max, ci95=ci, rmse=rmse, r2=r2, n=n, loss=loss, f_scale=f_scale, fnomin=fnomin,
                      ci_method=ci_method, at_bound=at_bound,
-                     theta_ci95=_theta_intervals(model, theta, cov, n), bootstrap=int(bootstrap or 0),
+                     theta_ci95=theta_ci, bootstrap=int(bootstrap or 0),
                      seed=seed if bootstrap else None, boot_failures=failures)

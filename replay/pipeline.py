@@ -329,7 +329,7 @@ def identify_surface(kappa: np.ndarray, mu: np.ndarray, *, rng: np.random.Genera
     """Fit eq. 10 to (κ, μ) samples of the push; draws from the covariance, inflated for correlated residuals."""
     from tcal.fit.magic_formula import fit_mu, predict
 
-    res = fit_mu(kappa, mu, label=label)
+    res = fit_mu(kappa, mu, label=label, profile=False)  # θ and cov are used, not the intervals
     resid = predict(res.model, res.theta, kappa) - mu
     infl = _effective_inflation(resid)
     cov = res.cov * infl
@@ -623,7 +623,7 @@ def _identify(log: _Log, machine: MachineParams, push: PushPhase | None, near: t
         sl = slice(push.i_start, push.i_end + 1)
         th, ssr = (None, np.nan) if theta0 is None else refit_mu(meas.kappa_mean[sl], meas.mu[sl], theta0)
         if th is None or not np.isfinite(ssr):
-            th = fit_mu(meas.kappa_mean[sl], meas.mu[sl], label=log.source).theta
+            th = fit_mu(meas.kappa_mean[sl], meas.mu[sl], label=log.source, profile=False).theta
         surf = MagicFormula(*map(float, th))
     shaft = 0.25 * machine.driveline.diff_ratio * log.omega.sum(axis=1)
     around = (log.t >= push.t_start - DRIVE_FIT_LEAD_S) & (log.t <= push.t_end)  # the approach and the push
