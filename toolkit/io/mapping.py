@@ -147,11 +147,30 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
         k, c, _ = si_factor(G_FORCE if is_g_force(channel, unit) else unit, CANONICAL[channel])
     except TcalError as exc:
         raise TcalError(f"channel {channel!r} ({dotted}): {exc}; {unit_hint(channel, dotted)}", path=where) from None
+    span = _span(sig)
+    if (CANONICAL[channel] == "dimensionless" and "unit" not in spec and unit.strip() in ("", "-")
+            and span is not None and span > 2.0):
+        raise TcalError(f"channel {channel!r} ({dotted}): the DBC gives no unit but a range up to {span:g}, so a "
+                        f"percentage read as a fraction would be {span:g}× too large; {channel} is a fraction "
+                        f"(100 % → 1): set the unit in the mapping, {channel} = {{ signal = \"{dotted}\", "
+                        "unit = \"%\" } (or unit = \"\" if the values really are fractions)", path=where)
     if "radian" in CANONICAL[channel] and not is_angle(unit):
         raise TcalError(f"channel {channel!r} ({dotted}): unit {unit!r} is not an angle or angular speed; "
                         f"{unit_hint(channel, dotted)}", path=where)
     return ChannelMap(channel, msg.name, sig.name, unit, scale, offset, sa, k, c,
                       sig.has_choices or sig.is_multiplexer, bus=spec.get("bus"))
+
+
+def _span(sig: Any) -> float | None:
+    """Largest |physical value| of a signal: its DBC [min|max] when given, else what its raw bits can hold."""
+    lo, hi = sig.minimum, sig.maximum
+    if lo is not None and hi is not None and (lo != 0 or hi != 0):
+        return max(abs(float(lo)), abs(float(hi)))
+    if sig.is_float:
+        return None
+    bits = int(sig.length)
+    raw = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if sig.signed else (0, 2 ** bits - 1)
+    return max(abs(r * float(sig.scale) + float(sig.offset)) for r in raw)
 
 
 #: pint's name of standard gravity (9.80665 m/s²): what "g" means on an acceleration channel
