@@ -250,10 +250,30 @@ def _pick_bus(m: MessagePlan, bus: np.ndarray, cmap: ChannelMap, notes: list[str
     return bus == chosen
 
 
+def _pick_destination(m: MessagePlan, da: np.ndarray, cmap: ChannelMap, notes: list[str]) -> np.ndarray | None:
+    """Row mask for a J1939 PDU1 message's destination (None: all rows): the mapping's `destination_address`,
+    else, when the frames go to several destinations (TSC1 to the engine and to a retarder are two commands),
+    the DBC identifier's destination if the log has it, else the most frequent, with a note."""
+    if not m.j1939 or (m.frame_id >> 16) & 0xFF >= _j1939.PF_PDU2:
+        return None
+    if cmap.destination_address is not None:
+        return da == cmap.destination_address
+    present, counts = np.unique(da, return_counts=True)
+    if present.size <= 1:
+        return None
+    own = (m.frame_id >> 8) & 0xFF
+    chosen = own if own in present else int(present[np.argmax(counts)])
+    others = ", ".join(f"0x{int(p):02X}" for p in present if p != chosen)
+    notes.append(f"{cmap.channel}: {m.name} sent to several destination addresses; using 0x{chosen:02X} "
+                 f"(also {others}); set destination_address in the mapping to choose")
+    return da == chosen
+
+
 def _pick_rows(m: MessagePlan, sa: np.ndarray, bus: np.ndarray, cmap: ChannelMap,
-               notes: list[str]) -> np.ndarray | None:
+               notes: list[str], da: np.ndarray | None = None) -> np.ndarray | None:
     """Indices of the rows of message `m` the channel uses (None: all): a named source address first, then one
-    bus (`_pick_bus`), then one sender among what is left (`_pick_source`)."""
+    bus (`_pick_bus`), then one sender among what is left (`_pick_source`), then one destination of a PDU1
+    message (`_pick_destination`)."""
     rows = np.arange(sa.size)
     if cmap.source_address is not None and m.j1939:
         rows = rows[sa == cmap.source_address]
@@ -262,6 +282,10 @@ def _pick_rows(m: MessagePlan, sa: np.ndarray, bus: np.ndarray, cmap: ChannelMap
         rows = rows[mask]
     if cmap.source_address is None:
         mask = _pick_source(m, sa[rows], cmap, notes)
+        if mask is not None:
+            rows = rows[mask]
+    if da is not None:
+        mask = _pick_destination(m, da[rows], cmap, notes)
         if mask is not None:
             rows = rows[mask]
     return None if rows.size == sa.size else rows
@@ -360,7 +384,8 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     decoded = 0
     errors = tp.incomplete if tp is not None else 0
     error_examples: list[str] = list(tp.examples) if tp is not None else []
-    per_msg: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]] = {}
+    per_msg: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray],
+                             dict[str, np.ndarray]]] = {}
     fast_packet: dict[str, int] = {}
     short: dict[str, tuple[int, int, list[int]]] = {}  # message → (frames too short, frames, lengths seen)
     for i, m in enumerate(plan.messages):
@@ -396,13 +421,14 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
                                       f"0x{int(rows.can_id[r]):X} {m.name}): {why}")
         if m.name in wanted:
             keep = res.ok
-            per_msg[m.name] = (sel[keep], (rows.can_id[sel[keep]] & 0xFF).astype(np.int64), rows.bus[sel[keep]],
+            kept_id = rows.can_id[sel[keep]].astype(np.int64)
+            per_msg[m.name] = (sel[keep], kept_id & 0xFF, rows.bus[sel[keep]], (kept_id >> 8) & 0xFF,
                                {k: v[keep] for k, v in res.values.items()},
                                {k: v[keep] for k, v in res.raw_na.items()})
 
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     absent: dict[str, list[str]] = {}
-    picked: dict[tuple[str, int | None, int | None], tuple[np.ndarray, np.ndarray | None]] = {}
+    picked: dict[tuple[str, int | None, int | None, int | None], tuple[np.ndarray, np.ndarray | None]] = {}
     for c in mapping:
         if c.channel in series and series[c.channel][0].size:
             continue  # an earlier alternative of this channel is in the log
@@ -410,19 +436,22 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
             series[c.channel] = (np.zeros(0), np.zeros(0))
             absent.setdefault(c.message, []).append(c.channel)
             continue
-        sel, sa, on, values, raw_na = per_msg[c.message]
-        key = (c.message, c.source_address, c.bus)
+        sel, sa, on, da, values, raw_na = per_msg[c.message]
+        key = (c.message, c.source_address, c.bus, c.destination_address)
         if key not in picked:  # rows (and their time order) shared by every channel of this message/source/bus
-            rows_k = _pick_rows(plan.message(c.message), sa, on, c, notes)
+            rows_k = _pick_rows(plan.message(c.message), sa, on, c, notes, da)
             t = rows.time[sel] if rows_k is None else rows.time[sel[rows_k]]
             if t.size > 1 and np.any(np.diff(t) < 0):
                 o = np.argsort(t, kind="stable")
                 rows_k, t = (o if rows_k is None else rows_k[o]), t[o]
-            if t.size == 0 and (c.source_address is not None or c.bus is not None):
-                where = " and ".join(w for w in (c.source_address is not None and
-                                                 f"source address 0x{c.source_address:02X}",
-                                                 c.bus is not None and f"bus {c.bus}") if w)
-                notes.append(f"{c.channel}: no {c.message} frames from {where}")
+            if t.size == 0 and (c.source_address is not None or c.bus is not None
+                                or c.destination_address is not None):
+                where = ", ".join(w for w in (c.source_address is not None and
+                                              f"source address 0x{c.source_address:02X}",
+                                              c.destination_address is not None and
+                                              f"destination address 0x{c.destination_address:02X}",
+                                              c.bus is not None and f"bus {c.bus}") if w)
+                notes.append(f"{c.channel}: no {c.message} frames with {where}")
             elif rate is None and t.size > 1 and np.any(t[1:] == t[:-1]):
                 notes.append(f"{int(np.sum(t[1:] == t[:-1]))} {c.message} frame(s) share a time stamp with another "
                              "of the same message: the table keeps the last at each time (use --rate to see both)")

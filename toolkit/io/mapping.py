@@ -57,6 +57,7 @@ class ChannelMap:
     is_enum: bool = False
     si_unit: str = ""  # unit of the channel's values ("" : the canonical channel's SI unit, CANONICAL)
     bus: int | None = None  # the bus channel (0-based, as `tcal info` lists them) to take the frames from
+    destination_address: int | None = None  # J1939 PDU1 (PF < 240): the destination the frames are sent to
 
     def to_si(self, phys: Any) -> Any:
         return (phys * self.scale + self.offset) * self.si_scale + self.si_offset
@@ -73,7 +74,7 @@ def check_spec(channel: str, spec: Any, where: str) -> dict[str, Any]:
         spec = {"signal": spec}
     if not isinstance(spec, dict) or "signal" not in spec:
         raise TcalError(f"channel {channel!r}: expected \"Message.Signal\" or a table with 'signal'", path=where)
-    extra = set(spec) - {"signal", "unit", "scale", "offset", "source_address", "bus"}
+    extra = set(spec) - {"signal", "unit", "scale", "offset", "source_address", "bus", "destination_address"}
     if extra:
         raise TcalError(f"channel {channel!r}: unknown key(s) {', '.join(sorted(extra))}", path=where)
     dotted = spec["signal"]
@@ -86,9 +87,10 @@ def check_spec(channel: str, spec: Any, where: str) -> dict[str, Any]:
         raise TcalError(f"channel {channel!r}: scale/offset must be numbers", path=where) from None
     if scale == 0:
         raise TcalError(f"channel {channel!r}: scale must not be 0", path=where)
-    sa = spec.get("source_address")
-    if sa is not None and (not isinstance(sa, int) or not 0 <= sa <= 255):
-        raise TcalError(f"channel {channel!r}: source_address must be an integer 0..255", path=where)
+    for key in ("source_address", "destination_address"):
+        sa = spec.get(key)
+        if sa is not None and (isinstance(sa, bool) or not isinstance(sa, int) or not 0 <= sa <= 255):
+            raise TcalError(f"channel {channel!r}: {key} must be an integer 0..255", path=where)
     if "unit" in spec and not isinstance(spec["unit"], str):
         raise TcalError(f"channel {channel!r}: unit must be a string", path=where)
     bus = spec.get("bus")
@@ -141,6 +143,10 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
             raise TcalError(f"does not mark {msg.name} as J1939 (neither the database attribute ProtocolType "
                             f"\"J1939\" nor VFrameFormat J1939PG on the message; a truncated DBC?), but "
                             f"{where} gives channel {channel!r} a source_address", path=plan.path or "the DBC")
+    da = spec.get("destination_address")
+    if da is not None and not (msg.j1939 and (msg.frame_id >> 16) & 0xFF < 240):
+        raise TcalError(f"channel {channel!r}: destination_address given but {msg.name} is not a J1939 PDU1 message "
+                        "(PF < 240; only those carry a destination address)", path=where)
     if not isinstance(unit, str):
         raise TcalError(f"channel {channel!r}: unit must be a string", path=where)
     try:
@@ -158,7 +164,7 @@ def _resolve(plan: DecodePlan, channel: str, spec: Any, where: str) -> ChannelMa
         raise TcalError(f"channel {channel!r} ({dotted}): unit {unit!r} is not an angle or angular speed; "
                         f"{unit_hint(channel, dotted)}", path=where)
     return ChannelMap(channel, msg.name, sig.name, unit, scale, offset, sa, k, c,
-                      sig.has_choices or sig.is_multiplexer, bus=spec.get("bus"))
+                      sig.has_choices or sig.is_multiplexer, bus=spec.get("bus"), destination_address=da)
 
 
 def _span(sig: Any) -> float | None:
