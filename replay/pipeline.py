@@ -88,17 +88,17 @@ def coarse_pushes(sig, cal, *, source: str) -> list[PushPhase]:
     return find_pushes(t, z, source=source)
 
 
-def align_wheel_speeds(full, machine: MachineParams) -> tuple[Any, str]:
+def align_wheel_speeds(full, machine: MachineParams) -> tuple[Any, str, bool]:
     """The log with its wheel speeds moved onto the radar's time when, where the wheels roll with the ground
     (unbraked, traction demand under 0.1, moving), they lag or lead it (`identify.wheel_lag`; the back-offs and
     approaches of a loading cycle span enough speed change, a single push approached at constant speed does not),
     and a note; unchanged (and "") without a radar or a significant lag. Slip (eq. 13) needs ω and v of the
-    same instant: wheel speeds 80 ms late gave κ* 0.68 for a true 0.50."""
+    same instant: wheel speeds 80 ms late gave κ* 0.68 for a true 0.50. The flag: whether the log could tell."""
     from tcal.estimators.ground_speed import traction_demand
     from tcal.toolkit.params import G
 
     if "vehicle_speed" not in full or not full["vehicle_speed"].notna().all():
-        return full, ""
+        return full, "", False
     t = full["time"].to_numpy(float)
     cols = [f"wheel_speed_{w}" for w in WHEELS]
     omega = np.stack([full[c].to_numpy(float) for c in cols], axis=1)
@@ -115,20 +115,22 @@ def align_wheel_speeds(full, machine: MachineParams) -> tuple[Any, str]:
     rolling = ~braked & (demand < ROLLING_DEMAND_MAX) & (np.abs(v) > 0.1)
     lag = wheel_lag(t, omega, v, rolling, r_d)
     if not lag.significant:
-        return full, ""
+        return full, "", lag.identified
     full = full.copy()
     for c, k in zip(cols, range(4), strict=True):
         full[c] = np.interp(t + lag.lag_s, t, omega[:, k])
     return full, (f"the wheel speeds {'lag' if lag.lag_s > 0 else 'lead'} the radar's ground speed by "
                   f"{abs(lag.lag_s) * 1e3:.0f} ms where the wheels roll ({lag.rows} rows): aligned to it for the "
-                  "slip — check the channels' timestamps (message latency, gateway buffering)")
+                  "slip — check the channels' timestamps (message latency, gateway buffering)"), True
 
 
-def align_drive_torque(sig, t: np.ndarray, coarse: PushPhase, machine: MachineParams) -> tuple[Any, str]:
+def align_drive_torque(sig, t: np.ndarray, coarse: PushPhase, machine: MachineParams,
+                       wheels_checked: bool = True) -> tuple[Any, str]:
     """The push's rows with `drive_torque` and `engine_speed` moved onto the wheel speeds' time when the converter
     characteristic says they lag (`identify.drive_lag`, over the approach and the push), and a note saying so;
     unchanged (and "") otherwise. Everything downstream — the torque balance, the drive curve, the replay's
-    converter — needs torque and wheel speed of the same instant."""
+    converter — needs torque and wheel speed of the same instant. `wheels_checked` False: the wheel speeds could
+    not be checked against the radar (`align_wheel_speeds`), which the note then says."""
     omega = np.stack([sig[f"wheel_speed_{w}"].to_numpy(float) for w in WHEELS], axis=1)
     shaft = 0.25 * machine.driveline.diff_ratio * omega.sum(axis=1)
     window = (t >= coarse.t_start - DRIVE_FIT_LEAD_S) & (t <= coarse.t_end)
@@ -141,7 +143,10 @@ def align_drive_torque(sig, t: np.ndarray, coarse: PushPhase, machine: MachinePa
     return sig, (f"drive_torque and engine_speed {'lag' if lag.lag_s > 0 else 'lead'} the wheel speeds by "
                  f"{abs(lag.lag_s) * 1e3:.0f} ms (the converter characteristic fits with R² {lag.r2_logged:.3f} as "
                  f"logged, {lag.r2_aligned:.3f} shifted): aligned to the wheel speeds for this push — check the "
-                 "channels' timestamps (message latency, gateway buffering)")
+                 "channels' timestamps (message latency, gateway buffering)"
+                 + ("" if wheels_checked else "; this log cannot check the wheel speeds against a radar where they "
+                    "roll (no radar, or no rolling speed change), so if it is the wheels that are late the torque "
+                    "should not have moved"))
 
 
 IMPLEMENT_SENSORS = ("boom_head_pressure", "boom_rod_pressure", "bucket_head_pressure", "bucket_rod_pressure",
@@ -886,7 +891,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
     if tire is not None:
         surface_from_tire(tire, surface, machine)  # a --tire without a traction-side peak is refused before any work
     full = replay_signals(log_path, dbc, mapping)
-    full, wheel_note = align_wheel_speeds(full, machine)
+    full, wheel_note, wheels_checked = align_wheel_speeds(full, machine)
     coarse = coarse_pushes(full, cal_obj, source=src)
     if push_index is not None:
         if not 1 <= push_index <= len(coarse):
@@ -906,7 +911,7 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
             reports.append(replay_push(full, c, k, len(coarse), machine=machine, cal=cal_obj, source=src, tire=tire,
                                        setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params,
                                        progress=push_step, controller=controller, feedback=feedback,
-                                       tire_surface=surface))
+                                       tire_surface=surface, wheels_checked=wheels_checked))
         except PushSkipped as exc:  # `--push N` of such a push, or a log of only such pushes, is refused below
             if push_index is not None:
                 raise
@@ -938,8 +943,10 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
 def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: MachineParams, cal: Any,
                 source: str, tire: str | None = None, setpoint0: float = 0.4, es_mode: str = "augmented",
                 seed: int = 0, es_params: ESParams | None = None, progress: Any = None, controller: Any = None,
-                feedback: str = "estimated", tire_surface: str | None = None) -> ReplayReport:
-    """Replay one push of a decoded, gap-filled log (`full`); `coarse` locates it (see `coarse_pushes`)."""
+                feedback: str = "estimated", tire_surface: str | None = None,
+                wheels_checked: bool = True) -> ReplayReport:
+    """Replay one push of a decoded, gap-filled log (`full`); `coarse` locates it (see `coarse_pushes`);
+    `wheels_checked`: whether `align_wheel_speeds` could check the wheel speeds' timing."""
     from tcal.estimators.force import estimate_force
     from tcal.estimators.traction import implement_vertical_load
     from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
@@ -948,7 +955,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     src = source
     sig = crop_to_push(full, coarse)
     t = sig["time"].to_numpy(float)
-    sig, lag_note = align_drive_torque(sig, t, coarse, machine)
+    sig, lag_note = align_drive_torque(sig, t, coarse, machine, wheels_checked)
     sig, impl_note = align_implement(sig, t, coarse, machine, cal)
     foot = sig["foot_brake_pressure"].to_numpy(float) if "foot_brake_pressure" in sig else np.zeros_like(t)
     bp_cols = [f"brake_pressure_{w}" for w in WHEELS]

@@ -89,3 +89,22 @@ def test_best_shift_recovers_a_known_lag(lag_steps, seed):
     fit = best_shift(t, x, y, (t > 1.0) & (t < 5.0), 0.03)
     assert fit.lag_s == pytest.approx(lag, abs=1e-9)
     assert fit.significant == (abs(lag_steps) >= 3)
+
+
+def test_a_single_push_with_a_late_torque_is_aligned_and_says_the_wheels_were_not_checked(tmp_path):
+    """push-high-mu (approached at constant speed: no rolling speed change to time the wheels against the radar)
+    with the drive torque 100 ms late: aligned by the converter characteristic, the gain inside its interval and
+    within 0.05 of the truth, and the note says the wheels' own timing could not be checked."""
+    from tcal.toolkit.synth.runs import synth_table
+
+    table, truth, _, _ = synth_table("push-high-mu", seed=0)
+    t = table["time"].to_numpy(float)
+    for c in ("drive_torque", "engine_speed"):
+        table[c] = np.interp(t - 0.1, t, table[c].to_numpy(float))
+    log = tmp_path / "single.blf"
+    write_log(table, log, seed=1, start_time=LOG_START_EPOCH)
+    r = replay_log(log)
+    lo, hi = r.traction_gain_ci95
+    assert lo <= truth["traction_gain_true"] <= hi and abs(r.traction_gain - truth["traction_gain_true"]) <= 0.05
+    note = [n for n in r.notes if n.startswith("drive_torque and engine_speed lag the wheel speeds by 100 ms")]
+    assert len(note) == 1 and "cannot check the wheel speeds" in note[0]
