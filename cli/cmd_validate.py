@@ -30,7 +30,9 @@ def _human(d: dict[str, Any]) -> str:
         f"{d['interpolation']} inputs)",
         f"machine  {d['machine']}",
         f"tyre     {d['tire_source']}",
-        f"inputs   torque: {d['inputs']['torque']}; brake: {d['inputs']['brake']}",
+        f"inputs   torque: {d['inputs']['torque']}"
+        + (f" (shifted {1e3 * d['inputs']['torque_lag_s']:+.0f} ms)" if d['inputs'].get('torque_lag_s') else "")
+        + f"; brake: {d['inputs']['brake']}",
         "",
         *_table(d["channels"]),
         f"overall  fit % mean {_fmt(o['fit_pct_mean'], '.2f')}, min {_fmt(o['fit_pct_min'], '.2f')} "
@@ -60,13 +62,16 @@ def _human(d: dict[str, Any]) -> str:
               help="Write the calibrated machine TOML here (with --fit-params).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
               help="Write measured vs simulated speeds and the inputs to this PNG.")
+@click.option("--torque-lag", "torque_lag", type=common.FiniteFloat(), default=0.0, show_default=True,
+              metavar="SECONDS", help="The drive torque was logged this late (s): shift it back before the run "
+              "(validate reports the lag that fits best).")
 @common.interp_option
 @common.controller_option
 @json_option
 @config_defaults("log")
 def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None, tire: str | None,
-             surface: str | None, fit_params: str | None, output: str | None, plot_path: str | None, interp: str,
-             controller: str | None, as_json: bool) -> None:
+             surface: str | None, fit_params: str | None, output: str | None, plot_path: str | None,
+             torque_lag: float, interp: str, controller: str | None, as_json: bool) -> None:
     """Drive the vehicle model open loop with a log's torque and brake pressure and compare speeds.
 
     The logged drive torque and brake pressures drive the simulator (no traction control, no pile) from the
@@ -92,7 +97,7 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
     with progress("calibrating", None, enabled=bool(names)) as advance:
         result = validate_log(log, machine=machine, tire=tire, dbc=dbc, mapping=mapping, fit_params=names,
                               output=output, plot_path=plot_path, interp=interp, callback=lambda _n: advance(1),
-                              surface=surface)
+                              surface=surface, torque_lag=torque_lag)
     d = result.to_dict()
     if controller is not None:
         d["controller"] = controller

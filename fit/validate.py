@@ -35,6 +35,13 @@ INPUT_GAP_NOTE_S = 0.25  # an input channel with a longer gap between samples ge
 # loading cycle on 93–100 % (s10b FINDINGS 2); half the driving time separates them.
 PILE_SLIP = 0.15
 PILE_SHARE = 0.5
+# Torque-lag scan: the logged drive torque shifted by these lags (s; positive: logged late) drives the model
+# (one simulator call), then ±TORQUE_LAG_STEP around the best by TORQUE_LAG_FINE; reported when the best lag
+# is at least TORQUE_LAG_NOTE_S and lowers the vehicle-speed RMS below TORQUE_LAG_GAIN of the unshifted run.
+TORQUE_LAGS_S = tuple(round(-0.2 + 0.05 * i, 3) for i in range(21))  # −0.2 … +0.8 s
+TORQUE_LAG_STEP, TORQUE_LAG_FINE = 0.05, 0.005
+TORQUE_LAG_NOTE_S, TORQUE_LAG_GAIN = 0.02, 0.8
+TORQUE_LAG_SCAN_S = 120.0  # the scan runs on the first 2 minutes of a longer log
 
 # Machine parameters that act on the open-loop drive model (dotted keys).
 FITTABLE = (
@@ -155,13 +162,16 @@ def _gap_note(name: str, t: np.ndarray, t0: float, t1: float) -> str | None:
 
 
 def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, interp: str = "linear",
-                source: str = "log") -> LogInputs:
+                source: str = "log", torque_lag: float = 0.0) -> LogInputs:
     """Inputs, initial state and measured speeds of a decoded log (`time` + canonical SI channels).
 
     The run covers the time where every used channel has samples. Inputs are interpolated onto the 1 ms grid
     (`interp`: linear or zoh). Initial state: vehicle and wheel speeds at t0 (linear), slip from eq. 12 with a
-    1 m/s low-speed guard.
+    1 m/s low-speed guard. `torque_lag` (s): the drive torque was logged this late; step k gets the torque
+    logged at t0 + k·dt + torque_lag (the last sample held at the end).
     """
+    if not (np.isfinite(torque_lag) and abs(torque_lag) <= 10.0):
+        raise TcalError(f"torque lag {torque_lag!r} s: give a lag within ±10 s")
     if interp not in INTERPOLATIONS:
         raise TcalError(f"unknown interpolation {interp!r} (use {' or '.join(INTERPOLATIONS)})")
     needed = ("drive_torque",) + SPEED_CHANNELS
@@ -181,7 +191,7 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
                         f"samples; validate needs at least {MIN_DURATION_S:g} s", path=source)
     grid = t0 + np.arange(n_steps) * dt
     t_end = t0 + n_steps * dt
-    torque = resample(*cols["drive_torque"], grid, interp)
+    torque = resample(*cols["drive_torque"], grid + torque_lag, interp)
     for name, (t, _) in {"drive_torque": cols["drive_torque"], **brakes}.items():
         note = _gap_note(name, t, t0, t_end)
         if note:
@@ -351,6 +361,63 @@ def pile_share(inputs: LogInputs, r_d: float) -> float:
     return float(np.mean(slip[drive] > PILE_SLIP)) if drive.any() else float("nan")
 
 
+@dataclass(frozen=True)
+class TorqueLag:
+    """Result of `torque_lag_scan`: the lag (s) of the logged drive torque that makes the open-loop vehicle
+    speed closest to the measured one, and the vehicle-speed RMS (m/s) with it and without a shift."""
+
+    lag_s: float
+    rms_best: float
+    rms_zero: float
+    scanned_s: float  # the length of log the scan ran on
+
+    @property
+    def significant(self) -> bool:
+        return abs(self.lag_s) >= TORQUE_LAG_NOTE_S and self.rms_best < TORQUE_LAG_GAIN * self.rms_zero
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"lag_s": self.lag_s, "rms_vehicle_speed_at_lag_m_s": self.rms_best,
+                "rms_vehicle_speed_unshifted_m_s": self.rms_zero, "scanned_s": self.scanned_s,
+                "significant": self.significant}
+
+
+def _vehicle_speed_rms(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, lags: np.ndarray,
+                       n: int) -> np.ndarray:
+    """Vehicle-speed RMS (m/s) of the open-loop run over the first n steps with the torque shifted by each
+    lag (one simulator call, one scenario per lag, 10 ms records)."""
+    from tcal.toolkit.control import NO_TC
+    from tcal.toolkit.simulate import SimConfig, SimInputs, simulate
+
+    shift = np.rint(lags / inputs.dt).astype(int)
+    idx = np.clip(np.arange(n + 1)[None, :] + shift[:, None], 0, inputs.n_steps - 1)
+    foot = np.broadcast_to(inputs.brake[np.minimum(np.arange(n + 1), inputs.n_steps - 1)], idx.shape)
+    sim_in = SimInputs(surfaces=surfaces, v0=inputs.v0, torque=inputs.torque[idx], foot=np.ascontiguousarray(foot),
+                       omega0=inputs.omega0, kappa0=inputs.kappa0)
+    res = simulate([machine] * lags.size, NO_TC, sim_in, n * inputs.dt, SimConfig(dt=inputs.dt, record_dt=0.01))
+    tm, vm = inputs.measured["vehicle_speed"]
+    inside = tm <= inputs.t0 + n * inputs.dt
+    ts = inputs.t0 + np.concatenate([[0.0], res.time])
+    rec = res["v"]
+    return np.array([np.sqrt(np.mean((np.interp(tm[inside], ts, np.concatenate([[inputs.v0], rec[s]]))
+                                       - vm[inside]) ** 2)) for s in range(lags.size)])
+
+
+def torque_lag_scan(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray) -> TorqueLag:
+    """How late the drive torque seems logged: the model is driven with T(t + τ) for τ in `TORQUE_LAGS_S`
+    (−0.2…0.8 s), then ±50 ms around the best by 5 ms, and τ minimising the vehicle-speed RMS is returned.
+    A CAN torque signal filtered or sent late by the ECU shows here as τ > 0; the brake input is not shifted.
+    Runs on the first `TORQUE_LAG_SCAN_S` of the log."""
+    n = min(inputs.n_steps, int(TORQUE_LAG_SCAN_S / inputs.dt))
+    coarse = np.array(TORQUE_LAGS_S)
+    rms = _vehicle_speed_rms(inputs, machine, surfaces, np.concatenate([coarse, [0.0]]), n)
+    zero, rms = float(rms[-1]), rms[:-1]
+    best = float(coarse[int(np.argmin(rms))])
+    fine = np.round(best + np.arange(-TORQUE_LAG_STEP, TORQUE_LAG_STEP + 1e-9, TORQUE_LAG_FINE), 4)
+    rf = _vehicle_speed_rms(inputs, machine, surfaces, fine, n)
+    i = int(np.argmin(rf))
+    return TorqueLag(lag_s=float(fine[i]), rms_best=float(rf[i]), rms_zero=zero, scanned_s=n * inputs.dt)
+
+
 # ------------------------------------------------------------------------------------------ calibration
 @dataclass
 class Calibration:
@@ -500,6 +567,8 @@ class ValidationResult:
     written: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     machine_warnings: list[str] = field(default_factory=list)  # `params.plausibility` of the machine
+    torque_lag: TorqueLag | None = None  # `torque_lag_scan` (None: not run, e.g. a pile push)
+    torque_lag_applied: float = 0.0  # --torque-lag
 
     @property
     def warnings(self) -> list[str]:
@@ -508,9 +577,17 @@ class ValidationResult:
         unlike a wheel loader (`params.plausibility`)."""
         metrics = self.calibration.metrics_after if self.calibration is not None else self.metrics
         worse = [c for c, m in metrics.items() if m.fit_pct == m.fit_pct and m.fit_pct < 0.0]
+        out = list(self.machine_warnings)
+        lag = self.torque_lag
+        if lag is not None and lag.significant:
+            total = self.torque_lag_applied + lag.lag_s
+            out.append(f"the speeds fit best with drive_torque shifted {1e3 * lag.lag_s:+.0f} ms (vehicle-speed RMS "
+                       f"{lag.rms_zero:.4g} → {lag.rms_best:.4g} m/s): the torque channel seems logged "
+                       f"{'late' if lag.lag_s > 0 else 'early'} (a filtered or delayed CAN signal?); "
+                       f"rerun with --torque-lag {total:.3f} if that is the cause, before --fit-params")
         if not worse:
-            return list(self.machine_warnings)
-        return list(self.machine_warnings) + [
+            return out
+        return out + [
             f"fit % below 0 on {', '.join(worse)}: the simulated speeds are further from the measured ones than "
             "their mean — validate drives the model without a pile, so a pile push or a loading cycle cannot "
             "be validated this way (replay it with tcal replay); on a drive cycle check the machine file, the "
@@ -523,7 +600,8 @@ class ValidationResult:
             "log": self.log, "machine": self.machine_source, "tire_source": self.tire_source,
             "surface": self.surface,
             "t0_s": i.t0, "duration_s": i.duration, "dt_s": i.dt, "interpolation": i.interp,
-            "inputs": {"torque": "drive_torque", "brake": i.brake_source},
+            "inputs": {"torque": "drive_torque", "brake": i.brake_source, "torque_lag_s": self.torque_lag_applied},
+            "torque_lag_scan": None if self.torque_lag is None else self.torque_lag.to_dict(),
             "initial_state": {"vehicle_speed": i.v0, "wheel_speeds": i.omega0.tolist(), "kappa": i.kappa0.tolist()},
             "channels": {c: dict(m.to_dict(), unit=UNITS[c]) for c, m in self.metrics.items()},
             "overall": overall(self.metrics),
@@ -543,7 +621,7 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
                  mapping: str | os.PathLike[str] | None = None, fit_params: Sequence[str] | None = None,
                  output: str | os.PathLike[str] | None = None, plot_path: str | os.PathLike[str] | None = None,
                  interp: str = "linear", callback: Callable[[int], None] | None = None,
-                 surface: str | None = None) -> ValidationResult:
+                 surface: str | None = None, torque_lag: float = 0.0) -> ValidationResult:
     """`tcal validate`: decode the log, run the model open loop on its inputs, compare; optionally calibrate.
 
     `machine`, `dbc`, `mapping`: None → the reference file next to the log, else the built-in one.
@@ -568,17 +646,19 @@ def validate_log(log_path: str | os.PathLike[str], *, machine: str | os.PathLike
         raise TcalError("--surface picks one fit of a --tire FIT.json, but no --tire was given")
     surfaces, tire_source, coeffs = tire_surfaces(tire, machine, surface)
     signals = load_log(log_path, dbc, mapping).signals
-    inputs = prepare_log(signals, machine, interp=interp, source=os.fspath(log_path))
+    inputs = prepare_log(signals, machine, interp=interp, source=os.fspath(log_path), torque_lag=torque_lag)
     pred = simulate_log(inputs, machine, surfaces)
     predicted = {c: v[0] for c, v in pred.items()}
     result = ValidationResult(log=os.fspath(log_path), machine_source=machine_source, tire_source=tire_source,
                               surface=coeffs, inputs=inputs, predicted=predicted, metrics=compare(inputs, predicted),
-                              machine_warnings=plausibility(machine))
+                              machine_warnings=plausibility(machine), torque_lag_applied=float(torque_lag))
+    share = pile_share(inputs, machine.wheel.dynamic_radius)
+    if not share > PILE_SHARE:  # a pile push runs away open loop whatever the lag
+        result.torque_lag = torque_lag_scan(inputs, machine, surfaces)
     if "note" in coeffs:
         result.notes.append(coeffs.pop("note"))
     if keys:
         worse = [c for c, m in result.metrics.items() if m.fit_pct == m.fit_pct and m.fit_pct < 0.0]
-        share = pile_share(inputs, machine.wheel.dynamic_radius)
         if worse and share > PILE_SHARE:  # after the (cheap) open-loop run, before the (slow) calibration
             raise TcalError(f"--fit-params needs a log the model can follow: fit % is below 0 on {', '.join(worse)} "
                             f"before calibration and the wheels slip more than {PILE_SLIP:g} on {100 * share:.0f} % "

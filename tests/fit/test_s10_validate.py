@@ -83,3 +83,42 @@ def test_a_text_cell_in_a_decoded_table_is_one_line_naming_column_and_line(tmp_p
     code, _, err = run_cli(["validate", str(log)], capsys)
     assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert "line 9" in err and "drive_torque" in err and "ERR" in err
+
+
+def _lagged_log(tmp_path: Path, lag: float) -> Path:
+    """The shipped drive cycle with the drive torque's samples stamped `lag` s late (a delayed CAN signal)."""
+    df = pd.DataFrame(load_log(S / "drive_cycle.blf", None, None).signals)
+    tq = df[["time", "drive_torque"]].dropna()
+    tq = tq.assign(time=tq["time"] + lag)
+    out = pd.concat([df.drop(columns=["drive_torque"]), tq]).sort_values("time", kind="stable")
+    path = tmp_path / f"lag{lag:g}.parquet"
+    out.reset_index(drop=True).to_parquet(path)
+    return path
+
+
+def test_a_lagged_torque_channel_is_found_and_can_be_shifted_back(tmp_path, capsys):
+    """150 ms of torque lag cost fit % silently; the scan finds the shift the log was made with, and
+    --torque-lag restores the unlagged log's fit."""
+    code, out, err = run_cli(["validate", str(S / "drive_cycle.blf"), "--json"], capsys)
+    assert code == 0, err
+    base = json.loads(out)
+    assert abs(base["torque_lag_scan"]["lag_s"]) <= 0.01 and not base["torque_lag_scan"]["significant"]
+    assert not any("torque" in w and "shifted" in w for w in base["warnings"])
+    log = _lagged_log(tmp_path, 0.15)
+    code, out, err = run_cli(["validate", str(log), "--json"], capsys)
+    d = json.loads(out)
+    assert d["torque_lag_scan"]["lag_s"] == pytest.approx(0.15, abs=0.006)
+    assert any("shifted +150 ms" in w and "--torque-lag 0.150" in w for w in d["warnings"]), d["warnings"]
+    assert "shifted +150 ms" in err  # a warning: line on stderr
+    lagged_fit = d["overall"]["fit_pct_min"]
+    code, out, err = run_cli(["validate", str(log), "--torque-lag", "0.15", "--json"], capsys)
+    fixed = json.loads(out)
+    assert fixed["inputs"]["torque_lag_s"] == 0.15
+    assert fixed["overall"]["fit_pct_min"] > lagged_fit + 2
+    assert fixed["overall"]["fit_pct_min"] == pytest.approx(base["overall"]["fit_pct_min"], abs=0.5)
+    assert not fixed["torque_lag_scan"]["significant"]
+
+
+def test_torque_lag_option_refuses_nonsense(capsys):
+    code, _, err = run_cli(["validate", str(S / "drive_cycle.blf"), "--torque-lag", "nan"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
