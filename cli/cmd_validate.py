@@ -85,6 +85,7 @@ def validate(log: str, dbc: str | None, mapping: str | None, machine: str | None
       tcal validate run.blf --machine m.toml --tire FIT.json --plot fig9.png --json
       tcal validate run.blf --tire fit.json --surface gravel
       tcal validate run.blf --machine m.toml --fit-params mass,rolling_resistance -o m_cal.toml
+      tcal validate run.blf --torque-lag 0.12   # the torque channel is logged 120 ms late
     """
     from tcal.fit.validate import validate_log
     from tcal.toolkit.controller_file import load_controller
