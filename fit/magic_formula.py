@@ -3,7 +3,8 @@
 Two models:
 - "none": μ(κ) = D·sin(C·atan(Bκ − E(Bκ − atan Bκ))) with constant coefficients (eq. 10; F_x = μ·F_z, eq. 11).
 - "mf61": the MF 6.1 load dependence about FNOMIN, dfz = (Fz − FNOMIN)/FNOMIN:
-  D(Fz) = pDx1 + pDx2·dfz, Kx = Fz·(pKx1 + pKx2·dfz)·exp(pKx3·dfz), B = Kx/(C·D·Fz) (Pacejka 2006, 4.E13–4.E16).
+  D(Fz) = pDx1 + pDx2·dfz, Kx = Fz·(pKx1 + pKx2·dfz)·exp(pKx3·dfz), B = Kx/(C·D·Fz), E = min(pEx1 + pEx2·dfz, 1)
+  (Pacejka 2006, 4.E13–4.E16; pEx2 since s10: real tyres' curvature moves with load, G275 MSA pEx2 ≈ −3).
 
 Bounded robust nonlinear least squares (scipy.optimize.least_squares, trf) from several data-driven
 starts; constraints B > 0, C > 0, D > 0, E ≤ 1. Intervals from the Jacobian covariance (t quantile, delta
@@ -50,18 +51,19 @@ class Model:
 
 
 CONSTANT = Model("none", ("B", "C", "D", "E"), (_TINY, _TINY, _TINY, _E_MIN), (1e3, _C_MAX, 10.0, _E_MAX))
-MF61 = Model("mf61", ("C", "E", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3"),
-             (_TINY, _E_MIN, _TINY, -10.0, _TINY, -1e3, -20.0), (_C_MAX, _E_MAX, 10.0, 10.0, 1e4, 1e3, 20.0))
+MF61 = Model("mf61", ("C", "E", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3", "PEX2"),
+             (_TINY, _E_MIN, _TINY, -10.0, _TINY, -1e3, -20.0, -50.0),
+             (_C_MAX, _E_MAX, 10.0, 10.0, 1e4, 1e3, 20.0, 50.0))
 
 
 def _bcde(model: Model, theta: np.ndarray, dfz: np.ndarray | float) -> tuple[Any, Any, Any, Any]:
     """B, C, D, E of eq. 10 at relative load dfz (arrays broadcast over the last axis of theta)."""
     if model is CONSTANT:
         return theta[0], theta[1], theta[2], theta[3]
-    c, e, pd1, pd2, pk1, pk2, pk3 = theta
+    c, e, pd1, pd2, pk1, pk2, pk3, pe2 = theta
     d = pd1 + pd2 * dfz
     b = (pk1 + pk2 * dfz) * np.exp(pk3 * dfz) / (c * d)
-    return b, c, d, e
+    return b, c, d, np.minimum(e + pe2 * dfz, _E_MAX)  # Ex ≤ 1 as a .tir is evaluated (Pacejka 4.E14)
 
 
 def predict(model: Model, theta: np.ndarray, kappa: np.ndarray, dfz: np.ndarray | float = 0.0) -> np.ndarray:
@@ -87,13 +89,14 @@ def jacobian(model: Model, theta: np.ndarray, kappa: np.ndarray, dfz: np.ndarray
     _, (dmu_db, dmu_dc, dmu_dd, dmu_de) = _eq10_partials(b, c, d, e, kappa)
     if model is CONSTANT:
         return np.column_stack([dmu_db, dmu_dc, dmu_dd, dmu_de])
-    _, _, _, _, pk1, pk2, pk3 = theta
+    _, e0, _, _, pk1, pk2, pk3, pe2 = theta
     dfz = np.broadcast_to(dfz, np.shape(kappa))
     ex = np.exp(pk3 * dfz)
     db_dpk1 = ex / (c * d)
     dpd = dmu_dd - dmu_db * b / d  # ∂μ/∂D with B's 1/D dependence
+    dmu_de = np.where(e0 + pe2 * dfz < _E_MAX, dmu_de, 0.0)  # clipped at Ex = 1: flat
     cols = [dmu_dc - dmu_db * b / c, dmu_de, dpd, dpd * dfz, dmu_db * db_dpk1, dmu_db * db_dpk1 * dfz,
-            dmu_db * b * dfz]
+            dmu_db * b * dfz, dmu_de * dfz]
     return np.column_stack(cols)
 
 
@@ -262,9 +265,10 @@ class FitResult:
                                 "have no upper bound")
         if self.model is CONSTANT:
             b, c, d, e = (float(v) for v in self.theta)
-            coeffs = {"PCX1": c, "PDX1": d, "PDX2": 0.0, "PEX1": e, "PKX1": b * c * d, "PKX2": 0.0, "PKX3": 0.0}
+            coeffs = {"PCX1": c, "PDX1": d, "PDX2": 0.0, "PEX1": e, "PKX1": b * c * d, "PKX2": 0.0, "PKX3": 0.0,
+                      "PEX2": 0.0}
         else:
-            coeffs = dict(zip(("PCX1", "PEX1", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3"),
+            coeffs = dict(zip(("PCX1", "PEX1", "PDX1", "PDX2", "PKX1", "PKX2", "PKX3", "PEX2"),
                               (float(v) for v in self.theta), strict=True))
         out.update(
             rmse_unit="friction coefficient (Fx/Fz)", loss=self.loss, f_scale=self.f_scale,
@@ -679,7 +683,7 @@ def fit_mu(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None = None, *, l
     # 2. Load model, started from the constant fit.
     if model is MF61:
         b, c, d, e = best
-        cands = [np.array([c, e, d, pd2, b * c * d, 0.0, 0.0]) for pd2 in (0.0, -0.1 * d, 0.1 * d)]
+        cands = [np.array([c, e, d, pd2, b * c * d, 0.0, 0.0, 0.0]) for pd2 in (0.0, -0.1 * d, 0.1 * d)]
         best, best_cost = None, np.inf
         for th0 in cands:
             th, cost = _solve(MF61, th0, kappa, mu, dfz, "linear", 1.0)

@@ -208,6 +208,7 @@ def tir_params_from_fit(fit: dict[str, Any], source: str = "<fit>") -> Longitudi
         lc = fit["load_coefficients"]
         fnomin = fit.get("fnomin")
         vals = {k.lower(): float(lc[k]) for k in ("PCX1", "PDX1", "PDX2", "PEX1", "PKX1", "PKX2", "PKX3")}
+        vals["pex2"] = float(lc.get("PEX2", 0.0))  # fits before s10 have none
     except (KeyError, TypeError, ValueError):
         vals, fnomin = _fit_without_load_coefficients(fit, source), fit.get("fnomin")
     if fnomin is None or not float(fnomin) > 0:

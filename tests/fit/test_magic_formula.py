@@ -155,7 +155,7 @@ def test_mf61_load_model_recovers_load_coefficients():
     b = (pk1 + pk2 * dfz) * np.exp(pk3 * dfz) / (c * d)
     mu = mf(k, b, c, d, e) + rng.normal(0, 0.01, n)
     res = fit_mu(k, mu, fz, load_model="mf61", fnomin=fnom)
-    truth = dict(C=c, E=e, PDX1=pd1, PDX2=pd2, PKX1=pk1, PKX2=pk2, PKX3=pk3)
+    truth = dict(C=c, E=e, PDX1=pd1, PDX2=pd2, PKX1=pk1, PKX2=pk2, PKX3=pk3, PEX2=0.0)
     for j, name in enumerate(MF61.names):
         lo, hi = res.theta_ci95[name]
         assert lo - 1e-9 <= truth[name] <= hi + 1e-9, (name, res.theta[j], lo, hi)
@@ -163,7 +163,7 @@ def test_mf61_load_model_recovers_load_coefficients():
     assert abs(res.values["B"] - pk1 / (c * pd1)) < 0.3
     d_out = res.to_dict()
     assert d_out["load_model"] == "mf61" and d_out["fnomin"] == fnom
-    assert set(d_out["load_coefficients"]) == {"PCX1", "PDX1", "PDX2", "PEX1", "PKX1", "PKX2", "PKX3"}
+    assert set(d_out["load_coefficients"]) == {"PCX1", "PDX1", "PDX2", "PEX1", "PKX1", "PKX2", "PKX3", "PEX2"}
 
 
 def test_mf61_needs_a_load_range():
@@ -179,7 +179,7 @@ def test_analytic_jacobian_matches_finite_differences():
     k = rng.uniform(-1, 1, 50)
     dfz = rng.uniform(-0.3, 0.3, 50)
     for model, th in ((CONSTANT, np.array([7.0, 1.5, 0.8, -0.4])),
-                      (MF61, np.array([1.6, 0.3, 0.8, -0.1, 10.0, 1.0, 0.3]))):
+                      (MF61, np.array([1.6, 0.3, 0.8, -0.1, 10.0, 1.0, 0.3, -0.8]))):
         jac = jacobian(model, th, k, dfz)
         for j in range(model.p):
             h = 1e-6 * max(1.0, abs(th[j]))

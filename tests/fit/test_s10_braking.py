@@ -99,3 +99,34 @@ def test_traction_data_stopping_before_the_peak_still_have_no_peak(tmp_path, cap
     code, out, err = run_cli(["fit-tire", str(p), "--json"], capsys)
     d = json.loads(out)
     assert d["peak_in_data"] is False and not any("mirror" in w for w in d["warnings"])
+
+
+@needs_g275
+def test_mf61_fit_of_the_g275_braking_tests_follows_its_load_dependent_curvature(tmp_path, capsys):
+    """Braking data of the real tyre (independent MF 5.2, 1 % noise) at 0.5, 1 and 1.4 FNOMIN: the tyre's
+    curvature moves with load (PEX2 = −3.1); without PEX2 the mf61 fit put κ* 0.0077 low at half load and
+    0.0069 high at 1.4 FNOMIN. Checked against the independent braking peak at each load."""
+    c = _coeffs(G275)
+    fn = c["FNOMIN"]
+    rng = np.random.default_rng(3)
+    rows = []
+    for s in (0.5, 1.0, 1.4):
+        k = np.linspace(-0.8, 0.0, 80)
+        fx = fx0_mf52(c, k, s * fn) + 0.01 * s * fn * rng.standard_normal(k.size)
+        rows.append(pd.DataFrame({"slip_ratio": k, "fx": fx, "fz": s * fn}))
+    data = tmp_path / "g275.csv"
+    pd.concat(rows).to_csv(data, index=False)
+    fit = tmp_path / "fit.json"
+    code, out, err = run_cli(["fit-tire", str(data), "--load-model", "mf61", "--fnomin", repr(fn), "-o", str(fit),
+                              "--json"], capsys)
+    assert code == 0, err
+    lc = json.loads(out)["load_coefficients"]
+    assert -4.5 < lc["PEX2"] < -1.5, lc  # the file's −3.1, not 0
+    for s in (0.5, 1.0, 1.4):
+        fz = s * fn
+        peak = minimize_scalar(lambda k, fz=fz: fx0_mf52(c, k, fz), bounds=(-0.8, -1e-4), method="bounded",
+                               options={"xatol": 1e-12}).x
+        curve = load_tire(fit, fz=fz)
+        assert curve.kappa_peak == pytest.approx(-peak, abs=0.004), (s, curve.kappa_peak, -peak)
+        k = np.linspace(-0.8, 0.0, 200)
+        assert np.max(np.abs(curve.mu(k) - fx0_mf52(c, k, fz) / fz)) < 0.008
