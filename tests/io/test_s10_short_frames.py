@@ -59,3 +59,30 @@ def test_fast_packet_message_not_also_called_absent() -> None:
     notes = decode_log(log, NMEA / "tp_nmea.dbc", all_signals=True).stats["notes"]
     assert any(f"gnssPositionData ({want} frame(s)) were not decoded" in n for n in notes)
     assert not any(n.startswith("no frames in the log for gnssPositionData") for n in notes)
+
+
+BLF_1905 = Path("/work/shared/realdata/can/python-can/issue_1905.blf")
+
+
+@pytest.mark.skipif(not BLF_1905.is_file(), reason="realdata not present")
+def test_fd_frames_stored_short_decode_the_signals_present(tmp_path: Path) -> None:
+    """TSMaster's BLF stores 48 of a CAN FD frame's 64 bytes: the signals in those 48 are decoded (equal to
+    cantools' allow_truncated decode of python-can's bytes), the one beyond is NaN, with a note; before, every
+    frame was a decode error and the table empty."""
+    import can
+
+    dbc = tmp_path / "fd.dbc"
+    dbc.write_text('VERSION ""\nBS_:\nBU_: ECU\nBO_ 1705 Big: 64 ECU\n'
+                   ' SG_ First : 0|16@1+ (0.5,-3) [0|0] "" Vector__XXX\n'
+                   ' SG_ Mid : 375|12@0- (1,0) [0|0] "" Vector__XXX\n'
+                   ' SG_ Last : 496|16@1+ (1,0) [0|0] "" Vector__XXX\n')
+    db = cantools.database.load_file(str(dbc))
+    msgs = list(can.BLFReader(str(BLF_1905)))
+    ref = [db.decode_message(0x6A9, bytes(m.data[:48]), allow_truncated=True) for m in msgs]
+    res = decode_log(BLF_1905, dbc, all_signals=True)
+    np.testing.assert_array_equal(res.series["Big.First"][1], [r["First"] for r in ref])
+    np.testing.assert_array_equal(res.series["Big.Mid"][1], [r["Mid"] for r in ref])
+    assert all("Last" not in r for r in ref) and res.series["Big.Last"][1].size == 0  # NaN: no own samples
+    assert res.stats["errors"] == 0 and res.stats["decoded"] == len(msgs) == 22
+    assert any(n.startswith("Big: 22 of 22 frame(s) have 48 data bytes, the DBC says 64: only the signals")
+               for n in res.stats["notes"])

@@ -388,6 +388,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
                              dict[str, np.ndarray]]] = {}
     fast_packet: dict[str, int] = {}
     short: dict[str, tuple[int, int, list[int]]] = {}  # message → (frames too short, frames, lengths seen)
+    partial: dict[str, tuple[int, int, list[int]]] = {}  # the same for messages > 8 bytes, decoded in part
     for i, m in enumerate(plan.messages):
         sel = order[bounds[i]:bounds[i + 1]]
         if sel.size == 0:
@@ -402,9 +403,20 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
                 sel = sel[~fast]
                 if sel.size == 0:
                     continue
+        # a message longer than classic CAN's 8 bytes (CAN FD, J1939 multi-packet) may arrive shorter — a J1939
+        # message is variable length, a logger may store fewer bytes than the frame had (TSMaster's BLF): the
+        # signals wholly in the bytes present are decoded (cantools' allow_truncated), the others are NaN
+        trunc = m.length > 8
         res = decode_rows(m, rows.data[sel], rows.length[sel], signals=wanted.get(m.name, set()),
-                          allow_truncated=m.is_extended and m.length > 8)
+                          allow_truncated=trunc)
         counted = ~edge_row[sel]
+        if trunc:
+            part = counted & (rows.length[sel] < m.length)
+            if from_tp is not None:
+                part &= ~from_tp[sel]  # reassembled J1939 messages are variable length by design
+            if part.any():
+                partial[m.name] = (int(part.sum()), int(counted.sum()),
+                                   sorted({int(x) for x in np.unique(rows.length[sel][part])}))
         n_ok = int((res.ok & counted).sum())
         decoded += n_ok
         if n_ok < int(counted.sum()):
@@ -465,6 +477,10 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
         notes.append(f"{name}: {k} of {of} frame(s) have {'/'.join(map(str, lengths))} data bytes, the DBC says "
                      f"{plan.message(name).length}: not decoded (their values are missing; a DBC for another "
                      "variant of the ECU?)")
+    for name, (k, of, lengths) in partial.items():
+        notes.append(f"{name}: {k} of {of} frame(s) have {'/'.join(map(str, lengths))} data bytes, the DBC says "
+                     f"{plan.message(name).length}: only the signals within them are decoded, the others are NaN "
+                     "(a logger that stored fewer bytes than the frame had?)")
     if fast_packet:
         notes.append("NMEA 2000 fast-packet messages are not reassembled: " + ", ".join(
             f"{k} ({v} frame(s))" for k, v in fast_packet.items()) + " were not decoded (8-byte fragments of a "

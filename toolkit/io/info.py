@@ -79,8 +79,7 @@ def _match_messages(rows: list[dict[str, Any]], plan: Any) -> None:
     idx = match_messages(plan, ids, ext)
     for r, i in zip(rows, idx.tolist(), strict=True):
         r["message"] = plan.messages[i].name if i >= 0 else None
-        if i >= 0 and min(r.get("dlcs", [r["dlc"]])) < plan.messages[i].length and not (
-                plan.messages[i].is_extended and plan.messages[i].length > 8):  # J1939 multi-packet: variable
+        if i >= 0 and min(r.get("dlcs", [r["dlc"]])) < plan.messages[i].length <= 8:  # longer: decoded in part
             r["dbc_length"] = plan.messages[i].length  # decode refuses the shorter frames
 
 
