@@ -112,3 +112,12 @@ def test_cli_bus_all_signals(log: tuple[Path, Path], tmp_path: Path, capsys) -> 
 
     temp = pd.read_csv(out_csv)["Speed.Temp"].to_numpy()
     assert json.loads(out)["frames"] == 40 and np.all(temp == -5 + 273.15)
+
+
+def test_info_channel_needs_its_mapped_bus(log: tuple[Path, Path], tmp_path: Path) -> None:
+    m = tmp_path / "map.toml"
+    m.write_text('[channels]\nengine_speed = { signal = "Speed.engine_speed", bus = 2 }\n')
+    d = log_info(log[0], log[1], m)
+    assert d["unmatched_channels"] == ["engine_speed"] and d["channels"] == []
+    m.write_text('[channels]\nengine_speed = { signal = "Speed.engine_speed", bus = 1 }\n')
+    assert log_info(log[0], log[1], m)["channels"] == ["engine_speed"]

@@ -130,8 +130,11 @@ def log_info(path: str | Path, dbc: str | Path | None = None, map_path: str | Pa
         if map_path is not None:
             raise
         mapping, mapping_note = [], str(exc)
-    for c in mapping:
-        (channels if c.message in present else missing).append(c.channel)
+    on_bus = {(r["message"], b) for r in rows if r["message"] for b in r["buses"]}
+    tp_names = {t["message"] for t in tp if t["message"]}
+    for c in mapping:  # a mapping's `bus` needs the message on that bus
+        found = c.message in present and (c.bus is None or (c.message, c.bus) in on_bus or c.message in tp_names)
+        (channels if found else missing).append(c.channel)
     # a channel with several sources (a fallback message) is in the log if any of them is, and listed once
     channels = list(dict.fromkeys(channels))
     missing = [c for c in dict.fromkeys(missing) if c not in channels]
