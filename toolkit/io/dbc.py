@@ -174,6 +174,21 @@ def check_ns_block(text: str) -> str | None:
     return None
 
 
+def dbc_text(raw: bytes) -> str:
+    """A DBC's bytes as text. cantools reads cp1252 (CANdb++'s encoding), which turns a UTF-8 file's "°" into
+    "Â°" — a unit no one can convert, and a mojibake label on --all-signals columns. Text that is valid UTF-8
+    with non-ASCII characters (cp1252 text with "°", "µ" or umlauts practically never is) is read as UTF-8, a
+    byte-order mark dropped; everything else as cp1252, undecodable bytes replaced, as cantools does."""
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    if not raw.isascii():
+        try:
+            return raw.decode("utf-8")
+        except UnicodeDecodeError:
+            pass
+    return raw.decode("cp1252", errors="replace")
+
+
 def load_dbc(path: str | Path) -> Any:
     """Parse a DBC with cantools (strict) after checks cantools does not make: a last statement cut short (a
     truncated file) and anything but symbol names in the NS_ block. Any problem → TcalError naming the file
@@ -181,10 +196,11 @@ def load_dbc(path: str | Path) -> Any:
     from cantools.database.can import Database
 
     path = existing_file(path, ".dbc")
-    try:  # cantools' own reading: cp1252, undecodable bytes replaced
-        text = path.read_text(encoding="cp1252", errors="replace")
+    try:
+        raw = path.read_bytes()
     except OSError as exc:
         raise TcalError(f"cannot read: {exc.strerror or exc}", path=path) from None
+    text = dbc_text(raw)
     if not text.strip():
         raise TcalError("empty DBC (no statements)", path=path)
     problem = check_ns_block(text)
