@@ -721,6 +721,14 @@ def _combine(nominal: float, lo: float, hi: float, sigma_params: float) -> list[
     return [nominal - float(np.hypot(nominal - lo, z)), nominal + float(np.hypot(hi - nominal, z))]
 
 
+def kappa_peak_interval(nominal: float, lo: float, hi: float, sigma_params: float) -> list[float]:
+    """κ*'s 95 % interval (`_combine`), its lower end at no less than 0: eq. 10 peaks at a positive slip for any
+    B, C > 1 (κ* = tan(π / 2C) / B … > 0 on the traction side), so an interval reaching below 0 only says the
+    symmetric 1.96 σ of the parameters ran past a bound the quantity cannot cross."""
+    a, b = _combine(nominal, lo, hi, sigma_params)
+    return [max(a, 0.0), b]
+
+
 def _confounded(base: _Identified, ids: list[tuple[str, float, _Identified]]) -> list[str]:
     """Pairs of parameters whose effects on the logged slip and force are (anti-)parallel: the log cannot
     tell them apart, so their intervals rest on the machine file's stated uncertainties alone."""
@@ -1166,7 +1174,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     k_nom = surface.nominal.kappa_peak
     if "kappa_peak" in surface.ci95:
         surface.ci95["kappa_peak_fit"] = list(surface.ci95["kappa_peak"])
-        surface.ci95["kappa_peak"] = _combine(k_nom, *surface.ci95["kappa_peak"], sigma_k)
+        surface.ci95["kappa_peak"] = kappa_peak_interval(k_nom, *surface.ci95["kappa_peak"], sigma_k)
     fit_k = (surface.ci95["kappa_peak_fit"][1] - surface.ci95["kappa_peak_fit"][0]) / 3.92 \
         if "kappa_peak_fit" in surface.ci95 else 0.0
     budget = _budget(names, sk, sg, fit_k, (ci_surf[1] - ci_surf[0]) / 3.92,

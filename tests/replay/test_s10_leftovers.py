@@ -78,3 +78,27 @@ def test_a_drive_torque_1000x_too_large_is_named_not_no_push(tmp_path):
     # the log's pushes only: tcal takes the percentile over the push's rows, cantools over the whole log
     assert ratio == pytest.approx(1000.0 * np.percentile(np.abs(tq), 99) / stall, rel=0.1)
     assert "Traceback" not in err
+
+
+def test_kappa_peak_interval_stays_on_the_traction_side():
+    """κ* of eq. 10 is positive for every curve with a traction-side peak (B > 0, C > 1); a small κ* with a wide
+    parameter part (0.05 ± 1.96 × 0.1, seen on a push replayed from mid-push: −0.009 … 0.043) must not report a
+    negative lower end, while the upper end and an interval away from 0 are the plain combination."""
+    from hypothesis import given
+    from hypothesis import strategies as st
+
+    from tcal.replay.pipeline import kappa_peak_interval
+    from tcal.toolkit.tire import MagicFormula
+
+    assert MagicFormula(B=40.0, C=1.9, D=0.5, E=0.0).kappa_peak > 0  # even a very early peak
+    lo, hi = kappa_peak_interval(0.05, 0.04, 0.06, 0.1)
+    assert lo == 0.0 and hi == pytest.approx(0.05 + np.hypot(0.01, 0.196))
+
+    @given(k=st.floats(0.05, 0.8), w=st.floats(0.0, 0.2), s=st.floats(0.0, 0.2))
+    def check(k, w, s):
+        a, b = kappa_peak_interval(k, k - w, k + w, s)
+        assert 0.0 <= a <= k <= b
+        if k - np.hypot(w, 1.96 * s) > 0:
+            assert a == pytest.approx(k - np.hypot(w, 1.96 * s))
+
+    check()
