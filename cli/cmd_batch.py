@@ -42,6 +42,9 @@ _batch_options = compose(
     click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
                  help="Run on a Dask distributed scheduler (tcp://host:8786) instead of the local pool."),
     click.option("--force", is_flag=True, help="Redo every log, even those that are up to date."),
+    click.option("--timeout", type=FiniteFloat(min=0, min_open=True), default=None, metavar="SECONDS",
+                 help="Fail a log that runs longer than this (local pool; counted from its dispatch, so a "
+                      "worker's start-up counts: choose it well above a log's usual time)."),
     click.option("--suffix", "suffixes", multiple=True, metavar=".SUFFIX",
                  help="Log suffixes a folder search takes (repeatable; default: every known CAN log suffix)."),
     log_options,
@@ -102,12 +105,15 @@ def _human(d: dict[str, Any]) -> str:
 
 
 def _run(command: str, inputs: tuple[str, ...], out_dir: str, workers: int | None, dask_address: str | None,
-         force: bool, suffixes: tuple[str, ...], as_json: bool, **options: Any) -> int:
+         force: bool, suffixes: tuple[str, ...], as_json: bool, timeout: float | None = None,
+         **options: Any) -> int:
     """Run the batch; `options` are the command's own options (its --dbc, --map, --machine among them)."""
     from tcal.replay.batch import run_batch_command
 
     if workers is not None and dask_address is not None:
         raise click.UsageError("--workers is for the local pool; a Dask cluster has its own workers")
+    if timeout is not None and dask_address is not None:
+        raise click.UsageError("--timeout is for the local pool (a running Dask task cannot be stopped)")
     from tcal.replay.batch import default_workers
 
     cores = default_workers()
@@ -139,7 +145,8 @@ def _run(command: str, inputs: tuple[str, ...], out_dir: str, workers: int | Non
 
     try:
         result = run_batch_command(command, inputs, out_dir, options, workers=workers, dask=dask_address,
-                                   force=force, suffixes=suffixes or None, on_plan=on_plan, on_row=on_row)
+                                   force=force, suffixes=suffixes or None, on_plan=on_plan, on_row=on_row,
+                                   timeout=timeout)
     except (KeyboardInterrupt, Terminated) as exc:
         if "total" not in state:
             raise  # before any log ran: nothing of the batch was written

@@ -838,6 +838,18 @@ def check_workers(workers: int) -> int:
     return workers
 
 
+def check_timeout(timeout: float | None, dask: Any = None) -> None:
+    """A per-log timeout is a finite number of seconds > 0, for the local pool (a Dask task cannot be stopped)."""
+    if timeout is None:
+        return
+    if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not (math.isfinite(timeout)
+                                                                               and timeout > 0):
+        raise TcalError(f"--timeout must be a number of seconds > 0, got {timeout!r}")
+    if dask is not None:
+        raise TcalError("--timeout is for the local pool (a running Dask task cannot be stopped; use the cluster's "
+                        "own limits)")
+
+
 def default_workers() -> int:
     """The cores this process may use."""
     try:
@@ -873,17 +885,29 @@ class _WorkerDied(Exception):
     """The outcome of a task whose worker process died (the pool is restarted for the others)."""
 
 
+class _TimedOut(Exception):
+    """The outcome of a task that ran longer than the batch's `timeout` (its worker was stopped)."""
+
+    def __init__(self, seconds: float) -> None:
+        super().__init__(seconds)
+        self.seconds = seconds
+
+
 class _LocalPool:
-    """concurrent.futures process pool (spawned workers, one numba thread each); 1 worker runs in-process.
+    """concurrent.futures process pool (spawned workers, one numba thread each); 1 worker runs in-process
+    (unless a `timeout` is set: stopping a log needs a process of its own).
 
     At most `workers` tasks are in flight, so when a worker process dies (killed for memory, a crash in native
     code) the logs that fail with it are exactly the ones running then: they get `WORKER_DIED`, a fresh pool
-    runs the rest. `fn` is the task function (run_task; a test passes its own)."""
+    runs the rest. A log running longer than `timeout` s (from its dispatch, so its worker's start-up counts)
+    fails with `_TimedOut`: the pool's processes are stopped, the other logs running then are run again first on
+    a fresh pool. `fn` is the task function (run_task; a test passes its own)."""
 
-    def __init__(self, workers: int, fn: Callable[[Any], Any] | None = None) -> None:
+    def __init__(self, workers: int, fn: Callable[[Any], Any] | None = None, timeout: float | None = None) -> None:
         self.workers = workers
         self.fn = fn or run_task
-        self.pool = self._new_pool() if workers > 1 else None
+        self.timeout = timeout
+        self.pool = self._new_pool() if workers > 1 or timeout is not None else None
 
     def _new_pool(self):
         import multiprocessing
@@ -903,46 +927,72 @@ class _LocalPool:
                 t = pending.popleft()
                 yield t, self.fn(t)
             return
-        running: dict[Any, LogTask] = {}
+        running: dict[Any, tuple[LogTask, float]] = {}
         while pending or running:
             while pending and len(running) < self.workers:
                 t = pending.popleft()
-                running[self.pool.submit(self.fn, t)] = t
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
+                running[self.pool.submit(self.fn, t)] = (t, time.monotonic())
+            left = None
+            if self.timeout is not None:
+                left = max(0.0, min(s for _, s in running.values()) + self.timeout - time.monotonic())
+            done, _ = wait(running, timeout=left, return_when=FIRST_COMPLETED)
             broken = False
             for f in done:
-                t = running.pop(f)
+                t, _ = running.pop(f)
                 if isinstance(f.exception(), BrokenProcessPool):
                     broken = True
                     yield t, _WorkerDied()
                 else:
                     yield t, f
             if broken:  # the dead pool fails every task it still holds: they were running with the dead one
-                for f, t in list(running.items()):
+                for f, (t, _) in list(running.items()):
                     wait([f])
                     yield t, (f if not isinstance(f.exception(), BrokenProcessPool) else _WorkerDied())
                 running.clear()
                 self.pool.shutdown(wait=True)
                 self.pool = self._new_pool()
+                continue
+            now = time.monotonic()
+            late = [f for f, (_, s) in running.items() if self.timeout is not None and now - s >= self.timeout]
+            if late:
+                for f in late:
+                    t, _ = running.pop(f)
+                    yield t, (f if f.done() else _TimedOut(float(self.timeout)))
+                self._stop()
+                again = []
+                for f, (t, _) in running.items():  # innocent: finished meanwhile, or run again first
+                    if f.done() and f.exception() is None:
+                        yield t, f
+                    else:
+                        again.append(t)
+                pending.extendleft(reversed(again))
+                running.clear()
+                self.pool = self._new_pool()
 
-    def close(self, cancel: bool = False) -> None:
-        """Shut the pool down; `cancel` (an interrupt): stop the running workers with SIGTERM (they remove their
-        temporary files) and wait for them, so no worker outlives the batch."""
-        if self.pool is None:
-            return
-        procs = list(getattr(self.pool, "_processes", {}).values()) if cancel else []
-        if cancel:
-            for p in procs:
-                try:
-                    p.terminate()
-                except (OSError, ValueError):  # already gone
-                    pass
-        self.pool.shutdown(wait=not cancel, cancel_futures=cancel)
+    def _stop(self) -> None:
+        """Stop the pool's processes with SIGTERM (they remove their temporary files) and wait for them."""
+        procs = list(getattr(self.pool, "_processes", {}).values())
+        for p in procs:
+            try:
+                p.terminate()
+            except (OSError, ValueError):  # already gone
+                pass
+        self.pool.shutdown(wait=False, cancel_futures=True)
         for p in procs:
             p.join(timeout=10)
             if p.is_alive():
                 p.kill()
                 p.join(timeout=5)
+
+    def close(self, cancel: bool = False) -> None:
+        """Shut the pool down; `cancel` (an interrupt): stop the running workers (`_stop`), so no worker outlives
+        the batch."""
+        if self.pool is None:
+            return
+        if cancel:
+            self._stop()
+        else:
+            self.pool.shutdown(wait=True)
 
 
 #: the tcal folders whose files decide a task's result (code and shipped data: reference machine, DBC, maps)
@@ -1085,6 +1135,17 @@ class _DaskPool:
         self._log.setLevel(self._log_level)
 
 
+def _remove_temporaries(task: LogTask) -> None:
+    """Remove the temporary files (`toolkit.atomic.atomic_path`: `.NAME.*` next to each target) of a log whose
+    worker was killed while writing its outputs or manifest."""
+    targets = [*output_paths(task.command, task.out_dir, task.name, task.options).values(),
+               manifest_path(task.out_dir, task.name)]
+    for target in targets:
+        if target.parent.is_dir():
+            for tmp in target.parent.glob(f".{glob.escape(target.name)}.*"):
+                tmp.unlink(missing_ok=True)
+
+
 def _gather(task: LogTask, outcome: Any) -> dict[str, Any]:
     """A row from a finished task; a worker that died (local: `_WorkerDied`; Dask: KilledWorker, a lost
     scheduler) or was stopped on its own (a SIGTERM to one worker) is a failed row too."""
@@ -1092,8 +1153,14 @@ def _gather(task: LogTask, outcome: Any) -> dict[str, Any]:
         return outcome
     row = empty_row(task.command, task)
     row["pushes"] = []
+    if isinstance(outcome, _WorkerDied | _TimedOut):
+        _remove_temporaries(task)  # a killed worker cannot remove the files it was writing
     if isinstance(outcome, _WorkerDied):
         row["error"] = WORKER_DIED
+        return row
+    if isinstance(outcome, _TimedOut):
+        row["error"] = (f"took longer than --timeout {outcome.seconds:g} s: its worker was stopped (the next run "
+                        "retries it)")
         return row
     try:
         return outcome.result()
@@ -1169,7 +1236,7 @@ def _sigterm_raises() -> Iterator[None]:
 
 
 def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
-            on_row: Callable[[dict[str, Any]], None] | None = None) -> BatchResult:
+            on_row: Callable[[dict[str, Any]], None] | None = None, timeout: float | None = None) -> BatchResult:
     """Run the plan's tasks on a local pool (`workers`, default the cores) or on Dask (`dask`: a scheduler
     address, a distributed.Client or a connected `_DaskPool`), then write the tables. `on_row(row)` is called as
     each log finishes (skipped logs first). An interrupt still writes the table of what finished."""
@@ -1180,7 +1247,7 @@ def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
         executor = pool.name
     else:
         n = default_workers() if workers is None else check_workers(workers)
-        pool, executor = _LocalPool(min(n, max(1, len(plan.tasks)))), "local"
+        pool, executor = _LocalPool(min(n, max(1, len(plan.tasks))), timeout=timeout), "local"
     rows: dict[str, dict[str, Any]] = {}
     for r in plan.skipped:
         rows[r["name"]] = r
@@ -1299,7 +1366,8 @@ def run_batch_command(command: str, inputs: Sequence[str | os.PathLike[str]], ou
                       options: dict[str, Any] | None = None, *, workers: int | None = None, dask: Any = None,
                       force: bool = False, suffixes: Sequence[str] | None = None,
                       on_plan: Callable[[BatchPlan], None] | None = None,
-                      on_row: Callable[[dict[str, Any]], None] | None = None) -> BatchResult:
+                      on_row: Callable[[dict[str, Any]], None] | None = None,
+                      timeout: float | None = None) -> BatchResult:
     """`tcal batch COMMAND INPUTS… -o OUT_DIR`: check, collect, plan, execute, write the tables.
 
     Everything that can be wrong whatever the log (the options, the shared input files, --workers, the Dask
@@ -1309,6 +1377,7 @@ def run_batch_command(command: str, inputs: Sequence[str | os.PathLike[str]], ou
     check_options(command, options)
     if workers is not None:
         check_workers(workers)
+    check_timeout(timeout, dask)
     ignored: list[dict[str, str]] = []
     logs = collect_logs(inputs, out_dir=out_dir, suffixes=suffixes, ignored=ignored)
     pool = _DaskPool(dask) if dask is not None and not isinstance(dask, _DaskPool) else dask
@@ -1327,4 +1396,4 @@ def run_batch_command(command: str, inputs: Sequence[str | os.PathLike[str]], ou
         if pool is not None:
             pool.close()
         raise
-    return execute(plan, workers=workers, dask=pool, on_row=on_row)
+    return execute(plan, workers=workers, dask=pool, on_row=on_row, timeout=timeout)
