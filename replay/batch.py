@@ -928,6 +928,7 @@ class _LocalPool:
                 yield t, self.fn(t)
             return
         running: dict[Any, tuple[LogTask, float]] = {}
+        self.running = running  # what an interrupt stops (close(cancel=True) removes their temporary files)
         while pending or running:
             while pending and len(running) < self.workers:
                 t = pending.popleft()
@@ -991,6 +992,8 @@ class _LocalPool:
             return
         if cancel:
             self._stop()
+            for t, _ in list(getattr(self, "running", {}).values()):
+                _remove_temporaries(t)  # a worker stopped between creating a temporary file and guarding it
         else:
             self.pool.shutdown(wait=True)
 

@@ -32,6 +32,13 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
 def _alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -58,7 +65,7 @@ def test_an_interrupt_mid_batch_writes_the_table_and_stops_the_workers(tmp_path,
     while time.monotonic() < deadline and not (manifests.is_dir() and any(manifests.iterdir())):
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.02)
-    workers = _children(proc.pid)
+    workers = [p for p in _children(proc.pid) if "spawn_main" in _cmdline(p)]  # not the resource tracker
     if how == "sigterm-main":
         proc.send_signal(signal.SIGTERM)
     else:
@@ -72,15 +79,16 @@ def test_an_interrupt_mid_batch_writes_the_table_and_stops_the_workers(tmp_path,
             if _alive(p):
                 os.kill(p, signal.SIGKILL)
     assert proc.returncode == (143 if how == "sigterm-main" else 130), err
-    assert "Traceback" not in err and "run the same command again" in err
-    assert workers and not orphans
+    assert "Traceback" not in err and "run the same command again" in err, err
+    assert workers and not orphans, (workers, orphans)
     table = pd.read_parquet(out / "batch.parquet")
     done = sorted(p.name for p in manifests.iterdir())
     # the table has the logs whose rows reached the parent; a worker may have finished one more (its outputs and
     # manifest are complete) just before the signal: that log is skipped by the next run
     assert 0 < len(done) < N_LOGS and len(table) <= len(done) and set(table["status"]) <= {"ok"}
     assert {f"{n}.json" for n in table["name"]} <= set(done)
-    assert not [p for p in out.rglob(".*") if p != manifests]  # no temporary file anywhere
+    left = [p for p in out.rglob(".*") if p != manifests]
+    assert not left, left  # no temporary file anywhere
     for name in done:
         assert pd.read_parquet(out / f"{name.removesuffix('.json')}.parquet").shape[0] > 0
     # the next run skips the finished logs and does the rest
