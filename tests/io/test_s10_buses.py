@@ -121,3 +121,49 @@ def test_info_channel_needs_its_mapped_bus(log: tuple[Path, Path], tmp_path: Pat
     assert d["unmatched_channels"] == ["engine_speed"] and d["channels"] == []
     m.write_text('[channels]\nengine_speed = { signal = "Speed.engine_speed", bus = 1 }\n')
     assert log_info(log[0], log[1], m)["channels"] == ["engine_speed"]
+
+
+TP_DBC = Path("/work/shared/realdata/can/css-electronics/tp_j1939.dbc")
+PRETTY = Path("/work/shared/realdata/can/pretty_j1939")
+
+
+def _bam(bus: str, payload: bytes, t: float) -> list[tuple[float, str, str]]:
+    n = (len(payload) + 6) // 7
+    cm = bytes([0x20, len(payload) & 0xFF, len(payload) >> 8, n, 0xFF, 0xE3, 0xFE, 0x00])  # EC1, PGN 65251
+    out = [(t, bus, f"1CECFF00#{cm.hex()}")]
+    for i in range(n):
+        chunk = payload[7 * i:7 * i + 7].ljust(7, b"\xff")
+        out.append((t + 0.05 * (i + 1), bus, f"1CEBFF00#{(bytes([i + 1]) + chunk).hex()}"))
+    return out
+
+
+@pytest.mark.skipif(not TP_DBC.is_file(), reason="realdata not present")
+@pytest.mark.parametrize("lead", ["can0", "can1"])
+def test_simultaneous_bams_on_two_buses_do_not_mix(tmp_path: Path, lead: str) -> None:
+    """Finding 15: the same sender's BAM on two buses at once was one session (the second announcement
+    superseded the first, the packets of both filled it). Truth: each bus's payload, decoded by cantools."""
+    db = cantools.database.load_file(str(TP_DBC))
+    ec1 = db.get_message_by_name("EC1")
+    rng = np.random.default_rng(3)
+    pay = {b: bytes(rng.integers(0, 250, 40, dtype=np.uint8)) for b in ("can0", "can1")}
+    other = "can1" if lead == "can0" else "can0"
+    frames = sorted(_bam(lead, pay[lead], 1.7e9) + _bam(other, pay[other], 1.7e9 + 0.001))
+    log = tmp_path / "tp.log"
+    log.write_text("".join(f"({t:.6f}) {b} {f}\n" for t, b, f in frames))
+    sig = "EngineSpeedAtPoint5"
+    for bus in (0, 1):
+        res = decode_log(log, TP_DBC, all_signals=True, bus=bus)
+        want = ec1.decode(pay[f"can{bus}"])[sig] * RPM
+        np.testing.assert_allclose(res.series[f"EC1.{sig}"][1], [want], rtol=1e-12)
+        assert res.stats["errors"] == 0 and res.stats["tp_messages"] == 1
+    both = decode_log(log, TP_DBC, all_signals=True)
+    assert both.stats["tp_messages"] == 2 and both.stats["errors"] == 0
+
+
+@pytest.mark.skipif(not PRETTY.is_dir(), reason="realdata not present")
+@pytest.mark.parametrize(("name", "sessions"), [("multipacket_interleaved.txt", 2), ("multipacket_cts.txt", 1)])
+def test_one_bus_named_two_ways_still_reassembles(name: str, sessions: int) -> None:
+    """pretty_j1939 announces on can0 and sends the packets on 'cano' (channel 1): a packet on a bus without
+    its session joins the one session of its sender and destination on another bus."""
+    d = log_info(PRETTY / name, TP_DBC)
+    assert sum(t["count"] for t in d["transport"]) == sessions

@@ -340,7 +340,7 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
     uses_tp = plan.j1939 or any(m.is_extended and m.length > 8 for m in plan.messages)
     tp = None
     if uses_tp and n:
-        tp = _j1939.reassemble(rel, frames.arbitration_id, frames.is_extended, dlc, frames.data)
+        tp = _j1939.reassemble(rel, frames.arbitration_id, frames.is_extended, dlc, frames.data, bus=frames.channel)
     if tp is not None and tp.time.size:
         tp_frame = np.searchsorted(rel, tp.time) if np.all(np.diff(rel) >= 0) else np.zeros(tp.time.size, int)
         plain = ~tp.consumed

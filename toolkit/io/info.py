@@ -88,7 +88,7 @@ def _transport(frames: Frames) -> list[dict[str, Any]]:
     if len(frames) == 0 or not frames.is_extended.any():
         return []
     tp = _j1939.reassemble(frames.time - frames.time.min(), frames.arbitration_id, frames.is_extended,
-                           frames.dlc.astype(np.int32), frames.data)
+                           frames.dlc.astype(np.int32), frames.data, bus=frames.channel)
     if tp.time.size == 0:
         return []
     ids, counts = np.unique(tp.arbitration_id, return_counts=True)

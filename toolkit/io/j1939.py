@@ -7,8 +7,9 @@
   `na_threshold(n)` gives that first invalid raw value (None for 1-bit parameters).
 - Transport protocol (J1939-21): TP.CM (PGN 0xEC00) opens a session — RTS (16) to one destination or BAM (32)
   broadcast — with the total size, packet count and the PGN carried; TP.DT (PGN 0xEB00) packets carry a
-  sequence number and 7 bytes each. A session is keyed by (sender SA, destination) — not by bus channel, so
-  a log that names one bus two ways still reassembles. It completes when packets 1..n have all arrived;
+  sequence number and 7 bytes each. A session is keyed by (bus, sender SA, destination); a packet on a
+  bus without its session joins the one session of its sender and destination on another bus, so a log that
+  names one bus two ways still reassembles. It completes when packets 1..n have all arrived;
   a new RTS/BAM from the same sender to the same destination, an abort (255) or the end of the log ends an
   incomplete session, which is counted. The reassembled message gets the CM frame's priority, the carried
   PGN (PDU1: PS = destination) and the sender's SA, and the time of its last TP.DT packet.
@@ -84,8 +85,12 @@ class _Session:
 
 
 def reassemble(time: np.ndarray, can_id: np.ndarray, is_extended: np.ndarray, dlc: np.ndarray,
-               data: np.ndarray, *, max_examples: int = 5) -> TpResult:
-    """Find TP.CM/TP.DT frames and reassemble their multi-packet messages (BAM and RTS/CTS)."""
+               data: np.ndarray, *, max_examples: int = 5, bus: np.ndarray | None = None) -> TpResult:
+    """Find TP.CM/TP.DT frames and reassemble their multi-packet messages (BAM and RTS/CTS).
+
+    With `bus` (each frame's bus channel) sessions are kept per bus, so two networks' simultaneous transfers
+    from one source address do not mix; a TP.DT or abort on a bus without a session of its sender and
+    destination joins the one such session on another bus (a log that names one bus two ways)."""
     cid = can_id.astype(np.uint32)
     pf = (cid >> 16) & 0xFF
     consumed = is_extended & ((pf == 0xEC) | (pf == 0xEB))
@@ -93,11 +98,18 @@ def reassemble(time: np.ndarray, can_id: np.ndarray, is_extended: np.ndarray, dl
     out_t: list[float] = []
     out_id: list[int] = []
     out_data: list[bytes] = []
-    sessions: dict[tuple[int, int], _Session] = {}
+    sessions: dict[tuple[int, int, int], _Session] = {}
     incomplete = 0
     examples: list[str] = []
 
-    def drop(key: tuple[int, int], why: str) -> None:
+    def find(b: int, sa: int, da: int) -> tuple[int, int, int] | None:
+        """The session key of (sa, da) on bus b, else the only one of (sa, da) on another bus, else None."""
+        if (b, sa, da) in sessions:
+            return (b, sa, da)
+        other = [k for k in sessions if k[1] == sa and k[2] == da]
+        return other[0] if len(other) == 1 else None
+
+    def drop(key: tuple[int, int, int], why: str) -> None:
         nonlocal incomplete
         s = sessions.pop(key)
         incomplete += 1
@@ -107,11 +119,13 @@ def reassemble(time: np.ndarray, can_id: np.ndarray, is_extended: np.ndarray, dl
 
     # Python lists once (numpy scalar indexing per frame costs more than the session logic itself)
     cids = cid[idx].tolist()
+    buses = bus[idx].tolist() if bus is not None else [0] * idx.size
     lens = np.minimum(dlc[idx], data.shape[1]).tolist()
     rows = data[idx].tobytes()
     width_in = data.shape[1]
     for k, i in enumerate(idx.tolist()):
         c = cids[k]
+        b = buses[k]
         sa = c & 0xFF
         da = (c >> 8) & 0xFF
         row = rows[k * width_in: k * width_in + lens[k]]
@@ -120,21 +134,20 @@ def reassemble(time: np.ndarray, can_id: np.ndarray, is_extended: np.ndarray, dl
                 continue
             ctrl = row[0]
             if ctrl in (16, 32):  # RTS or BAM opens a session from sa to da
-                key = (sa, 0xFF if ctrl == 32 else da)
+                key = (b, sa, 0xFF if ctrl == 32 else da)
                 if key in sessions:
                     drop(key, "superseded by a new announcement")
                 size = row[1] | (row[2] << 8)
                 packets = row[3]
                 pgn = row[5] | (row[6] << 8) | (row[7] << 16)
                 if packets >= 1 and size >= 1:
-                    sessions[key] = _Session(pgn, size, packets, (c >> 26) & 7, sa, key[1], i)
+                    sessions[key] = _Session(pgn, size, packets, (c >> 26) & 7, sa, key[2], i)
             elif ctrl == 255:  # abort, sent by either side
-                for key in ((sa, da), (da, sa)):
-                    if key in sessions:
-                        drop(key, "aborted")
+                for key in {find(b, sa, da), find(b, da, sa)} - {None}:
+                    drop(key, "aborted")
             continue  # CTS (17) and EndOfMsgAck (19) carry no data
-        key = (sa, da)
-        s = sessions.get(key)
+        key = find(b, sa, da)
+        s = sessions.get(key) if key is not None else None
         if s is None or len(row) < 2:
             continue
         seq = row[0]
