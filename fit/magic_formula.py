@@ -470,8 +470,8 @@ def profile_intervals(theta: np.ndarray, kappa: np.ndarray, mu: np.ndarray, ci: 
             end = _profile_end(solve, x_hat, free, first, bounds[k], side, ssr_min, s2, tq)
             if end is None:
                 continue
-            if name == "kappa_peak" and side > 0 and end == bounds[1]:
-                end = float("inf")
+            if name == "kappa_peak" and end == bounds[k]:  # no bound found: 0 below, ∞ above
+                end = 0.0 if side < 0 else float("inf")
             out[name][k] = float(end)
     return out
 

@@ -65,3 +65,16 @@ def test_profile_end_is_where_the_refit_cost_reaches_the_threshold():
                           res.theta[3]], bounds=([1e-9, 1e-9, -50], [1e3, 10, 1]), xtol=1e-12, ftol=1e-12)
         dev = np.sqrt((2 * r.cost - ssr_min) / (ssr_min / (k.size - 4)))
         assert abs(dev - t) < 0.03 * t, (c_end, dev, t)
+
+
+def test_five_points_give_kappa_star_ends_that_are_bounds_or_zero_and_infinity():
+    """n − p = 1 often excludes nothing: the ends are then 0 and ∞, never the search's limits (1e-9, 50·|κ|max)."""
+    rng = np.random.default_rng(0)
+    ends = []
+    for _ in range(6):
+        k = np.sort(rng.uniform(0.0, 0.8, 5))
+        res = fit_mu(k, mf(k, 10.0, 1.5, 0.9, -1.0) + 0.03 * rng.standard_normal(5))
+        ends.append(res.ci95["kappa_peak"])
+    assert all(lo == 0.0 or lo > 1e-3 for lo, _ in ends), ends
+    assert all(hi == float("inf") or hi < 1.0 for _, hi in ends), ends
+    assert sum(lo == 0.0 for lo, _ in ends) >= 2, ends
