@@ -41,7 +41,9 @@ def plot_fits(path: str | os.PathLike[str], data: Any, results: dict[str | None,
                 top.axvline(side * ks, color="C3", lw=1)
                 top.axvspan(max(a, grid.min()), min(b, grid.max()), color="C3", alpha=0.1)
                 top.plot([side * ks], [side * ms], "o", color="C3",
-                         label=f"κ* = {ks:.4f}, μ* = {ms:.4f}" if side > 0 or not np.any(k > 0) else None)
+                         label=(f"κ* = {ks:.4f}, μ* = {ms:.4f}" if side > 0 else
+                                f"κ* = {ks:.4f}, μ* = {ms:.4f} (marked at −κ*, −μ*: braking data)")
+                         if side > 0 or not np.any(k > 0) else None)
         top.set_ylabel("μ = Fx/Fz")
         top.set_title(f"surface {name}" if name is not None else "Magic Formula fit (eq. 10)")
         top.grid(alpha=0.3)
