@@ -130,3 +130,24 @@ def test_mf61_fit_of_the_g275_braking_tests_follows_its_load_dependent_curvature
         assert curve.kappa_peak == pytest.approx(-peak, abs=0.004), (s, curve.kappa_peak, -peak)
         k = np.linspace(-0.8, 0.0, 200)
         assert np.max(np.abs(curve.mu(k) - fx0_mf52(c, k, fz) / fz)) < 0.008
+
+
+def test_the_plot_of_braking_data_says_where_kappa_star_is_marked(tmp_path, monkeypatch):
+    """The marker sits at (−κ*, −μ*) on braking-only data while the legend gave +κ*: it now says so."""
+    import tcal.toolkit.atomic as atomic
+    from tcal.fit.tire_io import fit_tire_file
+
+    seen = {}
+
+    def capture(fig, path, *a, **kw):
+        ax = fig.axes[0]
+        seen["labels"] = [t.get_text() for t in ax.get_legend().get_texts()]
+        seen["markers"] = [line.get_xydata()[0].tolist() for line in ax.get_lines() if line.get_marker() == "o"]
+
+    monkeypatch.setattr(atomic, "save_figure", capture)
+    data = tmp_path / "brake.csv"
+    k_true = _braking_table(data)
+    fit_tire_file(data, plot=str(tmp_path / "fit.png"))
+    (x, y), = seen["markers"]
+    assert x == pytest.approx(-k_true, abs=0.003) and y < 0
+    assert any("marked at −κ*, −μ*: braking data" in t for t in seen["labels"]), seen["labels"]
