@@ -181,6 +181,10 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
         raise TcalError(f"no samples of {', '.join(missing)} (validate needs drive_torque, vehicle_speed and "
                         "the four wheel speeds)", path=source)
     brakes, brake_source, notes = _brake_series(signals, source)
+    for c in needed + tuple(c for c in brakes if c in signals.columns):
+        n_inf = int(np.sum(np.isinf(_numbers(signals, c, source))))
+        if n_inf:  # NaN is "no sample here" in a decoded table; ±inf is a broken value: dropped, and said
+            notes.append(f"{c}: {n_inf} sample{'s' if n_inf > 1 else ''} ±inf dropped")
     used = [s for s in cols.values() if s is not None] + list(brakes.values())
     t0 = max(float(t[0]) for t, _ in used)
     t1 = min(float(t[-1]) for t, _ in used)

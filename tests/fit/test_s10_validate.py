@@ -122,3 +122,18 @@ def test_a_lagged_torque_channel_is_found_and_can_be_shifted_back(tmp_path, caps
 def test_torque_lag_option_refuses_nonsense(capsys):
     code, _, err = run_cli(["validate", str(S / "drive_cycle.blf"), "--torque-lag", "nan"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1
+
+
+def test_infinite_samples_are_dropped_with_a_note(tmp_path, capsys):
+    df = pd.DataFrame(load_log(S / "drive_cycle.blf", None, None).signals)
+    rows = df.index[df["vehicle_speed"].notna()][[10, 20, 30]]
+    df.loc[rows, "vehicle_speed"] = [np.inf, -np.inf, np.inf]
+    log = tmp_path / "inf.parquet"
+    df.to_parquet(log)
+    code, out, err = run_cli(["validate", str(log), "--json"], capsys)
+    assert code == 0, err
+    d = json.loads(out)
+    assert "vehicle_speed: 3 samples ±inf dropped" in d["notes"]
+    assert d["channels"]["vehicle_speed"]["n"] == int(df["vehicle_speed"].notna().sum()) - 3 - sum(
+        df["time"][df["vehicle_speed"].notna()] < d["t0_s"]) - sum(df["time"][df["vehicle_speed"].notna()] >
+                                                                    d["t0_s"] + d["duration_s"] + 1e-12)
