@@ -12,6 +12,9 @@ import click
 from . import common
 from .common import FiniteFloat, compose, emit, info, json_option, log_options
 
+#: as tcal.replay.batch.MAX_TIMEOUT_S (not imported: --help must not load the batch machinery)
+MAX_TIMEOUT_S = 1e6
+
 
 def _example(*lines: str) -> str:
     """The `Example:` block of a help text (click keeps the lines of a paragraph led by \\b as they are)."""
@@ -20,6 +23,7 @@ def _example(*lines: str) -> str:
 
 _EXAMPLE = _example("tcal synth --fleet 20 fleet/",
                     "tcal batch replay fleet/ -o out/ --workers 2",
+                    "tcal batch replay fleet/ -o out/ --timeout 600",
                     "tcal batch decode 'fleet/**/*.blf' -o decoded/ --json",
                     "tcal batch replay fleet/ -o out/ --dask tcp://scheduler:8786")
 
@@ -42,7 +46,8 @@ _batch_options = compose(
     click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
                  help="Run on a Dask distributed scheduler (tcp://host:8786) instead of the local pool."),
     click.option("--force", is_flag=True, help="Redo every log, even those that are up to date."),
-    click.option("--timeout", type=FiniteFloat(min=0, min_open=True), default=None, metavar="SECONDS",
+    click.option("--timeout", type=FiniteFloat(min=0, min_open=True, max=MAX_TIMEOUT_S), default=None,
+                 metavar="SECONDS",
                  help="Fail a log that runs longer than this (local pool; counted from its dispatch, so a "
                       "worker's start-up counts: choose it well above a log's usual time)."),
     click.option("--suffix", "suffixes", multiple=True, metavar=".SUFFIX",
@@ -184,6 +189,7 @@ def batch() -> None:
 @batch.command("replay", help="Replay every log (tcal replay): OUT_DIR/<log>.json per log, pushes.parquet.\n"
                + _example("tcal synth --fleet 20 fleet/ && tcal batch replay fleet/ -o out/ --workers 2",
                           "tcal batch replay 'logs/**/*.blf' -o out/ --cal cal.json --setpoint0 0.3 --json",
+                          "tcal batch replay fleet/ -o out/ --timeout 600",
                           "tcal batch replay fleet/ -o out/ --rerun --dask tcp://scheduler:8786"))
 @_batch_options
 @common.cal_option
@@ -200,6 +206,7 @@ def batch_replay(es_mode: str, **kw: Any) -> int:
 
 @batch.command("decode", help="Decode every log (tcal decode): OUT_DIR/<log>.parquet per log.\n"
                + _example("tcal batch decode fleet/ -o decoded/ --rate 100",
+                          "tcal batch decode fleet/ -o decoded/ --timeout 300 --workers 2",
                           "tcal batch decode 'fleet/**/*.blf' -o decoded/ --csv --start 1 --stop 6 --json",
                           "tcal batch decode runs/ -o decoded/ --dbc machine.dbc --map machine_map.toml",
                           "tcal batch decode fleet/ -o decoded/ --rate 100 --speed-estimate"))

@@ -838,13 +838,18 @@ def check_workers(workers: int) -> int:
     return workers
 
 
+#: the largest per-log --timeout, s (11.6 days; the pool's waits overflow the platform's time_t past ~9e9 s)
+MAX_TIMEOUT_S = 1e6
+
+
 def check_timeout(timeout: float | None, dask: Any = None) -> None:
-    """A per-log timeout is a finite number of seconds > 0, for the local pool (a Dask task cannot be stopped)."""
+    """A per-log timeout is a finite number of seconds in (0, MAX_TIMEOUT_S], for the local pool (a Dask task
+    cannot be stopped)."""
     if timeout is None:
         return
     if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not (math.isfinite(timeout)
-                                                                               and timeout > 0):
-        raise TcalError(f"--timeout must be a number of seconds > 0, got {timeout!r}")
+                                                                               and 0 < timeout <= MAX_TIMEOUT_S):
+        raise TcalError(f"--timeout must be a number of seconds > 0 and <= {MAX_TIMEOUT_S:g}, got {timeout!r}")
     if dask is not None:
         raise TcalError("--timeout is for the local pool (a running Dask task cannot be stopped; use the cluster's "
                         "own limits)")
