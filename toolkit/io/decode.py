@@ -202,6 +202,12 @@ def match_messages(plan: DecodePlan, can_id: np.ndarray, is_ext: np.ndarray,
     return idx
 
 
+class MappingBusError(TcalError):
+    """A mapped channel's `bus = N` has none of its message's frames while other buses have them (and no
+    alternative of the channel is in the log): the mapping does not fit the log, like `--bus N` naming a bus
+    the log lacks — an error, not a column of NaN that replay and validate then report as a missing channel."""
+
+
 @dataclass
 class _Rows:
     time: np.ndarray
@@ -440,6 +446,8 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
 
     series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     absent: dict[str, list[str]] = {}
+    off_bus: dict[str, str] = {}  # channel → why its mapped `bus` gave nothing while its message is on other buses
+    off_key: dict[tuple[str, int | None, int | None, int | None], str] = {}  # such a pick → the message's buses
     picked: dict[tuple[str, int | None, int | None, int | None], tuple[np.ndarray, np.ndarray | None]] = {}
     for c in mapping:
         if c.channel in series and series[c.channel][0].size:
@@ -463,16 +471,27 @@ def decode_frames(frames: Frames, plan: DecodePlan, mapping: list[ChannelMap], *
                                               c.destination_address is not None and
                                               f"destination address 0x{c.destination_address:02X}",
                                               c.bus is not None and f"bus {c.bus}") if w)
+                on_sa = on if c.source_address is None else on[sa == c.source_address]
+                if c.bus is not None and on_sa.size and not np.any(on_sa == c.bus):
+                    off_key[key] = ", ".join(str(int(b)) for b in np.unique(on_sa))
                 notes.append(f"{c.channel}: no {c.message} frames with {where}")
             elif rate is None and t.size > 1 and np.any(t[1:] == t[:-1]):
                 notes.append(f"{int(np.sum(t[1:] == t[:-1]))} {c.message} frame(s) share a time stamp with another "
                              "of the same message: the table keeps the last at each time (use --rate to see both)")
             picked[key] = (t, rows_k)
         t, rows_k = picked[key]
+        if key in off_key:
+            off_bus[c.channel] = (f"channel {c.channel}: bus {c.bus}: no {c.message} frame on it (the log's "
+                                  f"{c.message} frames are on bus {off_key[key]}"
+                                  + (f"; --bus {bus} decodes only that bus" if bus is not None else "")
+                                  + "); fix `bus` in the mapping, or list an alternative")
         v = values[c.signal] if rows_k is None else values[c.signal][rows_k]
         t, v = _own_samples(t, v, raw_na.get(c.signal), rows_k)
         series[c.channel] = (t, c.to_si(v))
 
+    off_bus = {k: v for k, v in off_bus.items() if not series[k][0].size}  # no alternative filled the channel
+    if off_bus:
+        raise MappingBusError("; ".join(off_bus.values()))
     for name, (k, of, lengths) in short.items():
         notes.append(f"{name}: {k} of {of} frame(s) have {'/'.join(map(str, lengths))} data bytes, the DBC says "
                      f"{plan.message(name).length}: not decoded (their values are missing; a DBC for another "
@@ -815,7 +834,10 @@ def decode_log(log_path: str | Path, dbc: str | Path | None = None, mapping: str
         raise TcalError(f"--bus must be an integer >= 0 (the 0-based bus channel tcal info lists), got {bus!r}")
     plan, channels = resolve_inputs(dbc, mapping, all_signals)
     frames = cut_at_clock_jump(_read(log_path, fmt, tz, keep_going, allow_empty), keep_going)
-    return decode_frames(frames, plan, channels, rate=rate, start=start, stop=stop, bus=bus)
+    try:
+        return decode_frames(frames, plan, channels, rate=rate, start=start, stop=stop, bus=bus)
+    except MappingBusError as exc:
+        raise TcalError(f"{exc} (log {Path(log_path).name})", path=mapping or "the mapping") from None
 
 
 def check_matches(stats: dict[str, Any], log_path: str | Path, dbc: str | Path | None) -> None:
