@@ -64,8 +64,10 @@ def _dropped(result: dict[str, Any]) -> str:
               help="mf61: D and slip stiffness depend on Fz about FNOMIN.")
 @click.option("--fnomin", type=FiniteFloat(min=0, min_open=True), help="Nominal load, N (default median fz).")
 @click.option("--slip-col", default="slip_ratio", show_default=True, help="Slip-ratio column.")
-@click.option("--fx-col", default=None, help="Longitudinal force column, N.  [default: fx]")
-@click.option("--fz-col", default=None, help="Wheel load column, N.  [default: fz]")
+@click.option("--fx-col", default=None, help="Longitudinal force column (unit: --force-unit, else its header's "
+              "[unit], else N).  [default: fx]")
+@click.option("--fz-col", default=None, help="Wheel load column (unit: --force-unit, else its header's [unit], "
+              "else N).  [default: fz]")
 @click.option("--slip-unit", default=None, metavar="ratio|%",
               help="Unit of the slip column (default: its header's [unit], else ratio).")
 @click.option("--force-unit", default=None, metavar="UNIT",

@@ -456,6 +456,12 @@ def tire_at_machine(tire: str | os.PathLike[str] | Callable[[float | None], Tire
 #: Wheel loads below this are not a tyre test in newtons: a loaded bicycle wheel carries about 300–600 N, the
 #: 2–20 t machines tcal is made for 5–50 kN per wheel (static). The same loads written in kN read as 5–120 "N".
 MIN_WHEEL_LOAD = 200.0
+#: Wheel loads above this are not a tyre test in the unit given: 10 times the heaviest static wheel load of the
+#: machines tcal is made for (50 kN), about 3 times a loaded 100 t dump truck's (~170 kN). The same 5–50 kN
+#: loads in N read with --force-unit kN are 5–50 MN.
+MAX_WHEEL_LOAD = 500.0e3
+#: units offered when the loads are implausible in the unit they were read in, first plausible one wins
+_FORCE_SUGGEST = (("N", 1.0), ("daN", 10.0), ("kN", 1.0e3), ("lbf", 4.4482216152605))
 #: The slipperiest tyre-road pair measured, wet glare ice near 0 °C, still grips with a peak μ of about 0.05–0.1,
 #: reached by |slip| ≈ 0.05. Data that go past |slip| = `MU_MIN_SLIP` with |μ| never above `MU_MIN` never
 #: gripped: fx in kN over fz in N (μ 1000 times too small) in every case seen.
@@ -662,6 +668,9 @@ def column_units(cols: dict[str, str], slip_unit: str | None, force_unit: str | 
     the header's unit is a TcalError (which one is right cannot be known)."""
     units: dict[str, str] = {}
     factors: dict[str, float] = {}
+    if force_unit is not None and "fx" not in cols:
+        raise TcalError(f"--force-unit {force_unit}: the table gives μ (column {cols['mu']!r}), not forces: "
+                        "leave --force-unit out", path=path)
     for role, header in cols.items():
         given = slip_unit if role == "slip" else force_unit if role in ("fx", "fz") else None
         conv = force_factor if role in ("fx", "fz") else slip_factor
@@ -759,23 +768,59 @@ def _reference_wheel_load() -> float:
     return MachineParams().chassis.mass * G / 4.0
 
 
-def check_units(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None, fnomin: float | None, label: str) -> None:
-    """TcalError naming the likely unit mistake when the loads or μ cannot be a tyre test in N (see
-    `MIN_WHEEL_LOAD`, `MU_MIN`): wheel loads of a few newtons (fz in kN), |μ| never above 0.03 past
-    |slip| = 0.05 (fx in kN over fz in N), an FNOMIN outside 0.1–10 × the median load (or below
-    `MIN_WHEEL_LOAD` without loads)."""
+def _plausible_unit(med_si: float, factor: float) -> str | None:
+    """The first of `_FORCE_SUGGEST` (other than the unit of `factor`) that puts a median load read as `med_si`
+    N with `factor` between `MIN_WHEEL_LOAD` and `MAX_WHEEL_LOAD`; None when none does."""
+    raw = med_si / factor
+    for name, f in _FORCE_SUGGEST:
+        if not math.isclose(f, factor, rel_tol=1e-6) and MIN_WHEEL_LOAD <= raw * f <= MAX_WHEEL_LOAD:
+            return name
+    return None
+
+
+def check_units(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None, fnomin: float | None, label: str, *,
+                fz_unit: str = "N", fz_from: str | None = None, fz_factor: float = 1.0, fx_factor: float = 1.0
+                ) -> None:
+    """TcalError naming the likely unit mistake when the loads or μ cannot be a tyre test (see
+    `MIN_WHEEL_LOAD`, `MAX_WHEEL_LOAD`, `MU_MIN`): a median wheel load below 200 N (fz in kN read as N) or above
+    500 kN (fz in N read as kN), |μ| never above 0.03 past |slip| = 0.05 (fx in kN over fz in N, or fz in N
+    under a kN header), an FNOMIN outside 0.1–10 × the median load (or outside 200 N–500 kN without loads).
+    `fz_unit`/`fz_factor` (to N) and `fx_factor`: the units fz and fx were read in; `fz_from` where fz's unit
+    came from ("--force-unit kN", "header 'fz [kN]'"; None: no unit given, N)."""
+    amax = float(np.max(np.abs(mu)))
+    no_grip = amax < MU_MIN and float(np.max(np.abs(kappa))) >= MU_MIN_SLIP
+    read = "" if fz_from is None else f", read in {fz_unit} from {fz_from}"
+    header = fz_from is not None and fz_from.startswith("header")
     if fz is not None:
         med = float(np.median(fz))
+        span = f"wheel loads of {np.min(fz):.4g}–{np.max(fz):.4g} N (median {med:.4g} N{read})"
         if med < MIN_WHEEL_LOAD:
-            cause = "fz in kN while fx is in N?" if np.max(np.abs(mu)) > 3.0 else "fx and fz in kN?"
-            raise TcalError(f"wheel loads of {np.min(fz):.4g}–{np.max(fz):.4g} N (median {med:.4g} N) are lighter than "
-                            f"any tyre test (a loaded bicycle wheel carries about 400 N): {cause} give --force-unit kN "
-                            "(or 'fz [kN]' in the header)",
-                            path=label)
-    amax = float(np.max(np.abs(mu)))
-    if amax < MU_MIN and float(np.max(np.abs(kappa))) >= MU_MIN_SLIP:
-        cause = ("fx in kN while fz is in N?" if fz is not None
-                 else "μ is Fx/Fz (about 0.05 on ice to 1.2 on dry asphalt): wrong column, or a units mistake?")
+            unit = _plausible_unit(med, fz_factor) or "kN"
+            cause = (f"fz in {unit} while fx is in {'N' if fx_factor == 1.0 else 'the unit given'}?" if amax > 3.0
+                     else f"fx and fz in {unit}?")
+            fix = (f"correct the header ({fz_from[len('header '):]})" if header
+                   else f"give --force-unit {unit} (or 'fz [{unit}]' in the header)")
+            raise TcalError(f"{span} are lighter than any tyre test (a loaded bicycle wheel carries about 400 N): "
+                            f"{cause} {fix}", path=label)
+        if med > MAX_WHEEL_LOAD:
+            unit = _plausible_unit(med, fz_factor)
+            if no_grip:  # fz too heavy against fx as well: fz's unit alone is wrong
+                cause = (f"fz in {unit} although {fz_from} says {fz_unit}?" if fz_from is not None and unit
+                         else "fz in a smaller unit than fx (or a wrong column)?")
+            else:
+                cause = f"fx and fz in {unit}?" if unit else "check the force unit"
+            fix = (f"correct the header ({fz_from[len('header '):]})" if header
+                   else f"give --force-unit {unit}" if unit and not no_grip
+                   else "give each column's unit in its header ('fz [N]')")
+            raise TcalError(f"{span} are heavier than any tyre test (tcal's 2–20 t machines carry 5–50 kN per "
+                            f"wheel, a loaded 100 t dump truck about 170 kN): {cause} {fix}", path=label)
+    if no_grip:
+        if fz is None:
+            cause = "μ is Fx/Fz (about 0.05 on ice to 1.2 on dry asphalt): wrong column, or a units mistake?"
+        elif fz_factor > fx_factor:
+            cause = f"fz in N although {fz_from or 'its unit'} says {fz_unit}?"
+        else:
+            cause = "fx in kN while fz is in N?"
         raise TcalError(f"|μ| never exceeds {amax:.3g} although |slip| reaches {np.max(np.abs(kappa)):.3g}: no tyre "
                         f"grips that little (wet ice at 0 °C still gives about 0.05): {cause}", path=label)
     if fnomin is None:
@@ -789,6 +834,9 @@ def check_units(kappa: np.ndarray, mu: np.ndarray, fz: np.ndarray | None, fnomin
     elif fnomin < MIN_WHEEL_LOAD:
         raise TcalError(f"--fnomin {fnomin:.6g} N is lighter than any wheel load (a loaded bicycle wheel carries about "
                         "400 N): in kN? give it in N", path=label)
+    elif fnomin > MAX_WHEEL_LOAD:
+        raise TcalError(f"--fnomin {fnomin:.6g} N is heavier than any tyre test's wheel load (above "
+                        f"{MAX_WHEEL_LOAD / 1e3:g} kN): give it in N", path=label)
 
 
 def _output_plan(outputs: tuple[str, ...], plot: str | None, surfaces: list[str | None]
@@ -857,6 +905,13 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
     _check_plan(plan, path)
     n_dropped = int(sum(data.dropped.values()))
     model = CONSTANT if load_model == "none" else MF61
+    unit_info: dict[str, Any] = {}
+    if data.fz is not None:
+        fz_header = split_unit(data.columns["fz"])[1]
+        unit_info = {"fz_unit": data.units["fz"], "fz_factor": force_factor(data.units["fz"], "fz", Path(path)),
+                     "fx_factor": force_factor(data.units["fx"], "fx", Path(path)),
+                     "fz_from": (f"--force-unit {force_unit}" if force_unit is not None
+                                 else f"header {data.columns['fz']!r}" if fz_header is not None else None)}
     for name, sel in groups:
         label = data.source if name is None else f"{data.source} (surface {name})"
         n = int(sel.sum())
@@ -865,7 +920,8 @@ def fit_tire_file(path: str | os.PathLike[str], *, outputs: tuple[str, ...] = ()
                    if n_dropped else f"the file has {data.rows} rows")
             raise TcalError(f"only {n} usable rows, need more than the {model.p} parameters of the "
                             f"{'eq. 10' if model is CONSTANT else 'mf61 load'} model ({why})", path=label)
-        check_units(data.kappa[sel], data.mu[sel], None if data.fz is None else data.fz[sel], fnomin, label)
+        check_units(data.kappa[sel], data.mu[sel], None if data.fz is None else data.fz[sel], fnomin, label,
+                    **unit_info)
     fits: dict[str | None, dict[str, Any]] = {}
     results = {}
     for name, sel in groups:
