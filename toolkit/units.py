@@ -45,6 +45,19 @@ _ALIASES: dict[str, str] = {
     "kmph": "kilometer / hour",
     "kNm": "kilonewton * meter",
     "daNm": "decanewton * meter",
+    # pint would read these as another unit: nanometre, pico-carat, a typographic point; nobody logs those on CAN
+    "nm": "newton * meter",
+    "N-m": "newton * meter",
+    "pct": "percent",
+    "PCT": "percent",
+    "Pct": "percent",
+    "rev/min": "revolution / minute",
+    "r/min": "revolution / minute",
+    "rev/s": "revolution / second",
+    "deg C": "degC",
+    # a rotational speed in Hz is revolutions per second (2π rad/s), as rpm is revolutions per minute; pint's
+    # hertz is 1/s, which an angular-speed target would read as 1 rad/s
+    "Hz": "revolution / second",
 }
 
 #: spellings pint reads as something no vehicle DBC means (an SI prefix on another unit, or another unit): a
@@ -59,6 +72,9 @@ AMBIGUOUS: dict[str, str] = {
     "mpa": "millipascal or megapascal? write 'MPa' or 'mPa'",
     "Mpa": "megapascal? write 'MPa'",
     "NM": "newton metre or nautical mile? write 'Nm'",
+    "kn": "knot or kilonewton? write 'knot' or 'kN'",
+    "mg": "milli-g (an accelerometer) or milligram? write 'mg0' for milli-g, 'milligram' for a mass",
+    "pps": "pulses per second, or pint's typographic point? write '1/s'",
 }
 
 # Canonical SI unit of each dimensionality that tcal uses.
@@ -87,7 +103,7 @@ def ureg() -> Any:
 
 
 #: spellings matched whatever their case when pint does not know them as written ('Bar', 'KPA', 'Deg'); only
-#: those whose other cases name no other unit (not mbar/Mbar, mPa/MPa, kN/kn = knot, nm = nanometre, g/G)
+#: those whose other cases name no other unit (not mbar/Mbar, mPa/MPa, kN/kn, Nm/nm/NM, g/G, Hz)
 _CASELESS: dict[str, str] = {
     "bar": "bar", "kpa": "kilopascal", "psi": "psi", "rpm": "revolution / minute",
     "km/h": "kilometer / hour", "kph": "kilometer / hour", "kmh": "kilometer / hour", "deg": "degree",
@@ -119,6 +135,14 @@ def is_angle(unit: str) -> bool:
     return any("radian" in str(reg.get_root_units(name)[1]) for name in _parse(unit)._units)
 
 
+#: pint unit names of energies (joule, kilowatt_hour, W*h...): the dimension of a torque, but not one
+_ENERGY = ("joule", "watt", "calorie", "electron_volt", "thermal_unit")
+
+#: spellings converted on a mapped rotational-speed channel (Hz = rev/s) but kept as written by --all-signals:
+#: a frequency in a DBC (a toothed wheel's pulses, a PWM) is not necessarily revolutions
+FREQUENCIES = frozenset({"Hz"})
+
+
 @lru_cache(maxsize=256)
 def si_factor(unit: str, target: str | None = None) -> tuple[float, float, str]:
     """Return (scale, offset, si_unit) with value_si = value * scale + offset.
@@ -131,6 +155,10 @@ def si_factor(unit: str, target: str | None = None) -> tuple[float, float, str]:
     for cand in candidates:
         dst = reg.parse_units(cand)
         if reg.Quantity(1.0, src).dimensionality == reg.Quantity(1.0, dst).dimensionality:
+            if cand == "newton * meter" and any(e in name for name in src._units for e in _ENERGY):
+                if target:  # J = N·m dimensionally, but a kWh signal is an energy, never a torque
+                    raise TcalError(f"unit {unit!r} is an energy, not a torque: cannot convert it to {target!r}")
+                break
             q0 = reg.Quantity(0.0, src).to(dst).magnitude
             q1 = reg.Quantity(1.0, src).to(dst).magnitude
             return float(q1 - q0), float(q0), cand

@@ -257,7 +257,7 @@ def all_signals_mapping(plan: DecodePlan) -> list[ChannelMap]:
     is known to tcal and has a dimension (rpm → rad/s, km/h → m/s, bar → Pa, degC → K...); a dimensionless
     (%, blank), unknown or ambiguous ("g") unit is kept as written, values unscaled; so are multiplexers and
     signals with choices."""
-    from ..units import si_factor, unit_symbol
+    from ..units import FREQUENCIES, si_factor, unit_symbol
 
     out = []
     for m in plan.messages:
@@ -269,7 +269,8 @@ def all_signals_mapping(plan: DecodePlan) -> list[ChannelMap]:
                 except TcalError:
                     target = "dimensionless"
                 angle_ok = "radian" not in target or is_angle(s.unit)  # pint: % and 1/s pass as angles
-                if target != "dimensionless" and angle_ok and s.unit.strip() not in _AMBIGUOUS:
+                if (target != "dimensionless" and angle_ok and s.unit.strip() not in _AMBIGUOUS
+                        and s.unit.strip() not in FREQUENCIES):
                     k, c, si = k2, c2, unit_symbol(target)
             out.append(ChannelMap(f"{m.name}.{s.name}", m.name, s.name, s.unit, 1.0, 0.0, None, k, c,
                                   s.has_choices or s.is_multiplexer, si))
