@@ -171,4 +171,11 @@ def replay(log: str, dbc: str | None, mapping: str | None, machine: str | None, 
         info(f"note: {n}")
     for w in result["warnings"]:
         info(f"warning: {w}")
+    head = (result.get("push") or {}).get("index")
+    for p in result.get("pushes", []) if len(result.get("pushes", [])) > 1 else []:
+        if p["index"] != head:  # the headline push's are the top-level ones above
+            tag = f"push {p['index']}"
+            for kind, items in (("note", p.get("notes", [])), ("warning", p["warnings"])):
+                for n in items:  # a line that already names its push is not prefixed twice
+                    info(f"{kind}: {n}" if n.startswith(tag + " ") else f"{tag}: {kind}: {n}")
     emit(result, as_json, _human)

@@ -272,3 +272,20 @@ def best_shift(time: np.ndarray, x: np.ndarray, y: np.ndarray, window: np.ndarra
     k = int(np.argmin(ssr))
     ratio = float(ssr[n] / max(ssr[k], 1e-300))
     return ShiftFit(float(lags[k]), ratio, bool(abs(lags[k]) >= min_lag - 1e-9 and ratio >= DRIVE_LAG_GAIN))
+
+
+ACCEL_SMOOTH_S = 0.2  # moving-average span for comparing a speed's rate of change with the accelerometer
+TIMING_TOL_S = 0.03  # a channel within this of the accelerometer's time counts as on time
+
+
+def accel_shift(time: np.ndarray, speed: np.ndarray, accel: np.ndarray, window: np.ndarray) -> ShiftFit:
+    """How late a speed channel is against the accelerometer a_x (s; > 0: the speed lags): the shift of its rate of
+    change d(speed)/dt that best matches a_x over `window`, both smoothed over ACCEL_SMOOTH_S alike (so the
+    smoothing delays neither). The accelerometer is a third reference, independent of both the radar and the
+    wheel speeds, so it tells which of the two is late when they disagree."""
+    t = np.asarray(time, dtype=float)
+    n = max(1, int(round(ACCEL_SMOOTH_S / max(float(np.median(np.diff(t))), 1e-6))))
+    k = np.ones(n) / n
+    rate = np.convolve(np.gradient(np.asarray(speed, dtype=float), t), k, mode="same")
+    a = np.convolve(np.nan_to_num(np.asarray(accel, dtype=float)), k, mode="same")
+    return best_shift(t, rate, a, window, TIMING_TOL_S)

@@ -28,12 +28,15 @@ from tcal.toolkit.tire import MagicFormula
 from tcal.toolkit.vehicle import WHEELS, implement_axle_loads
 
 from .identify import (
+    DRIVE_LAG_MAX_S,
     PRESSURE_LAG_MIN_S,
     PUSH_MIN_FORCE_N,
     ROLLING_DEMAND_MAX,
+    TIMING_TOL_S,
     DriveCurve,
     PileFit,
     PushPhase,
+    accel_shift,
     best_shift,
     drive_lag,
     find_push,
@@ -44,6 +47,7 @@ from .identify import (
 )
 
 DECODE_RATE_HZ = 100.0
+CUT_OFF_CHANGE = 0.03  # a push cut by the log's end whose force still changes by more over the last second
 LEAD_IN_S = 0.2  # the replay starts this long before pile contact
 WINDOW_S = 1.0  # forces are compared over the last second of the push
 DRIVE_FIT_LEAD_S = 0.5  # the torque–speed curve is fitted from this long before contact to the end of the push
@@ -116,16 +120,50 @@ def align_wheel_speeds(full, machine: MachineParams) -> tuple[Any, str, bool]:
     lag = wheel_lag(t, omega, v, rolling, r_d)
     if not lag.significant:
         return full, "", lag.identified
+    ms = f"{abs(lag.lag_s) * 1e3:.0f} ms"
+    late = which_is_late(t, omega.mean(axis=1) * r_d, v, full, rolling, lag.lag_s)
     full = full.copy()
+    if late == "radar":  # the radar alone is late: it is the one channel moved (onto the wheels and the rest)
+        full["vehicle_speed"] = np.interp(t - lag.lag_s, t, v)
+        return full, (f"the radar's ground speed lags the wheel speeds by {ms} where the wheels roll ({lag.rows} "
+                      "rows; the accelerometer a_x agrees with the wheels' rate of change, not the radar's): the "
+                      "radar aligned to the other channels — check its timestamps (radar output filtering, message "
+                      "latency)"), True
+    if late != "wheels":
+        return full, ("WARN:" + f"the wheel speeds and the radar's ground speed are offset by {ms} (the wheels "
+                      f"{'lag' if lag.lag_s > 0 else 'lead'}) where the wheels roll ({lag.rows} rows), and the log "
+                      "cannot tell which is late (" + late + "): nothing shifted, so the slip and the result may be "
+                      "biased — check the channels' timestamps"), False
     for c, k in zip(cols, range(4), strict=True):
         full[c] = np.interp(t + lag.lag_s, t, omega[:, k])
     return full, (f"the wheel speeds {'lag' if lag.lag_s > 0 else 'lead'} the radar's ground speed by "
-                  f"{abs(lag.lag_s) * 1e3:.0f} ms where the wheels roll ({lag.rows} rows): aligned to it for the "
-                  "slip — check the channels' timestamps (message latency, gateway buffering)"), True
+                  f"{ms} where the wheels roll ({lag.rows} rows; the accelerometer a_x agrees with the radar's "
+                  "rate of change): aligned to it for the slip — check the channels' timestamps (message latency, "
+                  "gateway buffering)"), True
+
+
+def which_is_late(t: np.ndarray, rim: np.ndarray, v: np.ndarray, full, rolling: np.ndarray, lag_s: float) -> str:
+    """"wheels" or "radar" when the accelerometer a_x, a third reference, times one of the two disagreeing speed
+    channels at its own instant and the other `lag_s` off (`identify.accel_shift` over the rolling rows), else the
+    reason it cannot tell. Moving a channel on a guess the log cannot check is worse than not moving it: the radar
+    100 ms late once moved the four wheel speeds and then the drive torque, gain 1.19 for a true 0.47."""
+    if "accel_x" not in full or not full["accel_x"].notna().all():
+        return "no accelerometer a_x to check them against"
+    a = full["accel_x"].to_numpy(float)
+    inner = rolling & (t >= t[0] + DRIVE_LAG_MAX_S) & (t <= t[-1] - DRIVE_LAG_MAX_S)
+    wheels, radar = accel_shift(t, rim, a, inner), accel_shift(t, v, a, inner)
+    # the radar's rate of change matches a_x sharply (ground speed against ground acceleration); the rolling wheels'
+    # less so (≈ 40 ms of spin-up against the tyre on the synthetic loader), so they need only side with the radar
+    wheels_late = abs(radar.lag_s) <= TIMING_TOL_S and abs(wheels.lag_s - lag_s) < abs(wheels.lag_s)
+    radar_late = abs(radar.lag_s + lag_s) <= TIMING_TOL_S and abs(wheels.lag_s) < abs(wheels.lag_s - lag_s)
+    if wheels_late != radar_late:
+        return "wheels" if wheels_late else "radar"
+    return (f"against the accelerometer the wheels are {wheels.lag_s * 1e3:+.0f} ms, the radar "
+            f"{radar.lag_s * 1e3:+.0f} ms")
 
 
 def align_drive_torque(sig, t: np.ndarray, coarse: PushPhase, machine: MachineParams,
-                       wheels_checked: bool = True) -> tuple[Any, str]:
+                       wheels_checked: bool = True, index: int = 1) -> tuple[Any, str]:
     """The push's rows with `drive_torque` and `engine_speed` moved onto the wheel speeds' time when the converter
     characteristic says they lag (`identify.drive_lag`, over the approach and the push), and a note saying so;
     unchanged (and "") otherwise. Everything downstream — the torque balance, the drive curve, the replay's
@@ -142,7 +180,7 @@ def align_drive_torque(sig, t: np.ndarray, coarse: PushPhase, machine: MachinePa
         sig[c] = np.interp(t + lag.lag_s, t, sig[c].to_numpy(float))
     return sig, (f"drive_torque and engine_speed {'lag' if lag.lag_s > 0 else 'lead'} the wheel speeds by "
                  f"{abs(lag.lag_s) * 1e3:.0f} ms (the converter characteristic fits with R² {lag.r2_logged:.3f} as "
-                 f"logged, {lag.r2_aligned:.3f} shifted): aligned to the wheel speeds for this push — check the "
+                 f"logged, {lag.r2_aligned:.3f} shifted): aligned to the wheel speeds for push {index} — check the "
                  "channels' timestamps (message latency, gateway buffering)"
                  + ("" if wheels_checked else "; this log cannot check the wheel speeds against a radar where they "
                     "roll (no radar, or no rolling speed change), so if it is the wheels that are late the torque "
@@ -153,7 +191,8 @@ IMPLEMENT_SENSORS = ("boom_head_pressure", "boom_rod_pressure", "bucket_head_pre
                      "boom_angle", "bucket_angle")
 
 
-def align_implement(sig, t: np.ndarray, coarse: PushPhase, machine: MachineParams, cal: Any) -> tuple[Any, str]:
+def align_implement(sig, t: np.ndarray, coarse: PushPhase, machine: MachineParams, cal: Any,
+                    index: int = 1) -> tuple[Any, str]:
     """The push's rows with the cylinder pressures and implement angles moved onto the drive's time when the
     pile force they give lags (or leads) the one the wheels' torque balance sees, and a note; unchanged and ""
     otherwise. Around pile contact the pile's damping steps F_p by c_p v within milliseconds; the drive side,
@@ -189,7 +228,7 @@ def align_implement(sig, t: np.ndarray, coarse: PushPhase, machine: MachineParam
             sig[c] = np.interp(t + fit.lag_s, t, sig[c].to_numpy(float))
     return sig, (f"the cylinder pressures and implement angles {'lag' if fit.lag_s > 0 else 'lead'} the drive by "
                  f"{abs(fit.lag_s) * 1e3:.0f} ms at pile contact (the pile force from the pressures matches the "
-                 f"torque balance's {fit.ssr_ratio:.1f} × better shifted): aligned for this push — check the "
+                 f"torque balance's {fit.ssr_ratio:.1f} × better shifted): aligned for push {index} — check the "
                  "channels' timestamps")
 
 
@@ -479,7 +518,7 @@ class ReplayReport:
                 "kappa_setpoint_final": self.kappa_setpoint_final, "surface": self.surface.to_dict(),
                 "largest_uncertainties": self.uncertainty_budget.get("largest", []),
                 "es_active_fraction": self.es_active_fraction, "es_settled": self.es_settled,
-                "warnings": self.warnings}
+                "warnings": self.warnings, "notes": self.notes}
 
     def summary(self) -> dict[str, Any]:
         """`n_pushes`, `median_gain`, `gain_range` over the replayed pushes (and which one heads the report)."""
@@ -919,7 +958,8 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
             reports.append(replay_push(full, c, k, len(coarse), machine=machine, cal=cal_obj, source=src, tire=tire,
                                        setpoint0=setpoint0, es_mode=es_mode, seed=seed, es_params=es_params,
                                        progress=push_step, controller=controller, feedback=feedback,
-                                       tire_surface=surface, wheels_checked=wheels_checked))
+                                       tire_surface=surface, wheels_checked=wheels_checked,
+                                       speeds_offset=wheel_note.startswith("WARN:")))
         except PushSkipped as exc:  # `--push N` of such a push, or a log of only such pushes, is refused below
             if push_index is not None:
                 raise
@@ -937,7 +977,9 @@ def replay_log(log_path: str | os.PathLike[str], *, dbc: str | None = None, mapp
             r.warnings.append(notice)
     head = max(reports, key=lambda r: r.baseline_force_N)
     head.skipped = skipped
-    if wheel_note:
+    if wheel_note.startswith("WARN:"):  # the wheels and the radar disagree and nothing was moved
+        head.warnings.insert(0, wheel_note[5:])
+    elif wheel_note:
         head.notes.insert(0, wheel_note)
     if builtin_machine:
         head.notes.insert(0, f"machine: the built-in {machine.chassis.mass / 1000:.1f} t reference machine (no "
@@ -952,9 +994,11 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
                 source: str, tire: str | None = None, setpoint0: float = 0.4, es_mode: str = "augmented",
                 seed: int = 0, es_params: ESParams | None = None, progress: Any = None, controller: Any = None,
                 feedback: str = "estimated", tire_surface: str | None = None,
-                wheels_checked: bool = True) -> ReplayReport:
+                wheels_checked: bool = True, speeds_offset: bool = False) -> ReplayReport:
     """Replay one push of a decoded, gap-filled log (`full`); `coarse` locates it (see `coarse_pushes`);
-    `wheels_checked`: whether `align_wheel_speeds` could check the wheel speeds' timing."""
+    `wheels_checked`: whether `align_wheel_speeds` could check the wheel speeds' timing; `speeds_offset`: the wheels
+    and the radar disagree and the log cannot tell which is late, so the drive-side pile force (its m a_x, F_roll)
+    cannot time the cylinder pressures either and they are left as logged."""
     from tcal.estimators.force import estimate_force
     from tcal.estimators.traction import implement_vertical_load
     from tcal.toolkit.simulate import SimConfig, SimInputs, simulate, surfaces_array
@@ -963,8 +1007,8 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
     src = source
     sig = crop_to_push(full, coarse)
     t = sig["time"].to_numpy(float)
-    sig, lag_note = align_drive_torque(sig, t, coarse, machine, wheels_checked)
-    sig, impl_note = align_implement(sig, t, coarse, machine, cal)
+    sig, lag_note = align_drive_torque(sig, t, coarse, machine, wheels_checked, index)
+    sig, impl_note = (sig, "") if speeds_offset else align_implement(sig, t, coarse, machine, cal, index)
     foot = sig["foot_brake_pressure"].to_numpy(float) if "foot_brake_pressure" in sig else np.zeros_like(t)
     bp_cols = [f"brake_pressure_{w}" for w in WHEELS]
     est = estimate_force(sig, cal, smooth=True, source=src)
@@ -1041,9 +1085,7 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
                         "torque a converter delivers when the wheels are braked (gain understated)")
     if not pile.identified:
         warnings.append(f"pile force does not follow eq. 5 (R² {pile.r2:.2f}); using the machine file's pile")
-    if push.t_end >= t_log1 - 2.0 / DECODE_RATE_HZ:
-        notes.append(f"push {index} runs to the end of the log ({t_log1:.2f} s): its baseline and prediction are "
-                        "the log's last second, not the end of the push")
+    cut_off = push.t_end >= t_log1 - 2.0 / DECODE_RATE_HZ
     if push.duration < 4.0:
         warnings.append(f"push lasts {push.duration:.1f} s: extremum seeking needs ≈ 3–5 s to converge")
     # the same push replayed with each uncertain machine parameter at ±1σ (the surface refitted from the log)
@@ -1134,6 +1176,12 @@ def replay_push(full, coarse: PushPhase, index: int, n_pushes: int, *, machine: 
         raise PushSkipped(f"push {index}: the logged tractive force over the last second is {baseline:.0f} N; no gain "
                         "can be predicted from a push that does not push", path=src)
     baseline_std = float(np.sqrt(np.mean(est.push_force_std[win_log] ** 2)))
+    if cut_off:  # a push that is still building or fading when the log ends is not the settled push it seems
+        change = float(np.polyfit(t[win_log], meas.fx_total[win_log], 1)[0]) * WINDOW_S / baseline
+        if abs(change) > CUT_OFF_CHANGE:
+            notes.append(f"push {index} is still under way when the log ends ({t_log1:.2f} s): its tractive force "
+                         f"{'rises' if change > 0 else 'falls'} {abs(change):.0%} over its last logged second, "
+                         "the baseline and prediction are of that second, not of a settled push")
     fx = closed.total_fx()
     predicted_all = fx[:, win_sim].mean(axis=1)
     predicted = float(predicted_all[0])
