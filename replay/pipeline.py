@@ -151,6 +151,8 @@ def which_is_late(t: np.ndarray, rim: np.ndarray, v: np.ndarray, full, rolling: 
         return "no accelerometer a_x to check them against"
     a = full["accel_x"].to_numpy(float)
     inner = rolling & (t >= t[0] + DRIVE_LAG_MAX_S) & (t <= t[-1] - DRIVE_LAG_MAX_S)
+    if inner.sum() < 50 or np.ptp(a[inner]) < 1e-6:  # a message whose a_x reads a constant (or too few rows)
+        return "the accelerometer a_x is flat where the wheels roll"
     wheels, radar = accel_shift(t, rim, a, inner), accel_shift(t, v, a, inner)
     # the radar's rate of change matches a_x sharply (ground speed against ground acceleration); the rolling wheels'
     # less so (≈ 40 ms of spin-up against the tyre on the synthetic loader), so they need only side with the radar

@@ -55,6 +55,7 @@ def test_a_late_radar_is_the_channel_moved_and_every_push_covers_the_truth(radar
 
 
 def test_without_an_accelerometer_nothing_is_moved_and_a_warning_names_the_offset(radar_late, tmp_path):
+    """The table without `accel_x`: the log's ACCS message then reads a_x 0 throughout (a flat accelerometer)."""
     table, truth = radar_late
     log = tmp_path / "radar_late_no_ax.blf"
     write_log(table.drop(columns=["accel_x"]), log, seed=2, start_time=LOG_START_EPOCH)
@@ -62,6 +63,10 @@ def test_without_an_accelerometer_nothing_is_moved_and_a_warning_names_the_offse
     d = r.to_dict()
     warn = [w for w in d["warnings"] if "the wheel speeds and the radar's ground speed are offset by 100 ms" in w]
     assert len(warn) == 1 and "nothing shifted" in warn[0] and "biased" in warn[0]
+    assert "the accelerometer a_x is flat" in warn[0]
+    for p, tr in zip(d["pushes"], truth, strict=True):  # biased, but the intervals still hold the truth
+        lo, hi = p["traction_gain_ci95"]
+        assert lo <= tr["traction_gain_true"] <= hi, p["index"]
     every = d["notes"] + [n for q in r.pushes for n in q.notes]
     assert not any(" ms " in n and ("aligned" in n) for n in every), every
 
