@@ -209,12 +209,16 @@ def batch_replay(es_mode: str, **kw: Any) -> int:
                           "tcal batch decode fleet/ -o decoded/ --timeout 300 --workers 2",
                           "tcal batch decode 'fleet/**/*.blf' -o decoded/ --csv --start 1 --stop 6 --json",
                           "tcal batch decode runs/ -o decoded/ --dbc machine.dbc --map machine_map.toml",
-                          "tcal batch decode fleet/ -o decoded/ --rate 100 --speed-estimate"))
+                          "tcal batch decode fleet/ -o decoded/ --rate 100 --speed-estimate",
+                          "tcal batch decode two_networks/ -o decoded/ --dbc j1939.dbc --bus 1"))
 @_batch_options
 @common.window_options
 @common.keep_going_option
 @click.option("--csv", "table_format", flag_value="csv", default=None,
               help="Write OUT_DIR/<log>.csv instead of .parquet.")
+@click.option("--bus", type=click.IntRange(min=0), default=None,
+              help="Decode only this bus channel of each log (0-based, as tcal info lists them), as tcal decode "
+                   "--bus: a log without it fails with the buses it has.")
 @click.option("--speed-estimate", is_flag=True,
               help="Add vehicle_speed_est and its 1σ vehicle_speed_est_std per log, as tcal decode --speed-estimate "
                    "(ground speed from accel_x, the wheels and the drive torque, with the log's machine).")
@@ -237,11 +241,15 @@ def batch_estimate_force(**kw: Any) -> int:
 
 @batch.command("validate", help="Validate the model on every log (tcal validate): OUT_DIR/<log>.json per log.\n"
                + _example("tcal synth drive-cycle -o drives/drive_cycle.blf && tcal batch validate drives/ -o val/",
-                          "tcal batch validate drives/ -o val/ --tire fit.json --interp zoh --plot --json"))
+                          "tcal batch validate drives/ -o val/ --tire fit.json --interp zoh --plot --json",
+                          "tcal batch validate drives/ -o val/ --torque-lag 0.12"))
 @_batch_options
 @common.validate_tire_option
 @click.option("--surface", default=None, help="With a --tire FIT.json of several surfaces: the one to use.")
 @common.interp_option
+@click.option("--torque-lag", "torque_lag", type=FiniteFloat(), default=None, metavar="SECONDS",
+              help="The drive torque was logged this late (s), as tcal validate --torque-lag: shift it back in every "
+                   "log before the run (default 0; within ±10 s).")
 @click.option("--plot", is_flag=True, help="Also write OUT_DIR/<log>.png (measured vs simulated).")
 def batch_validate(**kw: Any) -> int:
     return _run("validate", **kw)

@@ -42,19 +42,35 @@ MANIFEST_DIR = ".tcal-batch"
 MANIFEST_FORMAT = 1
 TABLE = "batch.parquet"
 PUSH_TABLE = "pushes.parquet"
-BASE_COLUMNS = ("log", "name", "machine", "status", "error", "duration_s", "outputs", "warnings")
+BASE_COLUMNS = ("log", "name", "machine", "status", "error", "duration_s", "outputs")
+#: after the headline columns, last (added in session 10: the earlier columns keep their positions)
+TAIL_COLUMNS = ("warnings",)
 #: headline columns per command (all present in every row of that command's table; NaN / "" when unknown)
 HEADLINE: dict[str, tuple[str, ...]] = {
     "replay": ("n_pushes", "traction_gain", "traction_gain_ci95_low", "traction_gain_ci95_high", "kappa_peak",
                "mu_peak", "kappa_setpoint_final", "baseline_force_N", "predicted_force_N", "median_gain",
                "push_t_start_s", "push_t_end_s", "n_warnings"),
-    "decode": ("frames", "decoded", "unknown_id", "errors", "log_duration_s", "rows", "n_channels", "n_warnings",
-               "speed_measured_fraction", "speed_longest_gap_s", "speed_std_max_m_s"),
+    "decode": ("frames", "decoded", "unknown_id", "errors", "log_duration_s", "rows", "n_channels", "n_warnings"),
     "estimate-force": ("n", "push_force_max_N", "rmse_N", "sigma_coverage", "n_warnings"),
     "validate": ("log_duration_s", "fit_pct_mean", "fit_pct_min", "worst_channel", "rmse_vehicle_speed",
                  "n_warnings"),
 }
 STRING_HEADLINE = {"worst_channel"}
+#: headline columns an option adds (after HEADLINE): command → (option, columns)
+OPTIONAL_HEADLINE: dict[str, tuple[str, tuple[str, ...]]] = {
+    "decode": ("speed_estimate", ("speed_measured_fraction", "speed_longest_gap_s", "speed_std_max_m_s")),
+}
+
+
+def headline_columns(command: str, options: dict[str, Any] | None = None) -> tuple[str, ...]:
+    """The command's headline columns with these options (None: every column a row may carry)."""
+    option, extra = OPTIONAL_HEADLINE.get(command, ("", ()))
+    return HEADLINE[command] + (extra if options is None or options.get(option) else ())
+
+
+def table_columns(command: str, options: dict[str, Any] | None = None) -> list[str]:
+    """batch.parquet's columns, in order: BASE_COLUMNS, the headline columns, TAIL_COLUMNS."""
+    return [*BASE_COLUMNS, *headline_columns(command, options), *TAIL_COLUMNS]
 PUSH_COLUMNS = ("log", "name", "index", "t_start_s", "t_end_s", "baseline_force_N", "predicted_force_N",
                 "traction_gain", "traction_gain_ci95_low", "traction_gain_ci95_high", "kappa_peak", "mu_peak",
                 "kappa_setpoint_final")
@@ -389,6 +405,13 @@ def check_options(command: str, options: dict[str, Any]) -> None:
         from tcal.toolkit.io.decode import check_window
 
         check_window(o.get("rate"), o.get("start"), o.get("stop"))
+        bus = o.get("bus")
+        if bus is not None and (isinstance(bus, bool) or not isinstance(bus, int) or bus < 0):
+            raise TcalError(f"--bus must be a bus channel number >= 0, got {bus!r}")
+    if command == "validate" and o.get("torque_lag") is not None:
+        lag = o["torque_lag"]
+        if isinstance(lag, bool) or not isinstance(lag, int | float) or not (math.isfinite(lag) and abs(lag) <= 10):
+            raise TcalError(f"--torque-lag {lag!r} s: give a lag within ±10 s")
     if o.get("tz") is not None:
         from tcal.toolkit.io.readers import time_zone
 
@@ -565,6 +588,8 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
     if task.command == "decode":
         window = dict(rate=o.get("rate"), start=o.get("start"), stop=o.get("stop"), tz=o.get("tz"),
                       fmt=o.get("format"), keep_going=bool(o.get("keep_going")))
+        if o.get("bus") is not None:  # as `tcal decode --bus`: only that bus channel
+            window["bus"] = o["bus"]
         if o.get("speed_estimate"):  # as `tcal decode --speed-estimate`: the same function, machine and warnings
             from tcal.estimators.ground_speed import decode_with_speed_estimate
 
@@ -587,7 +612,7 @@ def _run_command(task: LogTask, outs: dict[str, Path]) -> dict[str, Any]:
         load_controller(o.get("controller"))  # checked as `tcal validate` checks it (a bad file fails the log)
         res = validate_log(task.path, machine=o.get("machine"), tire=o.get("tire"), dbc=o.get("dbc"),
                            mapping=o.get("mapping"), plot_path=outs.get("plot"), interp=o.get("interp") or "linear",
-                           surface=o.get("surface"))
+                           surface=o.get("surface"), torque_lag=float(o.get("torque_lag") or 0.0))
         d = res.to_dict()
         if o.get("controller") is not None:  # as `tcal validate` reports it
             d["controller"] = o["controller"]
@@ -643,7 +668,7 @@ def _limit_threads() -> None:
 def empty_row(command: str, ref: LogRef | LogTask) -> dict[str, Any]:
     row: dict[str, Any] = {"log": ref.path, "name": ref.name, "machine": "", "status": "failed", "error": "",
                            "duration_s": 0.0, "outputs": "", "warnings": ""}
-    for c in HEADLINE[command]:
+    for c in headline_columns(command):
         row[c] = "" if c in STRING_HEADLINE else float("nan")
     return row
 
@@ -817,7 +842,7 @@ def plan_batch(command: str, logs: Sequence[LogRef], out_dir: str | os.PathLike[
             row.update({k: v for k, v in (m.get("row") or {}).items() if k in row or k == "pushes"})
             row.update({"log": ref.path, "name": ref.name, "status": "skipped", "error": "", "duration_s": 0.0})
             row["pushes"] = row.get("pushes") or []
-            for c in HEADLINE[command]:  # JSON turned NaN into null
+            for c in headline_columns(command):  # JSON turned NaN into null
                 if row[c] is None:
                     row[c] = "" if c in STRING_HEADLINE else float("nan")
             plan.skipped.append(row)
@@ -1275,7 +1300,7 @@ def execute(plan: BatchPlan, *, workers: int | None = None, dask: Any = None,
         finally:
             pool.close(cancel=cancel)  # on an interrupt: the workers are stopped and waited for
             ordered = [rows[n] for n in plan.order if n in rows]
-            table, push_table = write_tables(plan.command, plan.out_dir, ordered)
+            table, push_table = write_tables(plan.command, plan.out_dir, ordered, plan.options)
     return BatchResult(plan.command, plan.out_dir, ordered, table, push_table, time.perf_counter() - t0,
                        pool.workers, executor, list(plan.ignored))
 
@@ -1326,14 +1351,14 @@ def _pilot_first(pool: _LocalPool | _DaskPool, tasks: list[LogTask]) -> Iterator
     yield from pool.run(tasks[1:])
 
 
-def table_frame(command: str, rows: Sequence[dict[str, Any]]):
-    """The batch table (pandas), fixed columns: BASE_COLUMNS then the command's HEADLINE."""
+def table_frame(command: str, rows: Sequence[dict[str, Any]], options: dict[str, Any] | None = None):
+    """The batch table (pandas), fixed columns: `table_columns(command, options)`."""
     import pandas as pd
 
-    cols = list(BASE_COLUMNS) + list(HEADLINE[command])
+    cols = table_columns(command, options or {})
     df = pd.DataFrame([{c: r.get(c) for c in cols} for r in rows], columns=cols)
     for c in cols:
-        if c in BASE_COLUMNS and c != "duration_s" or c in STRING_HEADLINE:
+        if c in BASE_COLUMNS and c != "duration_s" or c in TAIL_COLUMNS or c in STRING_HEADLINE:
             df[c] = df[c].fillna("").astype(str)
         else:
             df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
@@ -1352,13 +1377,13 @@ def push_frame(rows: Sequence[dict[str, Any]]):
     return df
 
 
-def write_tables(command: str, out_dir: str | os.PathLike[str], rows: Sequence[dict[str, Any]]
-                 ) -> tuple[str, str | None]:
+def write_tables(command: str, out_dir: str | os.PathLike[str], rows: Sequence[dict[str, Any]],
+                 options: dict[str, Any] | None = None) -> tuple[str, str | None]:
     """Write OUT_DIR/batch.parquet (and pushes.parquet for replay) atomically; return their paths."""
     from tcal.toolkit.atomic import atomic_path
 
     target = Path(out_dir) / TABLE
-    df = table_frame(command, rows)
+    df = table_frame(command, rows, options)
     with atomic_path(target) as tmp:
         df.to_parquet(tmp, index=False)
     push_target = None
