@@ -41,7 +41,11 @@ PILE_SHARE = 0.5
 TORQUE_LAGS_S = tuple(round(-0.2 + 0.05 * i, 3) for i in range(21))  # −0.2 … +0.8 s
 TORQUE_LAG_STEP, TORQUE_LAG_FINE = 0.05, 0.005
 TORQUE_LAG_NOTE_S, TORQUE_LAG_GAIN = 0.02, 0.8
+# a best lag at an end of the scan is said when it lowers the RMS below this of the unshifted run: the scan saw
+# only the start of the improvement, so the 0.8 above would hide a lag far outside (a --torque-lag 2 s too late)
+TORQUE_LAG_EDGE_GAIN = 0.95
 TORQUE_LAG_SCAN_S = 120.0  # the scan runs on the first 2 minutes of a longer log
+TORQUE_LAG_RANGE_S = (round(TORQUE_LAGS_S[0] - TORQUE_LAG_STEP, 4), round(TORQUE_LAGS_S[-1] + TORQUE_LAG_STEP, 4))
 
 # Machine parameters that act on the open-loop drive model (dotted keys).
 FITTABLE = (
@@ -189,6 +193,10 @@ def prepare_log(signals: Any, machine: MachineParams, *, dt: float = 1.0e-3, int
     t0 = max(float(t[0]) for t, _ in used)
     t1 = min(float(t[-1]) for t, _ in used)
     n_steps = int(np.floor((t1 - t0) / dt + 1e-9))
+    if t1 > t0 and abs(torque_lag) >= t1 - t0:
+        raise TcalError(f"torque lag {torque_lag:g} s is not shorter than the {t1 - t0:.3f} s where drive_torque, the "
+                        "speeds and the brake pressure all have samples (every step would get the held end "
+                        "sample): give a lag shorter than the log", path=source)
     if n_steps * dt < MIN_DURATION_S:
         span = max(t1 - t0, 0.0)
         raise TcalError(f"only {span:.3f} s where drive_torque, the speeds and the brake pressure all have "
@@ -374,15 +382,24 @@ class TorqueLag:
     rms_best: float
     rms_zero: float
     scanned_s: float  # the length of log the scan ran on
+    #: the lags (s, on top of the applied --torque-lag) the scan covers; a best lag on either end is no answer
+    scan_range_s: tuple[float, float] = TORQUE_LAG_RANGE_S
 
     @property
     def significant(self) -> bool:
         return abs(self.lag_s) >= TORQUE_LAG_NOTE_S and self.rms_best < TORQUE_LAG_GAIN * self.rms_zero
 
+    @property
+    def at_edge(self) -> bool:
+        """The best lag is an end of the scanned range: the true lag is at or beyond it, not known."""
+        lo, hi = self.scan_range_s
+        return self.lag_s <= lo + 1e-9 or self.lag_s >= hi - 1e-9
+
     def to_dict(self) -> dict[str, Any]:
         return {"lag_s": self.lag_s, "rms_vehicle_speed_at_lag_m_s": self.rms_best,
                 "rms_vehicle_speed_unshifted_m_s": self.rms_zero, "scanned_s": self.scanned_s,
-                "significant": self.significant}
+                "significant": self.significant, "scan_range_s": list(self.scan_range_s),
+                "at_scan_edge": self.at_edge}
 
 
 def _vehicle_speed_rms(inputs: LogInputs, machine: MachineParams, surfaces: np.ndarray, lags: np.ndarray,
@@ -419,7 +436,7 @@ def torque_lag_scan(inputs: LogInputs, machine: MachineParams, surfaces: np.ndar
     fine = np.round(best + np.arange(-TORQUE_LAG_STEP, TORQUE_LAG_STEP + 1e-9, TORQUE_LAG_FINE), 4)
     rf = _vehicle_speed_rms(inputs, machine, surfaces, fine, n)
     i = int(np.argmin(rf))
-    return TorqueLag(lag_s=float(fine[i]), rms_best=float(rf[i]), rms_zero=zero, scanned_s=n * inputs.dt)
+    return TorqueLag(lag_s=float(fine[i]) + 0.0, rms_best=float(rf[i]), rms_zero=zero, scanned_s=n * inputs.dt)
 
 
 # ------------------------------------------------------------------------------------------ calibration
@@ -583,8 +600,17 @@ class ValidationResult:
         worse = [c for c, m in metrics.items() if m.fit_pct == m.fit_pct and m.fit_pct < 0.0]
         out = list(self.machine_warnings)
         lag = self.torque_lag
-        if lag is not None and lag.significant:
-            total = self.torque_lag_applied + lag.lag_s
+        if (lag is not None and lag.at_edge and abs(lag.lag_s) >= TORQUE_LAG_NOTE_S
+                and lag.rms_best < TORQUE_LAG_EDGE_GAIN * lag.rms_zero):
+            lo, hi = (self.torque_lag_applied + x + 0.0 for x in lag.scan_range_s)
+            late = lag.lag_s > 0
+            out.append(f"the speeds fit best with drive_torque shifted {1e3 * lag.lag_s:+.0f} ms, the end of the scan "
+                       f"(total lags {lo:.3f}…{hi:.3f} s scanned; vehicle-speed RMS {lag.rms_zero:.4g} → "
+                       f"{lag.rms_best:.4g} m/s): the torque lag is beyond the scanned range, "
+                       f"{'above' if late else 'below'} {hi if late else lo:.3f} s (or the speeds differ for "
+                       f"another reason); rerun with --torque-lag {hi if late else lo:.3f} to scan further")
+        elif lag is not None and lag.significant:
+            total = self.torque_lag_applied + lag.lag_s + 0.0
             out.append(f"the speeds fit best with drive_torque shifted {1e3 * lag.lag_s:+.0f} ms (vehicle-speed RMS "
                        f"{lag.rms_zero:.4g} → {lag.rms_best:.4g} m/s): the torque channel seems logged "
                        f"{'late' if lag.lag_s > 0 else 'early'} (a filtered or delayed CAN signal?); "
