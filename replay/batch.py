@@ -25,6 +25,7 @@ import glob
 import hashlib
 import json
 import math
+import multiprocessing.context
 import os
 import statistics
 import time
@@ -906,6 +907,22 @@ def _worker_init() -> None:
     signal.signal(signal.SIGTERM, _terminated)
 
 
+class _QuietSpawnProcess(multiprocessing.context.SpawnProcess):
+    """A spawned worker that exits quietly (status 143) when its task queue closes under it: the parent closes
+    the queues while it stops the batch (SIGTERM, Ctrl-C, a timeout), and a worker reading the closed pipe before
+    its SIGTERM handler runs would otherwise print multiprocessing's EOFError traceback on the batch's stderr."""
+
+    def run(self) -> None:
+        try:
+            super().run()
+        except (EOFError, BrokenPipeError, ConnectionResetError):  # the parent is stopping the pool
+            raise SystemExit(143) from None
+
+
+class _QuietSpawnContext(multiprocessing.context.SpawnContext):
+    Process = _QuietSpawnProcess
+
+
 #: the row error of a log whose local worker process died under it (SIGKILL, the OOM killer, a native crash)
 WORKER_DIED = ("worker failed: its process died while this log ran (killed, e.g. out of memory, or crashed; the "
                "other logs running then fail with it); the next run retries it")
@@ -940,10 +957,9 @@ class _LocalPool:
         self.pool = self._new_pool() if workers > 1 or timeout is not None else None
 
     def _new_pool(self):
-        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=_QuietSpawnContext(),
                                    initializer=_worker_init)
 
     def run(self, tasks: Iterable[LogTask]) -> Iterator[tuple[LogTask, Any]]:
