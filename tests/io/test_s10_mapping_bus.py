@@ -26,7 +26,8 @@ WHEEL = 'wheel_speed_fl       = { signal = "WheelSpeeds.WheelSpeedFL", unit = "r
 
 
 def _buses() -> set[int]:
-    return {m.channel for m in can.BLFReader(str(LOG)) if m.arbitration_id & 0x1FFFFFFF == _torque_id()}
+    torque_id = _torque_id()  # once: loading the DBC per message took a minute
+    return {m.channel for m in can.BLFReader(str(LOG)) if m.arbitration_id & 0x1FFFFFFF == torque_id}
 
 
 def _torque_id() -> int:
